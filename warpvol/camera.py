@@ -1,0 +1,213 @@
+"""The :class:`Camera`: PyVista's (VTK's) camera model in world millimetres.
+
+``position`` looks at ``focal_point``; ``view_up`` is orthogonalised against the view direction.
+``view_angle`` is the vertical field of view in degrees (perspective); ``parallel_scale`` is half
+the image height in mm (parallel projection). Image row 0 is the top of the picture, column 0 the
+left, as in a PNG and in ``Plotter.screenshot()``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+
+def _unit(name: str, v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n == 0.0:
+        raise ValueError(f"{name} must be a finite non-zero vector, got {v.tolist()}")
+    return v / n
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
+    """Rotate v about the unit axis by degrees (Rodrigues)."""
+    a = math.radians(degrees)
+    return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * np.dot(axis, v) * (1 - math.cos(a))
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole or parallel camera with PyVista's meaning.
+
+    Args:
+        position: Eye position (x, y, z) in world mm.
+        focal_point: The point looked at (x, y, z) in world mm.
+        view_up: Up direction; need not be orthogonal to the view direction, must not be parallel.
+        view_angle: Vertical field of view in degrees, 0 < view_angle < 180 (perspective only).
+        parallel_projection: Orthographic rays along the view direction when True.
+        parallel_scale: Half the image height in mm for parallel projection; when omitted, half
+            the distance from position to focal point times ``tan(view_angle / 2)`` … i.e. the
+            height a perspective view would show at the focal point.
+    """
+
+    position: tuple = (0.0, 0.0, 1.0)
+    focal_point: tuple = (0.0, 0.0, 0.0)
+    view_up: tuple = (0.0, 1.0, 0.0)
+    view_angle: float = 30.0
+    parallel_projection: bool = False
+    parallel_scale: float | None = None
+
+    def __post_init__(self):
+        for name in ("position", "focal_point", "view_up"):
+            v = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"Camera {name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        angle = float(self.view_angle)
+        if not (0.0 < angle < 180.0):
+            raise ValueError(f"view_angle must be in (0, 180) degrees, got {self.view_angle!r}")
+        object.__setattr__(self, "view_angle", angle)
+        if self.parallel_scale is not None:
+            s = float(self.parallel_scale)
+            if not (np.isfinite(s) and s > 0):
+                raise ValueError(f"parallel_scale must be a positive number of mm, got {self.parallel_scale!r}")
+            object.__setattr__(self, "parallel_scale", s)
+        self.basis()  # validates position != focal point and view_up not parallel to the view
+
+    # -- derived frame ----------------------------------------------------------------------
+    @property
+    def distance(self) -> float:
+        """Distance from position to focal point in mm."""
+        return float(np.linalg.norm(np.subtract(self.focal_point, self.position)))
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(forward, right, up) unit vectors in world space, float64."""
+        d = np.subtract(self.focal_point, self.position)
+        if not np.linalg.norm(d) > 0:
+            raise ValueError(f"Camera position equals focal_point {self.focal_point}: no view direction")
+        forward = d / np.linalg.norm(d)
+        up = _unit("view_up", self.view_up)
+        right = np.cross(forward, up)
+        if np.linalg.norm(right) < 1e-9:
+            raise ValueError(f"view_up {self.view_up} is parallel to the view direction {forward.tolist()}")
+        right /= np.linalg.norm(right)
+        return forward, right, np.cross(right, forward)
+
+    @property
+    def effective_parallel_scale(self) -> float:
+        """Half the image height in mm used for parallel projection."""
+        if self.parallel_scale is not None:
+            return self.parallel_scale
+        return self.distance * math.tan(math.radians(self.view_angle) / 2)
+
+    def rays(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """Ray origins and unit directions for every pixel, float64, each (height, width, 3).
+
+        Pixel (row, col) goes through the pixel centre; row 0 is the top. The Warp kernel builds
+        the same rays on the device from :meth:`kernel_params`; this is for the reference.
+        """
+        eye, du, dv, corner, parallel = self.kernel_params(width, height)
+        cols = np.arange(width) + 0.5
+        rows = np.arange(height) + 0.5
+        plane = corner + cols[None, :, None] * du + rows[:, None, None] * dv
+        if parallel:
+            origins = eye + plane
+            dirs = np.broadcast_to(self.basis()[0], origins.shape).copy()
+        else:
+            dirs = plane / np.linalg.norm(plane, axis=-1, keepdims=True)
+            origins = np.broadcast_to(eye, dirs.shape).copy()
+        return origins, dirs
+
+    def kernel_params(self, width: int, height: int):
+        """(eye, du, dv, corner, parallel): pixel (r, c) maps to ``corner + (c+.5) du + (r+.5) dv``.
+
+        For perspective that is a direction from the eye through the image plane at unit
+        distance; for parallel it is an offset from the eye in the image plane, and every ray
+        travels along the view direction.
+        """
+        width, height = _check_size(width, height)
+        forward, right, up = self.basis()
+        aspect = width / height
+        if self.parallel_projection:
+            half_h = self.effective_parallel_scale
+            centre = np.zeros(3)
+        else:
+            half_h = math.tan(math.radians(self.view_angle) / 2)
+            centre = forward
+        half_w = half_h * aspect
+        du = right * (2 * half_w / width)
+        dv = -up * (2 * half_h / height)
+        corner = centre - right * half_w + up * half_h
+        return np.asarray(self.position), du, dv, corner, bool(self.parallel_projection)
+
+    # -- PyVista interop --------------------------------------------------------------------
+    def to_pyvista(self):
+        """PyVista's camera position list ``[position, focal_point, view_up]`` (``cpos``).
+
+        Apply ``view_angle``/``parallel_*`` with :meth:`apply_to`, which sets them all.
+        """
+        return [self.position, self.focal_point, self.view_up]
+
+    def apply_to(self, plotter) -> None:
+        """Set a ``pyvista.Plotter``'s camera to this one (position, angles, projection)."""
+        cam = plotter.camera
+        cam.position = self.position
+        cam.focal_point = self.focal_point
+        cam.up = self.view_up
+        cam.view_angle = self.view_angle
+        if self.parallel_projection:
+            plotter.enable_parallel_projection()
+            cam.parallel_scale = self.effective_parallel_scale
+        else:
+            plotter.disable_parallel_projection()
+
+    @classmethod
+    def from_pyvista(cls, cpos, view_angle: float = 30.0, parallel_projection: bool = False,
+                     parallel_scale: float | None = None) -> Camera:
+        """From a PyVista ``cpos`` (``[position, focal_point, view_up]``) or a ``pyvista.Camera``."""
+        if hasattr(cpos, "focal_point") and hasattr(cpos, "position"):
+            return cls(position=cpos.position, focal_point=cpos.focal_point, view_up=cpos.up,
+                       view_angle=cpos.view_angle, parallel_projection=bool(cpos.parallel_projection),
+                       parallel_scale=cpos.parallel_scale if cpos.parallel_projection else None)
+        cpos = list(cpos)
+        if len(cpos) != 3:
+            raise ValueError(f"cpos must be [position, focal_point, view_up], got {cpos!r}")
+        return cls(position=cpos[0], focal_point=cpos[1], view_up=cpos[2], view_angle=view_angle,
+                   parallel_projection=parallel_projection, parallel_scale=parallel_scale)
+
+    # -- framing ----------------------------------------------------------------------------
+    @classmethod
+    def orbit(cls, volume, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0, *,
+              view_angle: float = 30.0, parallel_projection: bool = False) -> Camera:
+        """A camera framing ``volume``, seen from the front and turned by azimuth/elevation.
+
+        The start view looks along +y at the volume centre with +z up: for DICOM (LPS) data
+        that is the patient's face, head up. Like VTK's ``ResetCamera`` the whole bounding
+        sphere fits the vertical field of view; ``azimuth`` (degrees) turns about the view up,
+        ``elevation`` about the camera's right axis, and ``zoom`` > 1 narrows the view angle
+        (parallel: the parallel scale), as ``pyvista.Camera.zoom`` does.
+        """
+        if not (np.isfinite(zoom) and zoom > 0):
+            raise ValueError(f"zoom must be > 0, got {zoom!r}")
+        centre = np.asarray(volume.center, dtype=np.float64)
+        radius = max(0.5 * volume.length, 1e-6)
+        distance = radius / math.sin(math.radians(view_angle) / 2)
+        back = np.array([0.0, -1.0, 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        back = _rotate(back, up, azimuth)
+        right = np.cross(-back, up)
+        right /= np.linalg.norm(right)
+        back = _rotate(back, right, elevation)
+        up = _rotate(up, right, elevation)
+        cam = cls(position=tuple(centre + distance * back), focal_point=tuple(centre), view_up=tuple(up),
+                  view_angle=view_angle, parallel_projection=parallel_projection,
+                  parallel_scale=radius if parallel_projection else None)
+        return cam.zoomed(zoom)
+
+    def zoomed(self, factor: float) -> Camera:
+        """A copy zoomed like ``vtkCamera::Zoom``: view angle (or parallel scale) / factor."""
+        if factor == 1.0:
+            return self
+        if self.parallel_projection:
+            return replace(self, parallel_scale=self.effective_parallel_scale / factor)
+        return replace(self, view_angle=self.view_angle / factor)
+
+
+def _check_size(width, height) -> tuple[int, int]:
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    return int(width), int(height)

@@ -1,0 +1,58 @@
+"""Images out: premultiplied RGBA → background composite → 8-bit PNG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _check_rgba(rgba) -> np.ndarray:
+    arr = np.asarray(rgba, dtype=np.float32)
+    if arr.ndim != 3 or arr.shape[2] != 4:
+        raise ValueError(f"expected an (H, W, 4) RGBA image, got shape {arr.shape}")
+    return arr
+
+
+def composite(rgba, background=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Lay premultiplied RGBA over an opaque background colour.
+
+    Args:
+        rgba: (H, W, 4) premultiplied RGBA in 0–1.
+        background: RGB in 0–1, or a Matplotlib colour name (``"white"``).
+
+    Returns:
+        (H, W, 3) float32 RGB in 0–1.
+    """
+    arr = _check_rgba(rgba)
+    if isinstance(background, str):
+        from matplotlib.colors import to_rgb  # noqa: PLC0415
+
+        background = to_rgb(background)
+    bg = np.asarray(background, dtype=np.float32).reshape(3)
+    return np.clip(arr[..., :3] + (1.0 - arr[..., 3:4]) * bg, 0.0, 1.0)
+
+
+def to_uint8(image) -> np.ndarray:
+    """Round 0–1 floats to uint8 (values outside are clipped)."""
+    return np.round(np.clip(np.asarray(image, dtype=np.float32), 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def save_png(path, rgba, background=(0.0, 0.0, 0.0)) -> Path:
+    """Write a premultiplied RGBA render as an RGB PNG on ``background``; returns the path.
+
+    ``background=None`` keeps the alpha channel (un-premultiplied for the PNG).
+    """
+    from PIL import Image  # noqa: PLC0415
+
+    arr = _check_rgba(rgba)
+    path = Path(path)
+    if background is None:
+        a = arr[..., 3:4]
+        rgb = np.where(a > 0, arr[..., :3] / np.maximum(a, 1e-12), 0.0)
+        img = Image.fromarray(to_uint8(np.concatenate([rgb, a], axis=-1)), mode="RGBA")
+    else:
+        img = Image.fromarray(to_uint8(composite(arr, background)), mode="RGB")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img.save(path)
+    return path

@@ -1,0 +1,204 @@
+"""The :class:`Volume`: a regular 3-D grid of scalars placed in world space.
+
+Geometry follows VTK's ``vtkImageData`` so that renders line up with PyVista: voxel
+``(i, j, k)`` (x, y, z index) sits at the world point ``origin + direction @ (spacing * (i, j, k))``
+and the volume spans ``origin`` … ``origin + direction @ ((dims - 1) * spacing)``. Voxel values
+are point samples at those positions; between them the volume is trilinear.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: Data types kept as they are; anything else is converted to float32.
+NATIVE_DTYPES = (np.uint8, np.int16, np.uint16, np.float32)
+
+
+def _vec3(name: str, value, *, positive: bool = False) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have 3 components (x, y, z), got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and np.any(arr <= 0):
+        raise ValueError(f"{name} must be > 0 on every axis, got {value!r}")
+    return arr
+
+
+@dataclass(eq=False)
+class Volume:
+    """A scalar volume on a regular grid.
+
+    Args:
+        data: Voxel values, shape (nz, ny, nx) (slowest axis first, as NumPy and DICOM stacks are
+            laid out). uint8, int16, uint16 and float32 are kept as they are; other dtypes are
+            converted to float32.
+        spacing: Voxel spacing (x, y, z) in mm.
+        origin: World position (x, y, z) in mm of voxel (0, 0, 0).
+        direction: 3×3 matrix whose columns are the world directions of the i, j, k index axes
+            (VTK's ``DirectionMatrix``); identity when omitted. Must be invertible.
+        modality: Free text such as ``"CT"`` or ``"MR"``; selects the default preset.
+        metadata: Anything else worth keeping (series UID, description, source path, ...).
+    """
+
+    data: np.ndarray
+    spacing: Any = (1.0, 1.0, 1.0)
+    origin: Any = (0.0, 0.0, 0.0)
+    direction: Any = None
+    modality: str | None = None
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        data = np.asarray(self.data)
+        if data.ndim != 3:
+            raise ValueError(f"Volume data must be 3-D (nz, ny, nx), got shape {data.shape}")
+        if min(data.shape) < 1:
+            raise ValueError(f"Volume data must have at least one voxel on every axis, got shape {data.shape}")
+        if data.dtype.kind not in "uif" and data.dtype != np.bool_:
+            raise TypeError(f"Volume data must be numeric, got dtype {data.dtype}")
+        if not any(data.dtype == d for d in NATIVE_DTYPES):
+            data = data.astype(np.float32)
+        self.data = np.ascontiguousarray(data)
+        self.spacing = _vec3("spacing", self.spacing, positive=True)
+        self.origin = _vec3("origin", self.origin)
+        if self.direction is None:
+            self.direction = np.eye(3)
+        direction = np.asarray(self.direction, dtype=np.float64)
+        if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
+            raise ValueError(f"direction must be a finite 3x3 matrix, got {self.direction!r}")
+        if abs(np.linalg.det(direction)) < 1e-9:
+            raise ValueError(f"direction must be invertible, got {direction.tolist()}")
+        self.direction = direction
+        self.metadata = dict(self.metadata)
+        self._range = None
+
+    # -- geometry ---------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Array shape (nz, ny, nx)."""
+        return tuple(int(n) for n in self.data.shape)
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        """Grid dimensions (nx, ny, nz), as VTK and PyVista report them."""
+        nz, ny, nx = self.shape
+        return (nx, ny, nz)
+
+    @property
+    def index_to_world(self) -> np.ndarray:
+        """4×4 matrix taking homogeneous index (i, j, k, 1) to world (x, y, z, 1) in mm."""
+        m = np.eye(4)
+        m[:3, :3] = self.direction @ np.diag(self.spacing)
+        m[:3, 3] = self.origin
+        return m
+
+    @property
+    def world_to_index(self) -> np.ndarray:
+        """4×4 inverse of :attr:`index_to_world`."""
+        return np.linalg.inv(self.index_to_world)
+
+    @property
+    def extent_mm(self) -> np.ndarray:
+        """Edge lengths (x, y, z) in mm of the box spanned by the voxel centres."""
+        return (np.asarray(self.dims) - 1) * self.spacing
+
+    @property
+    def center(self) -> np.ndarray:
+        """World position (x, y, z) in mm of the centre of the volume's box."""
+        half = 0.5 * (np.asarray(self.dims, dtype=np.float64) - 1)
+        return (self.index_to_world @ np.append(half, 1.0))[:3]
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float, float, float]:
+        """World-aligned bounds (xmin, xmax, ymin, ymax, zmin, zmax) in mm, PyVista's order."""
+        corners = np.array([[i, j, k, 1.0] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        corners[:, :3] *= np.asarray(self.dims) - 1
+        pts = (self.index_to_world @ corners.T).T[:, :3]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+
+    @property
+    def length(self) -> float:
+        """Diagonal of the bounding box in mm (PyVista's ``length``)."""
+        b = np.asarray(self.bounds).reshape(3, 2)
+        return float(np.linalg.norm(b[:, 1] - b[:, 0]))
+
+    # -- values -----------------------------------------------------------------------------
+    @property
+    def value_range(self) -> tuple[float, float]:
+        """(min, max) of the finite voxel values, in data units (HU for CT)."""
+        if self._range is None:
+            d = self.data
+            if d.dtype.kind == "f":
+                finite = d[np.isfinite(d)]
+                self._range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+            else:
+                self._range = (float(d.min()), float(d.max()))
+        return self._range
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.data.dtype
+
+    def __repr__(self) -> str:
+        lo, hi = self.value_range
+        sp = ", ".join(f"{s:.4g}" for s in self.spacing)
+        return (
+            f"Volume(dims={self.dims}, spacing=({sp}) mm, dtype={self.data.dtype}, "
+            f"range=[{lo:.6g}, {hi:.6g}], modality={self.modality!r})"
+        )
+
+    # -- PyVista interop --------------------------------------------------------------------
+    def to_pyvista(self, name: str = "values"):
+        """Return a ``pyvista.ImageData`` with the same geometry and the values as point data."""
+        import pyvista as pv  # noqa: PLC0415  (heavy import, only when asked)
+
+        grid = pv.ImageData(dimensions=self.dims, spacing=tuple(self.spacing), origin=tuple(self.origin))
+        if not np.allclose(self.direction, np.eye(3)):
+            grid.direction_matrix = self.direction
+        # VTK point order is x fastest, which is C order of a (z, y, x) array.
+        grid.point_data[name] = self.data.reshape(-1)
+        grid.point_data.active_scalars_name = name
+        return grid
+
+    @classmethod
+    def from_pyvista(cls, grid, scalars: str | None = None, modality: str | None = None) -> Volume:
+        """Build a Volume from a ``pyvista.ImageData`` (point scalars, or cell scalars as points)."""
+        import pyvista as pv  # noqa: PLC0415
+
+        if not isinstance(grid, pv.ImageData):
+            raise TypeError(f"from_pyvista needs a pyvista.ImageData, got {type(grid).__name__}")
+        nx, ny, nz = grid.dimensions
+        if scalars is None:
+            scalars = grid.active_scalars_name
+            if scalars is None:
+                names = list(grid.point_data.keys()) or list(grid.cell_data.keys())
+                if not names:
+                    raise ValueError("the ImageData holds no scalar arrays")
+                scalars = names[0]
+        if scalars in grid.point_data:
+            values = np.asarray(grid.point_data[scalars])
+            shape = (nz, ny, nx)
+        elif scalars in grid.cell_data:
+            # Cell data: one value per cell; treat cell centres as the grid points.
+            values = np.asarray(grid.cell_data[scalars])
+            shape = (max(nz - 1, 1), max(ny - 1, 1), max(nx - 1, 1))
+        else:
+            raise ValueError(f"no array named {scalars!r}; have {list(grid.point_data.keys())}")
+        if values.ndim != 1:
+            raise ValueError(f"array {scalars!r} has {values.shape[1]} components; a scalar volume needs 1")
+        direction = np.asarray(grid.direction_matrix, dtype=np.float64)
+        origin = np.asarray(grid.origin, dtype=np.float64)
+        if scalars in grid.cell_data:
+            origin = origin + direction @ (0.5 * np.asarray(grid.spacing))
+        return cls(
+            values.reshape(shape),
+            spacing=grid.spacing,
+            origin=origin,
+            direction=direction,
+            modality=modality,
+            metadata={"scalars": scalars},
+        )
