@@ -1,0 +1,139 @@
+"""Warp kernels against the float64 NumPy reference, and the geometry conventions."""
+
+import numpy as np
+import pytest
+
+import warpvol as wv
+from warpvol.march import jitter_offsets
+from warpvol.reference import render_reference
+
+W, H = 24, 20
+
+
+def random_scene(seed, *, shape=None, dtype=np.float32, low_opaque=False):
+    """A small random volume with a random direction matrix, transfer function and camera.
+
+    ``low_opaque`` mirrors the opacity ramp so that low values are the visible ones (for
+    minimum-intensity projection).
+    """
+    rng = np.random.default_rng(seed)
+    shape = shape or tuple(int(n) for n in rng.integers(5, 14, size=3))
+    data = rng.random(shape)
+    if dtype == np.uint8:
+        data = (data * 255).astype(np.uint8)
+        scale = 255.0
+    else:
+        data = data.astype(dtype)
+        scale = 1.0
+    spacing = rng.uniform(0.5, 1.5, size=3)
+    origin = rng.uniform(-5, 5, size=3)
+    # A random rotation as direction matrix, so index and world axes differ.
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    direction = q * np.sign(np.linalg.det(q))
+    vol = wv.Volume(data, spacing=spacing, origin=origin, direction=direction)
+    cuts = np.sort(rng.uniform(0.05, 0.45, size=2)) * scale
+    alphas = [0.0, 0.0, float(rng.uniform(0.2, 1.0)), float(rng.uniform(0, 1))]
+    if low_opaque:
+        alphas = alphas[::-1]
+    tf = wv.TransferFunction(
+        [(0, (1, 0, 0)), (0.5 * scale, (0, 1, 0)), (scale, (0, 0, 1))],
+        list(zip([0, cuts[0], cuts[1], scale], alphas)),
+        opacity_unit_distance=float(rng.uniform(0.5, 2.0)),
+    )
+    cam = wv.Camera.orbit(vol, azimuth=float(rng.uniform(0, 360)), elevation=float(rng.uniform(-60, 60)),
+                          zoom=float(rng.uniform(0.8, 1.6)), parallel_projection=bool(rng.integers(2)))
+    return vol, tf, cam
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("blending", ["composite", "maximum", "minimum", "average", "additive"])
+def test_exact_matches_reference(device, seed, blending):
+    vol, tf, cam = random_scene(seed, low_opaque=blending == "minimum")
+    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="exact", blending=blending)
+    ref = render_reference(vol, tf, cam, width=W, height=H, blending=blending)
+    assert got.shape == (H, W, 4) and got.dtype == np.float32
+    assert ref[..., 3].max() > 0.05, "scene must not be empty, or the comparison proves nothing"
+    assert np.abs(got - ref).max() <= 1e-4
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_texture_matches_reference(device, seed):
+    vol, tf, cam = random_scene(seed + 10, dtype=np.uint8)
+    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="texture")
+    ref = render_reference(vol, tf, cam, width=W, height=H)
+    assert ref[..., 3].max() > 0.05
+    assert np.abs(got - ref).mean() <= 1 / 255
+
+
+def test_shaded_and_jittered_match_reference(device):
+    vol, tf, cam = random_scene(21)
+    kw = dict(shade=True, ambient=0.2, diffuse=0.6, specular=0.4, specular_power=8.0, light_direction=(1, 2, 3))
+    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="exact", jitter=True, seed=7, **kw)
+    ref = render_reference(vol, tf, cam, width=W, height=H, jitter=jitter_offsets(7, H, W, device), **kw)
+    assert np.abs(got - ref).max() <= 1e-4
+    plain = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="exact", **kw)
+    assert np.abs(plain - got).max() > 1e-3, "jitter must move the samples"
+
+
+def test_early_termination_bounds_the_error(device):
+    vol, tf, cam = random_scene(5)
+    opaque = wv.TransferFunction([(0, (1, 1, 1)), (1, (1, 1, 1))], [(0, 0.9), (1, 0.9)])
+    full = wv.render(vol, opaque, cam, width=W, height=H, device=device, interpolation="exact",
+                     early_termination=None)
+    cut = wv.render(vol, opaque, cam, width=W, height=H, device=device, interpolation="exact",
+                    early_termination=0.95)
+    ref = render_reference(vol, opaque, cam, width=W, height=H, early_termination=0.95)
+    assert np.abs(cut - ref).max() <= 1e-4
+    assert cut[..., 3].max() < full[..., 3].max()
+    assert np.abs(full - cut).max() <= 0.05 + 1e-6  # what lies behind a 0.95-opaque ray
+
+
+def test_parallel_mip_down_z_is_max_projection(device):
+    rng = np.random.default_rng(3)
+    data = rng.random((7, 16, 16)).astype(np.float32)
+    vol = wv.Volume(data, spacing=(1, 1, 1))
+    tf = wv.TransferFunction([(0, (1, 1, 1)), (1, (1, 1, 1))], [(0, 0.0), (1, 1.0)])
+    # Looking down -z with +y up and one pixel per voxel: pixel (r, c) sees voxel column (x=c, y=15-r).
+    c = vol.center
+    cam = wv.Camera(position=(c[0], c[1], c[2] + 100), focal_point=tuple(c), view_up=(0, 1, 0),
+                    parallel_projection=True, parallel_scale=8.0)
+    img = wv.render(vol, tf, cam, width=16, height=16, device=device, blending="maximum",
+                    step=0.25, interpolation="exact")
+    expected = data.max(axis=0)[::-1, :]
+    # 1 mm pixels centred on the volume put every ray through a column of voxel centres, and
+    # the 0.25 mm lattice (anchored at the eye, 100 mm above) lands on every voxel centre.
+    assert np.abs(img[..., 3] - expected).max() <= 0.01 * expected.max()
+
+
+def test_camera_rays_follow_pyvista_convention():
+    cam = wv.Camera(position=(0, 0, 10), focal_point=(0, 0, 0), view_up=(0, 1, 0), view_angle=90)
+    origins, dirs = cam.rays(3, 3)
+    assert np.allclose(dirs[1, 1], (0, 0, -1))
+    assert dirs[0, 1, 1] > 0, "row 0 is the top of the image (+y)"
+    assert dirs[1, 2, 0] > 0, "the last column is on the right (+x when looking down -z with +y up)"
+    assert np.allclose(origins, (0, 0, 10))
+
+
+def test_geometry_matches_vtk_image_data():
+    vol = wv.Volume(np.zeros((4, 3, 2), np.int16), spacing=(0.5, 2, 3), origin=(1, 2, 3))
+    grid = vol.to_pyvista()
+    assert grid.dimensions == (2, 3, 4)
+    assert np.allclose(grid.bounds, vol.bounds)
+    back = wv.Volume.from_pyvista(grid)
+    assert np.array_equal(back.data, vol.data) and np.allclose(back.spacing, vol.spacing)
+
+
+def test_rays_that_miss_are_transparent(device):
+    vol, tf, _ = random_scene(1)
+    away = wv.Camera(position=tuple(vol.center + (0, 0, 1000)), focal_point=tuple(vol.center + (0, 0, 2000)),
+                     view_up=(0, 1, 0))
+    img = wv.render(vol, tf, away, width=8, height=8, device=device)
+    assert np.all(img == 0)
+
+
+def test_unknown_names_list_the_valid_ones():
+    vol, tf, _ = random_scene(0)
+    with pytest.raises(ValueError, match="composite.*maximum"):
+        wv.render(vol, tf, blending="mip", width=4, height=4, device="cpu")
+    with pytest.raises(ValueError, match="texture.*exact"):
+        wv.render(vol, tf, interpolation="cubic", width=4, height=4, device="cpu")
