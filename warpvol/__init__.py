@@ -2,6 +2,7 @@
 
 from .camera import Camera
 from .image import composite, save_png, to_uint8
+from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .renderer import FrameStats, Renderer, render
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
@@ -15,13 +16,17 @@ __all__ = [
     "LUT_SIZE",
     "PRESETS",
     "SKIPS",
+    "SUPPORTED_FORMATS",
     "Camera",
     "FrameStats",
+    "GeometryError",
     "RenderConfig",
     "Renderer",
     "TransferFunction",
     "Volume",
     "composite",
+    "describe",
+    "load",
     "render",
     "save_png",
     "to_uint8",

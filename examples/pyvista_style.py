@@ -1,0 +1,42 @@
+"""PyVista-style arguments (cmap, clim, opacity, blending) on a volume file, e.g. an MIP.
+
+    python examples/pyvista_style.py ../shared/data/volumes/HeadMRVolume.mhd --blending maximum --cmap bone
+"""
+
+import argparse
+
+import warp as wp
+
+import warpvol as wv
+from warpvol.cli import sample_path
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("input", nargs="?", default=None)
+    p.add_argument("--cmap", default="bone")
+    p.add_argument("--clim", type=float, nargs=2, default=None)
+    p.add_argument("--opacity", default="sigmoid")
+    p.add_argument("--blending", default="maximum", choices=wv.BLENDINGS)
+    p.add_argument("--size", type=int, nargs=2, default=(512, 512), metavar=("W", "H"))
+    p.add_argument("--device", default=None)
+    p.add_argument("--output", default="pyvista_style.png")
+    p.add_argument("--headless", action="store_true", help="only write the PNG, show no window")
+    args = p.parse_args()
+
+    wp.config.log_level = wp.LOG_WARNING
+    volume = wv.load(args.input or sample_path())
+    image = wv.render(volume, cmap=args.cmap, clim=args.clim, opacity=args.opacity, blending=args.blending,
+                      width=args.size[0], height=args.size[1], device=args.device)
+    path = wv.save_png(args.output, image)
+    print(f"wrote {path.resolve()}")
+    if not args.headless:
+        import matplotlib.pyplot as plt
+
+        plt.imshow(wv.composite(image))
+        plt.axis("off")
+        plt.show()
+
+
+if __name__ == "__main__":
+    main()
