@@ -53,7 +53,8 @@ class RenderConfig:
         gradient_opacity: Scale opacity by a ramp of the gradient magnitude (composite only).
         jitter: Offset each pixel's sample lattice by a seeded random fraction of a step.
         early_termination: Stop a composite ray once its opacity reaches the threshold.
-        stats: Count samples and skip-map lookups per ray.
+        stats: Count samples, skip-map lookups and march steps per ray.
+        depth: Write the distance (mm along the ray) of the isosurface hit per pixel.
     """
 
     blending: str = "composite"
@@ -64,6 +65,7 @@ class RenderConfig:
     jitter: bool = False
     early_termination: bool = True
     stats: bool = False
+    depth: bool = False
 
     def __post_init__(self):
         _check_choice("blending", self.blending, BLENDINGS)
@@ -78,6 +80,8 @@ class RenderConfig:
             object.__setattr__(self, "gradient_opacity", False)
         if self.blending not in ("composite", "isosurface"):
             object.__setattr__(self, "early_termination", False)
+        if self.blending != "isosurface":
+            object.__setattr__(self, "depth", False)
 
     @property
     def samples_gradient(self) -> bool:
@@ -106,6 +110,8 @@ class RenderConfig:
             out.append("early ray termination")
         if not self.stats:
             out.append("statistics")
+        if not self.depth:
+            out.append("depth")
         return tuple(out)
 
     def key(self) -> str:
@@ -318,7 +324,8 @@ def skip_steps(p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, dist: int, sk: SkipPar
 def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
     """Index-space first sample, step vector and sample count for pixel (r, c).
 
-    Returns (p0, dstep, n_samples, view) where view is the unit world direction towards the eye.
+    Returns (p0, dstep, n_samples, view, t_first): view is the unit world direction towards the
+    eye, t_first the ray parameter (mm) of the first sample.
     """
     plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
     o = rp.eye
@@ -337,6 +344,7 @@ def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
     n = int(0)
     p0 = wp.vec3(0.0)
     dstep = wp.vec3(0.0)
+    ts = wp.float64(0.0)
     if t[0] <= t[1]:
         k0 = wp.ceil(t[0] / rp.step - jitter)
         k1 = wp.floor(t[1] / rp.step - jitter)
@@ -346,7 +354,7 @@ def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
             p0 = wp.vec3(oi + di * ts)
             dstep = wp.vec3(di * rp.step)
     view = -wp.vec3(d)
-    return p0, dstep, n, view
+    return p0, dstep, n, view, ts
 
 
 # ------------------------------------------------------------------------------------------
@@ -413,13 +421,15 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         octant_dist: wp.array4d(dtype=wp.uint8),
         out: wp.array2d(dtype=wp.vec4),
         stats: wp.array3d(dtype=wp.int32),
+        depth: wp.array2d(dtype=wp.float32),
     ):
         r, c = wp.tid()
         jit = wp.float64(0.0)
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * out.shape[1] + c)
             jit = wp.float64(wp.randf(state))
-        p0, dstep, n, view = ray_setup(r, c, rp, jit)
+        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        t_hit = float(wp.inf)
 
         octant = int(0)
         if wp.static(skip == "anisotropic"):
@@ -442,10 +452,13 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         hit_rgb = wp.vec3(0.0)
         n_taken = int(0)
         n_lookups = int(0)
+        n_steps = int(0)
 
         i = int(0)
         while i < n:
             p = p0 + dstep * float(i)
+            if wp.static(stats_on):
+                n_steps += 1
             if wp.static(skip != "none"):
                 blk = block_index(p, sk)
                 d_here = int(0)
@@ -524,6 +537,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                         iso = sp.isovalues[q]
                         # Bisection between the bracketing samples, to 2^-20 of a step.
                         pa = p - dstep
+                        pa0 = pa
                         pb = p
                         fa = prev_v - iso
                         for _ in range(20):
@@ -541,6 +555,9 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                             g = gradient_at(tex, vol, ph, vscale, voff, sp)
                             hit_rgb = blinn_phong(hit_rgb, g, view, sp)
                         hit = 1
+                        if wp.static(cfg.depth):
+                            frac = wp.length(ph - pa0) / wp.max(wp.length(dstep), 1.0e-30)
+                            t_hit = float(t_first + (wp.float64(i - 1) + wp.float64(frac)) * rp.step)
                         break
                 prev_v = v
                 have_prev = 1
@@ -576,9 +593,12 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
             if hit != 0:
                 result = wp.vec4(hit_rgb[0], hit_rgb[1], hit_rgb[2], 1.0)
         out[r, c] = result
+        if wp.static(cfg.depth):
+            depth[r, c] = t_hit
         if wp.static(stats_on):
             stats[r, c, 0] = n_taken
             stats[r, c, 1] = n_lookups
+            stats[r, c, 2] = n_steps
 
     return march
 

@@ -66,10 +66,18 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
 
 @dataclass
 class FrameStats:
-    """Per-ray counts from the last render with ``stats=True``: arrays (H, W) int32."""
+    """Per-ray counts from the last render with ``stats=True``, arrays (H, W) int32.
+
+    Attributes:
+        samples: Volume samples evaluated (gradient and bisection reads not counted).
+        lookups: Skip-map reads.
+        steps: Lattice positions the march stopped at, sampled or skipped from: the work
+            per ray that skipping reduces.
+    """
 
     samples: np.ndarray
     lookups: np.ndarray
+    steps: np.ndarray
 
     @property
     def mean_samples(self) -> float:
@@ -78,6 +86,10 @@ class FrameStats:
     @property
     def mean_lookups(self) -> float:
         return float(self.lookups.mean())
+
+    @property
+    def mean_steps(self) -> float:
+        return float(self.steps.mean())
 
 
 def _isovalues(isovalue) -> tuple[float, ...]:
@@ -134,6 +146,7 @@ class Renderer:
         self.tf = None
         self._lut = None
         self.stats: FrameStats | None = None
+        self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
         self.set_transfer_function(resolve_transfer_function(volume, tf))
 
@@ -177,7 +190,8 @@ class Renderer:
                 vol=wp.zeros((1, 1, 1), dtype=wp.float32, device=d),
                 dist=wp.zeros((1, 1, 1), dtype=wp.uint8, device=d),
                 octant=wp.zeros((8, 1, 1, 1), dtype=wp.uint8, device=d),
-                stats=wp.zeros((1, 1, 2), dtype=wp.int32, device=d),
+                stats=wp.zeros((1, 1, 3), dtype=wp.int32, device=d),
+                depth=wp.zeros((1, 1), dtype=wp.float32, device=d),
             )
             self._dummy_tex = wp.Texture3D(np.zeros((2, 2, 2), np.float32), normalized_coords=False, device=d)
         return self._dummies
@@ -196,7 +210,9 @@ class Renderer:
         from .skipmaps import SkipMaps  # noqa: PLC0415
 
         if self._skipmaps is None:
-            self._skipmaps = SkipMaps(self.values, self.block_size)
+            # Block min/max need the values once; a texture-only renderer does not keep them.
+            src = self._values if self._values is not None else self.volume
+            self._skipmaps = SkipMaps(src, self.block_size, device=self.device)
         key = (id(self.tf), blending, isovalues, anisotropic)
         if self._skip_key != key:
             wp.synchronize_device(self.device)
@@ -209,7 +225,7 @@ class Renderer:
 
     # -- configuration ----------------------------------------------------------------------
     def config(self, *, blending="composite", interpolation=None, skip=None, shade=False, jitter=False,
-               gradient_opacity=None, early_termination=DEFAULT_ERT, stats=False) -> RenderConfig:
+               gradient_opacity=None, early_termination=DEFAULT_ERT, stats=False, depth=False) -> RenderConfig:
         """The :class:`RenderConfig` a render with these arguments uses."""
         return RenderConfig(
             blending=blending,
@@ -220,6 +236,7 @@ class Renderer:
             jitter=bool(jitter),
             early_termination=early_termination is not None and early_termination < 1.0,
             stats=bool(stats),
+            depth=bool(depth),
         )
 
     def prepare(self, *configs: RenderConfig) -> None:
@@ -261,6 +278,7 @@ class Renderer:
         early_termination: float | None = DEFAULT_ERT,
         window=None,
         stats: bool = False,
+        depth: bool = False,
         max_samples: int = DEFAULT_MAX_SAMPLES,
         out: wp.array | None = None,
     ) -> wp.array:
@@ -278,7 +296,8 @@ class Renderer:
             if not 0.0 < early_termination <= 1.0:
                 raise ValueError(f"early_termination must be in (0, 1] or None, got {early_termination!r}")
         cfg = self.config(blending=blending, interpolation=interpolation, skip=skip, shade=shade, jitter=jitter,
-                          gradient_opacity=gradient_opacity, early_termination=early_termination, stats=stats)
+                          gradient_opacity=gradient_opacity, early_termination=early_termination, stats=stats,
+                          depth=depth)
         vol = self.volume
         step = self.default_step() if step is None else _finite_positive("step", step)
         if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples < 1:
@@ -370,13 +389,15 @@ class Renderer:
 
         if out is None or out.shape != (height, width):
             out = wp.empty((height, width), dtype=wp.vec4, device=self.device)
-        stats_arr = wp.zeros((height, width, 2), dtype=wp.int32, device=self.device) if stats else dummy["stats"]
+        stats_arr = wp.zeros((height, width, 3), dtype=wp.int32, device=self.device) if stats else dummy["stats"]
+        depth_arr = wp.empty((height, width), dtype=wp.float32, device=self.device) if cfg.depth else dummy["depth"]
         kernel = get_kernel(cfg)
         wp.launch(kernel, dim=(height, width), device=self.device,
-                  inputs=[tex, values, scale, 0.0, rp, sp, sk, self._lut, dist, octant, out, stats_arr])
+                  inputs=[tex, values, scale, 0.0, rp, sp, sk, self._lut, dist, octant, out, stats_arr, depth_arr])
+        self.depth = depth_arr.numpy() if cfg.depth else None
         if stats:
             s = stats_arr.numpy()
-            self.stats = FrameStats(samples=s[..., 0], lookups=s[..., 1])
+            self.stats = FrameStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2])
         return out
 
     def render(self, camera: Camera | None = None, **kwargs) -> np.ndarray:
@@ -401,6 +422,9 @@ class Renderer:
             window: (lo, hi) data range for ``maximum``/``minimum``/``average``/``additive``
                 (``average`` averages only samples inside it); the transfer-function domain by default.
             stats: Record per-ray sample and lookup counts in :attr:`stats`.
+            depth: For ``isosurface``, keep the hit distance per pixel (mm along the ray from
+                the eye, or from the image plane for parallel projection; inf where no hit) in
+                :attr:`depth`, (H, W) float32.
             max_samples: Refuse steps that would need more samples per ray than this.
 
         Returns:
