@@ -15,7 +15,7 @@ def requires_data(path: Path):
 
 import warp as wp  # noqa: E402
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 
 #: Every test that takes the ``device`` fixture runs on the CPU, and on the first GPU when present.
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
