@@ -1,10 +1,12 @@
 """warpvol: GPU volume ray casting in NVIDIA Warp, with Chebyshev empty-space skipping."""
 
 from .camera import Camera
+from .compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .renderer import FrameStats, Renderer, render
+from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, occupancy_map
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
@@ -18,15 +20,22 @@ __all__ = [
     "SKIPS",
     "SUPPORTED_FORMATS",
     "Camera",
+    "ComparisonResult",
     "FrameStats",
     "GeometryError",
+    "PyVistaRenderer",
     "RenderConfig",
     "Renderer",
     "TransferFunction",
     "Volume",
+    "anisotropic_distance_maps",
+    "chebyshev_distance_map",
+    "compare",
     "composite",
     "describe",
     "load",
+    "occupancy_map",
+    "pyvista_render",
     "render",
     "save_png",
     "to_uint8",

@@ -142,17 +142,25 @@ class Camera:
         return [self.position, self.focal_point, self.view_up]
 
     def apply_to(self, plotter) -> None:
-        """Set a ``pyvista.Plotter``'s camera to this one (position, angles, projection)."""
-        cam = plotter.camera
-        cam.position = self.position
-        cam.focal_point = self.focal_point
-        cam.up = self.view_up
-        cam.view_angle = self.view_angle
+        """Set a ``pyvista.Plotter``'s camera to exactly this one, then reset only the clipping range.
+
+        Only the projection flag is switched: ``Plotter.enable_parallel_projection`` /
+        ``disable_parallel_projection`` would move the camera to keep the framing, so position,
+        focal point, view up, view angle and parallel scale end up as given. The camera is marked
+        as set so PyVista's first render does not reset it.
+        """
+        vc = plotter.camera
+        # pyvista.Camera keeps its own copy of the flag: set it through the property (which only
+        # calls SetParallelProjection), never through the plotter's enable/disable methods.
+        vc.parallel_projection = bool(self.parallel_projection)
+        vc.SetPosition(*self.position)
+        vc.SetFocalPoint(*self.focal_point)
+        vc.SetViewUp(*self.view_up)
+        vc.SetViewAngle(self.view_angle)
         if self.parallel_projection:
-            plotter.enable_parallel_projection()
-            cam.parallel_scale = self.effective_parallel_scale
-        else:
-            plotter.disable_parallel_projection()
+            vc.SetParallelScale(self.effective_parallel_scale)
+        vc.is_set = True
+        plotter.renderer.ResetCameraClippingRange()
 
     @classmethod
     def from_pyvista(cls, cpos, view_angle: float = 30.0, parallel_projection: bool = False,
