@@ -1,0 +1,118 @@
+"""What each feature costs, and what leaving it out saves: one scene, one size, many configurations.
+
+On the 512×512×140 CT phantom (``ct-skin`` and ``ct-bone``) at 1024², the median kernel time per frame
+over an orbit for: unshaded and shaded composite, composite with gradient opacity, isosurface
+(unshaded and shaded), MIP, texture and exact interpolation, jitter, per-ray statistics and no early
+ray termination, each without skipping and with Chebyshev skipping. Each record names the kernel's
+configuration and what the specialised kernel left out (:meth:`warpvol.RenderConfig.left_out`), and
+the time of the first frame of a new configuration (kernel build or load, skip maps).
+
+    python -m bench.bench_features --device cuda:0 --data .bench-data --out bench/results/features
+    python -m bench.bench_features --device cpu --small
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+try:
+    from . import common, scenes
+except ImportError:  # run as a script: python bench/bench_features.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import common  # type: ignore[no-redef]
+    import scenes  # type: ignore[no-redef]
+
+import warp as wp
+
+import warpvol as wv
+from warpvol.compare import time_warpvol
+
+#: Bone surface of the phantom, HU.
+ISOVALUE = 300.0
+
+#: (label, tf name, render keyword arguments). Every variant runs with skip none and chebyshev.
+VARIANTS = (
+    ("composite", "ct-skin", {}),
+    ("composite shaded", "ct-skin", dict(shade=True)),
+    ("composite gradient opacity", "ct-skin", dict(gradient_opacity=(20.0, 200.0))),
+    ("composite exact", "ct-skin", dict(interpolation="exact")),
+    ("composite jitter", "ct-skin", dict(jitter=True)),
+    ("composite stats", "ct-skin", dict(stats=True)),
+    ("composite no ERT", "ct-skin", dict(early_termination=None)),
+    ("composite bone", "ct-bone", {}),
+    ("composite bone shaded", "ct-bone", dict(shade=True)),
+    ("isosurface", "ct-bone", dict(blending="isosurface", isovalue=ISOVALUE)),
+    ("isosurface shaded", "ct-bone", dict(blending="isosurface", isovalue=ISOVALUE, shade=True)),
+    ("maximum (MIP)", "ct-bone", dict(blending="maximum")),
+    ("maximum exact", "ct-bone", dict(blending="maximum", interpolation="exact")),
+)
+
+
+def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frames: int = 20,
+        variants=VARIANTS, skips=("none", "chebyshev"), log=print) -> list[dict]:
+    device = str(wp.get_device(device))
+    vol, tfs = scenes.load_scene(scene, data_dir)
+    step = 0.5 * float(np.min(vol.spacing))
+    cams = common.orbit(vol, frames)
+    r = wv.Renderer(vol, tfs["ct-skin"], device=device, block_size=8)
+    records = []
+    for label, tf_name, extra in variants:
+        if r.tf.name != tfs[tf_name].name:
+            r.set_transfer_function(tfs[tf_name])
+        for skip in skips:
+            kw = dict(width=size[0], height=size[1], step=step, skip=skip, **extra)
+            cfg = r.config(**{k: v for k, v in kw.items() if k in (
+                "blending", "interpolation", "skip", "shade", "jitter", "gradient_opacity", "early_termination",
+                "stats")})
+            wp.synchronize_device(device)
+            t0 = time.perf_counter()
+            r.render(cams[0], **kw)
+            first_ms = (time.perf_counter() - t0) * 1e3
+            _, kernel = time_warpvol(r, cams, read_back=False, **kw)
+            r.render(cams[0], **{**kw, "stats": True})
+            rec = dict(scene=scene, dims=list(vol.dims), variant=label, tf=tf_name, skip=skip, width=size[0],
+                       height=size[1], step_mm=step, frames=len(cams), kernel_ms=common.median(kernel),
+                       kernel_ms_all=kernel, first_frame_ms=first_ms, mean_samples=r.stats.mean_samples,
+                       mean_steps=r.stats.mean_steps, config=cfg.key(), left_out=list(cfg.left_out()),
+                       **{k: v for k, v in extra.items() if isinstance(v, (bool, int, float, str))})
+            records.append(rec)
+            if log:
+                log(f"{label:28s} {skip:9s} {rec['kernel_ms']:8.3f} ms  first {first_ms:8.1f} ms  "
+                    f"samples {rec['mean_samples']:7.1f}  left out: {', '.join(rec['left_out'])}")
+    base = {rec["skip"]: rec["kernel_ms"] for rec in records if rec["variant"] == "composite"}
+    for rec in records:
+        rec["relative_to_composite"] = rec["kernel_ms"] / base[rec["skip"]]
+    return records
+
+
+COLUMNS = ["variant", "skip", "kernel_ms", "relative_to_composite", "mean_samples", "first_frame_ms"]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
+    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
+    p.add_argument("--out", default="bench/results/features", help="output folder")
+    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
+    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
+    args = p.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    if args.small:
+        kw = dict(scene="sample128", size=(24, 24), frames=args.frames or 2)
+    else:
+        kw = dict(frames=args.frames or 20)
+    records = run(args.device, args.data, **kw)
+    path = common.write_json(Path(args.out) / "bench_features.json", records,
+                             meta=dict(common.environment(args.device), small=args.small, **kw))
+    print(common.table(records, COLUMNS))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

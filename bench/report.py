@@ -1,0 +1,258 @@
+"""Turn one benchmark run's JSON into ``docs/benchmarks.md``: tables, plots and side-by-side images.
+
+    python -m bench.report bench/results/<run> --docs docs
+
+Reads ``bench_*.json`` (and ``images.tar``) from the run folder, writes the plots and the chosen
+side-by-side images to ``<docs>/img/`` and the page to ``<docs>/benchmarks.md``. A hand-written
+``NOTES.md`` in the run folder (what the numbers say, what limits them) goes at the top of the page.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tarfile
+from collections import defaultdict
+from pathlib import Path
+
+
+def _load(folder: Path, name: str):
+    p = folder / name
+    if not p.exists():
+        return None, []
+    d = json.loads(p.read_text())
+    return d.get("meta", {}), d.get("records", [])
+
+
+def _f(v, digits=3):
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "∞"
+        return f"{v:.{digits}g}" if abs(v) < 1000 else f"{v:.0f}"
+    return str(v)
+
+
+def md_table(rows: list[list], header: list[str]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_f(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def section_environment(meta: dict) -> str:
+    keys = ("device_name", "nvidia_smi", "opengl_renderer", "warp", "vtk", "pyvista", "warpvol", "python", "platform")
+    rows = [[k, meta.get(k)] for k in keys if meta.get(k) is not None]
+    return "## Machine\n\n" + md_table(rows, ["", "value"])
+
+
+def section_pyvista(recs: list[dict], img_dir: Path, tar_path: Path, docs: Path) -> str:
+    if not recs:
+        return ""
+    rows = [[r["scene"], r["tf"], f"{r['width']}×{r['height']}", r["blending"], r["skip"], r["warpvol_ms"],
+             r["warpvol_kernel_ms"], r["pyvista_ms"], r["speedup"], r["speedup_kernel"], r.get("psnr"), r.get("ssim"),
+             r.get("mean_abs")] for r in recs]
+    out = ["## warpvol against PyVista (VTK GPU ray cast mapper)",
+           "Median ms per frame over a 20-camera orbit, same GPU, same run. *warpvol* is `Renderer.render` "
+           "(kernel + copy to host), *kernel* is `render_device` alone, *PyVista* is render + 8-bit screenshot. "
+           "Speed-up = PyVista / warpvol. PSNR / SSIM / mean |Δ| between the two images (RGB on black, 0–1) at "
+           "the first camera. The transfer function, sample distance and camera are matched as "
+           "`warpvol.compare.PYVISTA_TRAPS` describes.",
+           md_table(rows, ["scene", "tf", "size", "blending", "warpvol skip", "warpvol ms", "kernel ms", "PyVista ms",
+                           "speed-up", "speed-up (kernel)", "PSNR dB", "SSIM", "mean abs"])]
+    if tar_path.exists():
+        wanted = []
+        for r in recs:
+            if r["width"] == 1024 and r["skip"] == "chebyshev" and r["blending"] == "composite":
+                wanted.append(Path(r.get("image", "")).name)
+        with tarfile.open(tar_path) as tar:
+            names = set(tar.getnames())
+            for name in wanted:
+                if name in names:
+                    (img_dir / name).write_bytes(tar.extractfile(name).read())
+                    out.append(f"![{name}](img/{name})  \n*{name}: warpvol | PyVista | 4×|Δ|*")
+    return "\n\n".join(out)
+
+
+def section_skip(recs: list[dict], img_dir: Path) -> str:
+    frames = [r for r in recs if r.get("kind") == "frame"]
+    rebuild = [r for r in recs if r.get("kind") == "rebuild"]
+    if not frames:
+        return ""
+    out = ["## Empty-space skipping",
+           "Median kernel ms per frame (composite, texture interpolation, step ½ voxel) over a 20-camera orbit "
+           "at the stated size, per skip mode and block size B; samples and steps are means per ray (every "
+           "pixel, hits and misses). `max |Δ|` is the largest pixel difference from `skip=\"none\"` "
+           "(the lattice is kept, so skipping is lossless)."]
+    by_scene = defaultdict(list)
+    for r in frames:
+        by_scene[(r["scene"], r["tf"])].append(r)
+    rows = []
+    for (scene, tf), rs in by_scene.items():
+        for r in rs:
+            rows.append([scene, tf, r["block_size"] if r["skip"] != "none" else "–", r["skip"], r["kernel_ms"],
+                         r.get("speedup_vs_none"), r["mean_samples"], r["mean_steps"], r.get("max_abs_vs_none")])
+    out.append(md_table(rows, ["scene", "tf", "B", "skip", "kernel ms", "speed-up", "samples/ray", "steps/ray",
+                               "max |Δ|"]))
+    # best per scene
+    best_rows = []
+    for (scene, tf), rs in by_scene.items():
+        none = next((r for r in rs if r["skip"] == "none"), None)
+        best = min(rs, key=lambda r: r["kernel_ms"])
+        best_rows.append([scene, tf, none and none["kernel_ms"], best["skip"], best["block_size"], best["kernel_ms"],
+                          none and none["kernel_ms"] / best["kernel_ms"]])
+    out.append("Best setting per scene (the seed's comparison, “ray casting only” against distance-map skipping):")
+    out.append(md_table(best_rows, ["scene", "tf", "none ms", "best skip", "B", "best ms", "speed-up"]))
+    plt = _plt()
+    n = len(by_scene)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
+    for ax, ((scene, tf), rs) in zip(axes[0], by_scene.items()):
+        none = next((r for r in rs if r["skip"] == "none"), None)
+        for mode, mk in (("block", "s-"), ("chebyshev", "o-"), ("anisotropic", "^-")):
+            pts = sorted((r["block_size"], r["kernel_ms"]) for r in rs if r["skip"] == mode)
+            if pts:
+                ax.plot(*zip(*pts), mk, label=mode)
+        if none:
+            ax.axhline(none["kernel_ms"], color="k", ls="--", lw=1, label="none")
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("block size B")
+        ax.set_title(f"{scene} {tf}", fontsize=9)
+        ax.set_ylim(bottom=0)
+    axes[0][0].set_ylabel("kernel ms / frame")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(img_dir / "skip_block_size.png", dpi=110)
+    plt.close(fig)
+    out.append("![kernel time against block size](img/skip_block_size.png)")
+    if rebuild:
+        rows = [[r["scene"], "×".join(map(str, r["dims"])), r["block_size"], r["anisotropic"], r["rebuild_ms"],
+                 r["minmax_ms"], r["occupied_fraction"]] for r in rebuild]
+        out.append("### Rebuild after a transfer-function change\n\n`SkipMaps.update` (occupancy from the cached "
+                   "block min/max, then the Chebyshev map, and with `anisotropic` the 8 one-sided maps), median of 20 "
+                   "changes; *min/max* is the one-off pass over the volume.")
+        out.append(md_table(rows, ["scene", "dims", "B", "anisotropic", "rebuild ms", "min/max once ms",
+                                   "occupied blocks"]))
+    return "\n\n".join(out)
+
+
+def section_features(recs: list[dict]) -> str:
+    if not recs:
+        return ""
+    rows = [[r["variant"], r["skip"], r["kernel_ms"], r["relative_to_composite"], r["mean_samples"],
+             r["first_frame_ms"], ", ".join(r["left_out"])] for r in recs]
+    return "\n\n".join([
+        "## What each feature costs (and what leaving it out saves)",
+        f"{recs[0]['scene']} ({'×'.join(map(str, recs[0]['dims']))}) at {recs[0]['width']}×{recs[0]['height']}, "
+        "median kernel ms per frame. *relative* is against unshaded composite with the same skip mode. Each "
+        "configuration is its own specialised kernel; *left out* lists what its code does not contain; "
+        "*first frame* includes building or loading that kernel.",
+        md_table(rows, ["variant", "skip", "kernel ms", "relative", "samples/ray", "first frame ms", "left out"])])
+
+
+def section_scaling(recs: list[dict]) -> str:
+    if not recs:
+        return ""
+    rows = [[f"{r['n']}³", r["skip"], r["kernel_ms"], r["mean_samples"], r.get("rebuild_ms")] for r in recs]
+    return "\n\n".join(["## Cost against volume size",
+                        "Synthetic smooth blobs, n³ uint16 in the same world box (spacing 0.25·1024/n mm), "
+                        f"{recs[0]['width']}×{recs[0]['height']}, step ½ voxel: samples per ray double with n.",
+                        md_table(rows, ["volume", "skip", "kernel ms", "samples/ray", "skip-map build ms"])])
+
+
+def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
+    if not recs:
+        return ""
+    # bench_error writes its own record kinds; show what is there generically but readably.
+    sweep = [r for r in recs if r.get("kind", "sweep") == "sweep"]
+    analytic = [r for r in recs if r.get("kind") == "analytic"]
+    out = ["## Error against run time",
+           "Each setting's image against a converged reference of the same scene (exact interpolation, step 1/16 "
+           "voxel, no skipping, no early termination), first orbit camera; time is the median kernel ms over "
+           "the orbit. The analytic case compares with a closed form instead."]
+    if sweep:
+        rows = [[r.get("scene"), r.get("interpolation"), r.get("skip"), r.get("step_vox"), r.get("kernel_ms"),
+                 r.get("mean_abs"), r.get("max_abs"), r.get("psnr"), "yes" if r.get("default") else ""] for r in sweep]
+        out.append(md_table(rows, ["scene", "interpolation", "skip", "step (voxel)", "kernel ms", "mean abs",
+                                   "max abs", "PSNR dB", "default"]))
+        plt = _plt()
+        scenes_ = sorted({r.get("scene") for r in sweep})
+        fig, axes = plt.subplots(1, len(scenes_), figsize=(3.6 * len(scenes_), 3.2), squeeze=False)
+        for ax, sc in zip(axes[0], scenes_):
+            for interp, mk in (("texture", "o-"), ("exact", "s--")):
+                for skip in ("none", "chebyshev"):
+                    pts = sorted((r["kernel_ms"], r["mean_abs"]) for r in sweep if r.get("scene") == sc
+                                 and r.get("interpolation") == interp and r.get("skip") == skip and not r.get("default")
+                                 and r.get("kernel_ms") and r.get("mean_abs"))
+                    if pts:
+                        ax.plot(*zip(*pts), mk, label=f"{interp}, {skip}", ms=4)
+            ax.axhline(1 / 255, color="gray", ls=":", lw=1)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("kernel ms / frame")
+            ax.set_title(sc, fontsize=9)
+        axes[0][0].set_ylabel("mean |error|")
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(img_dir / "error_vs_time.png", dpi=110)
+        plt.close(fig)
+        out.append("![error against run time](img/error_vs_time.png)  \n*dotted: 1/255*")
+    if analytic:
+        keys = [k for k in analytic[0] if k not in ("kind",) and not isinstance(analytic[0][k], (list, dict))]
+        out.append("### Analytic case (closed form)")
+        out.append(md_table([[r.get(k) for k in keys] for r in analytic], keys))
+    fits = meta.get("convergence") if isinstance(meta, dict) else None
+    if fits:
+        out.append("Measured convergence order: " + ", ".join(f"{k}: {_f(v)}" for k, v in fits.items()))
+    return "\n\n".join(out)
+
+
+def build(run_dir, docs_dir) -> Path:
+    run_dir, docs_dir = Path(run_dir), Path(docs_dir)
+    img_dir = docs_dir / "img"
+    img_dir.mkdir(parents=True, exist_ok=True)
+    meta_pv, pv = _load(run_dir, "bench_pyvista.json")
+    meta_sk, sk = _load(run_dir, "bench_skip.json")
+    _, feat = _load(run_dir, "bench_features.json")
+    _, scale = _load(run_dir, "bench_scaling.json")
+    meta_err, err = _load(run_dir, "bench_error.json")
+    meta = meta_pv or meta_sk or {}
+    notes = run_dir / "NOTES.md"
+    parts = ["# Benchmarks",
+             f"Generated by `python -m bench.report {run_dir.as_posix()}` from the JSON in that folder "
+             "(measured by `bench/run_gpu.py`). Do not edit by hand: edit the run's NOTES.md or the script."]
+    if notes.exists():
+        parts.append(notes.read_text().strip())
+    parts += [section_environment(meta), section_pyvista(pv, img_dir, run_dir / "images.tar", docs_dir),
+              section_skip(sk, img_dir), section_features(feat), section_error(meta_err or {}, err, img_dir),
+              section_scaling(scale)]
+    errors = [e for m in (meta_pv, meta_sk, meta_err) if m for e in m.get("errors", [])]
+    if errors:
+        parts.append("## Parts that failed in this run\n\n" + "\n".join(
+            f"- {e['part']}: `{e['error'].strip().splitlines()[-1]}`" for e in errors))
+    page = docs_dir / "benchmarks.md"
+    page.write_text("\n\n".join(p for p in parts if p) + "\n")
+    return page
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("run", help="folder of one run's JSON (bench/results/<run>)")
+    p.add_argument("--docs", default="docs")
+    args = p.parse_args(argv)
+    print(build(args.run, args.docs))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
