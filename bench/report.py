@@ -170,50 +170,85 @@ def section_scaling(recs: list[dict]) -> str:
                         md_table(rows, ["volume", "skip", "kernel ms", "samples/ray", "skip-map build ms"])])
 
 
+def _ert(r) -> str:
+    return "off" if r.get("early_termination") is None else "on"
+
+
 def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     if not recs:
         return ""
-    # bench_error writes its own record kinds; show what is there generically but readably.
-    sweep = [r for r in recs if r.get("kind", "sweep") == "sweep"]
+    sweep = [r for r in recs if r.get("kind") == "sweep"]
     analytic = [r for r in recs if r.get("kind") == "analytic"]
+    fits = [r for r in recs if r.get("kind") == "fit"]
     out = ["## Error against run time",
            "Each setting's image against a converged reference of the same scene (exact interpolation, step 1/16 "
-           "voxel, no skipping, no early termination), first orbit camera; time is the median kernel ms over "
-           "the orbit. The analytic case compares with a closed form instead."]
+           "voxel, no skipping, no early termination) at the first orbit camera, on the composited RGB (0–1); time "
+           "is the median kernel ms over the orbit. *ERT* is early ray termination (at opacity 1 − 1/512 when on). "
+           "The default row is `Renderer(volume).render(camera)` with nothing else set."]
     if sweep:
-        rows = [[r.get("scene"), r.get("interpolation"), r.get("skip"), r.get("step_vox"), r.get("kernel_ms"),
-                 r.get("mean_abs"), r.get("max_abs"), r.get("psnr"), "yes" if r.get("default") else ""] for r in sweep]
-        out.append(md_table(rows, ["scene", "interpolation", "skip", "step (voxel)", "kernel ms", "mean abs",
-                                   "max abs", "PSNR dB", "default"]))
+        rows = [[r.get("scene"), r.get("interpolation"), r.get("skip"), _ert(r), r.get("step_vox"), r.get("kernel_ms"),
+                 r.get("mean_abs"), r.get("max_abs"), r.get("psnr"), r.get("mean_samples"),
+                 "default" if r.get("default") else ""] for r in sweep]
+        out.append(md_table(rows, ["scene", "interpolation", "skip", "ERT", "step (voxel)", "kernel ms", "mean abs",
+                                   "max abs", "PSNR dB", "samples/ray", ""]))
         plt = _plt()
-        scenes_ = sorted({r.get("scene") for r in sweep})
-        fig, axes = plt.subplots(1, len(scenes_), figsize=(3.6 * len(scenes_), 3.2), squeeze=False)
+        scenes_ = list(dict.fromkeys(r.get("scene") for r in sweep))
+        fig, axes = plt.subplots(1, len(scenes_), figsize=(3.8 * len(scenes_), 3.3), squeeze=False)
         for ax, sc in zip(axes[0], scenes_):
-            for interp, mk in (("texture", "o-"), ("exact", "s--")):
-                for skip in ("none", "chebyshev"):
-                    pts = sorted((r["kernel_ms"], r["mean_abs"]) for r in sweep if r.get("scene") == sc
-                                 and r.get("interpolation") == interp and r.get("skip") == skip and not r.get("default")
-                                 and r.get("kernel_ms") and r.get("mean_abs"))
-                    if pts:
-                        ax.plot(*zip(*pts), mk, label=f"{interp}, {skip}", ms=4)
+            series = dict.fromkeys((r["interpolation"], r["skip"], _ert(r)) for r in sweep
+                                   if r.get("scene") == sc and not r.get("default"))
+            for interp, skip, ert in series:
+                pts = sorted((r["kernel_ms"], r["mean_abs"]) for r in sweep if r.get("scene") == sc
+                             and (r["interpolation"], r["skip"], _ert(r)) == (interp, skip, ert)
+                             and not r.get("default") and r.get("kernel_ms") and r.get("mean_abs"))
+                if pts:
+                    ax.plot(*zip(*pts), "o-" if interp == "texture" else "s--", ms=4,
+                            label=f"{interp}, {skip}, ERT {ert}")
+            for r in sweep:
+                if r.get("scene") == sc and r.get("default") and r.get("mean_abs"):
+                    ax.plot([r["kernel_ms"]], [r["mean_abs"]], "k*", ms=10, label="default")
             ax.axhline(1 / 255, color="gray", ls=":", lw=1)
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel("kernel ms / frame")
             ax.set_title(sc, fontsize=9)
-        axes[0][0].set_ylabel("mean |error|")
-        axes[0][0].legend(fontsize=7)
+        axes[0][0].set_ylabel("mean |error| vs converged reference")
+        axes[0][0].legend(fontsize=6)
         fig.tight_layout()
         fig.savefig(img_dir / "error_vs_time.png", dpi=110)
         plt.close(fig)
-        out.append("![error against run time](img/error_vs_time.png)  \n*dotted: 1/255*")
+        out.append("![error against run time](img/error_vs_time.png)  \n*Dotted line: 1/255. Steps 2 … 1/8 voxel "
+                   "from left to right.*")
     if analytic:
-        keys = [k for k in analytic[0] if k not in ("kind",) and not isinstance(analytic[0][k], (list, dict))]
-        out.append("### Analytic case (closed form)")
-        out.append(md_table([[r.get(k) for k in keys] for r in analytic], keys))
-    fits = meta.get("convergence") if isinstance(meta, dict) else None
+        out.append("### Analytic cases: error against a closed form")
+        cases = list(dict.fromkeys((r["scene"], r.get("case", "")) for r in analytic))
+        out.append("\n".join(f"- **{sc}**: {case}" for sc, case in cases))
+        rows = [[r["scene"], r["interpolation"], r["step_vox"], r["mean_abs"], r["max_abs"], r.get("psnr"),
+                 r.get("lattice_max_abs")] for r in analytic]
+        out.append(md_table(rows, ["case", "interpolation", "step (voxel)", "mean abs", "max abs", "PSNR dB",
+                                   "max abs vs float64 lattice sum"]))
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(4.6, 3.4))
+        for sc, _ in cases:
+            for interp, mk in (("texture", "o-"), ("exact", "s--")):
+                pts = sorted((r["step_vox"], r["max_abs"]) for r in analytic
+                             if r["scene"] == sc and r["interpolation"] == interp and r["max_abs"])
+                if pts:
+                    ax.plot(*zip(*pts), mk, ms=4, label=f"{sc}, {interp}")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("step (voxel)")
+        ax.set_ylabel("max |error| vs closed form")
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(img_dir / "analytic_convergence.png", dpi=110)
+        plt.close(fig)
+        out.append("![convergence against the closed form](img/analytic_convergence.png)")
     if fits:
-        out.append("Measured convergence order: " + ", ".join(f"{k}: {_f(v)}" for k, v in fits.items()))
+        out.append("### Measured convergence order (least-squares slope of log error against log step)")
+        rows = [[r["scene"], r["interpolation"], r["skip"], _ert(r), r["metric"], r["order"], r.get("expected_order")]
+                for r in fits]
+        out.append(md_table(rows, ["scene", "interpolation", "skip", "ERT", "metric", "order", "expected"]))
     return "\n\n".join(out)
 
 
