@@ -72,7 +72,6 @@ expected one, and the local orders log2(e(s) / e(s/2)).
 
 from __future__ import annotations
 
-import argparse
 import inspect
 import math
 import sys
@@ -490,7 +489,6 @@ def run_scene(name: str, data_dir=None, device=None, size=(1024, 1024), frames: 
                                     early_termination=None, metric=metric, expected_order=None,
                                     steps_vox=[r["step_vox"] for r in group], errors=[r[metric] for r in group],
                                     **f))
-    del renderer  # frees the device copy of the volume before the next scene
     return records
 
 
@@ -539,14 +537,7 @@ FIT_COLUMNS = ["scene", "interpolation", "skip", "metric", "order", "expected_or
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
-    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
-    p.add_argument("--out", default="bench/results/error", help="output folder (bench_error.json)")
-    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
-    p.add_argument("--frames", type=int, default=None, help="orbit cameras per timing (default 20; --small 3)")
-    p.add_argument("--scenes", nargs="*", default=None, choices=scenes.SCENES,
-                   help=f"scenes to sweep (default {' '.join(DEFAULT_SCENES)}; --small: {' '.join(SMALL_SCENES)})")
+    p = common.arg_parser(__doc__, "bench/results/error", scenes.SCENES)
     p.add_argument("--no-analytic", action="store_true", help="leave out the analytic cases")
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING

@@ -13,7 +13,6 @@ the time of the first frame of a new configuration (kernel build or load, skip m
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -94,12 +93,7 @@ COLUMNS = ["variant", "skip", "kernel_ms", "relative_to_composite", "mean_sample
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
-    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
-    p.add_argument("--out", default="bench/results/features", help="output folder")
-    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
-    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
+    p = common.arg_parser(__doc__, "bench/results/features")
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if args.small:

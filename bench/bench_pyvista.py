@@ -21,7 +21,6 @@ ran on (check it is the GPU, not llvmpipe). Side-by-side PNGs [warpvol | PyVista
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -129,13 +128,7 @@ COLUMNS = ["scene", "tf", "width", "blending", "skip", "warpvol_ms", "warpvol_ke
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
-    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
-    p.add_argument("--out", default="bench/results/pyvista", help="output folder (JSON + PNGs)")
-    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
-    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
-    p.add_argument("--scenes", nargs="+", default=list(scenes.SCENES), choices=scenes.SCENES)
+    p = common.arg_parser(__doc__, "bench/results/pyvista", scenes.SCENES)
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if args.small:
@@ -143,7 +136,7 @@ def main(argv=None) -> int:
     else:
         sizes, frames, synth = ((512, 512), (1024, 1024)), args.frames or 20, None
     out = Path(args.out)
-    records = run(args.device, args.data, sizes, frames, out_dir=out / "images", scene_names=args.scenes,
+    records = run(args.device, args.data, sizes, frames, out_dir=out / "images", scene_names=args.scenes or scenes.SCENES,
                   synthetic_size=synth)
     path = common.write_json(out / "bench_pyvista.json", records,
                              meta=dict(common.environment(args.device), small=args.small, frames=frames))

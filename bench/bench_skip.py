@@ -18,7 +18,6 @@ the 512 px phantom (the size the issue's 2 ms target is stated for).
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
@@ -143,13 +142,7 @@ REBUILD_COLUMNS = ["scene", "dims", "block_size", "anisotropic", "rebuild_ms", "
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
-    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
-    p.add_argument("--out", default="bench/results/skip", help="output folder")
-    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
-    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
-    p.add_argument("--scenes", nargs="+", default=None, choices=scenes.SCENES)
+    p = common.arg_parser(__doc__, "bench/results/skip", scenes.SCENES)
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     if args.small:

@@ -6,6 +6,7 @@ Frame timing is :func:`warpvol.compare.time_warpvol` (warpvol) and
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import platform
@@ -85,3 +86,21 @@ def table(records: list[dict], columns: list[str]) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
     lines += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
     return "\n".join(lines)
+
+
+def arg_parser(doc: str, out_default: str, scene_choices=None) -> argparse.ArgumentParser:
+    """The options every benchmark script takes: --device --data --out --small --frames [--scenes]."""
+    try:
+        from . import scenes  # noqa: PLC0415
+    except ImportError:  # run as a script
+        import scenes  # type: ignore[no-redef]  # noqa: PLC0415
+
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
+    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
+    p.add_argument("--out", default=out_default, help="output folder")
+    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
+    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
+    if scene_choices is not None:
+        p.add_argument("--scenes", nargs="+", default=None, choices=scene_choices)
+    return p

@@ -50,11 +50,7 @@ def main():
     path = wv.save_png(args.output, sheet)
     print(f"wrote {path.resolve()}")
     if not args.headless:
-        import matplotlib.pyplot as plt
-
-        plt.imshow(wv.composite(sheet))
-        plt.axis("off")
-        plt.show()
+        wv.show(sheet)
 
 
 if __name__ == "__main__":

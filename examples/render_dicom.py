@@ -31,11 +31,7 @@ def main():
     path = wv.save_png(args.output, image)
     print(f"wrote {path.resolve()}")
     if not args.headless:
-        import matplotlib.pyplot as plt
-
-        plt.imshow(wv.composite(image))
-        plt.axis("off")
-        plt.show()
+        wv.show(image)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import warpvol as wv
-from conftest import DATA
 
 MODES = ("block", "chebyshev", "anisotropic")
 

@@ -2,7 +2,7 @@
 
 from .camera import Camera
 from .compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
-from .image import composite, save_png, to_uint8
+from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .renderer import FrameStats, Renderer, render
@@ -38,5 +38,6 @@ __all__ = [
     "pyvista_render",
     "render",
     "save_png",
+    "show",
     "to_uint8",
 ]

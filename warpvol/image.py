@@ -56,3 +56,14 @@ def save_png(path, rgba, background=(0.0, 0.0, 0.0)) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     img.save(path)
     return path
+
+
+def show(rgba, background=(0.0, 0.0, 0.0), title: str | None = None) -> None:
+    """Show a premultiplied RGBA image (H, W, 4) in a Matplotlib window (blocks until closed)."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (optional: only for interactive use)
+
+    plt.imshow(composite(rgba, background))
+    plt.axis("off")
+    if title:
+        plt.title(title)
+    plt.show()
