@@ -17,6 +17,8 @@ Conventions shared with :mod:`warpvol.reference`:
 * Samples are trilinear in index space; data values go through a lookup table (LUT) that is
   linear between entries and clamped at the ends.
 * Composite opacity is corrected per step: ``a = 1 - (1 - alpha) ** (step / unit)``.
+* Gradients are central differences one voxel apart; a difference within float32 rounding
+  noise of the samples (:data:`GRADIENT_NOISE`) is zero. Shaded colour is clamped to [0, 1].
 * Output is premultiplied RGBA.
 """
 
@@ -32,6 +34,10 @@ SKIPS = ("none", "block", "chebyshev", "anisotropic")
 
 #: Most isovalues one isosurface render takes.
 MAX_ISOVALUES = 4
+
+#: Central differences smaller than this fraction of the samples' magnitude count as zero
+#: (2**-19, about 16 float32 ulps: the rounding noise of interpolating a constant).
+GRADIENT_NOISE = wp.constant(2.0**-19)
 
 
 def _check_choice(name: str, value, valid) -> str:
@@ -189,6 +195,13 @@ def slab(o: wp.float64, d: wp.float64, lo: wp.float64, hi: wp.float64, t: wp.vec
 
 
 @wp.func
+def lerp_(a: float, b: float, t: float) -> float:
+    """wp.lerp kept within [min(a, b), max(a, b)]: exact where a == b (flat data stays flat, a
+    voxel at the window's edge stays inside it) and free of overflow at ±3e38."""
+    return wp.clamp(wp.lerp(a, b, t), wp.min(a, b), wp.max(a, b))
+
+
+@wp.func
 def trilinear(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> float:
     """Float32 trilinear interpolation at index position p = (x, y, z), clamped to the grid."""
     nz = vol.shape[0]
@@ -206,11 +219,11 @@ def trilinear(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> float:
     jx = wp.min(ix + 1, nx - 1)
     jy = wp.min(iy + 1, ny - 1)
     jz = wp.min(iz + 1, nz - 1)
-    c00 = wp.lerp(vol[iz, iy, ix], vol[iz, iy, jx], fx)
-    c10 = wp.lerp(vol[iz, jy, ix], vol[iz, jy, jx], fx)
-    c01 = wp.lerp(vol[jz, iy, ix], vol[jz, iy, jx], fx)
-    c11 = wp.lerp(vol[jz, jy, ix], vol[jz, jy, jx], fx)
-    return wp.lerp(wp.lerp(c00, c10, fy), wp.lerp(c01, c11, fy), fz)
+    c00 = lerp_(vol[iz, iy, ix], vol[iz, iy, jx], fx)
+    c10 = lerp_(vol[iz, jy, ix], vol[iz, jy, jx], fx)
+    c01 = lerp_(vol[jz, iy, ix], vol[jz, iy, jx], fx)
+    c11 = lerp_(vol[jz, jy, ix], vol[jz, jy, jx], fx)
+    return lerp_(lerp_(c00, c10, fy), lerp_(c01, c11, fy), fz)
 
 
 @wp.func
@@ -224,25 +237,41 @@ def texture_value(tex: wp.Texture3D, p: wp.vec3, scale: float, offset: float) ->
 def lut_rgba(lut: wp.array(dtype=wp.vec4), v: float, lo: float, scale: float) -> wp.vec4:
     """Linear lookup of RGBA at data value v, clamped to the table."""
     n = lut.shape[0]
-    x = wp.clamp((v - lo) * scale, 0.0, float(n - 1))
+    d = v - lo
+    u = d * scale
+    if wp.isinf(d):  # |v - lo| beyond float32 (data and domain near ±3e38): scale first
+        u = v * scale - lo * scale
+    x = wp.clamp(u, 0.0, float(n - 1))
     i0 = wp.min(int(x), n - 1)
     i1 = wp.min(i0 + 1, n - 1)
-    return wp.lerp(lut[i0], lut[i1], x - float(i0))
+    a = lut[i0]
+    b = lut[i1]
+    # a + (b - a) t is exact where the table is flat (an opacity of 0.999999 stays 0.999999, so
+    # 1 - alpha keeps its digits), and the clamp keeps rounding from leaving [a, b].
+    r = a + (b - a) * (x - float(i0))
+    return wp.min(wp.max(r, wp.min(a, b)), wp.max(a, b))
 
 
 @wp.func
 def log1p_(x: float) -> float:
-    # log(1 + x) loses all digits for tiny x in float32; a short series keeps them.
-    if wp.abs(x) < 1.0e-4:
-        return x - 0.5 * x * x
-    return wp.log(1.0 + x)
+    """log(1 + x) to a few float32 ulps for every x > -1 (Kahan's trick: the rounding of 1 + x
+    cancels in log(u) / (u - 1), so tiny x keep their digits)."""
+    u = 1.0 + x
+    if u == 1.0:
+        return x
+    return wp.log(u) * (x / (u - 1.0))
 
 
 @wp.func
 def expm1_(x: float) -> float:
-    if wp.abs(x) < 1.0e-4:
-        return x + 0.5 * x * x
-    return wp.exp(x) - 1.0
+    """exp(x) - 1 to a few float32 ulps for every x (Kahan's trick, as in log1p_)."""
+    u = wp.exp(x)
+    if u == 1.0:
+        return x
+    um1 = u - 1.0
+    if um1 == -1.0:
+        return -1.0
+    return um1 * (x / wp.log(u))
 
 
 @wp.func
@@ -256,12 +285,54 @@ def corrected_alpha(alpha: float, exponent: float) -> float:
 
 
 @wp.func
+def central_difference(a: float, b: float) -> float:
+    """(a - b) / 2 without overflow; 0 when within float32 rounding noise of the samples.
+
+    Interpolating a constant in float32 (software lerp or texture filter) wobbles by a few ulps,
+    which would otherwise turn a flat region into random normals.
+    """
+    d = 0.5 * a - 0.5 * b
+    if wp.abs(d) <= GRADIENT_NOISE * wp.max(wp.abs(a), wp.abs(b)):
+        return 0.0
+    return d
+
+
+@wp.func
+def index_to_world_gradient(gi: wp.vec3, sp: ShadeParams) -> wp.vec3:
+    """sp.grad_w * gi, scaled so that no component overflows float32 (direction kept)."""
+    m = wp.max(wp.abs(gi[0]), wp.max(wp.abs(gi[1]), wp.abs(gi[2])))
+    if m == 0.0:
+        return wp.vec3(0.0)
+    gw = sp.grad_w * (gi / m)
+    s = wp.max(wp.abs(gw[0]), wp.max(wp.abs(gw[1]), wp.abs(gw[2])))
+    if s == 0.0:
+        return wp.vec3(0.0)
+    return gw * wp.min(m, 1.0e38 / s)
+
+
+@wp.func
+def clamp01(c: wp.vec3) -> wp.vec3:
+    return wp.min(wp.max(c, wp.vec3(0.0)), wp.vec3(1.0))
+
+
+@wp.func
 def blinn_phong(rgb: wp.vec3, grad_world: wp.vec3, view: wp.vec3, sp: ShadeParams) -> wp.vec3:
-    """VTK-style two-sided Blinn-Phong; colour unchanged where the gradient vanishes."""
-    g = wp.length(grad_world)
+    """VTK-style two-sided Blinn-Phong; colour unchanged where the gradient vanishes.
+
+    The lit colour is clamped to [0, 1] per sample (coefficients may sum to more than 1), and
+    the normal is found after scaling by the largest component, so |gradient| up to float32's
+    range never overflows.
+    """
+    m = wp.max(wp.abs(grad_world[0]), wp.max(wp.abs(grad_world[1]), wp.abs(grad_world[2])))
+    g = float(0.0)
+    n = wp.vec3(0.0)
+    if m > 0.0:
+        gs = grad_world / m
+        lg = wp.length(gs)
+        g = lg * m
+        n = gs / lg
     if g < 1.0e-12:
-        return rgb * (sp.ambient + sp.diffuse)
-    n = grad_world / g
+        return clamp01(rgb * (sp.ambient + sp.diffuse))
     light = sp.light
     if sp.headlight != 0:
         light = view
@@ -269,7 +340,13 @@ def blinn_phong(rgb: wp.vec3, grad_world: wp.vec3, view: wp.vec3, sp: ShadeParam
     ndl = wp.abs(wp.dot(n, light))
     ndh = wp.abs(wp.dot(n, h))
     spec = sp.specular * wp.pow(ndh, sp.specular_power)
-    return rgb * (sp.ambient + sp.diffuse * ndl) + wp.vec3(spec, spec, spec)
+    return clamp01(rgb * (sp.ambient + sp.diffuse * ndl) + wp.vec3(spec, spec, spec))
+
+
+@wp.func
+def brackets(fa: float, fb: float) -> bool:
+    """fa * fb <= 0, by signs: the product underflows to 0 for tiny values and overflows at ±1e38."""
+    return (fa <= 0.0 and fb >= 0.0) or (fa >= 0.0 and fb <= 0.0)
 
 
 @wp.func
@@ -279,8 +356,8 @@ def nearest_crossing(a: float, b: float, sp: ShadeParams) -> int:
     found = int(-1)
     for q in range(sp.n_iso):
         iso = sp.isovalues[q]
-        if (a - iso) * (b - iso) <= 0.0 and a != b:
-            f = (iso - a) / (b - a)
+        if a != b and brackets(a - iso, b - iso):
+            f = (0.5 * iso - 0.5 * a) / (0.5 * b - 0.5 * a)
             if f < best:
                 best = f
                 found = q
@@ -401,11 +478,11 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         ey = wp.vec3(0.0, 1.0, 0.0)
         ez = wp.vec3(0.0, 0.0, 1.0)
         gi = wp.vec3(
-            value_at(tex, vol, p + ex, vscale, voff) - value_at(tex, vol, p - ex, vscale, voff),
-            value_at(tex, vol, p + ey, vscale, voff) - value_at(tex, vol, p - ey, vscale, voff),
-            value_at(tex, vol, p + ez, vscale, voff) - value_at(tex, vol, p - ez, vscale, voff),
-        ) * 0.5
-        return sp.grad_w * gi
+            central_difference(value_at(tex, vol, p + ex, vscale, voff), value_at(tex, vol, p - ex, vscale, voff)),
+            central_difference(value_at(tex, vol, p + ey, vscale, voff), value_at(tex, vol, p - ey, vscale, voff)),
+            central_difference(value_at(tex, vol, p + ez, vscale, voff), value_at(tex, vol, p - ez, vscale, voff)),
+        )
+        return index_to_world_gradient(gi, sp)
 
     @wp.kernel(enable_backward=False, module="unique")
     def march(
@@ -442,9 +519,9 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
 
         acc = wp.vec3(0.0)  # premultiplied colour (composite)
         alpha = float(0.0)
-        vmax = float(-3.4e38)
-        vmin = float(3.4e38)
-        vsum = float(0.0)
+        vmax = float(-wp.inf)  # not ∓3.4e38: float32's extremes lie beyond that literal
+        vmin = float(wp.inf)
+        vsum = float(0.0)  # additive: sum; average: running mean (a plain sum overflows at ±1e38)
         vcount = int(0)
         prev_v = float(0.0)
         have_prev = int(0)
@@ -523,12 +600,16 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                 vmin = wp.min(vmin, v)
             elif wp.static(blending == "average"):
                 if v >= sp.win_lo and v <= sp.win_hi:
-                    vsum += v
                     vcount += 1
+                    inv = 1.0 / float(vcount)
+                    vsum = vsum + (v * inv - vsum * inv)
             elif wp.static(blending == "additive"):
                 rgba = lut_rgba(lut, v, sp.lut_lo, sp.lut_scale)
                 a = corrected_alpha(rgba[3], sp.opacity_exponent)
-                vn = wp.clamp((v - sp.win_lo) / wp.max(sp.win_hi - sp.win_lo, 1.0e-30), 0.0, 1.0)
+                # Halves: no overflow for a window as wide as float32; the floor is float32's smallest
+                # normal, so tiny windows keep their scale.
+                vn = wp.clamp((0.5 * v - 0.5 * sp.win_lo) / wp.max(0.5 * sp.win_hi - 0.5 * sp.win_lo, 1.0e-38),
+                              0.0, 1.0)
                 vsum += a * vn
             elif wp.static(blending == "isosurface"):
                 if have_prev != 0:
@@ -543,7 +624,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                         for _ in range(20):
                             pm = (pa + pb) * 0.5
                             fm = value_at(tex, vol, pm, vscale, voff) - iso
-                            if fa * fm <= 0.0:
+                            if brackets(fa, fm):
                                 pb = pm
                             else:
                                 pa = pm
@@ -580,7 +661,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
             else:
                 if vcount > 0:
                     mapped = 1
-                    vm = vsum / float(vcount)
+                    vm = vsum
             if mapped != 0:
                 rgba = lut_rgba(lut, vm, sp.lut_lo, sp.lut_scale)
                 a = wp.clamp(rgba[3], 0.0, 1.0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
+from .march import GRADIENT_NOISE
 from .renderer import DEFAULT_ERT, default_transfer_function
 from .transfer import TransferFunction
 from .volume import Volume
@@ -91,8 +92,13 @@ def ray_samples(volume: Volume, camera: Camera, width: int, height: int, step: f
 
 def _gradient_world(data, p, m):
     e = np.eye(3)
-    gi = np.stack([(trilinear(data, p + e[a]) - trilinear(data, p - e[a])) * 0.5 for a in range(3)], axis=-1)
-    return gi @ m  # (m^T g) for row vectors
+    parts = []
+    for a in range(3):
+        hi, lo = trilinear(data, p + e[a]), trilinear(data, p - e[a])
+        d = (hi - lo) * 0.5
+        # As the kernels: a difference within float32 rounding noise of the samples is zero.
+        parts.append(np.where(np.abs(d) <= GRADIENT_NOISE * np.maximum(np.abs(hi), np.abs(lo)), 0.0, d))
+    return np.stack(parts, axis=-1) @ m  # (m^T g) for row vectors
 
 
 def _blinn_phong(rgb, grad, view, light, ambient, diffuse, specular, power):
@@ -105,7 +111,7 @@ def _blinn_phong(rgb, grad, view, light, ambient, diffuse, specular, power):
     ndl = np.abs(np.sum(nrm * lvec, axis=-1, keepdims=True))
     ndh = np.abs(np.sum(nrm * h, axis=-1, keepdims=True))
     lit = rgb * (ambient + diffuse * ndl) + specular * ndh**power
-    return np.where(flat[..., None], rgb * (ambient + diffuse), lit)
+    return np.clip(np.where(flat[..., None], rgb * (ambient + diffuse), lit), 0.0, 1.0)
 
 
 def render_reference(
@@ -139,7 +145,8 @@ def render_reference(
     step = 0.5 * float(np.min(volume.spacing)) if step is None else float(step)
     lut = tf.lut()
     lo, hi = tf.domain
-    win_lo, win_hi = (lo, hi) if window is None else window
+    # The kernels hold the window in float32: a voxel at a float32-rounded edge stays inside it.
+    win_lo, win_hi = (float(np.float32(w)) for w in ((lo, hi) if window is None else window))
     data = volume.data
     m = volume.world_to_index[:3, :3]
     p0, dstep, n, view = ray_samples(volume, camera, width, height, step, jitter)
@@ -197,7 +204,7 @@ def render_reference(
             a = lut_lookup(lut, v, lo, hi)[:, 3]
             with np.errstate(divide="ignore"):
                 a = np.where(a >= 1, 1.0, -np.expm1(expo * np.log1p(-np.minimum(a, 1.0))))
-            vsum[live] += a * np.clip((v - win_lo) / max(win_hi - win_lo, 1e-30), 0, 1)
+            vsum[live] += a * np.clip((v - win_lo) / max(win_hi - win_lo, 2e-38), 0, 1)
         elif blending == "isosurface":
             pv = prev[live]
             best_f = np.full(v.shape, 2.0)

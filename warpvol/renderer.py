@@ -22,7 +22,7 @@ from .march import (
     built_configs,
     get_kernel,
 )
-from .transfer import TransferFunction
+from .transfer import TransferFunction, _check_float32_domain
 from .volume import Volume
 
 #: Default early-ray-termination opacity: what lies behind adds less than half an 8-bit level.
@@ -102,10 +102,44 @@ def _isovalues(isovalue) -> tuple[float, ...]:
 
 
 def _finite_positive(name: str, value) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return v
+
+
+def _check_voxel_count(volume: Volume) -> None:
+    nz, ny, nx = volume.shape
+    if nz * ny * nx > _INT32_MAX:
+        raise ValueError(
+            f"volume {volume.dims} has {nz * ny * nx} voxels, over the 2**31 - 1 that 32-bit indexing reaches"
+        )
+
+
+def _device(device):
+    """``wp.get_device(device)``, with an error that names the device and lists the valid ones."""
+    try:
+        return wp.get_device(device)
+    except Exception as exc:  # Warp raises ValueError or RuntimeError depending on the name
+        valid = ", ".join(repr(d.alias) for d in wp.get_devices())
+        raise ValueError(f"unknown or unavailable device {device!r}; available devices are {valid}") from exc
+
+
+def _index_box(volume: Volume) -> tuple[list[float], list[float]]:
+    """The index-space box rays are clipped to: the voxel centres, ±0.5 on a single-voxel axis."""
+    nx, ny, nz = volume.dims
+    return ([(-0.5 if n == 1 else 0.0) for n in (nx, ny, nz)], [(0.5 if n == 1 else n - 1.0) for n in (nx, ny, nz)])
+
+
+def _longest_chord(volume: Volume) -> float:
+    """The longest straight path (mm) through the box rays are clipped to: its longest diagonal."""
+    lo, hi = _index_box(volume)
+    edges = volume.index_to_world[:3, :3] * (np.asarray(hi) - np.asarray(lo))  # columns: box edges in mm
+    signs = np.array([(1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)], dtype=np.float64)
+    return float(np.max(np.linalg.norm(signs @ edges.T, axis=1)))
 
 
 class Renderer:
@@ -129,7 +163,7 @@ class Renderer:
         if not isinstance(volume, Volume):
             raise TypeError(f"Renderer needs a warpvol.Volume, got {type(volume).__name__}")
         self.volume = volume
-        self.device = wp.get_device(device)
+        self.device = _device(device)
         self.skip = _check_choice("skip", skip, SKIPS)
         self.interpolation = interpolation
         RenderConfig(interpolation=interpolation)  # validates the name
@@ -153,11 +187,7 @@ class Renderer:
     # -- resources --------------------------------------------------------------------------
     @staticmethod
     def _check_volume(volume: Volume) -> None:
-        nz, ny, nx = volume.shape
-        if nz * ny * nx > _INT32_MAX:
-            raise ValueError(
-                f"volume {volume.dims} has {nz * ny * nx} voxels, over the 2**31 - 1 that 32-bit indexing reaches"
-            )
+        _check_voxel_count(volume)
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
             bad = int(np.count_nonzero(~np.isfinite(volume.data)))
             raise ValueError(
@@ -202,6 +232,7 @@ class Renderer:
         ``last_tf_update_ms`` holds the time of the last LUT upload plus skip-map rebuild.
         """
         tf = resolve_transfer_function(self.volume, tf)
+        _check_float32_domain(tf)
         self.tf = tf
         self._lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
         self._skip_key = None
@@ -303,20 +334,19 @@ class Renderer:
         if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples < 1:
             raise ValueError(f"max_samples must be a positive integer, got {max_samples!r}")
         # The longest chord through the box decides the worst ray; refuse before launching.
-        worst = vol.length / step + 2
+        chord = _longest_chord(vol)
+        worst = chord / step + 2
         if worst > max_samples:
             raise ValueError(
-                f"step {step:g} mm needs up to {worst:.3g} samples per ray across a {vol.length:.4g} mm volume, "
-                f"over max_samples={max_samples}; use a larger step or raise max_samples"
+                f"step {step:g} mm needs up to {worst:.3g} samples per ray across the {chord:.4g} mm diagonal of "
+                f"the volume, over max_samples={max_samples}; use a larger step or raise max_samples"
             )
         isovalues = _isovalues(isovalue) if blending == "isosurface" else ()
 
         tf = self.tf
         lo, hi = tf.domain
         w2i = vol.world_to_index[:3, :3]
-        nx, ny, nz = vol.dims
-        box_lo = [(-0.5 if n == 1 else 0.0) for n in (nx, ny, nz)]
-        box_hi = [(0.5 if n == 1 else n - 1.0) for n in (nx, ny, nz)]
+        box_lo, box_hi = _index_box(vol)
 
         rp = RayParams()
         rp.eye, rp.du, rp.dv, rp.corner = (wp.vec3d(*map(float, v)) for v in (eye, du, dv, corner))
@@ -349,7 +379,9 @@ class Renderer:
         sp.specular_power = _finite_positive("specular_power", specular_power)
         sp.lut_lo = float(lo)
         sp.lut_scale = float((self._lut.shape[0] - 1) / (hi - lo))
-        sp.opacity_exponent = float(step / tf.opacity_unit_distance)
+        # Capped so that float32 never sees inf (inf * 0 would be NaN); 1e30 already makes any
+        # representable alpha > 0 opaque.
+        sp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
         sp.ert = float(early_termination) if early_termination is not None else 2.0
         win = (lo, hi) if window is None else (float(window[0]), float(window[1]))
         if not (math.isfinite(win[0]) and math.isfinite(win[1]) and win[0] <= win[1]):
@@ -444,6 +476,10 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, width: int 
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are those of
     :meth:`Renderer.render`. For several frames of one volume, keep a :class:`Renderer`.
     """
+    if not isinstance(volume, Volume):
+        hint = "; wrap an array with warpvol.Volume(data, spacing=...)" if isinstance(volume, np.ndarray) else ""
+        raise TypeError(f"render needs a warpvol.Volume, got {type(volume).__name__}{hint}")
+    _check_voxel_count(volume)  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)
     r = Renderer(volume, tf, device=device, skip=skip, block_size=block_size, interpolation=interpolation)
     return r.render(camera, width=width, height=height, blending=blending, step=step, **kwargs)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from warpvol.transfer import LUT_SIZE, TransferFunction
+from warpvol.transfer import LUT_SIZE, TransferFunction, _check_float32_domain
 from warpvol.volume import Volume
 
 #: Occupancy modes (the ``mode`` argument of :func:`occupancy_from_minmax`).
@@ -70,6 +70,8 @@ DISTANCE_CAP = wp.constant(255)
 
 #: Maximum number of isovalues for ISO mode.
 MAX_ISOVALUES = 4
+
+_INT32_MAX = 2**31 - 1
 
 
 # -- kernels: block min/max -----------------------------------------------------------------
@@ -117,7 +119,12 @@ def _widen(v: float, sign: float) -> float:
 
 @wp.func
 def _lut_x(v: float, lo: float, scale: float, n: int) -> float:
-    return wp.clamp((v - lo) * scale, 0.0, float(n - 1))
+    # As the renderer's lookup (march.lut_rgba), including its overflow guard near ±3e38.
+    d = v - lo
+    u = d * scale
+    if wp.isinf(d) and not wp.isinf(v):
+        u = v * scale - lo * scale
+    return wp.clamp(u, 0.0, float(n - 1))
 
 
 @wp.func
@@ -330,6 +337,9 @@ def _upload_values(volume, device) -> wp.array:
     data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
     if data.ndim != 3 or min(data.shape) < 1:
         raise ValueError(f"volume data must be 3-D (nz, ny, nx) with no empty axis, got shape {data.shape}")
+    if data.size > _INT32_MAX:  # checked before the float32 copy, which would be 4 bytes a voxel
+        raise ValueError(f"volume of shape {data.shape} has {data.size} voxels, over the 2**31 - 1 that 32-bit "
+                         "indexing reaches")
     return wp.array(np.ascontiguousarray(data, dtype=np.float32), dtype=wp.float32, device=wp.get_device(device))
 
 
@@ -410,7 +420,7 @@ def occupancy_from_minmax(
     if mode != ISO:
         if not isinstance(tf, TransferFunction):
             raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
-        lo, hi = tf.domain
+        lo, hi = _check_float32_domain(tf)
         scale = (LUT_SIZE - 1) / (hi - lo)
         if mode == OPACITY:
             prefix = _opacity_prefix(tf)

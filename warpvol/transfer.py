@@ -67,10 +67,16 @@ def _points(name: str, points, width: int) -> tuple[np.ndarray, np.ndarray]:
     """Split control points [(value, payload), ...] into sorted value and payload arrays."""
     if points is None or len(points) == 0:
         raise ValueError(f"{name} needs at least one control point, got {points!r}")
-    values = np.array([float(p[0]) for p in points], dtype=np.float64)
-    payload = np.array([np.atleast_1d(np.asarray(p[1], dtype=np.float64)) for p in points])
-    if payload.shape[1] != width:
-        raise ValueError(f"{name} control points need {width} component(s) after the value, got {points[0]!r}")
+    try:
+        values = np.array([float(p[0]) for p in points], dtype=np.float64)
+        rows = [np.atleast_1d(np.asarray(p[1], dtype=np.float64)).reshape(-1) for p in points]
+    except (TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"{name} control points must be (value, {'alpha' if width == 1 else '(r, g, b)'}) pairs, "
+                         f"got {points!r}") from exc
+    odd = next((p for p, row in zip(points, rows) if row.size != width), None)
+    if odd is not None:
+        raise ValueError(f"{name} control points need {width} component(s) after the value, got {odd!r}")
+    payload = np.array(rows)
     if not np.all(np.isfinite(values)) or not np.all(np.isfinite(payload)):
         raise ValueError(f"{name} control points must be finite, got {points!r}")
     if np.any(np.diff(values) <= 0):
@@ -165,8 +171,8 @@ class TransferFunction:
         n = int(n_colors)
         if n < 2:
             raise ValueError(f"n_colors must be >= 2, got {n_colors!r}")
+        alpha = _opacity_values(opacity, n)  # checked first: the colormap may import PyVista
         rgb = _cmap_colors(cmap, n)
-        alpha = _opacity_values(opacity, n)
         values = np.linspace(lo, hi, n)
         return cls(
             list(zip(values, rgb)),
@@ -206,6 +212,19 @@ class TransferFunction:
             f"TransferFunction({self.name!r}, domain=[{lo:.6g}, {hi:.6g}], "
             f"opacity_unit_distance={self.opacity_unit_distance:g} mm)"
         )
+
+
+def _check_float32_domain(tf: TransferFunction) -> tuple[float, float]:
+    """The LUT domain (lo, hi), checked for the float32 kernels: within float32's range and wide
+    enough that (LUT_SIZE - 1) / (hi - lo) stays finite (about 1.2e-35 data units)."""
+    lo, hi = tf.domain
+    big = float(np.finfo(np.float32).max)
+    if not (abs(lo) <= big and abs(hi) <= big and (LUT_SIZE - 1) / (hi - lo) <= big):
+        raise ValueError(
+            f"transfer function domain [{lo:g}, {hi:g}] does not fit the float32 lookup: it must lie within "
+            f"±{big:g} and span at least {(LUT_SIZE - 1) / big:.2g} data units"
+        )
+    return lo, hi
 
 
 def _cmap_colors(cmap, n: int) -> np.ndarray:

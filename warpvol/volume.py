@@ -52,6 +52,8 @@ class Volume:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        if self.data is None or isinstance(self.data, (str, bytes)):
+            raise TypeError(f"Volume data must be a 3-D numeric array (nz, ny, nx), got {type(self.data).__name__}")
         data = np.asarray(self.data)
         if data.ndim != 3:
             raise ValueError(f"Volume data must be 3-D (nz, ny, nx), got shape {data.shape}")
@@ -60,7 +62,15 @@ class Volume:
         if data.dtype.kind not in "uif" and data.dtype != np.bool_:
             raise TypeError(f"Volume data must be numeric, got dtype {data.dtype}")
         if not any(data.dtype == d for d in NATIVE_DTYPES):
-            data = data.astype(np.float32)
+            with np.errstate(over="ignore"):
+                converted = data.astype(np.float32)
+            if data.dtype.kind == "f" and np.count_nonzero(np.isinf(converted)) > np.count_nonzero(np.isinf(data)):
+                big = float(np.nanmax(np.where(np.isinf(data), np.nan, np.abs(data))))
+                raise ValueError(
+                    f"Volume data holds values up to |{big:g}|, beyond float32's {np.finfo(np.float32).max:g}; "
+                    "rescale the data (e.g. to other units) first"
+                )
+            data = converted
         self.data = np.ascontiguousarray(data)
         self.spacing = _vec3("spacing", self.spacing, positive=True)
         self.origin = _vec3("origin", self.origin)
