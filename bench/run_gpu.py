@@ -162,8 +162,11 @@ def main(argv=None) -> int:
                     args.device, args.data, ((1920, 1080),), frames, out_dir=images, scene_names=("phantom512",),
                     blendings=("composite",), log=log), log, errors)
             for name in names:
-                recs += _guarded(f"pyvista {name}", lambda name=name: bench_pyvista.run(
-                    args.device, args.data, sizes, frames, out_dir=images, scene_names=(name,),
+                # 1024³ uint16 (2 GiB) once, at one size: it is there to show how cost grows with size
+                big = name == "synthetic1024" and not small
+                recs += _guarded(f"pyvista {name}", lambda name=name, big=big: bench_pyvista.run(
+                    args.device, args.data, ((1024, 1024),) if big else sizes, frames, out_dir=images,
+                    scene_names=(name,), blendings=("composite",) if big else bench_pyvista.BLENDINGS,
                     synthetic_size=48 if small else None, log=log), log, errors)
                 common.write_json(out / "bench_pyvista.json", recs, meta=meta)
                 _pack_images(images, out / "images.tar")
