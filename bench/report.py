@@ -74,7 +74,7 @@ def section_pyvista(recs: list[dict], img_dir: Path, tar_path: Path, docs: Path)
     if tar_path.exists():
         wanted = []
         for r in recs:
-            if r["width"] == 1024 and r["skip"] == "chebyshev" and r["blending"] == "composite":
+            if r["width"] == 512 and r["skip"] == "chebyshev":
                 wanted.append(Path(r.get("image", "")).name)
         with tarfile.open(tar_path) as tar:
             names = set(tar.getnames())

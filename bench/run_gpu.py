@@ -77,12 +77,23 @@ def _guarded(name, fn, log, errors):
     return out
 
 
-def _pack_images(folder: Path, tar_path: Path) -> None:
-    """(Re)write ``tar_path`` with every PNG in ``folder``: one file back from the device, not hundreds."""
-    if folder.exists():
-        with tarfile.open(tar_path, "w") as tar:
-            for png in sorted(folder.glob("*.png")):
-                tar.add(png, arcname=png.name)
+def _pack_images(folder: Path, tar_path: Path, budget: int = 14 << 20) -> None:
+    """(Re)write ``tar_path`` with the side-by-side PNGs in ``folder``: one file back from the device.
+
+    The device returns files up to 16 MiB: 512² images go first, then the larger ones while the
+    total stays under ``budget`` bytes.
+    """
+    if not folder.exists():
+        return
+    pngs = sorted(folder.glob("*.png"), key=lambda p: ("_512x512_" not in p.name, p.name))
+    total = 0
+    with tarfile.open(tar_path, "w") as tar:
+        for png in pngs:
+            size = png.stat().st_size
+            if total + size > budget:
+                continue
+            tar.add(png, arcname=png.name)
+            total += size
 
 
 def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20, log=print) -> list[dict]:
