@@ -1,14 +1,16 @@
 """Every GPU measurement in one script, in parts that each fit one device call.
 
-    python -m bench.run_gpu --part skip     --out $OUT   # bench_skip + bench_features
-    python -m bench.run_gpu --part pyvista  --out $OUT   # bench_pyvista (+ 1920x1080) + size scaling
-    python -m bench.run_gpu --part error    --out $OUT   # bench_error
-    python -m bench.run_gpu --part all --small --device cpu --out /tmp/x   # smoke test
+    python -m bench.run_gpu --out $OUT --deadline 480            # everything, most important first
+    python -m bench.run_gpu --out $OUT --only "skip" "features"  # some items
+    python -m bench.run_gpu --small --device cpu --out /tmp/x    # smoke test
 
-Each part writes one JSON per benchmark straight under ``--out`` (the device returns at most 8
-files), with the environment (GPU name, driver, Warp / VTK / PyVista versions) in its ``meta``.
-A scene that fails is logged with its error and the rest go on, so one bad scene does not cost the
-run. Side-by-side PNGs are packed into ``images.tar``.
+The work is a list of items (:func:`work_list`), the headline numbers first (the 512 px phantom
+against PyVista, its skip modes, feature costs and error sweep), then the other scenes. After
+each item its benchmark's JSON under ``--out`` is rewritten (one file per benchmark: the device
+returns at most 8), with the environment (GPU name, driver, Warp / VTK / PyVista versions) in
+its ``meta``, so a run cut short still returns what it measured; ``--deadline`` stops starting new
+items. An item that fails is logged with its error and the rest go on. Side-by-side PNGs are
+packed into ``images.tar``.
 """
 
 from __future__ import annotations
@@ -118,18 +120,86 @@ def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20
     return out
 
 
+def work_list(args, log, small: bool):
+    """(name, output JSON, thunk) in the order the run does them: the headline numbers first, so a
+    run cut short by the device's time limit still has them."""
+    try:
+        from . import bench_error
+    except ImportError:
+        import bench_error  # type: ignore[no-redef]
+
+    dev, data = args.device, args.data
+    frames = 2 if small else 20
+    size = (32, 32) if small else (1024, 1024)
+    sizes = ((32, 32),) if small else ((512, 512), (1024, 1024))
+    images = Path(tempfile.mkdtemp(prefix="warpvol-images-"))  # outside --out: only the tar travels
+    B = (4, 8) if small else bench_skip.BLOCK_SIZES
+    main_scene = "sample128" if small else "phantom512"
+
+    def pv(name, sz=sizes, blendings=bench_pyvista.BLENDINGS):
+        return lambda: bench_pyvista.run(dev, data, sz, frames, out_dir=images, scene_names=(name,),
+                                         blendings=blendings, synthetic_size=48 if small else None, log=log)
+
+    def skip(name, rebuild=None):
+        return lambda: bench_skip.run(dev, data, size, frames, scene_names=(name,), block_sizes=B,
+                                      rebuild_dims=rebuild, repeats=3 if small else 20, log=log)
+
+    def err(name, analytic=False):
+        asize = bench_error.SMALL_ANALYTIC_SIZE if small else bench_error.ANALYTIC_SIZE
+        return lambda: bench_error.run(dev, data, (32, 32) if small else size, 3 if small else frames,
+                                       scene_names=(name,) if name else (), analytic=analytic,
+                                       analytic_size=asize, log=log)
+
+    def rebuild_512x512x255():
+        vol, tfs = scenes.load_scene("phantom512", data)
+        recs = bench_skip.rebuild_times(bench_skip._stack_to(vol, 255), tfs, B, dev)
+        for r in recs:
+            r["scene"] = "phantom512x255"
+            log(f"512x512x255 rebuild B={r['block_size']:2d} aniso={r['anisotropic']!s:5s} {r['rebuild_ms']:8.3f} ms")
+        return recs
+
+    items = [(f"pyvista {main_scene}", "bench_pyvista.json", pv(main_scene)),
+             (f"skip {main_scene}", "bench_skip.json", skip(main_scene)),
+             ("features", "bench_features.json", lambda: bench_features.run(
+                 dev, data, scene=main_scene, size=size, frames=frames, log=log)),
+             (f"error {main_scene}", "bench_error.json", err(main_scene)),
+             ("error analytic", "bench_error.json", err(None, analytic=True))]
+    if not small:
+        items += [("pyvista embryo", "bench_pyvista.json", pv("embryo")),
+                  ("pyvista engine", "bench_pyvista.json", pv("engine")),
+                  ("skip embryo", "bench_skip.json", skip("embryo")),
+                  ("skip engine", "bench_skip.json", skip("engine")),
+                  ("skip body512", "bench_skip.json", skip("body512")),
+                  ("pyvista phantom512 1920x1080", "bench_pyvista.json", pv("phantom512", ((1920, 1080),),
+                                                                              ("composite",))),
+                  ("pyvista body512", "bench_pyvista.json", pv("body512")),
+                  ("pyvista sample128", "bench_pyvista.json", pv("sample128")),
+                  ("error engine", "bench_error.json", err("engine")),
+                  ("rebuild 512x512x255", "bench_skip.json", rebuild_512x512x255),
+                  ("scaling", "bench_scaling.json", lambda: scaling(dev, (256, 512, 1024), size, frames, log=log)),
+                  # 1024³ uint16 (2 GiB) once, at one size: it shows how the cost grows with size
+                  ("pyvista synthetic1024", "bench_pyvista.json", pv("synthetic1024", ((1024, 1024),),
+                                                                      ("composite",)))]
+    else:
+        items.append(("scaling", "bench_scaling.json", lambda: scaling(dev, (16, 32), size, frames, log=log)))
+    return items, images, dict(size=size, frames=frames)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--part", choices=("skip", "pyvista", "error", "all"), required=True)
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--data", default=str(scenes.DEFAULT_DATA))
     p.add_argument("--out", required=True)
     p.add_argument("--small", action="store_true", help="tiny sizes, for a CPU smoke test")
+    p.add_argument("--deadline", type=float, default=None,
+                   help="seconds after which no new item starts (what is done is already written)")
+    p.add_argument("--only", nargs="+", default=None, help="run only the items whose name starts with these")
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
+    start = time.perf_counter()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    log_file = (out / f"log_{args.part}.txt").open("a")
+    log_file = (out / "log.txt").open("a")
 
     def log(msg):
         print(msg, flush=True)
@@ -138,62 +208,25 @@ def main(argv=None) -> int:
 
     env = environment(args.device)
     log(f"environment: {env}")
-    parts = ("skip", "pyvista", "error") if args.part == "all" else (args.part,)
-    small = args.small
-    frames = 2 if small else 20
-    size = (32, 32) if small else (1024, 1024)
-    for part in parts:
-        errors: list[dict] = []
-        if part == "skip":
-            names = ("sample128",) if small else bench_skip.SCENE_NAMES
-            recs = []
-            for name in names:
-                recs += _guarded(f"skip {name}", lambda name=name: bench_skip.run(
-                    args.device, args.data, size, frames, scene_names=(name,),
-                    block_sizes=(4, 8) if small else bench_skip.BLOCK_SIZES,
-                    rebuild_dims=None if small else (512, 512, 255), repeats=3 if small else 20, log=log),
-                    log, errors)
-                # after every scene, so a run cut short by the device's time limit still returns them
-                common.write_json(out / "bench_skip.json", recs,
-                                  meta=dict(env, size=size, frames=frames, errors=errors))
-            errors = []
-            recs = _guarded("features", lambda: bench_features.run(
-                args.device, args.data, scene="sample128" if small else "phantom512", size=size, frames=frames,
-                log=log), log, errors)
-            common.write_json(out / "bench_features.json", recs,
-                              meta=dict(env, size=size, frames=frames, errors=errors))
-        elif part == "pyvista":
-            names = ("sample128",) if small else scenes.SCENES
-            sizes = ((32, 32),) if small else ((512, 512), (1024, 1024))
-            images = Path(tempfile.mkdtemp(prefix="warpvol-images-"))  # outside --out: only the tar travels
-            recs = []
-            meta = dict(env, sizes=sizes, frames=frames, errors=errors)
-            if not small:
-                recs += _guarded("pyvista phantom512 1920x1080", lambda: bench_pyvista.run(
-                    args.device, args.data, ((1920, 1080),), frames, out_dir=images, scene_names=("phantom512",),
-                    blendings=("composite",), log=log), log, errors)
-            for name in names:
-                # 1024³ uint16 (2 GiB) once, at one size: it is there to show how cost grows with size
-                big = name == "synthetic1024" and not small
-                recs += _guarded(f"pyvista {name}", lambda name=name, big=big: bench_pyvista.run(
-                    args.device, args.data, ((1024, 1024),) if big else sizes, frames, out_dir=images,
-                    scene_names=(name,), blendings=("composite",) if big else bench_pyvista.BLENDINGS,
-                    synthetic_size=48 if small else None, log=log), log, errors)
-                common.write_json(out / "bench_pyvista.json", recs, meta=meta)
-                _pack_images(images, out / "images.tar")
-            scale = _guarded("scaling", lambda: scaling(args.device, (16, 32) if small else (256, 512, 1024),
-                                                        size, frames, log=log), log, errors)
-            common.write_json(out / "bench_pyvista.json", recs, meta=meta)
-            common.write_json(out / "bench_scaling.json", scale, meta=dict(env, size=size, frames=frames))
-        elif part == "error":
-            try:
-                from . import bench_error
-            except ImportError:
-                import bench_error  # type: ignore[no-redef]
-            argv_e = ["--device", args.device, "--data", args.data, "--out", str(out)] + (["--small"] if small else [])
-            _guarded("error", lambda: bench_error.main(argv_e), log, errors)
-        if errors:
-            log(f"{len(errors)} failures in part {part}")
+    items, images, settings = work_list(args, log, args.small)
+    results: dict[str, list] = {}
+    errors: list[dict] = []
+    skipped = []
+    for name, fname, thunk in items:
+        if args.only and not any(name.startswith(o) for o in args.only):
+            continue
+        if args.deadline is not None and time.perf_counter() - start > args.deadline:
+            skipped.append(name)
+            continue
+        recs = _guarded(name, thunk, log, errors)
+        results.setdefault(fname, []).extend(recs)
+        meta = dict(env, **settings, errors=[e for e in errors], not_run=skipped)
+        common.write_json(out / fname, results[fname], meta=meta)
+        if fname == "bench_pyvista.json":
+            _pack_images(images, out / "images.tar")
+    for fname, recs in results.items():  # the final meta: every error and skipped item
+        common.write_json(out / fname, recs, meta=dict(env, **settings, errors=errors, not_run=skipped))
+    log(f"done in {time.perf_counter() - start:.0f} s; failed: {[e['part'] for e in errors]}; not run: {skipped}")
     log_file.close()
     return 0
 

@@ -15,8 +15,7 @@ from bench import bench_skip, report, run_gpu, scenes  # noqa: E402
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    for part in ("skip", "pyvista"):
-        assert run_gpu.main(["--part", part, "--small", "--device", "cpu", "--out", str(out)]) == 0
+    assert run_gpu.main(["--small", "--device", "cpu", "--out", str(out)]) == 0
     return out
 
 
@@ -59,9 +58,11 @@ def test_features_and_pyvista_records(run_dir):
 def test_report_builds_the_page(run_dir, tmp_path):
     page = report.build(run_dir, tmp_path)
     text = page.read_text()
-    for heading in ("## Machine", "## warpvol against PyVista", "## Empty-space skipping", "## What each feature"):
+    for heading in ("## Machine", "## warpvol against PyVista", "## Empty-space skipping", "## What each feature",
+                    "## Error against run time", "### Analytic cases", "## Cost against volume size"):
         assert heading in text
-    assert (tmp_path / "img" / "skip_block_size.png").exists()
+    for png in ("skip_block_size.png", "error_vs_time.png", "analytic_convergence.png"):
+        assert (tmp_path / "img" / png).exists()
 
 
 def test_stacked_volume_for_the_rebuild_target():
@@ -76,3 +77,9 @@ def test_stacked_volume_for_the_rebuild_target():
 def test_unknown_scene_lists_the_valid_ones():
     with pytest.raises(ValueError, match="phantom512"):
         scenes.load_scene("nope")
+
+
+def test_deadline_stops_new_items(tmp_path):
+    assert run_gpu.main(["--small", "--device", "cpu", "--out", str(tmp_path), "--deadline", "0"]) == 0
+    assert not list(tmp_path.glob("bench_*.json"))
+    assert "not run" in (tmp_path / "log.txt").read_text()
