@@ -137,3 +137,28 @@ def test_unknown_names_list_the_valid_ones():
         wv.render(vol, tf, blending="mip", width=4, height=4, device="cpu")
     with pytest.raises(ValueError, match="texture.*exact"):
         wv.render(vol, tf, interpolation="cubic", width=4, height=4, device="cpu")
+
+
+def test_one_renderer_follows_every_per_frame_argument(device):
+    """The renderer caches per-frame parameters between frames; each frame must still match a
+    fresh reference render of its own arguments, whatever changed since the last one."""
+    vol, tf, cam = random_scene(7)
+    r = wv.Renderer(vol, tf, device=device, interpolation="exact")
+    frames = [
+        dict(),
+        dict(shade=True, ambient=0.4),
+        dict(shade=True, ambient=0.4, light_direction=[1.0, 0.0, 0.0]),
+        dict(shade=True, ambient=0.4, light_direction=np.array([0.0, 1.0, 0.0])),
+        dict(step=0.3),
+        dict(early_termination=None),
+        dict(blending="maximum", window=(0.2, 0.9)),
+        dict(blending="maximum"),
+    ]
+    for kw in frames:
+        img = r.render(cam, width=W, height=H, **kw)
+        ref = render_reference(vol, tf, cam, width=W, height=H, **kw)
+        assert np.abs(img - ref).max() <= 1e-4, kw
+    other = wv.TransferFunction([(0, (1, 1, 1)), (1, (1, 1, 1))], [(0, 0.0), (1, 0.8)])
+    r.set_transfer_function(other)
+    img = r.render(cam, width=W, height=H)
+    assert np.abs(img - render_reference(vol, other, cam, width=W, height=H)).max() <= 1e-4

@@ -14,14 +14,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 
-def _unit(name: str, v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n == 0.0:
-        raise ValueError(f"{name} must be a finite non-zero vector, got {v.tolist()}")
-    return v / n
-
-
 def _rotate(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
     """Rotate v about the unit axis by degrees (Rodrigues)."""
     a = math.radians(degrees)
@@ -65,7 +57,9 @@ class Camera:
             if not (np.isfinite(s) and s > 0):
                 raise ValueError(f"parallel_scale must be a positive number of mm, got {self.parallel_scale!r}")
             object.__setattr__(self, "parallel_scale", s)
-        self.basis()  # validates position != focal point and view_up not parallel to the view
+        # Validates position != focal point and view_up not parallel to the view; cached because
+        # the camera is immutable.
+        object.__setattr__(self, "_basis", self._frame())
 
     # -- derived frame ----------------------------------------------------------------------
     @property
@@ -74,17 +68,31 @@ class Camera:
         return float(np.linalg.norm(np.subtract(self.focal_point, self.position)))
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(forward, right, up) unit vectors in world space, float64."""
-        d = np.subtract(self.focal_point, self.position)
-        if not np.linalg.norm(d) > 0:
+        """(forward, right, up) unit vectors in world space, float64 (copies: the camera is frozen)."""
+        return tuple(v.copy() for v in self._basis)
+
+    def _frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # Plain-float 3-vector arithmetic: np.cross costs ~30 us a call, and a renderer asks for
+        # the frame every frame.
+        px, py, pz = self.position
+        fx, fy, fz = self.focal_point
+        dx, dy, dz = fx - px, fy - py, fz - pz
+        dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if not dn > 0:
             raise ValueError(f"Camera position equals focal_point {self.focal_point}: no view direction")
-        forward = d / np.linalg.norm(d)
-        up = _unit("view_up", self.view_up)
-        right = np.cross(forward, up)
-        if np.linalg.norm(right) < 1e-9:
-            raise ValueError(f"view_up {self.view_up} is parallel to the view direction {forward.tolist()}")
-        right /= np.linalg.norm(right)
-        return forward, right, np.cross(right, forward)
+        dx, dy, dz = dx / dn, dy / dn, dz / dn
+        ux, uy, uz = self.view_up
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if not (math.isfinite(un) and un > 0):
+            raise ValueError(f"view_up must be a finite non-zero vector, got {list(self.view_up)}")
+        ux, uy, uz = ux / un, uy / un, uz / un
+        rx, ry, rz = dy * uz - dz * uy, dz * ux - dx * uz, dx * uy - dy * ux
+        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if rn < 1e-9:
+            raise ValueError(f"view_up {self.view_up} is parallel to the view direction {[dx, dy, dz]}")
+        rx, ry, rz = rx / rn, ry / rn, rz / rn
+        up = (ry * dz - rz * dy, rz * dx - rx * dz, rx * dy - ry * dx)
+        return np.array((dx, dy, dz)), np.array((rx, ry, rz)), np.array(up)
 
     @property
     def effective_parallel_scale(self) -> float:
@@ -119,7 +127,7 @@ class Camera:
         travels along the view direction.
         """
         width, height = _check_size(width, height)
-        forward, right, up = self.basis()
+        forward, right, up = self._basis
         aspect = width / height
         if self.parallel_projection:
             half_h = self.effective_parallel_scale

@@ -134,6 +134,17 @@ def _index_box(volume: Volume) -> tuple[list[float], list[float]]:
     return ([(-0.5 if n == 1 else 0.0) for n in (nx, ny, nz)], [(0.5 if n == 1 else n - 1.0) for n in (nx, ny, nz)])
 
 
+def _key(v):
+    """A comparable stand-in for a render argument (floats as given); a fresh object, which
+    compares unequal to everything, for what does not convert (validation then reports it)."""
+    if v is None:
+        return None
+    try:
+        return tuple(float(x) for x in np.ravel(v))
+    except (TypeError, ValueError):
+        return object()
+
+
 def _longest_chord(volume: Volume) -> float:
     """The longest straight path (mm) through the box rays are clipped to: its longest diagonal."""
     lo, hi = _index_box(volume)
@@ -182,6 +193,16 @@ class Renderer:
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
+        # Per-volume ray set-up, the same every frame: computed once (host time per frame is
+        # part of every frame's cost at hundreds of frames per second).
+        w2i = volume.world_to_index[:3, :3]
+        box_lo, box_hi = _index_box(volume)
+        self._chord = _longest_chord(volume)
+        self._w2i = wp.mat33d(*map(float, w2i.reshape(-1)))
+        self._grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
+        self._origin = wp.vec3d(*map(float, volume.origin))
+        self._box = (wp.vec3d(*box_lo), wp.vec3d(*box_hi))
+        self._shade_cache = (None, None)
         self.set_transfer_function(resolve_transfer_function(volume, tf))
 
     # -- resources --------------------------------------------------------------------------
@@ -236,6 +257,7 @@ class Renderer:
         self.tf = tf
         self._lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
         self._skip_key = None
+        self._shade_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
 
     def _skip_maps(self, blending: str, isovalues, anisotropic: bool):
         from .skipmaps import SkipMaps  # noqa: PLC0415
@@ -334,7 +356,7 @@ class Renderer:
         if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples < 1:
             raise ValueError(f"max_samples must be a positive integer, got {max_samples!r}")
         # The longest chord through the box decides the worst ray; refuse before launching.
-        chord = _longest_chord(vol)
+        chord = self._chord
         worst = chord / step + 2
         if worst > max_samples:
             raise ValueError(
@@ -343,58 +365,26 @@ class Renderer:
             )
         isovalues = _isovalues(isovalue) if blending == "isosurface" else ()
 
-        tf = self.tf
-        lo, hi = tf.domain
-        w2i = vol.world_to_index[:3, :3]
-        box_lo, box_hi = _index_box(vol)
-
         rp = RayParams()
         rp.eye, rp.du, rp.dv, rp.corner = (wp.vec3d(*map(float, v)) for v in (eye, du, dv, corner))
-        rp.forward = wp.vec3d(*map(float, cam.basis()[0]))
+        rp.forward = wp.vec3d(*map(float, cam._basis[0]))
         rp.parallel = int(parallel)
-        rp.w2i = wp.mat33d(*map(float, w2i.reshape(-1)))
-        rp.origin = wp.vec3d(*map(float, vol.origin))
-        rp.box_lo = wp.vec3d(*box_lo)
-        rp.box_hi = wp.vec3d(*box_hi)
+        rp.w2i = self._w2i
+        rp.origin = self._origin
+        rp.box_lo, rp.box_hi = self._box
         rp.step = wp.float64(step)
         rp.seed = int(seed)
         rp.max_samples = int(max_samples)
 
-        sp = ShadeParams()
-        sp.grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
-        if light_direction is None:
-            sp.headlight = 1
-            sp.light = wp.vec3(0.0, 0.0, 1.0)
+        shade_key = (step, early_termination, _key(window), _key(gradient_opacity),
+                     isovalues, _key(light_direction), _key(ambient), _key(diffuse), _key(specular),
+                     _key(specular_power))
+        if self._shade_cache[0] == shade_key:
+            sp = self._shade_cache[1]
         else:
-            ld = np.asarray(light_direction, dtype=np.float64).reshape(3)
-            if not np.all(np.isfinite(ld)) or np.linalg.norm(ld) == 0:
-                raise ValueError(f"light_direction must be a finite non-zero vector, got {light_direction!r}")
-            sp.headlight = 0
-            sp.light = wp.vec3(*map(float, ld / np.linalg.norm(ld)))
-        for name, v in (("ambient", ambient), ("diffuse", diffuse), ("specular", specular)):
-            fv = float(v)
-            if not (math.isfinite(fv) and fv >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        sp.ambient, sp.diffuse, sp.specular = float(ambient), float(diffuse), float(specular)
-        sp.specular_power = _finite_positive("specular_power", specular_power)
-        sp.lut_lo = float(lo)
-        sp.lut_scale = float((self._lut.shape[0] - 1) / (hi - lo))
-        # Capped so that float32 never sees inf (inf * 0 would be NaN); 1e30 already makes any
-        # representable alpha > 0 opaque.
-        sp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
-        sp.ert = float(early_termination) if early_termination is not None else 2.0
-        win = (lo, hi) if window is None else (float(window[0]), float(window[1]))
-        if not (math.isfinite(win[0]) and math.isfinite(win[1]) and win[0] <= win[1]):
-            raise ValueError(f"window must be (lo, hi) with lo <= hi, got {window!r}")
-        sp.win_lo, sp.win_hi = win
-        g = (0.0, 1.0) if gradient_opacity is None else tuple(float(x) for x in gradient_opacity)
-        if len(g) != 2 or not g[0] < g[1]:
-            raise ValueError(f"gradient_opacity must be (g_lo, g_hi) in data units per mm with g_lo < g_hi, got "
-                             f"{gradient_opacity!r}")
-        sp.grad_lo, sp.grad_hi = g
-        iso4 = list(isovalues) + [0.0] * (MAX_ISOVALUES - len(isovalues))
-        sp.isovalues = wp.vec4(*iso4)
-        sp.n_iso = len(isovalues)
+            sp = self._shade_params(step, early_termination, window, gradient_opacity, isovalues, light_direction,
+                                    ambient, diffuse, specular, specular_power)
+            self._shade_cache = (shade_key, sp)
 
         dummy = self._dummy()
         sk = SkipParams()
@@ -431,6 +421,49 @@ class Renderer:
             s = stats_arr.numpy()
             self.stats = FrameStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2])
         return out
+
+    def _shade_params(self, step, early_termination, window, gradient_opacity, isovalues, light_direction,
+                      ambient, diffuse, specular, specular_power) -> ShadeParams:
+        """The per-frame shading / transfer-function parameters, validated (cached between frames)."""
+        tf = self.tf
+        lo, hi = tf.domain
+        sp = ShadeParams()
+        sp.grad_w = self._grad_w
+        if light_direction is None:
+            sp.headlight = 1
+            sp.light = wp.vec3(0.0, 0.0, 1.0)
+        else:
+            ld = np.asarray(light_direction, dtype=np.float64).reshape(3)
+            if not np.all(np.isfinite(ld)) or np.linalg.norm(ld) == 0:
+                raise ValueError(f"light_direction must be a finite non-zero vector, got {light_direction!r}")
+            sp.headlight = 0
+            sp.light = wp.vec3(*map(float, ld / np.linalg.norm(ld)))
+        for name, v in (("ambient", ambient), ("diffuse", diffuse), ("specular", specular)):
+            fv = float(v)
+            if not (math.isfinite(fv) and fv >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        sp.ambient, sp.diffuse, sp.specular = float(ambient), float(diffuse), float(specular)
+        sp.specular_power = _finite_positive("specular_power", specular_power)
+        sp.lut_lo = float(lo)
+        sp.lut_scale = float((self._lut.shape[0] - 1) / (hi - lo))
+        # Capped so that float32 never sees inf (inf * 0 would be NaN); 1e30 already makes any
+        # representable alpha > 0 opaque.
+        sp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
+        sp.ert = float(early_termination) if early_termination is not None else 2.0
+        win = (lo, hi) if window is None else (float(window[0]), float(window[1]))
+        if not (math.isfinite(win[0]) and math.isfinite(win[1]) and win[0] <= win[1]):
+            raise ValueError(f"window must be (lo, hi) with lo <= hi, got {window!r}")
+        sp.win_lo, sp.win_hi = win
+        g = (0.0, 1.0) if gradient_opacity is None else tuple(float(x) for x in gradient_opacity)
+        if len(g) != 2 or not g[0] < g[1]:
+            raise ValueError(f"gradient_opacity must be (g_lo, g_hi) in data units per mm with g_lo < g_hi, got "
+                             f"{gradient_opacity!r}")
+        sp.grad_lo, sp.grad_hi = g
+        iso4 = list(isovalues) + [0.0] * (MAX_ISOVALUES - len(isovalues))
+        sp.isovalues = wp.vec4(*iso4)
+        sp.n_iso = len(isovalues)
+
+        return sp
 
     def render(self, camera: Camera | None = None, **kwargs) -> np.ndarray:
         """Render one frame.
