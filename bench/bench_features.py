@@ -72,11 +72,12 @@ def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frame
             t0 = time.perf_counter()
             r.render(cams[0], **kw)
             first_ms = (time.perf_counter() - t0) * 1e3
-            _, kernel = time_warpvol(r, cams, read_back=False, **kw)
+            gpu = []
+            _, kernel = time_warpvol(r, cams, read_back=False, gpu_ms=gpu, **kw)
             r.render(cams[0], **{**kw, "stats": True})
             rec = dict(scene=scene, dims=list(vol.dims), variant=label, tf=tf_name, skip=skip, width=size[0],
                        height=size[1], step_mm=step, frames=len(cams), kernel_ms=common.median(kernel),
-                       kernel_ms_all=kernel, first_frame_ms=first_ms, mean_samples=r.stats.mean_samples,
+                       kernel_ms_all=kernel, gpu_ms=common.median(gpu), gpu_ms_all=gpu, first_frame_ms=first_ms, mean_samples=r.stats.mean_samples,
                        mean_steps=r.stats.mean_steps, config=cfg.key(), left_out=list(cfg.left_out()),
                        **{k: v for k, v in extra.items() if isinstance(v, (bool, int, float, str))})
             records.append(rec)

@@ -96,7 +96,8 @@ def run(device=None, data_dir=None, sizes=((512, 512), (1024, 1024)), frames: in
                         pv_ms = pvr.time(cams)
                         gl = _gl_renderer(pvr.plotter)
                     for mode in modes:
-                        full, kernel = time_warpvol(renderer, cams, **kw, **mode)
+                        gpu = []
+                        full, kernel = time_warpvol(renderer, cams, gpu_ms=gpu, **kw, **mode)
                         w_img = common.rgb(renderer.render(cams[0], **kw, **mode))
                         res = ComparisonResult(warpvol_image=w_img, pyvista_image=pv_img,
                                                metrics=metrics(w_img, pv_img), warpvol_ms=common.median(full),
@@ -109,7 +110,8 @@ def run(device=None, data_dir=None, sizes=((512, 512), (1024, 1024)), frames: in
                                    pyvista_ms=res.pyvista_ms,
                                    speedup=res.pyvista_ms / res.warpvol_ms,
                                    speedup_kernel=res.pyvista_ms / res.warpvol_kernel_ms,
-                                   warpvol_ms_all=full, warpvol_kernel_ms_all=kernel, pyvista_ms_all=pv_ms,
+                                   warpvol_ms_all=full, warpvol_kernel_ms_all=kernel,
+                                   warpvol_gpu_ms=common.median(gpu), warpvol_gpu_ms_all=gpu, pyvista_ms_all=pv_ms,
                                    **res.metrics)
                         if out_dir is not None:
                             png = out_dir / f"{name}_{tf_name}_{width}x{height}_{blending}_{mode['skip']}.png"

@@ -99,13 +99,14 @@ def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scen
                         continue
                     kw = dict(width=width, height=height, step=step, skip=mode)
                     img = r.render(cams[0], **kw)
-                    _, kernel = time_warpvol(r, cams, read_back=False, **kw)
+                    gpu = []
+                    _, kernel = time_warpvol(r, cams, read_back=False, gpu_ms=gpu, **kw)
                     r.render(cams[0], stats=True, **kw)
                     st = r.stats
                     rec = dict(kind="frame", scene=name, dims=list(vol.dims), tf=tf_name, width=width,
                                height=height, step_mm=step, block_size=B, skip=mode, frames=len(cams),
                                kernel_ms=common.median(kernel), kernel_ms_all=kernel,
-                               mean_samples=st.mean_samples, mean_steps=st.mean_steps,
+                               gpu_ms=common.median(gpu), gpu_ms_all=gpu, mean_samples=st.mean_samples, mean_steps=st.mean_steps,
                                mean_lookups=st.mean_lookups, rebuild_ms=r.last_tf_update_ms)
                     if mode == "none":
                         none[tf_name] = (img, rec["kernel_ms"])

@@ -502,13 +502,15 @@ def _median(xs) -> float | None:
     return float(statistics.median(xs)) if xs else None
 
 
-def time_warpvol(renderer: Renderer, cameras, *, warmup: int = 1, read_back: bool = True,
+def time_warpvol(renderer: Renderer, cameras, *, warmup: int = 1, read_back: bool = True, gpu_ms: list | None = None,
                  **render_kwargs) -> tuple[list, list]:
     """Per-camera frame times of ``renderer`` in ms: ``(with copy to host, kernel only)``.
 
     Kernel times are ``render_device`` between two ``wp.synchronize_device`` calls, into one
-    reused output array; the others are ``Renderer.render`` (kernel + ``.numpy()``), empty when
-    ``read_back`` is False. ``warmup`` frames of the first camera run first (kernel build, skip maps).
+    reused output array (host set-up and launch included); the others are ``Renderer.render``
+    (kernel + ``.numpy()``), empty when ``read_back`` is False. ``warmup`` frames of the first
+    camera run first (kernel build, skip maps). On a CUDA device, a list passed as ``gpu_ms``
+    receives the GPU's own time of each of those frames (CUDA events around ``render_device``).
     """
     import warp as wp  # noqa: PLC0415
 
@@ -520,13 +522,22 @@ def time_warpvol(renderer: Renderer, cameras, *, warmup: int = 1, read_back: boo
         if read_back:
             out.numpy()
     wp.synchronize_device(dev)
+    events = gpu_ms is not None and wp.get_device(dev).is_cuda
+    if events:
+        start, end = wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
     kernel = []
     for cam in cameras:
         wp.synchronize_device(dev)
         t0 = time.perf_counter()
+        if events:
+            wp.record_event(start)
         out = renderer.render_device(cam, out=out, **render_kwargs)
+        if events:
+            wp.record_event(end)
         wp.synchronize_device(dev)
         kernel.append((time.perf_counter() - t0) * 1e3)
+        if events:
+            gpu_ms.append(wp.get_event_elapsed_time(start, end))
     full = []
     for cam in cameras if read_back else ():
         wp.synchronize_device(dev)
