@@ -546,7 +546,7 @@ def test_unknown_names_list_the_valid_ones():
     vol = random_volume()
     with pytest.raises(ValueError, match="unknown blending 'mip'; valid values are " + ", ".join(wv.BLENDINGS)):
         wv.render(vol, TF, width=4, height=4, device="cpu", blending="mip")
-    valid_skips = "valid values are " + ", ".join(wv.SKIPS)
+    valid_skips = "valid values are " + ", ".join(("auto",) + wv.SKIPS)
     with pytest.raises(ValueError, match="unknown skip 'octree'; " + valid_skips):
         wv.render(vol, TF, width=4, height=4, device="cpu", skip="octree")
     with pytest.raises(ValueError, match="unknown skip None; " + valid_skips):

@@ -102,3 +102,21 @@ def test_transfer_function_change_rebuilds_maps(device):
     assert r.last_tf_update_ms is not None and r.last_tf_update_ms >= 0
     ref = r.render(cam, width=16, height=16, skip="none")
     assert np.abs(img - ref).max() <= 1e-5
+
+
+def test_auto_skip_picks_per_blending_and_stays_lossless(device):
+    """skip="auto" (the default) is Chebyshev for composite and isosurface, none for projections."""
+    vol, tf = sparse_scene(5)
+    r = wv.Renderer(vol, tf, device=device, interpolation="exact")
+    assert r.skip == "auto" and r.block_size == 4
+    assert r.config(blending="composite").skip == "chebyshev"
+    assert r.config(blending="isosurface").skip == "chebyshev"
+    for b in ("maximum", "minimum", "average", "additive"):
+        assert r.config(blending=b).skip == "none"
+    assert r.config(blending="maximum", skip="block").skip == "block"
+    cam = cameras(vol)["orbit"]
+    auto = r.render(cam, width=20, height=16, stats=True)
+    auto_steps = r.stats.mean_steps
+    none = r.render(cam, width=20, height=16, skip="none", stats=True)
+    assert np.abs(auto - none).max() <= 1e-5
+    assert auto_steps < r.stats.mean_steps  # it did skip

@@ -34,7 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
     r.add_argument("--step", type=float, default=None, help="sample step in mm (default: half the smallest spacing)")
     r.add_argument("--interpolation", choices=INTERPOLATIONS, default="texture")
-    r.add_argument("--skip", choices=SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
+    r.add_argument("--skip", choices=("auto",) + SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
     r.add_argument("--shade", action="store_true", help="gradient shading")
     r.add_argument("--background", default="black", help="background colour (default: black)")
     r.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")

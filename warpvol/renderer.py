@@ -134,6 +134,21 @@ def _index_box(volume: Volume) -> tuple[list[float], list[float]]:
     return ([(-0.5 if n == 1 else 0.0) for n in (nx, ny, nz)], [(0.5 if n == 1 else n - 1.0) for n in (nx, ny, nz)])
 
 
+#: Block edge of the skip maps unless told otherwise (see :class:`Renderer`).
+DEFAULT_BLOCK_SIZE = 4
+
+#: What ``skip="auto"`` means per blending: skip where the transfer function makes blocks empty.
+AUTO_SKIP = {"composite": "chebyshev", "isosurface": "chebyshev"}
+
+
+def resolve_skip(skip: str, blending: str) -> str:
+    """The concrete skip mode for a render: ``"auto"`` resolved by blending (:data:`AUTO_SKIP`)."""
+    _check_choice("skip", skip, ("auto",) + SKIPS)
+    if skip == "auto":
+        return AUTO_SKIP.get(blending, "none")
+    return skip
+
+
 def _key(v):
     """A comparable stand-in for a render argument (floats as given); a fresh object, which
     compares unequal to everything, for what does not convert (validation then reports it)."""
@@ -164,18 +179,24 @@ class Renderer:
         volume: The :class:`Volume` to draw.
         tf: A :class:`TransferFunction` or preset name; the modality's default when omitted.
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
-        skip: Default empty-space skipping mode, one of :data:`warpvol.march.SKIPS`.
-        block_size: Edge of a skip block in voxels (2–16).
+        skip: Default empty-space skipping mode: ``"auto"`` (the default) or one of
+            :data:`warpvol.march.SKIPS`. ``"auto"`` is ``"chebyshev"`` for ``composite`` and
+            ``isosurface``, ``"none"`` for the projections (``maximum``, ``minimum``,
+            ``average``, ``additive``), whose window rarely leaves a block empty: measured on
+            an H100, see docs/benchmarks.md.
+        block_size: Edge of a skip block in voxels (2–16); 4 by default (measured: near the
+            fastest frames, with skip maps rebuilt in under 1 ms after a transfer-function
+            change, see docs/benchmarks.md).
         interpolation: Default interpolation, ``"texture"`` or ``"exact"``.
     """
 
-    def __init__(self, volume: Volume, tf=None, *, device=None, skip: str = "none", block_size: int = 8,
+    def __init__(self, volume: Volume, tf=None, *, device=None, skip: str = "auto", block_size: int = DEFAULT_BLOCK_SIZE,
                  interpolation: str = "texture"):
         if not isinstance(volume, Volume):
             raise TypeError(f"Renderer needs a warpvol.Volume, got {type(volume).__name__}")
         self.volume = volume
         self.device = _device(device)
-        self.skip = _check_choice("skip", skip, SKIPS)
+        self.skip = _check_choice("skip", skip, ("auto",) + SKIPS)
         self.interpolation = interpolation
         RenderConfig(interpolation=interpolation)  # validates the name
         if isinstance(block_size, bool) or not isinstance(block_size, (int, np.integer)) or not 2 <= block_size <= 16:
@@ -283,7 +304,7 @@ class Renderer:
         return RenderConfig(
             blending=blending,
             interpolation=self.interpolation if interpolation is None else interpolation,
-            skip=self.skip if skip is None else skip,
+            skip=resolve_skip(self.skip if skip is None else skip, blending),
             shade=bool(shade),
             gradient_opacity=gradient_opacity is not None,
             jitter=bool(jitter),
@@ -475,7 +496,8 @@ class Renderer:
                 ``isosurface``.
             step: Sample spacing along each ray in mm; half the smallest voxel spacing by default.
             interpolation: ``texture`` or ``exact``; the renderer's default when omitted.
-            skip: Empty-space skipping mode; the renderer's default when omitted.
+            skip: Empty-space skipping mode (``"auto"`` or one of :data:`warpvol.march.SKIPS`);
+                the renderer's default when omitted.
             shade: Gradient shading (composite, isosurface) with ``ambient``, ``diffuse``,
                 ``specular``, ``specular_power`` (PyVista's names and defaults) and a headlight,
                 or a light from ``light_direction`` (world vector pointing towards the light).
@@ -501,7 +523,7 @@ class Renderer:
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, width: int = 512, height: int = 512,
            blending: str = "composite", step: float | None = None, interpolation: str = "texture",
-           skip: str = "none", block_size: int = 8, device=None, cmap=None, clim=None, opacity=None,
+           skip: str = "auto", block_size: int = DEFAULT_BLOCK_SIZE, device=None, cmap=None, clim=None, opacity=None,
            opacity_unit_distance: float | None = None, **kwargs) -> np.ndarray:
     """Render ``volume`` once and return (height, width, 4) premultiplied RGBA float32.
 
