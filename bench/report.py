@@ -72,9 +72,14 @@ def section_pyvista(recs: list[dict], img_dir: Path, tar_path: Path, docs: Path)
            md_table(rows, ["scene", "tf", "size", "blending", "warpvol skip", "warpvol ms", "kernel ms", "PyVista ms",
                            "speed-up", "speed-up (kernel)", "PSNR dB", "SSIM", "mean abs"])]
     if tar_path.exists():
-        wanted = []
+        # One composite image per scene (its first transfer function) and one MIP: enough to see
+        # the agreement without filling the repository with pictures.
+        wanted, seen = [], set()
         for r in recs:
-            if r["width"] == 512 and r["skip"] == "chebyshev":
+            key = (r["scene"], r["blending"])
+            if r["width"] == 512 and r["skip"] == "chebyshev" and key not in seen and (
+                    r["blending"] == "composite" or r["scene"] == "phantom512"):
+                seen.add(key)
                 wanted.append(Path(r.get("image", "")).name)
         with tarfile.open(tar_path) as tar:
             names = set(tar.getnames())
@@ -116,8 +121,12 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
     out.append(md_table(best_rows, ["scene", "tf", "none ms", "best skip", "B", "best ms", "speed-up"]))
     plt = _plt()
     n = len(by_scene)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.0), squeeze=False)
-    for ax, ((scene, tf), rs) in zip(axes[0], by_scene.items()):
+    cols = min(n, 3)
+    rows_ = -(-n // cols)
+    fig, axes = plt.subplots(rows_, cols, figsize=(3.4 * cols, 2.8 * rows_), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, ((scene, tf), rs) in zip(axes.flat, by_scene.items()):
         none = next((r for r in rs if r["skip"] == "none"), None)
         for mode, mk in (("block", "s-"), ("chebyshev", "o-"), ("anisotropic", "^-")):
             pts = sorted((r["block_size"], r["kernel_ms"]) for r in rs if r["skip"] == mode)
@@ -129,7 +138,8 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
         ax.set_xlabel("block size B")
         ax.set_title(f"{scene} {tf}", fontsize=9)
         ax.set_ylim(bottom=0)
-    axes[0][0].set_ylabel("kernel ms / frame")
+    for row in axes:
+        row[0].set_ylabel("kernel ms / frame")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(img_dir / "skip_block_size.png", dpi=110)
@@ -192,6 +202,9 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
         out.append(md_table(rows, ["scene", "interpolation", "skip", "ERT", "step (voxel)", "kernel ms", "mean abs",
                                    "max abs", "PSNR dB", "samples/ray", ""]))
         plt = _plt()
+        import matplotlib.ticker  # noqa: PLC0415
+
+        matplotlib = sys.modules["matplotlib"]
         scenes_ = list(dict.fromkeys(r.get("scene") for r in sweep))
         fig, axes = plt.subplots(1, len(scenes_), figsize=(3.8 * len(scenes_), 3.3), squeeze=False)
         for ax, sc in zip(axes[0], scenes_):
@@ -206,10 +219,11 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
                             label=f"{interp}, {skip}, ERT {ert}")
             for r in sweep:
                 if r.get("scene") == sc and r.get("default") and r.get("mean_abs"):
-                    ax.plot([r["kernel_ms"]], [r["mean_abs"]], "k*", ms=10, label="default")
+                    ax.plot([r["kernel_ms"]], [r["mean_abs"]], "k*", ms=10, label="default (as run)")
             ax.axhline(1 / 255, color="gray", ls=":", lw=1)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("kernel ms / frame")
             ax.set_title(sc, fontsize=9)
         axes[0][0].set_ylabel("mean |error| vs converged reference")
@@ -252,8 +266,11 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     return "\n\n".join(out)
 
 
-def build(run_dir, docs_dir) -> Path:
+def build(run_dir, docs_dir, images=None) -> Path:
+    """Write ``<docs_dir>/benchmarks.md`` from ``run_dir``; ``images``: the run's images.tar, if not in run_dir
+    (it is too large to keep in the repository)."""
     run_dir, docs_dir = Path(run_dir), Path(docs_dir)
+    tar = Path(images) if images is not None else run_dir / "images.tar"
     img_dir = docs_dir / "img"
     img_dir.mkdir(parents=True, exist_ok=True)
     meta_pv, pv = _load(run_dir, "bench_pyvista.json")
@@ -268,7 +285,7 @@ def build(run_dir, docs_dir) -> Path:
              "(measured by `bench/run_gpu.py`). Do not edit by hand: edit the run's NOTES.md or the script."]
     if notes.exists():
         parts.append(notes.read_text().strip())
-    parts += [section_environment(meta), section_pyvista(pv, img_dir, run_dir / "images.tar", docs_dir),
+    parts += [section_environment(meta), section_pyvista(pv, img_dir, tar, docs_dir),
               section_skip(sk, img_dir), section_features(feat), section_error(meta_err or {}, err, img_dir),
               section_scaling(scale)]
     errors = [e for m in (meta_pv, meta_sk, meta_err) if m for e in m.get("errors", [])]
@@ -284,8 +301,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run", help="folder of one run's JSON (bench/results/<run>)")
     p.add_argument("--docs", default="docs")
+    p.add_argument("--images", default=None, help="the run's images.tar (default: in the run folder)")
     args = p.parse_args(argv)
-    print(build(args.run, args.docs))
+    print(build(args.run, args.docs, args.images))
     return 0
 
 
