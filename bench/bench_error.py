@@ -91,7 +91,7 @@ import warp as wp
 
 import warpvol as wv
 from warpvol.compare import max_abs, mean_abs, metrics, psnr, time_warpvol
-from warpvol.renderer import DEFAULT_ERT
+from warpvol.conventions import DEFAULT_ERT
 
 #: Sweep steps, in units of the smallest voxel spacing.
 STEPS_VOX = (2.0, 1.0, 0.5, 0.25, 0.125)

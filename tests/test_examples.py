@@ -1,23 +1,44 @@
-"""Every example runs headless at a small size on the CPU and writes its PNG."""
+"""Every example runs headless at a small size on the CPU and writes a PNG worth looking at."""
 
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from PIL import Image
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.py"))
+W, H = 48, 40
 
 
-@pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.stem)
-def test_example_runs_headless(script, tmp_path):
-    out = tmp_path / f"{script.stem}.png"
+def run_example(script, out, *extra):
     env = dict(os.environ, PYTHONPATH=str(script.parents[1]) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.run(
-        [sys.executable, str(script), "--headless", "--device", "cpu", "--size", "48", "40", "--output", str(out)],
+        [sys.executable, str(script), "--headless", "--device", "cpu", "--size", str(W), str(H), "--output",
+         str(out), *extra],
         capture_output=True, text=True, timeout=600, env=env,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert out.exists() and out.stat().st_size > 0
     assert str(out.resolve()) in proc.stdout, "an example prints the path of the PNG it wrote"
+    return np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.stem)
+def test_example_runs_headless(script, tmp_path):
+    img = run_example(script, tmp_path / f"{script.stem}.png")
+    assert img.std() > 2, "the image is not blank"
+
+
+@pytest.mark.slow
+def test_orbit_contact_sheet_holds_distinct_frames(tmp_path):
+    script = next(p for p in EXAMPLES if p.stem == "orbit")
+    sheet = run_example(script, tmp_path / "orbit.png", "--frames", "4")
+    tiles = [sheet[r * H:(r + 1) * H, c * W:(c + 1) * W] for r in range(2) for c in range(2)]
+    for i, t in enumerate(tiles):
+        assert t.std() > 2, f"frame {i} is blank"
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert np.abs(tiles[i] - tiles[j]).mean() > 0.5, f"frames {i} and {j} are the same image"

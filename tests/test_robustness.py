@@ -13,6 +13,7 @@ float64 NumPy reference; the Hypothesis tests at the end check them on random sm
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -23,9 +24,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import warpvol as wv
-from warpvol.march import corrected_alpha
+from warpvol.march.sampling import corrected_alpha
 from warpvol.reference import ray_samples, render_reference
-from warpvol.renderer import DEFAULT_MAX_SAMPLES
+from warpvol.conventions import DEFAULT_MAX_SAMPLES
 
 SKIPS = wv.SKIPS  # ("none", "block", "chebyshev", "anisotropic")
 W, H = 12, 12
@@ -402,7 +403,7 @@ def test_all_transparent_transfer_function_skips_every_ray(device):
         assert s.samples.max() == 0, f"skip={mode}: every sample is skipped"
         assert np.all((s.lookups > 0) == hit), mode
         if mode == "block":
-            assert s.steps.max() <= sum(r._skipmaps.shape), "one jump per empty block crossed"
+            assert s.steps.max() <= sum(r._skipmaps[r.block_size].shape), "one jump per empty block crossed"
         else:
             assert np.all(s.steps[hit] == 1), f"skip={mode}: one jump over the whole volume"
 
@@ -538,7 +539,8 @@ def test_wrong_volume_types_and_shapes():
 @pytest.mark.parametrize("name", ["width", "height"])
 def test_bad_image_size(name, value):
     size = {"width": 4, "height": 4, name: value}
-    with pytest.raises(ValueError, match=f"{name} must be a positive integer, got {value!r}"):
+    with pytest.raises(ValueError, match=re.escape(f"{name} must be an integer in 1..2147483647") + ".*" +
+                       re.escape(f"got {value!r}")):
         wv.render(random_volume(), TF, device="cpu", **size)
 
 
@@ -561,7 +563,8 @@ def test_unknown_names_list_the_valid_ones():
 
 @pytest.mark.parametrize("step", [0, -1.0, float("nan"), float("inf"), "fine", True])
 def test_bad_step(step):
-    with pytest.raises(ValueError, match=f"step must be a positive finite number, got {step!r}"):
+    with pytest.raises(ValueError, match=re.escape("step must be a finite number in (0, 3.40282e+38], got ") +
+                       re.escape(repr(step))):
         wv.render(random_volume(), TF, width=4, height=4, device="cpu", step=step)
 
 

@@ -118,8 +118,8 @@ def test_unshaded_kernel_contains_no_gradient_code():
         k = get_kernel(cfg)
         builder = wp._src.context.ModuleBuilder(k.module, k.module.options)
         sources[cfg] = builder.codegen("cpu")
-    assert "gradient_at" not in sources[plain] and "blinn_phong" not in sources[plain]
-    assert "gradient_at" in sources[lit] and "blinn_phong" in sources[lit]
+    assert "index_to_world_gradient" not in sources[plain] and "blinn_phong" not in sources[plain]
+    assert "index_to_world_gradient" in sources[lit] and "blinn_phong" in sources[lit]
     tex = get_kernel(RenderConfig(interpolation="texture"))
     src = wp._src.context.ModuleBuilder(tex.module, tex.module.options).codegen("cpu")
     assert "trilinear" not in src and "texture_sample" in src
@@ -128,7 +128,7 @@ def test_unshaded_kernel_contains_no_gradient_code():
 def test_second_frame_builds_nothing(device):
     vol, _ = sphere()
     r = wv.Renderer(vol, WHITE, device=device)
-    cfgs = [r.config(blending="composite", shade=True), r.config(blending="isosurface")]
+    cfgs = [r.config(blending="composite", shade=True), r.config(blending="isosurface", isovalue=0.0)]
     r.prepare(*cfgs)
     before = set(built_configs())
     kernels = [get_kernel(c) for c in cfgs]

@@ -92,12 +92,12 @@ def test_transfer_function_change_rebuilds_maps(device):
     r = wv.Renderer(vol, tf, device=device, interpolation="exact", skip="chebyshev", block_size=4)
     cam = wv.Camera.orbit(vol)
     r.render(cam, width=16, height=16)
-    maps = r._skipmaps
+    maps = r._skipmaps[4]
     occ_before = maps.occupied.numpy().copy()
     lower = wv.TransferFunction([(0, (1, 1, 1)), (1, (1, 1, 1))], [(0, 0), (0.06, 0), (0.1, 0.5), (1, 0.5)])
     r.set_transfer_function(lower)
     img = r.render(cam, width=16, height=16)
-    assert r._skipmaps is maps, "the volume's block min/max are kept"
+    assert r._skipmaps[4] is maps, "the volume's block min/max are kept"
     assert maps.occupied.numpy().sum() > occ_before.sum()
     assert r.last_tf_update_ms is not None and r.last_tf_update_ms >= 0
     ref = r.render(cam, width=16, height=16, skip="none")
@@ -110,7 +110,7 @@ def test_auto_skip_picks_per_blending_and_stays_lossless(device):
     r = wv.Renderer(vol, tf, device=device, interpolation="exact")
     assert r.skip == "auto" and r.block_size == 4
     assert r.config(blending="composite").skip == "chebyshev"
-    assert r.config(blending="isosurface").skip == "chebyshev"
+    assert r.config(blending="isosurface", isovalue=0.5).skip == "chebyshev"
     for b in ("maximum", "minimum", "average", "additive"):
         assert r.config(blending=b).skip == "none"
     assert r.config(blending="maximum", skip="block").skip == "block"

@@ -4,9 +4,11 @@ from .camera import Camera
 from .compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
+from .frame import Frame, FrameStats
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
-from .renderer import FrameStats, Renderer, render
-from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, occupancy_map
+from .renderer import Renderer, render
+from .settings import DTYPES, Lighting, RenderSettings
+from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
@@ -14,6 +16,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BLENDINGS",
+    "DTYPES",
     "INTERPOLATIONS",
     "LUT_SIZE",
     "PRESETS",
@@ -21,10 +24,13 @@ __all__ = [
     "SUPPORTED_FORMATS",
     "Camera",
     "ComparisonResult",
+    "Frame",
     "FrameStats",
     "GeometryError",
+    "Lighting",
     "PyVistaRenderer",
     "RenderConfig",
+    "RenderSettings",
     "Renderer",
     "TransferFunction",
     "Volume",
@@ -33,6 +39,7 @@ __all__ = [
     "compare",
     "composite",
     "describe",
+    "euclidean_distance_map",
     "load",
     "occupancy_map",
     "pyvista_render",

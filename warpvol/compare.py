@@ -518,7 +518,7 @@ def time_warpvol(renderer: Renderer, cameras, *, warmup: int = 1, read_back: boo
     dev = renderer.device
     out = None
     for cam in cameras[:1] * int(warmup):
-        out = renderer.render_device(cam, out=out, **render_kwargs)
+        out = renderer.render_device(cam, out=out, **render_kwargs).image
         if read_back:
             out.numpy()
     wp.synchronize_device(dev)
@@ -531,7 +531,7 @@ def time_warpvol(renderer: Renderer, cameras, *, warmup: int = 1, read_back: boo
         t0 = time.perf_counter()
         if events:
             wp.record_event(start)
-        out = renderer.render_device(cam, out=out, **render_kwargs)
+        out = renderer.render_device(cam, out=out, **render_kwargs).image
         if events:
             wp.record_event(end)
         wp.synchronize_device(dev)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
-from .march import GRADIENT_NOISE
-from .renderer import DEFAULT_ERT, default_transfer_function
+from .conventions import DEFAULT_ERT, GRADIENT_NOISE
+from .renderer import default_transfer_function
 from .transfer import TransferFunction
 from .volume import Volume
 

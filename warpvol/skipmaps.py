@@ -36,6 +36,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from warpvol.march.registry import BLEND_MODES
+from warpvol.march.skip import BlockMaps, OctantMaps
 from warpvol.transfer import LUT_SIZE, TransferFunction, _check_float32_domain
 from warpvol.volume import Volume
 
@@ -52,15 +54,11 @@ WINDOW = wp.constant(3)
 #: ISO: occupied iff min <= iso <= max for some isovalue (up to 4); "isosurface".
 ISO = wp.constant(4)
 
-#: Blending name → occupancy mode.
-BLENDING_MODES = {
-    "composite": OPACITY,
-    "additive": OPACITY,
-    "maximum": MAXIMUM,
-    "minimum": MINIMUM,
-    "average": WINDOW,
-    "isosurface": ISO,
-}
+#: Occupancy rule name (a blend mode's ``occupancy``, see :mod:`warpvol.march.registry`) → mode.
+OCCUPANCY_RULES = {"opacity": OPACITY, "maximum": MAXIMUM, "minimum": MINIMUM, "window": WINDOW, "iso": ISO}
+
+#: Blending name → occupancy mode, from the blend-mode registry.
+BLENDING_MODES = {name: OCCUPANCY_RULES[mode.occupancy] for name, mode in BLEND_MODES.items()}
 
 #: Block sizes accepted (voxels per block edge).
 MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
@@ -273,6 +271,69 @@ def _line_pass_z(src: wp.array4d(dtype=wp.int32), symmetric: int, dst: wp.array4
     dst[o, z, y, x] = wp.uint8(best)
 
 
+# -- kernels: Euclidean distance map --------------------------------------------------------
+# Exact and separable (Saito & Toriwaki): squared 1-D distances along x, then
+# g(y) = min_y' f(y') + (y - y')^2 along y and likewise along z. Each search walks outwards from
+# the block and stops once the offset alone costs more than the best so far.
+#: "No occupied block on this line", squared it still leaves room for three axes in int32.
+_EDT_FAR = wp.constant(1 << 14)
+
+
+@wp.kernel
+def _edt_pass_x(occ: wp.array3d(dtype=wp.uint8), f: wp.array3d(dtype=wp.int32)):
+    z, y = wp.tid()
+    nx = occ.shape[2]
+    d = int(_EDT_FAR)
+    for x in range(nx):
+        if occ[z, y, x] != wp.uint8(0):
+            d = 0
+        else:
+            d = wp.min(d + 1, _EDT_FAR)
+        f[z, y, x] = d
+    d = int(_EDT_FAR)
+    for i in range(nx):
+        x = nx - 1 - i
+        if occ[z, y, x] != wp.uint8(0):
+            d = 0
+        else:
+            d = wp.min(d + 1, _EDT_FAR)
+        e = wp.min(f[z, y, x], d)
+        f[z, y, x] = e * e
+
+
+@wp.func
+def _edt_line(src: wp.array3d(dtype=wp.int32), z: int, y: int, x: int, step: wp.vec3i, i: int, n: int) -> int:
+    """min over d of src(at offset d * step) + d^2, for offsets inside 0..n-1 along the line."""
+    best = src[z, y, x]
+    d = int(1)
+    while d * d < best and (i + d < n or i - d >= 0):
+        if i + d < n:
+            best = wp.min(best, src[z + d * step[0], y + d * step[1], x + d * step[2]] + d * d)
+        if i - d >= 0:
+            best = wp.min(best, src[z - d * step[0], y - d * step[1], x - d * step[2]] + d * d)
+        d += 1
+    return best
+
+
+@wp.kernel
+def _edt_pass_y(src: wp.array3d(dtype=wp.int32), dst: wp.array3d(dtype=wp.int32)):
+    z, y, x = wp.tid()
+    dst[z, y, x] = _edt_line(src, z, y, x, wp.vec3i(0, 1, 0), y, src.shape[1])
+
+
+@wp.kernel
+def _edt_pass_z(src: wp.array3d(dtype=wp.int32), dst: wp.array3d(dtype=wp.uint8)):
+    z, y, x = wp.tid()
+    g = _edt_line(src, z, y, x, wp.vec3i(1, 0, 0), z, src.shape[0])
+    # floor(sqrt(g)) exactly: float32 sqrt of an integer square is exact; nudge the rest.
+    r = int(wp.floor(wp.sqrt(float(g))))
+    if (r + 1) * (r + 1) <= g:
+        r = r + 1
+    if r * r > g:
+        r = r - 1
+    dst[z, y, x] = wp.uint8(wp.min(r, DISTANCE_CAP))
+
+
 # -- host-side validation -------------------------------------------------------------------
 def _check_block_size(block_size) -> int:
     if (
@@ -385,6 +446,7 @@ def occupancy_from_minmax(
     tf: TransferFunction | None,
     mode: int,
     isovalue=None,
+    window=None,
 ) -> wp.array:
     """Block occupancy (1 = may contribute) from block min/max.
 
@@ -395,6 +457,7 @@ def occupancy_from_minmax(
         mode: One of :data:`OPACITY`, :data:`MAXIMUM`, :data:`MINIMUM`, :data:`WINDOW`,
             :data:`ISO` (see :func:`occupancy_mode`).
         isovalue: ISO only: a float or a list of up to 4 floats, data units.
+        window: WINDOW only: the (lo, hi) data range averaged; ``tf.domain`` when None.
 
     Returns:
         uint8 wp.array3d (bz, by, bx) on bmin's device, 1 where occupied. Empty blocks
@@ -422,6 +485,8 @@ def occupancy_from_minmax(
             raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
         lo, hi = _check_float32_domain(tf)
         scale = (LUT_SIZE - 1) / (hi - lo)
+        if mode == WINDOW and window is not None:
+            lo, hi = float(window[0]), float(window[1])
         if mode == OPACITY:
             prefix = _opacity_prefix(tf)
     occ = wp.empty(bmin.shape, dtype=wp.uint8, device=device)
@@ -492,6 +557,27 @@ def anisotropic_distance_device(occ: wp.array) -> wp.array:
     return out
 
 
+def euclidean_distance_device(occ: wp.array) -> wp.array:
+    """Euclidean distance in blocks to the nearest occupied block, rounded down.
+
+    Args:
+        occ: uint8 wp.array3d (bz, by, bx), nonzero = occupied.
+
+    Returns:
+        uint8 wp.array3d (bz, by, bx) on occ's device: 0 in occupied blocks, else
+        ``floor(|b - c|)`` for the nearest occupied block ``c`` (block indices, L2), saturated
+        at 255 (255 also when nothing is occupied). Rounding down keeps every jump it allows safe.
+    """
+    _check_device_array("occ", occ, wp.uint8, 3)
+    f = wp.empty(occ.shape, dtype=wp.int32, device=occ.device)
+    g = wp.empty(occ.shape, dtype=wp.int32, device=occ.device)
+    out = wp.empty(occ.shape, dtype=wp.uint8, device=occ.device)
+    wp.launch(_edt_pass_x, dim=occ.shape[:2], inputs=[occ, f], device=occ.device)
+    wp.launch(_edt_pass_y, dim=occ.shape, inputs=[f, g], device=occ.device)
+    wp.launch(_edt_pass_z, dim=occ.shape, inputs=[g, out], device=occ.device)
+    return out
+
+
 class SkipMaps:
     """Skip maps of one volume, rebuilt on the device when the transfer function changes.
 
@@ -513,6 +599,8 @@ class SkipMaps:
         distance: uint8 wp.array3d (bz, by, bx), Chebyshev distance in blocks; None before.
         aniso: uint8 wp.array4d (8, bz, by, bx), per-octant distances (see
             :func:`anisotropic_distance_device`); None unless asked for.
+        euclidean: uint8 wp.array3d (bz, by, bx), Euclidean distances rounded down (see
+            :func:`euclidean_distance_device`); None unless asked for.
     """
 
     def __init__(self, values, block_size: int = 4, device=None):
@@ -520,27 +608,49 @@ class SkipMaps:
         self.bmin, self.bmax = block_minmax(_upload_values(values, device), self.block_size)
         self.shape = tuple(int(n) for n in self.bmin.shape)
         self.device = self.bmin.device
-        self.occupied = self.distance = self.aniso = None
+        self.occupied = self.distance = self.aniso = self.euclidean = None
+        self._structs = {}
 
-    def update(
-        self, tf: TransferFunction | None, blending: str = "composite", isovalue=None, anisotropic: bool = False
-    ):
-        """Recompute occupancy and distance maps for a transfer function and blending.
+    def update(self, tf: TransferFunction | None, blending: str = "composite", isovalue=None,
+               anisotropic: bool = False, *, window=None, needs=frozenset({"distance"})):
+        """Recompute occupancy and the asked-for distance maps for a transfer function and blending.
 
         Args:
             tf: The transfer function (may be None for ``"isosurface"``).
             blending: A name accepted by :func:`occupancy_mode`.
             isovalue: For ``"isosurface"``: a float or up to 4 floats, data units.
-            anisotropic: Also build the per-octant maps in :attr:`aniso`.
+            anisotropic: Also build the per-octant maps in :attr:`aniso` (same as adding
+                ``"aniso"`` to ``needs``).
+            window: For ``"average"``: the (lo, hi) data range averaged; ``tf.domain`` if None.
+            needs: Which maps to build besides occupancy: a subset of ``{"distance", "aniso",
+                "euclidean"}`` (a skip mode's ``needs``).
 
         Returns:
             self.
         """
         mode = occupancy_mode(blending)
-        self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, mode, isovalue)
-        self.distance = chebyshev_distance_device(self.occupied)
-        self.aniso = anisotropic_distance_device(self.occupied) if anisotropic else None
+        needs = frozenset(needs) | ({"aniso"} if anisotropic else frozenset())
+        self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, mode, isovalue, window)
+        self.distance = chebyshev_distance_device(self.occupied) if "distance" in needs else None
+        self.aniso = anisotropic_distance_device(self.occupied) if "aniso" in needs else None
+        self.euclidean = euclidean_distance_device(self.occupied) if "euclidean" in needs else None
+        self._structs = {}
         return self
+
+    def struct(self, skip: str):
+        """The kernel argument for skip mode ``skip`` (a :mod:`warpvol.march.skip` maps struct)."""
+        if skip not in self._structs:
+            arr = {"block": self.occupied, "chebyshev": self.distance, "anisotropic": self.aniso,
+                   "euclidean": self.euclidean}[skip]
+            if arr is None:
+                raise RuntimeError(f"skip maps for {skip!r} were not built; call update(..., needs=...) first")
+            st = OctantMaps() if skip == "anisotropic" else BlockMaps()
+            st.map = arr
+            st.block_size = self.block_size
+            bz, by, bx = self.shape
+            st.nblocks = wp.vec3i(bx, by, bz)
+            self._structs[skip] = st
+        return self._structs[skip]
 
 
 # -- NumPy-facing API -----------------------------------------------------------------------
@@ -599,3 +709,18 @@ def anisotropic_distance_maps(occupied: np.ndarray, device=None) -> np.ndarray:
         :func:`anisotropic_distance_device`.
     """
     return anisotropic_distance_device(_mask_to_device(occupied, device)).numpy()
+
+
+def euclidean_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
+    """Euclidean distance in blocks to the nearest occupied block, rounded down.
+
+    Args:
+        occupied: 3-D (bz, by, bx) bool or 0/1 array.
+        device: Warp device (Warp's default when None).
+
+    Returns:
+        uint8 ndarray (bz, by, bx): 0 where occupied, ``floor`` of the L2 distance (block
+        indices) to the nearest occupied block elsewhere, saturated at 255 (255 everywhere
+        when nothing is occupied): ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``.
+    """
+    return euclidean_distance_device(_mask_to_device(occupied, device)).numpy()

@@ -1,0 +1,85 @@
+"""A rendered frame on the device, and its per-ray statistics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+
+@dataclass
+class FrameStats:
+    """Per-ray counts of a frame rendered with ``stats=True``, arrays (H, W) int32.
+
+    Attributes:
+        samples: Volume samples evaluated (gradient and bisection reads not counted).
+        lookups: Skip-map reads.
+        steps: Lattice positions the march stopped at, sampled or skipped from: the work
+            per ray that skipping reduces.
+    """
+
+    samples: np.ndarray
+    lookups: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def mean_samples(self) -> float:
+        return float(self.samples.mean())
+
+    @property
+    def mean_lookups(self) -> float:
+        return float(self.lookups.mean())
+
+    @property
+    def mean_steps(self) -> float:
+        return float(self.steps.mean())
+
+
+@dataclass
+class Frame:
+    """What :meth:`warpvol.Renderer.render_device` returns: device arrays, nothing on the host.
+
+    Attributes:
+        image: (H, W) ``wp.vec4`` premultiplied RGBA (``dtype="float32"``) or (H, W) ``uint32``
+            packed RGBA8, R in the low byte (``dtype="uint8"``), on the renderer's device.
+        settings: The :class:`~warpvol.RenderSettings` it was made with.
+        stats_array: (H, W, 3) int32 samples / lookups / steps per ray, or None.
+        depth_array: (H, W) float32 isosurface hit distance in mm (inf: no hit), or None.
+    """
+
+    image: wp.array
+    settings: object
+    stats_array: wp.array | None = None
+    depth_array: wp.array | None = None
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(H, W, 4) of the host image."""
+        return (int(self.image.shape[0]), int(self.image.shape[1]), 4)
+
+    def numpy(self) -> np.ndarray:
+        """The image on the host, a new array of its own: (H, W, 4) float32 or uint8."""
+        host = _own(self.image)
+        if self.settings.dtype == "uint8":
+            return host.view(np.uint8).reshape(self.shape)
+        return host.reshape(self.shape)
+
+    @property
+    def stats(self) -> FrameStats | None:
+        """Per-ray counts copied to the host (None unless rendered with ``stats=True``)."""
+        if self.stats_array is None:
+            return None
+        s = _own(self.stats_array)
+        return FrameStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2])
+
+    @property
+    def depth(self) -> np.ndarray | None:
+        """(H, W) float32 hit distances copied to the host (None unless ``depth=True``)."""
+        return None if self.depth_array is None else _own(self.depth_array)
+
+
+def _own(arr: wp.array) -> np.ndarray:
+    """A host copy that shares no memory with ``arr`` (on the CPU device ``.numpy()`` is a view)."""
+    host = arr.numpy()
+    return host.copy() if arr.device.is_cpu else host

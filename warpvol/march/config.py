@@ -1,0 +1,98 @@
+"""The frozen, hashable description of which kernel a frame needs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from .registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
+
+#: Output types the kernel can write.
+OUTPUTS = ("float32", "uint8")
+
+
+def _check_choice(name: str, value, valid) -> str:
+    if not isinstance(value, str) or value not in valid:
+        raise ValueError(f"unknown {name} {value!r}; valid values are {', '.join(valid)}")
+    return value
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """What one render needs; each distinct value gets its own compiled kernel.
+
+    Made from :class:`warpvol.RenderSettings` by ``settings.config()``. Every feature a
+    configuration does not use is left out of its kernel at code-generation time
+    (``wp.static``), so an unshaded composite kernel holds no gradient code, a MIP kernel no
+    compositing, a texture kernel no software trilinear path, and so on.
+
+    Attributes:
+        blending: A registered blend mode (:data:`warpvol.BLENDINGS`).
+        interpolation: ``"texture"`` or ``"exact"``.
+        skip: A registered skip mode (:data:`warpvol.SKIPS`), never ``"auto"``.
+        shade: Gradient shading (lit blend modes only).
+        gradient_opacity: Gradient-magnitude opacity (composite only).
+        jitter: Seeded random lattice offset per pixel.
+        early_termination: Stop at an opacity threshold (modes that can).
+        stats: Count samples, skip-map lookups and march steps per ray.
+        depth: Write the isosurface hit distance per pixel.
+        output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
+    """
+
+    blending: str = "composite"
+    interpolation: str = "texture"
+    skip: str = "none"
+    shade: bool = False
+    gradient_opacity: bool = False
+    jitter: bool = False
+    early_termination: bool = True
+    stats: bool = False
+    depth: bool = False
+    output: str = "float32"
+
+    def __post_init__(self):
+        _check_choice("blending", self.blending, tuple(BLEND_MODES))
+        _check_choice("interpolation", self.interpolation, INTERPOLATIONS)
+        _check_choice("skip", self.skip, tuple(SKIP_MODES))
+        _check_choice("output", self.output, OUTPUTS)
+        # Features a blend mode cannot use are switched off, so one scene never builds two
+        # kernels that differ only in dead code.
+        mode = BLEND_MODES[self.blending]
+        for flag, allowed in (("shade", mode.lit), ("gradient_opacity", mode.gradient_opacity),
+                              ("early_termination", mode.early_termination), ("depth", mode.depth)):
+            if not allowed:
+                object.__setattr__(self, flag, False)
+
+    @property
+    def mode(self):
+        return BLEND_MODES[self.blending]
+
+    @property
+    def samples_gradient(self) -> bool:
+        """True when the kernel evaluates the volume gradient."""
+        return self.shade or self.gradient_opacity
+
+    def left_out(self) -> tuple[str, ...]:
+        """Names of the code paths this configuration's kernel does not contain."""
+        out = []
+        if not self.samples_gradient:
+            out.append("gradients")
+        if not self.shade:
+            out.append("lighting")
+        if self.blending != "composite":
+            out.append("compositing")
+        if self.blending != "isosurface":
+            out.append("isosurface refinement")
+        out.append("exact trilinear" if self.interpolation == "texture" else "texture sampling")
+        if self.skip == "none":
+            out.append("skip maps")
+        elif self.skip != "anisotropic":
+            out.append("octant maps")
+        for flag, name in (("jitter", "jitter"), ("early_termination", "early ray termination"),
+                           ("stats", "statistics"), ("depth", "depth")):
+            if not getattr(self, flag):
+                out.append(name)
+        out.append("8-bit encoding" if self.output == "float32" else "float32 output")
+        return tuple(out)
+
+    def key(self) -> str:
+        return ",".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self))

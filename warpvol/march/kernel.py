@@ -1,0 +1,183 @@
+"""The march kernel skeleton: one Warp kernel per :class:`~warpvol.march.config.RenderConfig`.
+
+The skeleton sets up the ray, walks the sample lattice and writes the pixel; what a sample does
+comes from the blend mode's functions, how empty space is jumped from the skip mode's
+(:mod:`warpvol.march.registry`). Everything a configuration does not use is left out through
+``wp.static``. Kernels are cached by configuration: asking twice builds nothing.
+"""
+
+# No ``from __future__ import annotations`` here: Warp reads the per-config argument types
+# (``VolT``, ``MapsT``) of the closures below from their evaluated annotations.
+
+
+from dataclasses import dataclass
+
+import warp as wp
+
+from .config import RenderConfig
+from .params import RayParams, ShadeParams
+from .rays import ray_setup
+from .registry import SKIP_MODES
+from .sampling import central_difference, index_to_world_gradient, texture_value, trilinear
+from .skip import block_exit_steps, block_index
+
+
+@dataclass(frozen=True)
+class Parts:
+    """What a blend mode's ``build`` gets: the config, the volume type and its sampling funcs."""
+
+    cfg: RenderConfig
+    VolT: object
+    value: object
+    gradient: object
+
+
+def _sampling(cfg: RenderConfig):
+    """The volume argument type and ``value``/``gradient`` funcs for the interpolation."""
+    if cfg.interpolation == "exact":
+        VolT = wp.array3d(dtype=wp.float32)
+
+        @wp.func
+        def value(vol: VolT, p: wp.vec3, sp: ShadeParams) -> float:
+            return trilinear(vol, p)
+    else:
+        VolT = wp.Texture3D
+
+        @wp.func
+        def value(vol: VolT, p: wp.vec3, sp: ShadeParams) -> float:
+            return texture_value(vol, p, sp.vscale)
+
+    @wp.func
+    def gradient(vol: VolT, p: wp.vec3, sp: ShadeParams) -> wp.vec3:
+        # Central differences one voxel apart, index space, then to world units (per mm).
+        ex = wp.vec3(1.0, 0.0, 0.0)
+        ey = wp.vec3(0.0, 1.0, 0.0)
+        ez = wp.vec3(0.0, 0.0, 1.0)
+        gi = wp.vec3(
+            central_difference(value(vol, p + ex, sp), value(vol, p - ex, sp)),
+            central_difference(value(vol, p + ey, sp), value(vol, p - ey, sp)),
+            central_difference(value(vol, p + ez, sp), value(vol, p - ez, sp)),
+        )
+        return index_to_world_gradient(gi, sp)
+
+    return Parts(cfg, VolT, value, gradient)
+
+
+@wp.func
+def encode_rgba8(rgba: wp.vec4, sp: ShadeParams) -> wp.uint32:
+    """Premultiplied RGBA → RGBA8 packed little-endian (R in the low byte), on the background."""
+    c = rgba
+    if sp.has_background != 0:
+        k = 1.0 - rgba[3]
+        c = wp.vec4(rgba[0] + k * sp.background[0], rgba[1] + k * sp.background[1],
+                    rgba[2] + k * sp.background[2], 1.0)
+    r = wp.uint32(wp.clamp(c[0], 0.0, 1.0) * 255.0 + 0.5)
+    g = wp.uint32(wp.clamp(c[1], 0.0, 1.0) * 255.0 + 0.5)
+    b = wp.uint32(wp.clamp(c[2], 0.0, 1.0) * 255.0 + 0.5)
+    a = wp.uint32(wp.clamp(c[3], 0.0, 1.0) * 255.0 + 0.5)
+    return r | (g << wp.uint32(8)) | (b << wp.uint32(16)) | (a << wp.uint32(24))
+
+
+_KERNELS: dict[RenderConfig, wp.Kernel] = {}
+
+
+def built_configs() -> list[RenderConfig]:
+    """Every configuration whose kernel this process has generated."""
+    return list(_KERNELS)
+
+
+def get_kernel(cfg: RenderConfig) -> wp.Kernel:
+    """The march kernel for ``cfg``, generated once and cached."""
+    if cfg not in _KERNELS:
+        _KERNELS[cfg] = _make_kernel(cfg)
+    return _KERNELS[cfg]
+
+
+def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
+    parts = _sampling(cfg)
+    VolT, value = parts.VolT, parts.value
+    blend = cfg.mode
+    bf = blend.build(parts)
+    skip_mode = SKIP_MODES[cfg.skip]
+    MapsT = skip_mode.maps
+    skipping = skip_mode.build is not None
+    sf = skip_mode.build(cfg) if skipping else None
+    stats_on, jitter, uint8 = cfg.stats, cfg.jitter, cfg.output == "uint8"
+    OutT = wp.array2d(dtype=wp.uint32) if uint8 else wp.array2d(dtype=wp.vec4)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def march(vol: VolT, rp: RayParams, sp: ShadeParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
+              stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32)):
+        r, c = wp.tid()
+        jit = wp.float64(0.0)
+        if wp.static(jitter):
+            state = wp.rand_init(rp.seed, r * out.shape[1] + c)
+            jit = wp.float64(wp.randf(state))
+        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        st = wp.static(bf.init)()
+        ctx = int(0)
+        if wp.static(skipping):
+            ctx = wp.static(sf.setup)(maps, dstep)
+        n_samples = int(0)
+        n_lookups = int(0)
+        n_steps = int(0)
+        next_lookup = int(0)  # lattice index of the next skip-map lookup
+        i = int(0)
+        while i < n:
+            p = p0 + dstep * float(i)
+            if wp.static(stats_on):
+                n_steps += 1
+            if wp.static(skipping):
+                if i >= next_lookup:
+                    blk = block_index(p, maps.block_size, maps.nblocks)
+                    jump = wp.static(sf.lookup)(maps, p, dstep, blk, ctx)
+                    if wp.static(stats_on):
+                        n_lookups += 1
+                    if jump == 0:
+                        next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                    else:
+                        take = int(1)
+                        if wp.static(blend.inspects_empty):
+                            last = wp.min(i + jump, n) - 1
+                            st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, sp)
+                            take = 1 - st.refuse
+                        if take != 0:
+                            i = i + jump
+                            continue
+            v = value(vol, p, sp)
+            if wp.static(stats_on):
+                n_samples += 1
+            st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, sp, lut)
+            if wp.static(blend.early_termination or blend.inspects_empty):
+                if st.done != 0:
+                    break
+            i += 1
+        rgba = wp.static(bf.finish)(st, n, sp, lut)
+        if wp.static(uint8):
+            out[r, c] = encode_rgba8(rgba, sp)
+        else:
+            out[r, c] = rgba
+        if wp.static(cfg.depth):
+            depth[r, c] = st.t_hit
+        if wp.static(stats_on):
+            if wp.static(blend.inspects_empty):
+                n_samples += st.extra
+            stats[r, c, 0] = n_samples
+            stats[r, c, 1] = n_lookups
+            stats[r, c, 2] = n_steps
+
+    return march
+
+
+@wp.kernel(enable_backward=False)
+def _jitter_kernel(seed: int, out: wp.array2d(dtype=wp.float64)):
+    r, c = wp.tid()
+    state = wp.rand_init(seed, r * out.shape[1] + c)
+    out[r, c] = wp.float64(wp.randf(state))
+
+
+def jitter_offsets(seed: int, height: int, width: int, device=None):
+    """The per-pixel lattice offsets in [0, 1) that a jittered render with ``seed`` uses, (H, W)."""
+    out = wp.empty((height, width), dtype=wp.float64, device=device)
+    wp.launch(_jitter_kernel, dim=(height, width), inputs=[int(seed)], outputs=[out], device=device)
+    return out.numpy()

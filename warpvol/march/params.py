@@ -1,0 +1,119 @@
+"""Per-frame kernel parameters (``wp.struct``\\ s) and the host code that fills them.
+
+Everything here is computed on the host once per change, not once per frame: the renderer
+caches the structs and rebuilds one only when what it depends on changed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..conventions import MAX_ISOVALUES
+
+
+@wp.struct
+class RayParams:
+    """Ray generation and clipping, float64 (see :meth:`warpvol.Camera.kernel_params`)."""
+
+    eye: wp.vec3d
+    du: wp.vec3d
+    dv: wp.vec3d
+    corner: wp.vec3d
+    forward: wp.vec3d
+    parallel: int
+    w2i: wp.mat33d  # world → index, linear part
+    origin: wp.vec3d  # world position of voxel (0, 0, 0)
+    box_lo: wp.vec3d  # index-space box
+    box_hi: wp.vec3d
+    step: wp.float64  # mm
+    seed: int
+    max_samples: int
+
+
+@wp.struct
+class ShadeParams:
+    """Lighting (world space), transfer-function and output constants."""
+
+    grad_w: wp.mat33  # index-space gradient → world-space gradient (w2i transposed)
+    light: wp.vec3  # unit vector towards the light; ignored when headlight
+    headlight: int
+    ambient: float
+    diffuse: float
+    specular: float
+    specular_power: float
+    lut_lo: float
+    lut_scale: float  # (LUT_SIZE - 1) / (hi - lo)
+    opacity_exponent: float  # step / opacity_unit_distance
+    ert: float  # early-termination opacity
+    win_lo: float  # value window for maximum / minimum / average / additive
+    win_hi: float
+    grad_lo: float  # gradient-opacity ramp, data units per mm
+    grad_hi: float
+    isovalues: wp.vec4
+    n_iso: int
+    vscale: float  # texture reads of normalised integers → data units
+    background: wp.vec3  # uint8 output: composited on this colour
+    has_background: int  # 0: premultiplied RGBA8
+
+
+def ray_params(camera, width: int, height: int, geometry, step: float, seed: int, max_samples: int,
+               rp: RayParams | None = None) -> RayParams:
+    """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box)."""
+    eye, du, dv, corner, parallel = camera.kernel_params(width, height)
+    rp = RayParams() if rp is None else rp
+    rp.eye, rp.du, rp.dv, rp.corner = (wp.vec3d(*map(float, v)) for v in (eye, du, dv, corner))
+    rp.forward = wp.vec3d(*map(float, camera._basis[0]))
+    rp.parallel = int(parallel)
+    rp.w2i, rp.origin, (rp.box_lo, rp.box_hi) = geometry.w2i, geometry.origin, geometry.box
+    rp.step = wp.float64(step)
+    rp.seed = int(seed)
+    rp.max_samples = int(max_samples)
+    return rp
+
+
+def shade_params(settings, tf, lut_size: int, geometry, step: float, vscale: float) -> ShadeParams:
+    """Fill a ShadeParams from validated :class:`~warpvol.RenderSettings` and a transfer function."""
+    lo, hi = tf.domain
+    sp = ShadeParams()
+    sp.grad_w = geometry.grad_w
+    light = settings.lighting
+    sp.headlight = int(light.direction is None)
+    sp.light = wp.vec3(0.0, 0.0, 1.0) if light.direction is None else wp.vec3(*light.direction)
+    sp.ambient, sp.diffuse, sp.specular = light.ambient, light.diffuse, light.specular
+    sp.specular_power = light.specular_power
+    sp.lut_lo = float(lo)
+    sp.lut_scale = float((lut_size - 1) / (hi - lo))
+    # Capped so that float32 never sees inf (inf * 0 would be NaN); 1e30 already makes any
+    # representable alpha > 0 opaque.
+    sp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
+    ert = settings.early_termination
+    sp.ert = float(ert) if ert is not None else 2.0
+    sp.win_lo, sp.win_hi = (lo, hi) if settings.window is None else settings.window
+    sp.grad_lo, sp.grad_hi = (0.0, 1.0) if settings.gradient_opacity is None else settings.gradient_opacity
+    iso = settings.isovalue or ()
+    sp.isovalues = wp.vec4(*(list(iso) + [0.0] * (MAX_ISOVALUES - len(iso))))
+    sp.n_iso = len(iso)
+    sp.vscale = float(vscale)
+    bg = settings.background
+    sp.has_background = int(bg is not None)
+    sp.background = wp.vec3(*(bg if bg is not None else (0.0, 0.0, 0.0)))
+    return sp
+
+
+class VolumeGeometry:
+    """What every ray of one volume shares: world → index map, origin, clip box, gradient map."""
+
+    def __init__(self, volume):
+        from ..conventions import index_box  # noqa: PLC0415
+
+        w2i = volume.world_to_index[:3, :3]
+        lo, hi = index_box(volume.dims)
+        self.w2i = wp.mat33d(*map(float, w2i.reshape(-1)))
+        self.grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
+        self.origin = wp.vec3d(*map(float, volume.origin))
+        self.box = (wp.vec3d(*lo), wp.vec3d(*hi))
+        edges = volume.index_to_world[:3, :3] * (np.asarray(hi) - np.asarray(lo))  # columns: box edges, mm
+        signs = np.array([(1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)], dtype=np.float64)
+        #: The longest straight path (mm) through the clip box: its longest diagonal.
+        self.chord = float(np.max(np.linalg.norm(signs @ edges.T, axis=1)))

@@ -1,0 +1,57 @@
+"""Frames in flight: the march of frame k + 1 overlaps the copy of frame k to the host.
+
+Used by :meth:`warpvol.Renderer.render_many`. On a CUDA device two device buffers and two
+pinned host buffers are reused across frames; the march runs on the device's stream and each
+copy on a second stream, ordered by events. On the CPU frames are simply rendered in turn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+def _host_view(pinned: wp.array, settings) -> np.ndarray:
+    host = pinned.numpy()
+    if settings.dtype == "uint8":
+        return host.view(np.uint8).reshape(settings.height, settings.width, 4)
+    return host.reshape(settings.height, settings.width, 4)
+
+
+def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
+    """Yield host images for ``cameras``; see :meth:`warpvol.Renderer.render_many`."""
+    device = renderer.device
+    if not device.is_cuda:
+        for cam in cameras:
+            yield renderer.render_device(cam, settings).numpy()
+        return
+    shape = (settings.height, settings.width)
+    dtype = wp.uint32 if settings.dtype == "uint8" else wp.vec4
+    outs = [wp.empty(shape, dtype=dtype, device=device) for _ in range(2)]
+    pinned = [wp.empty(shape, dtype=dtype, device="cpu", pinned=True) for _ in range(2)]
+    hosts = [_host_view(p, settings) for p in pinned]
+    compute = device.stream
+    copier = wp.Stream(device)
+    copied = [None, None]  # event: copy out of outs[k % 2] into pinned[k % 2] finished
+    pending = None  # index of the frame whose copy is in flight
+
+    def finish(k):
+        copied[k % 2].synchronize()
+        img = hosts[k % 2]
+        return img if reuse_buffers else img.copy()
+
+    k = -1
+    for k, cam in enumerate(cameras):
+        b = k % 2
+        if copied[b] is not None:
+            compute.wait_event(copied[b])  # the buffer's last copy must be done before it is overwritten
+        renderer.render_device(cam, settings, out=outs[b])
+        marched = compute.record_event()
+        copier.wait_event(marched)
+        wp.copy(pinned[b], outs[b], stream=copier)
+        copied[b] = copier.record_event()
+        if pending is not None:
+            yield finish(pending)
+        pending = k
+    if pending is not None:
+        yield finish(pending)
