@@ -21,13 +21,15 @@ def _host_view(pinned: wp.array, settings) -> np.ndarray:
 def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     """Yield host images for ``cameras``; see :meth:`warpvol.Renderer.render_many`."""
     device = renderer.device
-    if not device.is_cuda:
-        for cam in cameras:
-            yield renderer.render_device(cam, settings).numpy()
-        return
     shape = (settings.height, settings.width)
     dtype = wp.uint32 if settings.dtype == "uint8" else wp.vec4
     outs = [wp.empty(shape, dtype=dtype, device=device) for _ in range(2)]
+    if not device.is_cuda:
+        # On the CPU the device arrays are host memory already: nothing to overlap.
+        for k, cam in enumerate(cameras):
+            img = _host_view(renderer.render_device(cam, settings, out=outs[k % 2]).image, settings)
+            yield img if reuse_buffers else img.copy()
+        return
     pinned = [wp.empty(shape, dtype=dtype, device="cpu", pinned=True) for _ in range(2)]
     hosts = [_host_view(p, settings) for p in pinned]
     compute = device.stream

@@ -1,0 +1,142 @@
+"""8-bit frames, device frames, overlapped read-back and the Euclidean skip mode."""
+
+import numpy as np
+import pytest
+import warp as wp
+from conftest import requires_data
+from scipy import ndimage
+
+import warpvol as wv
+from warpvol.cli import sample_path
+
+W, H = 24, 20
+
+
+def scene(seed=3):
+    rng = np.random.default_rng(seed)
+    z, y, x = np.indices((14, 17, 19))
+    data = np.zeros((14, 17, 19), np.float32)
+    for _ in range(3):
+        c = rng.uniform(0, 1, 3) * data.shape
+        data += np.exp(-(((z - c[0]) ** 2 + (y - c[1]) ** 2 + (x - c[2]) ** 2) / 8.0)).astype(np.float32)
+    vol = wv.Volume(data, spacing=(0.9, 1.1, 1.3), origin=(1, -2, 3))
+    tf = wv.TransferFunction([(0, (1, 0.4, 0)), (1.2, (0.1, 0.5, 1))], [(0, 0), (0.2, 0), (1.2, 0.9)])
+    return vol, tf
+
+
+@pytest.mark.parametrize("blending", wv.BLENDINGS)
+@pytest.mark.parametrize("background", [(0.0, 0.0, 0.0), (0.2, 0.5, 1.0), None])
+def test_uint8_equals_the_composited_float_frame_within_one_lsb(device, blending, background):
+    vol, tf = scene()
+    if blending == "minimum":  # the low values must be the visible ones
+        tf = wv.TransferFunction([(0, (1, 0.4, 0)), (1.2, (0.1, 0.5, 1))], [(0, 0.9), (1.2, 0.0)])
+    r = wv.Renderer(vol, tf, device=device, width=W, height=H, blending=blending,
+                    isovalue=0.5 if blending == "isosurface" else None)
+    cam = wv.Camera.orbit(vol, azimuth=40, elevation=20)
+    ref = r.render(cam)
+    assert ref[..., 3].max() > 0.1, "the scene must show something"
+    got = r.render(cam, dtype="uint8", background=background)
+    assert got.shape == (H, W, 4) and got.dtype == np.uint8
+    if background is None:
+        expected = wv.to_uint8(ref)  # premultiplied RGBA8
+    else:
+        expected = np.concatenate([wv.to_uint8(wv.composite(ref, background)), np.full((H, W, 1), 255, np.uint8)],
+                                  axis=-1)
+    assert np.abs(got.astype(int) - expected).max() <= 1
+
+
+def test_render_device_copies_nothing_and_frames_never_alias(device):
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device=device, width=W, height=H)
+    cams = [wv.Camera.orbit(vol, azimuth=a) for a in (0, 90)]
+    f0 = r.render_device(cams[0], stats=True)
+    assert isinstance(f0, wv.Frame) and isinstance(f0.image, wp.array) and f0.image.device == r.device
+    assert r.stats is None, "render_device leaves the host copies alone"
+    out = f0.image
+    a = r.render_device(cams[0], out=out).numpy()
+    b = r.render_device(cams[1], out=out).numpy()
+    assert not np.shares_memory(a, b) and np.abs(a - b).max() > 0.01, "a reused buffer hands out copies"
+    s = f0.stats
+    assert s.samples.shape == (H, W) and s.mean_steps >= s.mean_samples > 0
+
+
+def test_render_many_equals_single_renders(device):
+    vol, tf = scene()
+    for dtype in ("float32", "uint8"):
+        r = wv.Renderer(vol, tf, device=device, width=W, height=H, dtype=dtype)
+        cams = [wv.Camera.orbit(vol, azimuth=a, elevation=10) for a in range(0, 360, 45)]
+        singles = [r.render(c) for c in cams]
+        many = list(r.render_many(cams))
+        assert len(many) == len(cams)
+        for k, (x, y) in enumerate(zip(singles, many)):
+            assert np.array_equal(x, y), f"{dtype} frame {k}"
+        assert not any(np.shares_memory(many[i], many[j]) for i in range(len(many)) for j in range(i))
+
+
+def test_render_many_reuses_two_buffers_over_200_frames(device):
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device=device, width=8, height=8, dtype="uint8")
+    cams = [wv.Camera.orbit(vol, azimuth=1.8 * k) for k in range(200)]
+    bases = set()
+    n = 0
+    for img in r.render_many(cams, reuse_buffers=True):
+        bases.add(img.__array_interface__["data"][0])
+        n += 1
+    assert n == 200 and len(bases) <= 2, f"{len(bases)} distinct host buffers"
+    assert len(r._launches) <= 4, "recorded launches stay bounded"
+
+
+def test_render_many_refuses_stats():
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device="cpu")
+    with pytest.raises(ValueError, match="render_many does not record stats"):
+        next(r.render_many([wv.Camera.orbit(vol)], stats=True))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_euclidean_map_equals_scipy_edt(device, seed):
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(n) for n in rng.integers(3, 24, size=3))
+    occ = rng.random(shape) < rng.uniform(0.002, 0.05)
+    occ.flat[rng.integers(occ.size)] = True
+    got = wv.euclidean_distance_map(occ, device=device)
+    expected = np.minimum(np.floor(ndimage.distance_transform_edt(~occ)), 255).astype(np.uint8)
+    assert got.dtype == np.uint8 and np.array_equal(got, expected)
+
+
+def test_euclidean_map_saturates_far_away_and_when_empty(device):
+    occ = np.zeros((1, 1, 300), bool)
+    occ[0, 0, 0] = True
+    got = wv.euclidean_distance_map(occ, device=device)
+    assert got[0, 0, 10] == 10 and got[0, 0, 299] == 255
+    assert np.all(wv.euclidean_distance_map(np.zeros((4, 5, 6), bool), device=device) == 255)
+    with pytest.raises(ValueError, match="occupied must be bool or hold only 0 and 1"):
+        wv.euclidean_distance_map(np.full((2, 2, 2), 3), device=device)
+
+
+@pytest.mark.parametrize("blending", ["composite", "additive", "isosurface"])
+def test_euclidean_skipping_is_lossless_on_an_analytic_scene(device, blending):
+    vol, tf = scene(7)
+    iso = {"isovalue": (0.4, 0.7)} if blending == "isosurface" else {}
+    r = wv.Renderer(vol, tf, device=device, interpolation="exact", width=W, height=H, blending=blending, **iso)
+    for cam in (wv.Camera.orbit(vol, azimuth=33, elevation=21),
+                wv.Camera.orbit(vol, azimuth=120, parallel_projection=True)):
+        base = r.render(cam, skip="none", stats=True)
+        steps_none = r.stats.mean_steps
+        img = r.render(cam, skip="euclidean", stats=True)
+        assert np.abs(img - base).max() <= 1e-5
+        assert r.stats.mean_steps < steps_none, "it did skip"
+
+
+@requires_data(sample_path())
+def test_euclidean_skipping_is_lossless_on_the_bundled_ct(device):
+    vol = wv.load(sample_path(), progress=False)
+    r = wv.Renderer(vol, "ct-bone", device=device, width=48, height=48)
+    cam = wv.Camera.orbit(vol, azimuth=30, elevation=10)
+    base = r.render(cam, skip="none", stats=True)
+    none_steps = r.stats.mean_steps
+    for mode in ("chebyshev", "euclidean", "anisotropic"):
+        img = r.render(cam, skip=mode, stats=True)
+        assert np.abs(img - base).max() <= 1e-5, mode
+        assert r.stats.mean_steps < none_steps, mode
+        assert r.stats.mean_lookups < r.stats.mean_steps, f"{mode}: occupied blocks are looked up once"
