@@ -1,0 +1,327 @@
+"""Block min/max and conservative occupancy (Warp kernels), and the host checks they share.
+
+See :mod:`warpvol.skipmaps` for the block layout and what each map means.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpvol.limits import INT32_MAX
+from warpvol.march.registry import BLEND_MODES
+from warpvol.transfer import LUT_SIZE, TransferFunction, _check_float32_domain
+from warpvol.volume import Volume
+
+#: Occupancy modes (the ``mode`` argument of :func:`occupancy_from_minmax`).
+#: OPACITY: occupied iff some LUT entry the block's values can touch has alpha > 0
+#: ("composite" and "additive" blending).
+OPACITY = wp.constant(0)
+#: MAXIMUM: occupied iff max >= window low (``tf.domain[0]``); "maximum" (MIP).
+MAXIMUM = wp.constant(1)
+#: MINIMUM: occupied iff min <= window high (``tf.domain[1]``); "minimum".
+MINIMUM = wp.constant(2)
+#: WINDOW: occupied iff the block range meets [lo, hi]; "average" (averages samples in the window).
+WINDOW = wp.constant(3)
+#: ISO: occupied iff min <= iso <= max for some isovalue (up to 4); "isosurface".
+ISO = wp.constant(4)
+
+#: Occupancy rule name (a blend mode's ``occupancy``, see :mod:`warpvol.march.registry`) → mode.
+OCCUPANCY_RULES = {"opacity": OPACITY, "maximum": MAXIMUM, "minimum": MINIMUM, "window": WINDOW, "iso": ISO}
+
+#: Blending name → occupancy mode, from the blend-mode registry.
+BLENDING_MODES = {name: OCCUPANCY_RULES[mode.occupancy] for name, mode in BLEND_MODES.items()}
+
+#: Block sizes accepted (voxels per block edge).
+MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
+
+#: Saturation value of the distance maps (blocks).
+DISTANCE_CAP = wp.constant(255)
+
+#: Maximum number of isovalues for ISO mode.
+MAX_ISOVALUES = 4
+
+
+
+# -- kernels: block min/max -----------------------------------------------------------------
+@wp.func
+def _apron_lo(b: int, B: int) -> int:
+    return wp.max(b * B - 1, 0)
+
+
+@wp.func
+def _apron_hi(b: int, B: int, n: int) -> int:
+    return wp.min((b + 1) * B, n - 1)
+
+
+@wp.kernel
+def _block_minmax_kernel(
+    values: wp.array3d(dtype=wp.float32),
+    B: int,
+    bmin: wp.array3d(dtype=wp.float32),
+    bmax: wp.array3d(dtype=wp.float32),
+):
+    bz, by, bx = wp.tid()
+    mn = wp.float32(wp.inf)
+    mx = wp.float32(-wp.inf)
+    for z in range(_apron_lo(bz, B), _apron_hi(bz, B, values.shape[0]) + 1):
+        for y in range(_apron_lo(by, B), _apron_hi(by, B, values.shape[1]) + 1):
+            for x in range(_apron_lo(bx, B), _apron_hi(bx, B, values.shape[2]) + 1):
+                v = values[z, y, x]
+                if not wp.isnan(v):
+                    if v < mn:
+                        mn = v
+                    if v > mx:
+                        mx = v
+    bmin[bz, by, bx] = mn
+    bmax[bz, by, bx] = mx
+
+
+# -- kernels: occupancy ---------------------------------------------------------------------
+@wp.func
+def _widen(v: float, sign: float) -> float:
+    # Normalised-integer texture filtering can land slightly outside the voxel range.
+    if wp.isinf(v):
+        return v
+    return v + sign * 1.0e-6 * wp.max(1.0, wp.abs(v))
+
+
+@wp.func
+def _lut_x(v: float, lo: float, scale: float, n: int) -> float:
+    # As the renderer's lookup (march.lut_rgba), including its overflow guard near ±3e38.
+    d = v - lo
+    u = d * scale
+    if wp.isinf(d) and not wp.isinf(v):
+        u = v * scale - lo * scale
+    return wp.clamp(u, 0.0, float(n - 1))
+
+
+@wp.func
+def _opacity_hit(mn: float, mx: float, lo: float, scale: float, prefix: wp.array(dtype=wp.int32)) -> bool:
+    # One LUT entry of margin each side covers rounding in the renderer's index computation.
+    n = prefix.shape[0] - 1
+    i_lo = wp.clamp(int(wp.floor(_lut_x(mn, lo, scale, n))) - 1, 0, n - 1)
+    i_hi = wp.clamp(int(wp.ceil(_lut_x(mx, lo, scale, n))) + 1, 0, n - 1)
+    return prefix[i_hi + 1] - prefix[i_lo] > 0
+
+
+@wp.func
+def _iso_hit(mn: float, mx: float, isos: wp.vec4, n_iso: int) -> bool:
+    hit = bool(False)
+    for i in range(n_iso):
+        if isos[i] >= mn and isos[i] <= mx:
+            hit = True
+    return hit
+
+
+@wp.kernel
+def _occupancy_kernel(
+    bmin: wp.array3d(dtype=wp.float32),
+    bmax: wp.array3d(dtype=wp.float32),
+    mode: int,
+    lo: float,
+    hi: float,
+    scale: float,
+    prefix: wp.array(dtype=wp.int32),
+    isos: wp.vec4,
+    n_iso: int,
+    occ: wp.array3d(dtype=wp.uint8),
+):
+    z, y, x = wp.tid()
+    mn = bmin[z, y, x]
+    mx = bmax[z, y, x]
+    hit = bool(False)
+    if mn <= mx:
+        if mode == OPACITY:
+            hit = _opacity_hit(mn, mx, lo, scale, prefix)
+        else:
+            a = _widen(mn, -1.0)
+            b = _widen(mx, 1.0)
+            if mode == MAXIMUM:
+                hit = b >= lo
+            elif mode == MINIMUM:
+                hit = a <= hi
+            elif mode == WINDOW:
+                hit = b >= lo and a <= hi
+            else:
+                hit = _iso_hit(a, b, isos, n_iso)
+    if hit:
+        occ[z, y, x] = wp.uint8(1)
+    else:
+        occ[z, y, x] = wp.uint8(0)
+
+
+# -- host-side validation -------------------------------------------------------------------
+def _check_block_size(block_size) -> int:
+    if (
+        isinstance(block_size, (bool, np.bool_))
+        or not isinstance(block_size, (int, np.integer))
+        or not MIN_BLOCK_SIZE <= block_size <= MAX_BLOCK_SIZE
+    ):
+        raise ValueError(f"block_size must be an int in {MIN_BLOCK_SIZE}..{MAX_BLOCK_SIZE} voxels, got {block_size!r}")
+    return int(block_size)
+
+
+def _check_device_array(name: str, arr, dtype, ndim: int) -> None:
+    if not isinstance(arr, wp.array) or arr.dtype != dtype or arr.ndim != ndim:
+        got = f"{type(arr).__name__}" if not isinstance(arr, wp.array) else f"{arr.ndim}-D {arr.dtype.__name__}"
+        raise TypeError(f"{name} must be a {ndim}-D wp.array of {dtype.__name__}, got {got}")
+    if min(arr.shape) < 1:
+        raise ValueError(f"{name} must have at least one element on every axis, got shape {arr.shape}")
+
+
+def occupancy_mode(blending: str) -> int:
+    """The occupancy mode for a blending name.
+
+    Args:
+        blending: One of ``"composite"``, ``"additive"`` (→ :data:`OPACITY`), ``"maximum"``
+            (→ :data:`MAXIMUM`), ``"minimum"`` (→ :data:`MINIMUM`), ``"average"``
+            (→ :data:`WINDOW`), ``"isosurface"`` (→ :data:`ISO`).
+
+    Raises:
+        ValueError: Unknown blending; the message lists the valid names.
+    """
+    if not isinstance(blending, str) or blending not in BLENDING_MODES:
+        raise ValueError(f"unknown blending {blending!r}; valid blendings are {', '.join(BLENDING_MODES)}")
+    return BLENDING_MODES[blending]
+
+
+def _isovalues(isovalue) -> tuple[wp.vec4, int]:
+    """Normalise a float or a list of 1..4 floats to (vec4, count)."""
+    if isovalue is None:
+        raise ValueError("isosurface blending needs an isovalue (a float or a list of up to 4 floats)")
+    vals = np.atleast_1d(np.asarray(isovalue, dtype=np.float64))
+    if vals.ndim != 1 or not 1 <= vals.size <= MAX_ISOVALUES or not np.all(np.isfinite(vals)):
+        raise ValueError(
+            f"isovalue must be a finite float or a list of 1..{MAX_ISOVALUES} finite floats, got {isovalue!r}"
+        )
+    padded = np.zeros(4, dtype=np.float32)
+    padded[: vals.size] = vals
+    return wp.vec4(*padded.tolist()), int(vals.size)
+
+
+def _opacity_prefix(tf: TransferFunction) -> np.ndarray:
+    """Exclusive prefix count (length LUT_SIZE + 1, int32) of LUT entries with alpha > 0."""
+    nonzero = tf.lut(LUT_SIZE)[:, 3] > 0
+    return np.concatenate(([0], np.cumsum(nonzero))).astype(np.int32)
+
+
+def _upload_values(volume, device) -> wp.array:
+    """A Volume, array-like or wp.array as a float32 wp.array3d on ``device``."""
+    if isinstance(volume, wp.array):
+        device = volume.device if device is None else wp.get_device(device)
+        _check_device_array("values", volume, wp.float32, 3)
+        return volume if volume.device == device else volume.to(device)
+    data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
+    if data.ndim != 3 or min(data.shape) < 1:
+        raise ValueError(f"volume data must be 3-D (nz, ny, nx) with no empty axis, got shape {data.shape}")
+    if data.size > INT32_MAX:  # checked before the float32 copy, which would be 4 bytes a voxel
+        raise ValueError(f"volume of shape {data.shape} has {data.size} voxels, over the 2**31 - 1 that 32-bit "
+                         "indexing reaches")
+    return wp.array(np.ascontiguousarray(data, dtype=np.float32), dtype=wp.float32, device=wp.get_device(device))
+
+
+def _mask_to_device(occupied, device) -> wp.array:
+    mask = np.asarray(occupied)
+    if mask.ndim != 3 or min(mask.shape) < 1:
+        raise ValueError(f"occupied must be a 3-D (bz, by, bx) mask with no empty axis, got shape {mask.shape}")
+    if mask.dtype != np.bool_:
+        if mask.dtype.kind not in "uif" or not np.all((mask == 0) | (mask == 1)):
+            raise ValueError(f"occupied must be bool or hold only 0 and 1, got dtype {mask.dtype}, shape {mask.shape}")
+    return wp.array(np.ascontiguousarray(mask, dtype=np.uint8), dtype=wp.uint8, device=wp.get_device(device))
+
+
+# -- device-level API -----------------------------------------------------------------------
+def block_minmax(values: wp.array, block_size: int) -> tuple[wp.array, wp.array]:
+    """Per-block min and max of the voxels, apron included.
+
+    Args:
+        values: Voxel values, wp.array3d of float32, shape (nz, ny, nx), data units.
+        block_size: Block edge B in voxels, int in 2..16.
+
+    Returns:
+        (bmin, bmax): float32 wp.array3d of shape (ceil(nz/B), ceil(ny/B), ceil(nx/B)) on the
+        values' device; block b covers voxels ``b*B - 1 … (b+1)*B`` inclusive per axis, clipped
+        to the volume. NaN voxels are ignored; an all-NaN block has min = +inf, max = -inf.
+
+    Raises:
+        ValueError: Bad block_size (the value is named).
+        TypeError: values is not a 3-D float32 wp.array.
+    """
+    B = _check_block_size(block_size)
+    _check_device_array("values", values, wp.float32, 3)
+    shape = tuple(-(-int(n) // B) for n in values.shape)
+    bmin = wp.empty(shape, dtype=wp.float32, device=values.device)
+    bmax = wp.empty(shape, dtype=wp.float32, device=values.device)
+    wp.launch(_block_minmax_kernel, dim=shape, inputs=[values, B, bmin, bmax], device=values.device)
+    return bmin, bmax
+
+
+def occupancy_from_minmax(
+    bmin: wp.array,
+    bmax: wp.array,
+    tf: TransferFunction | None,
+    mode: int,
+    isovalue=None,
+    window=None,
+) -> wp.array:
+    """Block occupancy (1 = may contribute) from block min/max.
+
+    Args:
+        bmin, bmax: float32 wp.array3d (bz, by, bx) from :func:`block_minmax`, data units.
+        tf: The transfer function; its LUT (OPACITY) or its domain (lo, hi) (MAXIMUM,
+            MINIMUM, WINDOW) decides. May be None for ISO.
+        mode: One of :data:`OPACITY`, :data:`MAXIMUM`, :data:`MINIMUM`, :data:`WINDOW`,
+            :data:`ISO` (see :func:`occupancy_mode`).
+        isovalue: ISO only: a float or a list of up to 4 floats, data units.
+        window: WINDOW only: the (lo, hi) data range averaged; ``tf.domain`` when None.
+
+    Returns:
+        uint8 wp.array3d (bz, by, bx) on bmin's device, 1 where occupied. Empty blocks
+        (min > max) are never occupied. OPACITY keeps one LUT entry of margin each side; the
+        other modes widen [min, max] by 1e-6 * max(1, |v|).
+
+    Raises:
+        ValueError: Unknown mode, missing or bad isovalue, mismatched shapes.
+        TypeError: Wrong array types, or no TransferFunction where the mode needs one.
+    """
+    _check_device_array("bmin", bmin, wp.float32, 3)
+    _check_device_array("bmax", bmax, wp.float32, 3)
+    if bmin.shape != bmax.shape or bmin.device != bmax.device:
+        raise ValueError(
+            f"bmin and bmax must match, got {bmin.shape} on {bmin.device} and {bmax.shape} on {bmax.device}"
+        )
+    if mode not in BLENDING_MODES.values():
+        raise ValueError(f"unknown occupancy mode {mode!r}; valid modes are {sorted(set(BLENDING_MODES.values()))}")
+    device = bmin.device
+    isos, n_iso = _isovalues(isovalue) if mode == ISO else (wp.vec4(), 0)
+    lo, hi, scale = 0.0, 0.0, 0.0
+    prefix = np.zeros(1, dtype=np.int32)
+    if mode != ISO:
+        if not isinstance(tf, TransferFunction):
+            raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
+        lo, hi = _check_float32_domain(tf)
+        scale = (LUT_SIZE - 1) / (hi - lo)
+        if mode == WINDOW and window is not None:
+            lo, hi = float(window[0]), float(window[1])
+        if mode == OPACITY:
+            prefix = _opacity_prefix(tf)
+    occ = wp.empty(bmin.shape, dtype=wp.uint8, device=device)
+    wp.launch(
+        _occupancy_kernel,
+        dim=bmin.shape,
+        inputs=[
+            bmin,
+            bmax,
+            int(mode),
+            lo,
+            hi,
+            scale,
+            wp.array(prefix, dtype=wp.int32, device=device),
+            isos,
+            n_iso,
+            occ,
+        ],
+        device=device,
+    )
+    return occ
