@@ -1,0 +1,251 @@
+"""Movies: an orbit of the camera around a volume, written as MP4 / MOV / WebM (ffmpeg) or GIF.
+
+:func:`write_orbit` renders the frames with :meth:`Renderer.render_many` (on CUDA the march of
+frame k + 1 overlaps the copy of frame k) as 8-bit RGB on the background and hands each one to
+:func:`write_movie`, which encodes them through imageio: its ffmpeg plugin (the ffmpeg binary of
+``imageio-ffmpeg``) for video, its Pillow plugin for GIF.
+
+Video is H.264 (``.mp4``, ``.mov``) or VP9 (``.webm``) in yuv420p, the pixel format every player
+decodes; yuv420p stores colour at half resolution, so width and height must be even. Odd sizes
+are refused (not padded or scaled) so the movie is exactly the size asked for.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["MOVIE_FORMATS", "check_movie_path", "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
+
+# Constant-quality encodes: crf 18 is about visually lossless for H.264; VP9's scale differs
+# (31 is its recommended value at 1080p) and needs -b:v 0 to be constant-quality at all.
+_H264 = ("libx264", ["-crf", "18", "-preset", "medium", "-movflags", "+faststart"])
+_VP9 = ("libvpx-vp9", ["-crf", "31", "-b:v", "0", "-row-mt", "1"])
+
+#: Output suffix → codec (``None``: GIF, written by Pillow).
+MOVIE_FORMATS = {".mp4": _H264, ".mov": _H264, ".webm": _VP9, ".gif": None}
+
+
+def _valid_suffixes() -> str:
+    return ", ".join(sorted(MOVIE_FORMATS))
+
+
+def check_movie_path(path, width: int | None = None, height: int | None = None) -> Path:
+    """Refuse an output path before anything is rendered; returns it as a Path.
+
+    Raises:
+        ValueError: The suffix is not one of :data:`MOVIE_FORMATS` (the message lists them), or
+            a video format is asked for with an odd width or height (yuv420p needs even ones).
+        FileNotFoundError: The folder the movie would go in does not exist.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in MOVIE_FORMATS:
+        raise ValueError(f"cannot write a movie as {path.name!r}: unsupported suffix {path.suffix or '(none)'!r}; "
+                         f"valid suffixes are {_valid_suffixes()}")
+    folder = path.parent
+    if not folder.is_dir():
+        raise FileNotFoundError(f"output folder {str(folder)!r} does not exist" if not folder.exists()
+                                else f"output folder {str(folder)!r} is not a folder")
+    if MOVIE_FORMATS[suffix] is not None and width is not None and height is not None:
+        if width % 2 or height % 2:
+            raise ValueError(f"{suffix} movies are yuv420p, which needs an even width and height, got "
+                             f"{width}x{height}; use e.g. {width + width % 2}x{height + height % 2}, or write a .gif")
+    return path
+
+
+def _check_fps(fps) -> float:
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(fps) or fps <= 0:
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
+    return float(fps)
+
+
+def _rgb(frame, first_shape=None) -> np.ndarray:
+    """An (H, W, 3) uint8 copy of an RGB or RGBA frame (alpha dropped)."""
+    arr = np.asarray(frame)
+    if arr.dtype != np.uint8 or arr.ndim != 3 or arr.shape[2] not in (3, 4):
+        raise ValueError(f"movie frames must be (H, W, 3) or (H, W, 4) uint8 arrays, got {arr.shape} {arr.dtype}; "
+                         "render with dtype='uint8'")
+    if first_shape is not None and arr.shape[:2] != first_shape:
+        raise ValueError(f"every frame must be {first_shape[1]}x{first_shape[0]} like the first, got "
+                         f"{arr.shape[1]}x{arr.shape[0]}")
+    # Always a copy: the caller may reuse its buffer for the next frame (render_many with
+    # reuse_buffers=True), and the GIF writer keeps every frame until it closes.
+    return np.array(arr[..., :3], order="C")
+
+
+def gif_frame_ms(fps: float) -> int:
+    """A GIF frame's duration in ms for ``fps``: 1000 / fps rounded to whole centiseconds (≥ 10)."""
+    return max(1, round(100.0 / fps)) * 10
+
+
+class _Writer:
+    """One open movie: ``append(rgb)`` per frame, then ``close()``."""
+
+    def __init__(self, path: Path, suffix: str, fps: float):
+        codec = MOVIE_FORMATS[suffix]
+        if codec is None:
+            import imageio.v3 as iio  # noqa: PLC0415  (kept out of `import warpvol`)
+
+            self._file = iio.imopen(path, "w", plugin="pillow", extension=".gif")
+            # GIF stores whole centiseconds: round here rather than leave it to Pillow (which
+            # truncates); loop=0 repeats forever.
+            self._kwargs = {"duration": gif_frame_ms(fps), "loop": 0}
+            self._append = lambda rgb: self._file.write(rgb, **self._kwargs)
+        else:
+            import imageio.v2 as iio2  # noqa: PLC0415
+
+            name, params = codec
+            # macro_block_size=1: imageio would otherwise rescale to multiples of 16;
+            # quality=None: the crf in output_params decides the quality instead.
+            self._file = iio2.get_writer(path, format="FFMPEG", mode="I", fps=fps, codec=name,
+                                         pixelformat="yuv420p", quality=None, macro_block_size=1,
+                                         output_params=list(params), ffmpeg_log_level="error")
+            self._append = self._file.append_data
+
+    def append(self, rgb: np.ndarray) -> None:
+        self._append(rgb)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, progress: bool = True) -> Path:
+    """Encode ``frames`` into a movie at ``path`` (.mp4, .mov, .webm or .gif); returns the path.
+
+    Frames are taken one at a time and copied before the next is asked for, so an iterable that
+    reuses one buffer (``render_many(..., reuse_buffers=True)``) is safe. The movie is written
+    to a hidden file beside ``path`` and moved into place when complete: a failure leaves no
+    half-written movie (and an existing file at ``path`` untouched).
+
+    Args:
+        path: Output file; its suffix picks the format (see :data:`MOVIE_FORMATS`).
+        frames: Iterable of (H, W, 3) or (H, W, 4) uint8 images, row 0 at the top, all one size.
+            RGBA frames should be opaque or premultiplied: alpha is dropped, which shows a
+            premultiplied frame on black.
+        fps: Frames per second (> 0). GIF frame times are whole centiseconds (30 fps gives
+            30 ms frames, 33 fps; see :func:`gif_frame_ms`), and many viewers slow down frames
+            shorter than 20 ms, so GIFs play at most ~50 fps.
+        n_frames: Number of frames, for the progress bar only (``len(frames)`` when it has one).
+        progress: Show a tqdm progress bar (on stderr).
+
+    Raises:
+        ValueError: Unknown suffix, no frames, frames of the wrong type or of differing sizes,
+            or an odd width or height for a video format.
+        FileNotFoundError: The output folder does not exist.
+        OSError: ffmpeg or Pillow failed to write.
+    """
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    path = check_movie_path(path)
+    fps = _check_fps(fps)
+    suffix = path.suffix.lower()
+    if n_frames is None and hasattr(frames, "__len__"):
+        n_frames = len(frames)
+    it = iter(frames)
+    try:
+        first = _rgb(next(it))
+    except StopIteration:
+        raise ValueError("no frames to write") from None
+    shape = first.shape[:2]
+    check_movie_path(path, shape[1], shape[0])
+    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
+    bar = tqdm(total=n_frames, unit="frame", desc=path.name, disable=not progress, leave=False)
+    writer = None
+    try:
+        writer = _Writer(tmp, suffix, fps)
+        rgb = first
+        while rgb is not None:
+            writer.append(rgb)
+            bar.update(1)
+            nxt = next(it, None)
+            rgb = None if nxt is None else _rgb(nxt, shape)
+        writer.close()
+        writer = None
+        os.replace(tmp, path)
+    except BaseException:  # KeyboardInterrupt too: never leave the partial file behind
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception:  # noqa: BLE001  (the first error is the one to report)
+                pass
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        bar.close()
+    return path
+
+
+def orbit_cameras(volume, frames: int = 120, *, elevation: float = 15.0, zoom: float = 1.0, **kwargs):
+    """``frames`` cameras evenly spaced over one turn about the volume's up axis.
+
+    The last camera stops one step short of 360°, so the movie loops without a repeated frame.
+    Other keyword arguments go to :meth:`Camera.orbit` (``view_angle``, ``parallel_projection``).
+    """
+    from .camera import Camera  # noqa: PLC0415
+
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f"frames must be a positive integer, got {frames!r}")
+    return [Camera.orbit(volume, azimuth=float(a), elevation=elevation, zoom=zoom, **kwargs)
+            for a in np.linspace(0.0, 360.0, int(frames), endpoint=False)]
+
+
+def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, elevation: float = 15.0,
+                zoom: float = 1.0, device=None, progress: bool = True, settings=None, **setting_kwargs) -> Path:
+    """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
+
+    Frames are 8-bit RGB composited on ``background`` (a render setting, black by default),
+    rendered with :meth:`Renderer.render_many` so that on CUDA the next frame marches while the
+    last is copied and encoded. The path, format, size and settings are all checked before
+    anything is rendered.
+
+    Args:
+        volume: A :class:`Volume`, or a :class:`Renderer` to reuse (its transfer function,
+            device and default settings; ``tf`` and ``device`` must then be left out).
+        path: Output file: ``.mp4`` / ``.mov`` (H.264), ``.webm`` (VP9) or ``.gif``.
+        tf: Transfer function or preset name; the modality's default when omitted.
+        frames: Number of frames in the turn (the azimuth step is 360° / frames).
+        fps: Frames per second; the movie lasts ``frames / fps`` seconds.
+        elevation: Degrees above the front view, the same for every frame.
+        zoom: As :meth:`Camera.orbit`.
+        device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
+        progress: Show a tqdm progress bar.
+        settings, **setting_kwargs: :class:`RenderSettings` and fields to change (``width``,
+            ``height``, ``blending``, ``background``, ``skip``, ...). ``dtype`` is ``"uint8"``.
+
+    Raises:
+        ValueError: Unknown suffix (the valid ones are listed), odd size for a video, bad
+            frames / fps / settings.
+        FileNotFoundError: The output folder does not exist.
+    """
+    from .renderer import Renderer, _check_volume  # noqa: PLC0415
+    from .settings import RenderSettings  # noqa: PLC0415
+
+    path = check_movie_path(path)
+    fps = _check_fps(fps)
+    if setting_kwargs.get("dtype", "uint8") != "uint8":
+        raise ValueError(f"movies are made of uint8 frames; dtype={setting_kwargs['dtype']!r} cannot be used")
+    setting_kwargs["dtype"] = "uint8"
+    if isinstance(volume, Renderer):
+        if tf is not None or device is not None:
+            raise ValueError("give tf and device to the Renderer itself, not to write_orbit")
+        renderer = volume
+        s = renderer.frame_settings(settings, **setting_kwargs)
+    else:
+        _check_volume(volume, "write_orbit")  # before the cameras need its bounds
+        if settings is not None and not isinstance(settings, RenderSettings):
+            raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
+        s = RenderSettings.from_kwargs(settings, **setting_kwargs)
+        renderer = None
+    check_movie_path(path, s.width, s.height)
+    cameras = orbit_cameras(renderer.volume if renderer else volume, frames, elevation=elevation, zoom=zoom)
+    if renderer is None:
+        renderer = Renderer(volume, tf, device=device, settings=s)
+    # write_movie copies each frame before asking for the next, which is what makes the
+    # pinned-buffer reuse safe (and saves a host copy per frame).
+    images = renderer.render_many(cameras, s, reuse_buffers=True)
+    return write_movie(path, images, fps, n_frames=len(cameras), progress=progress)
