@@ -8,6 +8,7 @@ import time
 from importlib import resources
 from pathlib import Path
 
+from . import movie_cli
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS
 from .transfer import PRESETS
 
@@ -41,6 +42,7 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="describe a volume: dims, spacing, dtype, value range, modality, series")
     i.add_argument("path")
+    movie_cli.add_subparser(sub)
     return p
 
 
@@ -84,6 +86,8 @@ def _info(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
+        if args.command == "orbit":
+            return movie_cli.run(args)
         return _render(args) if args.command == "render" else _info(args)
     except (ValueError, FileNotFoundError, RuntimeError, TypeError) as e:
         print(f"warpvol: error: {e}", file=sys.stderr)
