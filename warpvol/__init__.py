@@ -6,6 +6,7 @@ from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .frame import Frame, FrameStats
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
+from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .renderer import Renderer, render
 from .settings import DTYPES, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
@@ -19,6 +20,7 @@ __all__ = [
     "DTYPES",
     "INTERPOLATIONS",
     "LUT_SIZE",
+    "MOVIE_FORMATS",
     "PRESETS",
     "SKIPS",
     "SUPPORTED_FORMATS",
@@ -47,4 +49,6 @@ __all__ = [
     "save_png",
     "show",
     "to_uint8",
+    "write_movie",
+    "write_orbit",
 ]
