@@ -74,7 +74,8 @@ def _rgb(frame, first_shape=None) -> np.ndarray:
         raise ValueError(f"every frame must be {first_shape[1]}x{first_shape[0]} like the first, got "
                          f"{arr.shape[1]}x{arr.shape[0]}")
     # Always a copy: the caller may reuse its buffer for the next frame (render_many with
-    # reuse_buffers=True), and the GIF writer keeps every frame until it closes.
+    # reuse_buffers=True) and the GIF writer keeps every frame until it closes; imageio's
+    # writers happen to copy too, but that is theirs to change.
     return np.array(arr[..., :3], order="C")
 
 
@@ -129,7 +130,9 @@ def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, prog
             premultiplied frame on black.
         fps: Frames per second (> 0). GIF frame times are whole centiseconds (30 fps gives
             30 ms frames, 33 fps; see :func:`gif_frame_ms`), and many viewers slow down frames
-            shorter than 20 ms, so GIFs play at most ~50 fps.
+            shorter than 20 ms, so GIFs play at most ~50 fps. Pillow stores a run of identical
+            consecutive frames as one longer frame: a GIF plays for the same time but may hold
+            fewer frames than were written (an orbit's frames differ, so it holds them all).
         n_frames: Number of frames, for the progress bar only (``len(frames)`` when it has one).
         progress: Show a tqdm progress bar (on stderr).
 
@@ -158,12 +161,11 @@ def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, prog
     writer = None
     try:
         writer = _Writer(tmp, suffix, fps)
-        rgb = first
-        while rgb is not None:
-            writer.append(rgb)
+        writer.append(first)
+        bar.update(1)
+        for frame in it:  # each frame is copied (by _rgb) before the next is asked for
+            writer.append(_rgb(frame, shape))
             bar.update(1)
-            nxt = next(it, None)
-            rgb = None if nxt is None else _rgb(nxt, shape)
         writer.close()
         writer = None
         os.replace(tmp, path)

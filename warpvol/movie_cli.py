@@ -31,7 +31,8 @@ def add_subparser(subparsers) -> None:
     o.add_argument("--elevation", type=float, default=15.0, help="degrees above the front view (default 15)")
     o.add_argument("--zoom", type=float, default=1.0)
     o.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
-    o.add_argument("--skip", choices=("auto",) + SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
+    o.add_argument("--skip", choices=("auto",) + SKIPS, default=None,
+                   help="empty-space skipping (default: the renderer's)")
     o.add_argument("--shade", action="store_true", help="gradient shading")
     o.add_argument("--background", default="black", help="background colour (default: black)")
     o.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
