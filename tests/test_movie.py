@@ -126,7 +126,10 @@ def test_odd_sizes_refused_for_video_but_not_gif(tmp_path, volume, capsys):
 
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
 def test_write_movie_copies_a_reused_buffer(tmp_path, suffix):
-    """render_many(reuse_buffers=True) yields one buffer over and over; each frame must be kept."""
+    """render_many(reuse_buffers=True) yields one buffer over and over; each frame must be kept.
+
+    End to end: this checks what lands in the file, not which layer (ours or imageio's) copies.
+    """
     buf = np.zeros((H, W, 4), np.uint8)
 
     def frames():
