@@ -200,7 +200,8 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
                 zoom: float = 1.0, device=None, progress: bool = True, settings=None, **setting_kwargs) -> Path:
     """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
 
-    Frames are 8-bit RGB composited on ``background`` (a render setting, black by default),
+    Frames are 8-bit RGB composited on ``background`` (a render setting, black by default;
+    ``None`` gives premultiplied frames, which with alpha dropped are the same as on black),
     rendered with :meth:`Renderer.render_many` so that on CUDA the next frame marches while the
     last is copied and encoded. The path, format, size and settings are all checked before
     anything is rendered.
