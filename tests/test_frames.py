@@ -140,3 +140,17 @@ def test_euclidean_skipping_is_lossless_on_the_bundled_ct(device):
         assert np.abs(img - base).max() <= 1e-5, mode
         assert r.stats.mean_steps < none_steps, mode
         assert r.stats.mean_lookups < r.stats.mean_steps, f"{mode}: occupied blocks are looked up once"
+
+
+def test_render_batch_equals_single_renders(device):
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device=device, width=W, height=H)
+    cams = [wv.Camera.orbit(vol, azimuth=a, elevation=-10, parallel_projection=a > 100) for a in (0, 70, 140, 210)]
+    for kw in ({}, {"dtype": "uint8", "background": (0.1, 0.2, 0.3)}, {"jitter": True, "seed": 5},
+               {"blending": "isosurface", "isovalue": 0.5, "shade": True}):
+        batch = r.render_batch(cams, **kw)
+        assert batch.shape == (len(cams), H, W, 4)
+        for k, c in enumerate(cams):
+            assert np.array_equal(batch[k], r.render(c, **kw)), (kw, k)
+    with pytest.raises(ValueError, match="render_batch records no stats"):
+        r.render_batch(cams, stats=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -12,7 +13,7 @@ from .frame import Frame, FrameStats
 from .limits import INT32_MAX
 from .march import get_kernel
 from .march.kernel import built_configs
-from .march.params import VolumeGeometry, ray_params, shade_params
+from .march.params import RayParams, VolumeGeometry, ray_params, shade_params
 from .march.registry import SKIP_MODES
 from .settings import RenderSettings
 from .transfer import LUT_SIZE, TransferFunction, _check_float32_domain
@@ -310,6 +311,40 @@ class Renderer:
         self.stats = frame.stats
         self.depth = frame.depth
         return frame.numpy()
+
+    def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
+        """Render N cameras in one launch (launch dim (N, H, W)) and copy them to the host at once.
+
+        For contact sheets and datasets of views; :meth:`render_many` streams instead.
+
+        Returns:
+            A new (N, H, W, 4) array, float32 or uint8 as :meth:`render`.
+        """
+        s = self.frame_settings(settings, **kwargs)
+        cams = [Camera.orbit(self.volume) if c is None else c for c in cameras]
+        if not cams:
+            raise ValueError("render_batch needs at least one camera")
+        bad = next((c for c in cams if not isinstance(c, Camera)), None)
+        if bad is not None:
+            raise TypeError(f"cameras must be warpvol.Camera objects, got {type(bad).__name__}")
+        if s.stats or s.depth:
+            raise ValueError("render_batch records no stats or depth; use render for those frames")
+        cfg = dataclasses.replace(s.config(), batched=True)
+        step = self._step(s)
+        sp = self._shade(s, step)
+        rays = wp.array([ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams],
+                        dtype=RayParams, device=self.device)
+        maps = self._maps(s, cfg.skip)
+        vol = self.texture if cfg.interpolation == "texture" else self.values
+        shape = (len(cams), s.height, s.width)
+        out = wp.empty(shape, dtype=wp.uint32 if cfg.output == "uint8" else wp.vec4, device=self.device)
+        wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, sp, maps, self._lut, out, None, None],
+                  device=self.device)
+        host = out.numpy()
+        host = host.copy() if self.device.is_cpu else host
+        if cfg.output == "uint8":
+            return host.view(np.uint8).reshape(*shape, 4)
+        return host.reshape(*shape, 4)
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):

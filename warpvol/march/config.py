@@ -36,6 +36,7 @@ class RenderConfig:
         stats: Count samples, skip-map lookups and march steps per ray.
         depth: Write the isosurface hit distance per pixel.
         output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
+        batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
     """
 
     blending: str = "composite"
@@ -48,6 +49,7 @@ class RenderConfig:
     stats: bool = False
     depth: bool = False
     output: str = "float32"
+    batched: bool = False
 
     def __post_init__(self):
         _check_choice("blending", self.blending, tuple(BLEND_MODES))
@@ -82,6 +84,8 @@ class RenderConfig:
             out.append("compositing")
         if self.blending != "isosurface":
             out.append("isosurface refinement")
+        if not self.batched:
+            out.append("camera batches")
         out.append("exact trilinear" if self.interpolation == "texture" else "texture sampling")
         if self.skip == "none":
             out.append("skip maps")

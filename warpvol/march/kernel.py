@@ -102,16 +102,25 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     MapsT = skip_mode.maps
     skipping = skip_mode.build is not None
     sf = skip_mode.build(cfg) if skipping else None
-    stats_on, jitter, uint8 = cfg.stats, cfg.jitter, cfg.output == "uint8"
-    OutT = wp.array2d(dtype=wp.uint32) if uint8 else wp.array2d(dtype=wp.vec4)
+    stats_on, jitter, uint8, batched = cfg.stats, cfg.jitter, cfg.output == "uint8", cfg.batched
+    if batched and (stats_on or cfg.depth):
+        raise ValueError("a camera batch records no stats or depth; render those frames one at a time")
+    pixel = wp.uint32 if uint8 else wp.vec4
+    OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
+    RaysT = wp.array(dtype=RayParams) if batched else RayParams
 
     @wp.kernel(enable_backward=False, module="unique")
-    def march(vol: VolT, rp: RayParams, sp: ShadeParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
+    def march(vol: VolT, rays: RaysT, sp: ShadeParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
               stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32)):
-        r, c = wp.tid()
+        if wp.static(batched):
+            k, r, c = wp.tid()
+            rp = rays[k]
+        else:
+            r, c = wp.tid()
+            rp = rays
         jit = wp.float64(0.0)
         if wp.static(jitter):
-            state = wp.rand_init(rp.seed, r * out.shape[1] + c)
+            state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
         p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
         st = wp.static(bf.init)()
@@ -153,8 +162,12 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                     break
             i += 1
         rgba = wp.static(bf.finish)(st, n, sp, lut)
-        if wp.static(uint8):
+        if wp.static(uint8 and batched):
+            out[k, r, c] = encode_rgba8(rgba, sp)
+        elif wp.static(uint8):
             out[r, c] = encode_rgba8(rgba, sp)
+        elif wp.static(batched):
+            out[k, r, c] = rgba
         else:
             out[r, c] = rgba
         if wp.static(cfg.depth):
