@@ -38,7 +38,7 @@ def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     pending = None  # index of the frame whose copy is in flight
 
     def finish(k):
-        copied[k % 2].synchronize()
+        wp.synchronize_event(copied[k % 2])
         img = hosts[k % 2]
         return img if reuse_buffers else img.copy()
 

@@ -120,6 +120,7 @@ class Renderer:
         self._skip_keys = {}  # block size → what its maps were last built for
         self._shade_cache = (None, None)
         self._launches = {}  # recorded launches, by what they were recorded for
+        self._rp = None  # the last frame's RayParams, refilled with the next camera
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
@@ -260,7 +261,7 @@ class Renderer:
         cfg = s.config()
         step = self._step(s)
         sp = self._shade(s, step)
-        rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
+        rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
         maps = self._maps(s, cfg.skip)
         vol = self.texture if cfg.interpolation == "texture" else self.values
         shape = (s.height, s.width)

@@ -242,6 +242,13 @@ class RenderSettings:
 
     def config(self):
         """The :class:`~warpvol.march.RenderConfig` (which kernel) these settings need."""
+        cfg = self.__dict__.get("_config")
+        if cfg is None:  # made once per settings object: this is on every frame's path
+            cfg = self._make_config()
+            object.__setattr__(self, "_config", cfg)
+        return cfg
+
+    def _make_config(self):
         from .march.config import RenderConfig  # noqa: PLC0415
 
         ert = self.early_termination

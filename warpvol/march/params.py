@@ -59,16 +59,23 @@ class ShadeParams:
 
 def ray_params(camera, width: int, height: int, geometry, step: float, seed: int, max_samples: int,
                rp: RayParams | None = None) -> RayParams:
-    """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box)."""
+    """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box).
+
+    Passing the ``rp`` of the previous frame with the same step, seed and sample cap refills only
+    the camera's fields (host time per frame counts at hundreds of frames per second); a launch
+    copies its arguments, so refilling after a launch never changes a frame in flight.
+    """
+    if rp is None or rp._frame_key != (id(geometry), step, seed, max_samples):
+        rp = RayParams()
+        rp.w2i, rp.origin, (rp.box_lo, rp.box_hi) = geometry.w2i, geometry.origin, geometry.box
+        rp.step = wp.float64(step)
+        rp.seed = int(seed)
+        rp.max_samples = int(max_samples)
+        object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples))
     eye, du, dv, corner, parallel = camera.kernel_params(width, height)
-    rp = RayParams() if rp is None else rp
-    rp.eye, rp.du, rp.dv, rp.corner = (wp.vec3d(*map(float, v)) for v in (eye, du, dv, corner))
-    rp.forward = wp.vec3d(*map(float, camera._basis[0]))
+    rp.eye, rp.du, rp.dv, rp.corner = eye, du, dv, corner
+    rp.forward = camera._basis[0]
     rp.parallel = int(parallel)
-    rp.w2i, rp.origin, (rp.box_lo, rp.box_hi) = geometry.w2i, geometry.origin, geometry.box
-    rp.step = wp.float64(step)
-    rp.seed = int(seed)
-    rp.max_samples = int(max_samples)
     return rp
 
 
