@@ -24,3 +24,31 @@ DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 @pytest.fixture(params=DEVICES)
 def device(request):
     return request.param
+
+
+def on_lut_grid(tf):
+    """``tf`` with every control point moved to the nearest entry of its own lookup table.
+
+    The kernels read a :data:`~warpvol.LUT_SIZE`-entry table over ``tf.domain``, linear between
+    entries; the reference evaluates the control points exactly. With every point at an entry
+    (``lo + i * (hi - lo) / (LUT_SIZE - 1)``) the piecewise-linear function is linear inside
+    each table cell, so table and control points agree up to float32 rounding and a test can
+    hold the kernels to 1e-4. The domain's ends are kept exactly, so the grid does not move.
+    """
+    import numpy as np  # noqa: PLC0415
+
+    import warpvol as wv  # noqa: PLC0415
+
+    lo, hi = tf.domain
+    n = wv.LUT_SIZE - 1
+
+    def snap(values):
+        i = np.rint((np.asarray(values, dtype=np.float64) - lo) / (hi - lo) * n)
+        out = np.where(i <= 0, lo, np.where(i >= n, hi, lo + i * ((hi - lo) / n)))
+        if np.any(np.diff(out) <= 0):
+            raise ValueError(f"control points {list(values)} collapse on the table's grid")
+        return out
+
+    color = list(zip(snap(tf.color_values), tf.colors))
+    opacity = list(zip(snap(tf.opacity_values), tf.opacities))
+    return wv.TransferFunction(color, opacity, opacity_unit_distance=tf.opacity_unit_distance, name=tf.name)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import on_lut_grid
 
 import warpvol as wv
 from warpvol.march import jitter_offsets
@@ -13,8 +14,9 @@ W, H = 24, 20
 def random_scene(seed, *, shape=None, dtype=np.float32, low_opaque=False):
     """A small random volume with a random direction matrix, transfer function and camera.
 
-    ``low_opaque`` mirrors the opacity ramp so that low values are the visible ones (for
-    minimum-intensity projection).
+    The control points sit on the lookup table's grid (:func:`conftest.on_lut_grid`), so the
+    kernels can be held to the reference at 1e-4. ``low_opaque`` mirrors the opacity ramp so
+    that low values are the visible ones (for minimum-intensity projection).
     """
     rng = np.random.default_rng(seed)
     shape = shape or tuple(int(n) for n in rng.integers(5, 14, size=3))
@@ -40,6 +42,7 @@ def random_scene(seed, *, shape=None, dtype=np.float32, low_opaque=False):
         list(zip([0, cuts[0], cuts[1], scale], alphas)),
         opacity_unit_distance=float(rng.uniform(0.5, 2.0)),
     )
+    tf = on_lut_grid(tf)
     cam = wv.Camera.orbit(vol, azimuth=float(rng.uniform(0, 360)), elevation=float(rng.uniform(-60, 60)),
                           zoom=float(rng.uniform(0.8, 1.6)), parallel_projection=bool(rng.integers(2)))
     return vol, tf, cam
@@ -162,3 +165,98 @@ def test_one_renderer_follows_every_per_frame_argument(device):
     r.set_transfer_function(other)
     img = r.render(cam, width=W, height=H)
     assert np.abs(img - render_reference(vol, other, cam, width=W, height=H)).max() <= 1e-4
+
+
+def test_reference_imports_no_renderer_or_kernel_code():
+    """The reference is independent: it may share :mod:`warpvol.conventions`, never the kernels."""
+    import ast
+    from pathlib import Path
+
+    import warpvol.reference
+
+    tree = ast.parse(Path(warpvol.reference.__file__).read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = "warpvol." * (node.level > 0) + (node.module or "")
+            names.add(base)
+            names |= {f"{base}.{a.name}".replace("..", ".") for a in node.names}
+    names = {n.removeprefix("warpvol.") for n in names}
+    banned = [n for n in names if n.split(".")[0] in ("renderer", "march", "skipmaps") or n.startswith("warp")
+              and not n.startswith("warpvol")]
+    assert not banned, banned
+    assert "conventions" in names and "settings.RenderSettings" in names
+
+
+def test_reference_takes_settings_and_keywords_alike():
+    vol, tf, cam = random_scene(2)
+    s = wv.RenderSettings(width=W, height=H, shade=True, lighting=wv.Lighting(ambient=0.3, direction=(0, 0, 1)))
+    a = render_reference(vol, tf, cam, s)
+    b = render_reference(vol, tf, cam, width=W, height=H, shade=True, ambient=0.3, light_direction=(0, 0, 1))
+    assert a.shape == (H, W, 4) and a.dtype == np.float64 and a[..., 3].max() > 0.05
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(render_reference(vol, tf, cam, s, ambient=0.9) - a).max() > 1e-3, "kwargs apply over settings"
+    with pytest.raises(ValueError, match="unknown blending"):
+        render_reference(vol, tf, cam, s, blending="mip")
+    with pytest.raises(ValueError, match="jitter_offsets"):
+        render_reference(vol, tf, cam, s, jitter=True)
+    default = render_reference(vol, None, cam, width=8, height=8)
+    np.testing.assert_array_equal(default, render_reference(vol, wv.TransferFunction.default_for(vol), cam,
+                                                            width=8, height=8))
+
+
+#: Kinks off the table's grid (0.3337 * 4095 = 1366.50: a colour kink mid-cell).
+OFF_GRID = wv.TransferFunction([(0, (1, 0, 0)), (0.3337, (0, 1, 0)), (1, (0, 0, 1))],
+                               [(0, 0.0), (0.2113, 0.0), (0.4519, 0.9), (1, 0.3)])
+
+
+def table_bound(tf):
+    """Largest |table - control points| per channel (r, g, b, alpha), from the table's spacing.
+
+    On a table cell [a, b] of width h holding a kink c, linear interpolation between the entries
+    differs from the piecewise-linear function by a tent of height |slope change| (c - a)(b - c) / h
+    <= |slope change| h / 4; kinks sharing a cell add, so a channel errs by at most
+    h / 4 * sum |slope change| over its kinks.
+    """
+    lo, hi = tf.domain
+    h = (hi - lo) / (wv.LUT_SIZE - 1)
+    out = []
+    for xs, ys in [(tf.color_values, tf.colors[:, c]) for c in range(3)] + [(tf.opacity_values, tf.opacities)]:
+        slopes = np.diff(ys) / np.diff(xs)
+        out.append(h / 4 * np.abs(np.diff(slopes)).sum())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("blending", ["maximum", "minimum", "average", "isosurface"])
+def test_off_grid_control_points_differ_by_the_table_only(device, blending):
+    """Arbitrary control points: the kernels (table) and the reference (exact) differ by at most
+    the table's discretisation, :func:`table_bound`.
+
+    These blendings map one value per pixel through the transfer function, so a pixel's
+    premultiplied colour rgb * a errs by at most e_rgb + e_a and its alpha by e_a (all in [0, 1]);
+    1e-5 more covers float32 rounding (samples, table entries, running mean).
+    """
+    vol, _, cam = random_scene(4)
+    iso = float(OFF_GRID.color_values[1])
+    kw = dict(width=W, height=H, blending=blending, isovalue=iso if blending == "isosurface" else None)
+    got = wv.render(vol, OFF_GRID, cam, device=device, interpolation="exact", **kw)
+    ref = render_reference(vol, OFF_GRID, cam, **kw)
+    assert ref[..., 3].max() > 0.05
+    e = table_bound(OFF_GRID)
+    tol = np.append(e[:3] + e[3], e[3]) + 1e-5
+    err = np.abs(got - ref).reshape(-1, 4).max(axis=0)
+    assert np.all(err <= tol), (err, tol)
+    if blending == "isosurface":
+        # The colour is the table at the isovalue, a kink mid-cell: the tent's height, not 0.
+        lo, hi = OFF_GRID.domain
+        lut = OFF_GRID.lut()
+        table = [np.interp(iso, np.linspace(lo, hi, wv.LUT_SIZE), lut[:, c]) for c in range(3)]
+        tent = np.abs(np.array(table) - OFF_GRID.colors[1])
+        assert tent.max() > 1e-4, "the kink must sit off the grid, or this proves nothing"
+        hit = (got[..., 3] > 0) & (ref[..., 3] > 0)
+        assert hit.sum() > 20
+        np.testing.assert_allclose(np.abs(got[hit][:, :3] - ref[hit][:, :3]), np.broadcast_to(tent, (hit.sum(), 3)),
+                                   atol=1e-6)
+        assert np.all(tent <= e[:3])

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 import warp as wp
-from conftest import DEVICES
+from conftest import DEVICES, on_lut_grid
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -69,8 +69,9 @@ def random_volume(seed=0, shape=(8, 9, 10), spacing=(1.0, 1.2, 0.8)):
 
 
 #: Transparent below 0.3, opaque-ish above, colour varying: every test scene has visible structure.
-TF = wv.TransferFunction([(0, (1, 0.2, 0)), (0.5, (0.2, 1, 0.3)), (1, (0, 0.3, 1))],
-                         [(0, 0), (0.3, 0), (0.6, 0.7), (1, 0.9)])
+#: Kinks on lookup-table entries, so the kernels agree with the exact reference to 1e-4.
+TF = on_lut_grid(wv.TransferFunction([(0, (1, 0.2, 0)), (0.5, (0.2, 1, 0.3)), (1, (0, 0.3, 1))],
+                                     [(0, 0), (0.3, 0), (0.6, 0.7), (1, 0.9)]))
 
 
 def white(alpha, lo=0.0, hi=1.0, color=(1.0, 1.0, 1.0)):
@@ -166,7 +167,7 @@ def test_slab_thick_converges_to_exp_minus_kl(device):
 
 def test_opacity_one_over_a_range_terminates_rays(device):
     vol = random_volume(1)
-    tf = wv.TransferFunction([(0, (1, 0.5, 0)), (1, (0, 0.5, 1))], [(0, 0), (0.6, 0), (0.65, 1), (1, 1)])
+    tf = on_lut_grid(wv.TransferFunction([(0, (1, 0.5, 0)), (1, (0, 0.5, 1))], [(0, 0), (0.6, 0), (0.65, 1), (1, 1)]))
     cam = framing_camera(vol)
     r = wv.Renderer(vol, tf, device=device, interpolation="exact")
     img = render_every_skip(r, cam, stats=True)
@@ -318,8 +319,8 @@ def test_spacing_extremes_are_scale_invariant(device, scale):
     def scene(s):
         vol = wv.Volume(np.random.default_rng(5).random((6, 7, 8)).astype(np.float32),
                         spacing=np.array([1.0, 1.2, 0.8]) * s, origin=np.array([3.0, -2.0, 1.0]) * s)
-        tf = wv.TransferFunction([(0, (1, 0.2, 0)), (1, (0, 0.3, 1))], [(0, 0), (0.3, 0), (1, 0.9)],
-                                 opacity_unit_distance=s)
+        tf = on_lut_grid(wv.TransferFunction([(0, (1, 0.2, 0)), (1, (0, 0.3, 1))], [(0, 0), (0.3, 0), (1, 0.9)],
+                                             opacity_unit_distance=s))
         return vol, tf, wv.Camera.orbit(vol, azimuth=30, elevation=20)
 
     base_vol, base_tf, base_cam = scene(1.0)
@@ -438,7 +439,8 @@ def test_extreme_values(device, dtype):
     vol = wv.Volume(rng.choice(np.array([lo, hi], dtype=dt), size=(6, 7, 8)))
     assert vol.dtype == dt
     mid = 0.5 * lo + 0.5 * hi
-    tf = wv.TransferFunction([(lo, (1, 0, 0)), (hi, (0, 0, 1))], [(lo, 0.0), (mid, 0.2), (hi, 0.9)])
+    # The opacity kink on a table entry (entry 2047 or 2048, next to mid): table == control points.
+    tf = on_lut_grid(wv.TransferFunction([(lo, (1, 0, 0)), (hi, (0, 0, 1))], [(lo, 0.0), (mid, 0.2), (hi, 0.9)]))
     cam = framing_camera(vol)
     r = wv.Renderer(vol, tf, device=device, interpolation="exact", block_size=4)
     for blending, extra in BLENDS:

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import on_lut_grid
 
 import warpvol as wv
 from warpvol.march import RenderConfig, built_configs, get_kernel
@@ -73,7 +74,9 @@ def test_shaded_composite_is_lit_and_matches_reference(device):
     from warpvol.reference import render_reference
 
     vol, _ = sphere()
-    tf = wv.TransferFunction([(-50, (1, 0.8, 0.6)), (50, (1, 0.8, 0.6))], [(-50, 0), (0, 0), (3, 0.6), (50, 0.6)])
+    # Opacity kinks on table entries: the kernels' table then equals the exact control points.
+    tf = on_lut_grid(wv.TransferFunction([(-50, (1, 0.8, 0.6)), (50, (1, 0.8, 0.6))],
+                                         [(-50, 0), (0, 0), (3, 0.6), (50, 0.6)]))
     cam = wv.Camera.orbit(vol, azimuth=10, zoom=1.4)
     kw = dict(width=24, height=24, shade=True, specular=0.5)
     got = wv.render(vol, tf, cam, device=device, interpolation="exact", **kw)

@@ -26,10 +26,9 @@ _TEXTURE_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dt
 
 
 def default_transfer_function(volume: Volume, **kwargs) -> TransferFunction:
-    """``ct-bone`` for CT, ``mr-default`` over the value range otherwise."""
-    if (volume.modality or "").upper() == "CT":
-        return TransferFunction.preset("ct-bone", **kwargs)
-    return TransferFunction.preset("mr-default", value_range=volume.value_range, **kwargs)
+    """``ct-bone`` for CT, ``mr-default`` over the value range otherwise (an alias of
+    :meth:`TransferFunction.default_for`)."""
+    return TransferFunction.default_for(volume, **kwargs)
 
 
 def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opacity=None,

@@ -3,9 +3,11 @@
 A :class:`TransferFunction` holds piecewise-linear colour and opacity control points in data
 units (HU for CT). The renderer never evaluates the control points directly: it samples a
 lookup table (LUT) of :data:`LUT_SIZE` evenly spaced entries over the control points' range,
-with linear interpolation between entries and clamping outside, exactly as the NumPy reference
-does. Opacity is given per ``opacity_unit_distance`` millimetres of travel and corrected per
-step as ``1 - (1 - alpha) ** (step / opacity_unit_distance)``, which is VTK's convention.
+with linear interpolation between entries and clamping outside. The NumPy reference
+(:mod:`warpvol.reference`) evaluates the control points themselves instead, in float64, so the
+two differ by the table's discretisation near kinks (at most ``|slope change| * h / 4`` for an
+entry spacing ``h``). Opacity is given per ``opacity_unit_distance`` millimetres of travel and
+corrected per step as ``1 - (1 - alpha) ** (step / opacity_unit_distance)``, which is VTK's convention.
 """
 
 from __future__ import annotations
@@ -135,6 +137,18 @@ class TransferFunction:
             color = [(lo + f * (hi - lo), c) for f, c in color]
             opacity = [(lo + f * (hi - lo), a) for f, a in opacity]
         return cls(color, opacity, name=name, **kwargs)
+
+    @classmethod
+    def default_for(cls, volume, **kwargs) -> TransferFunction:
+        """The default for ``volume``: ``ct-bone`` (HU) for CT, else ``mr-default`` over its value range.
+
+        Args:
+            volume: A :class:`warpvol.Volume` (only ``modality`` and ``value_range`` are read).
+            **kwargs: Passed to the constructor (``opacity_unit_distance``).
+        """
+        if (volume.modality or "").upper() == "CT":
+            return cls.preset("ct-bone", **kwargs)
+        return cls.preset("mr-default", value_range=volume.value_range, **kwargs)
 
     @classmethod
     def from_pyvista(
