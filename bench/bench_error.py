@@ -4,15 +4,21 @@ Two parts.
 
 **Scenes** (:mod:`bench.scenes`, one transfer function each, :data:`SCENE_TFS`). For every scene a
 converged reference image of the first orbit camera (:func:`bench.common.orbit` ``(vol, frames)[0]``)
-is rendered once at the sweep's image size with ``interpolation="exact"``, ``skip="none"``, no early
-ray termination and a step of ``min(spacing) / 16`` (:data:`REF_STEP_VOX`). Then every
+is rendered once by the independent float64 NumPy reference
+(:func:`warpvol.reference.render_reference`: exact trilinear, the transfer function's control
+points evaluated exactly, no lookup table), with no
+early ray termination and a step of ``min(spacing) / 16`` (:data:`REF_STEP_VOX`), at a small image
+size (:data:`REF_SIZE`, or the sweep's size if smaller: the reference visits every sample of every
+ray in NumPy). The errors of every setting are measured on its image at that size; its times at the
+sweep's size. Then every
 step (``steps_vox`` × the smallest spacing) × interpolation (texture, exact) × skip (none,
 chebyshev) setting, with the renderer's default early termination, and the (texture, none) and
 (exact, none) steps once more without it (:data:`NO_ERT`), is
 
 * timed over the orbit with :func:`warpvol.compare.time_warpvol`: ``kernel_ms`` (``render_device``
   between synchronisations) and ``ms`` (``Renderer.render``, kernel + copy to host), medians;
-* compared with the reference on the first camera's RGB on black (:func:`warpvol.composite`):
+* compared with the reference on the first camera's RGB on black (:func:`warpvol.composite`),
+  rendered at the reference's size:
   ``mean_abs``, ``max_abs``, ``psnr``, ``ssim`` (:func:`warpvol.compare.metrics`);
 * counted once with ``stats=True``: ``mean_samples`` (volume samples per pixel, rays that miss
   included), ``mean_steps`` (lattice positions visited), ``mean_lookups`` (skip-map reads).
@@ -27,6 +33,9 @@ floor that the step cannot lower (on CPU at 32²: mean |d| stops near 2.5e-4 on 
 their ``fit`` records hold its order against the reference. The reference has an error of its own,
 so the errors of the finest sweep step (1/8 voxel, twice the reference step) are good to about
 ±50% where the error is first order in the step and ±25% where it is second order (see below).
+Where a transfer function has kinks between lookup-table entries (the engine's; the CT presets'
+points fall on the 1 HU entries), the renderer's table differs from the exact control points by
+at most ``h / 4 * sum |slope change|`` per sample (``h``: the entry spacing), part of the error too.
 On CUDA, texture sampling interpolates with the hardware's 8-bit fractional weights, so texture
 errors can level off where exact ones keep falling; on CPU the two paths compute the same values.
 
@@ -39,8 +48,9 @@ voxel centres, so its opacity is exactly ``1 - exp(-step * sum_k kappa(v_k))`` w
 
 * ``analytic-box-parallel`` / ``analytic-box``: a constant 65³ float32 volume, 1 mm spacing, constant
   colour and opacity, ``tau = kappa * L`` with ``L`` the chord of the ray through the box (computed
-  in float64 by the kernel's own slab clipping). The parallel camera looks along +y, so every pixel
-  inside has ``L = (n - 1) * spacing = 64`` mm; the perspective one is the first orbit camera.
+  in float64 by the reference's slab clipping, :func:`warpvol.reference.clip_rays`). The parallel
+  camera looks along +y, so every pixel inside has ``L = (n - 1) * spacing = 64`` mm; the
+  perspective one is the first orbit camera.
   Interpolation and the lookup table are exact for a constant field, so what is left is the
   lattice: the ray holds ``floor(t1/s) - ceil(t0/s) + 1`` samples, an effective length
   ``N * s = L + e`` with ``e`` in (-s, s) depending on where the lattice falls on the two faces.
@@ -72,7 +82,6 @@ expected one, and the local orders log2(e(s) / e(s/2)).
 
 from __future__ import annotations
 
-import inspect
 import math
 import sys
 import time
@@ -92,11 +101,14 @@ import warp as wp
 import warpvol as wv
 from warpvol.compare import max_abs, mean_abs, metrics, psnr, time_warpvol
 from warpvol.conventions import DEFAULT_ERT
+from warpvol.reference import clip_rays, render_reference
 
 #: Sweep steps, in units of the smallest voxel spacing.
 STEPS_VOX = (2.0, 1.0, 0.5, 0.25, 0.125)
 #: Reference step, in units of the smallest voxel spacing.
 REF_STEP_VOX = 1.0 / 16.0
+#: Largest (width, height) of the float64 reference image, and so of the images errors are taken on.
+REF_SIZE = (128, 128)
 #: Interpolations and skip modes swept.
 INTERPOLATIONS = ("texture", "exact")
 SKIPS = ("none", "chebyshev")
@@ -166,32 +178,13 @@ def opacity_depth(tf: wv.TransferFunction, values) -> np.ndarray:
 
 
 def clipped_rays(volume: wv.Volume, camera: wv.Camera, width: int, height: int):
-    """The kernel's ray set-up in float64: ``(oi, di, t0, t1, hit)``.
+    """The rays clipped to the box of voxel centres, float64: ``(oi, di, t0, t1, hit)``.
 
-    ``oi``, ``di``: index-space origin and direction per pixel (H, W, 3), ``t`` in mm along the
-    unit world direction, from the eye (perspective, ``t >= 0``) or from the image plane (parallel,
-    any ``t``); ``[t0, t1]`` the interval inside the box of voxel centres, ``hit`` where it is not
-    empty (as ``warpvol.march.ray_setup``).
+    The reference's clipping (:func:`warpvol.reference.clip_rays`): index-space origin and
+    direction per pixel (H, W, 3), ``[t0, t1]`` in mm along the unit world direction, ``hit``
+    where it is not empty.
     """
-    o, d = camera.rays(width, height)
-    w2i = volume.world_to_index[:3, :3]
-    oi = (o - np.asarray(volume.origin)) @ w2i.T
-    di = d @ w2i.T
-    t0 = np.full((height, width), -np.inf if camera.parallel_projection else 0.0)
-    t1 = np.full((height, width), np.inf)
-    empty = np.zeros((height, width), dtype=bool)
-    for axis, n in enumerate(volume.dims):
-        lo, hi = (-0.5, 0.5) if n == 1 else (0.0, n - 1.0)
-        oa, da = oi[..., axis], di[..., axis]
-        zero = da == 0.0
-        empty |= zero & ((oa < lo) | (oa > hi))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta = (lo - oa) / da
-            tb = (hi - oa) / da
-        t0 = np.where(zero, t0, np.maximum(t0, np.minimum(ta, tb)))
-        t1 = np.where(zero, t1, np.minimum(t1, np.maximum(ta, tb)))
-    hit = ~empty & (t0 <= t1)
-    return oi, di, np.where(hit, t0, 0.0), np.where(hit, t1, 0.0), hit
+    return clip_rays(volume, camera, width, height)
 
 
 def lattice_counts(t0, t1, hit, step: float):
@@ -416,11 +409,12 @@ def _stats(renderer, camera, kw) -> dict:
 
 def run_scene(name: str, data_dir=None, device=None, size=(1024, 1024), frames: int = 20, *, tf_name=None,
               steps_vox=STEPS_VOX, interpolations=INTERPOLATIONS, skips=SKIPS, no_ert=NO_ERT,
-              ref_step_vox=REF_STEP_VOX, early_termination=DEFAULT_ERT, stats: bool = True,
+              ref_step_vox=REF_STEP_VOX, ref_size=REF_SIZE, early_termination=DEFAULT_ERT, stats: bool = True,
               log=print) -> list[dict]:
     """Reference, default, sweep and fit records of one scene (arguments as :func:`run`)."""
     device = str(wp.get_device(device))
     width, height = size
+    rw, rh = min(width, ref_size[0]), min(height, ref_size[1])
     t0 = time.perf_counter()
     vol, tfs = scenes.load_scene(name, data_dir)
     load_s = time.perf_counter() - t0
@@ -430,25 +424,25 @@ def run_scene(name: str, data_dir=None, device=None, size=(1024, 1024), frames: 
     cams = common.orbit(vol, frames)
     renderer = wv.Renderer(vol, tf, device=device)
     base = dict(scene=name, tf=tf_name, dims=list(vol.dims), dtype=str(vol.dtype),
-                spacing=[float(x) for x in vol.spacing], width=width, height=height, device=device, load_s=load_s)
+                spacing=[float(x) for x in vol.spacing], width=width, height=height, ref_width=rw, ref_height=rh,
+                device=device, load_s=load_s)
 
-    ref_kw = dict(width=width, height=height, interpolation="exact", skip="none", step=ref_step_vox * h,
-                  early_termination=None)
-    renderer.render(cams[0], **dict(ref_kw, width=8, height=8))  # kernel build outside the timing
-    wp.synchronize_device(device)
+    # The converged reference: the float64 NumPy ray caster, exact control points, no early stop.
     t0 = time.perf_counter()
-    ref = common.rgb(renderer.render(cams[0], **ref_kw)).astype(np.float64)
+    ref = render_reference(vol, tf, cams[0], width=rw, height=rh, step=ref_step_vox * h,
+                           early_termination=None)[..., :3]  # on black: the premultiplied colour, float64
     ref_ms = (time.perf_counter() - t0) * 1e3
-    records = [dict(base, kind="reference", interpolation="exact", skip="none", step_vox=ref_step_vox,
-                    step_mm=ref_step_vox * h, early_termination=None, default=False, frames=1, ms=ref_ms,
-                    ref_max=float(ref.max()), ref_mean=float(ref.mean()))]
+    records = [dict(base, kind="reference", renderer="warpvol.reference.render_reference (float64 NumPy)",
+                    interpolation="float64 trilinear", skip="none", step_vox=ref_step_vox, step_mm=ref_step_vox * h,
+                    early_termination=None, default=False, frames=1, ms=ref_ms, ref_max=float(ref.max()),
+                    ref_mean=float(ref.mean()))]
     if log:
-        log(f"{name:13s} reference: exact, step {ref_step_vox:g} vox = {ref_step_vox * h:.4g} mm, no ERT, "
-            f"{ref_ms:.1f} ms")
+        log(f"{name:13s} reference: float64 NumPy, {rw}x{rh}, step {ref_step_vox:g} vox = {ref_step_vox * h:.4g} mm, "
+            f"no ERT, {ref_ms / 1e3:.1f} s")
 
     def measure(kw: dict, **fields) -> dict:
         full, kernel = time_warpvol(renderer, cams, **kw)
-        img = common.rgb(renderer.render(cams[0], **kw))
+        img = common.rgb(renderer.render(cams[0], **dict(kw, width=rw, height=rh)))  # at the reference's size
         rec = dict(base, kind="sweep", frames=len(cams), **fields, kernel_ms=common.median(kernel),
                    ms=common.median(full), kernel_ms_all=kernel, ms_all=full, **metrics(img, ref),
                    ref_step_vox=ref_step_vox)
@@ -469,7 +463,7 @@ def run_scene(name: str, data_dir=None, device=None, size=(1024, 1024), frames: 
         return rec
 
     # The renderer's defaults, whatever they are: nothing but the image size is passed.
-    default_ert = inspect.signature(wv.Renderer.render_device).parameters["early_termination"].default
+    default_ert = renderer.settings.early_termination
     measure(dict(width=width, height=height), interpolation=renderer.interpolation, skip=renderer.skip,
             step_vox=renderer.default_step() / h, step_mm=renderer.default_step(), early_termination=default_ert,
             default=True)
@@ -494,14 +488,15 @@ def run_scene(name: str, data_dir=None, device=None, size=(1024, 1024), frames: 
 
 def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scene_names=DEFAULT_SCENES,
         steps_vox=STEPS_VOX, interpolations=INTERPOLATIONS, skips=SKIPS, no_ert=NO_ERT, ref_step_vox=REF_STEP_VOX,
-        early_termination=DEFAULT_ERT, stats: bool = True, analytic: bool = True, analytic_size=ANALYTIC_SIZE,
-        analytic_steps_vox=ANALYTIC_STEPS_VOX, tfs: dict | None = None, log=print) -> list[dict]:
+        ref_size=REF_SIZE, early_termination=DEFAULT_ERT, stats: bool = True, analytic: bool = True,
+        analytic_size=ANALYTIC_SIZE, analytic_steps_vox=ANALYTIC_STEPS_VOX, tfs: dict | None = None,
+        log=print) -> list[dict]:
     """Error against run time for every scene and setting, then the analytic cases; JSON-ready records.
 
     Args:
         device: Warp device (``"cuda:0"``, ``"cpu"``).
         data_dir: Folder with the scene files (:func:`bench.scenes.load_scene`).
-        size: (width, height) of the sweep and of its reference image.
+        size: (width, height) of the sweep's timings.
         frames: Orbit cameras per timing (medians over these; ≥ 20 for real runs).
         scene_names: Scenes to sweep (:data:`bench.scenes.SCENES`).
         steps_vox: Steps swept, in units of the smallest voxel spacing.
@@ -509,6 +504,8 @@ def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scen
         no_ert: (interpolation, skip) pairs swept again with no early termination; their
             convergence against the reference is fitted (``fit`` records, no expected order).
         ref_step_vox: Step of the reference image, voxels.
+        ref_size: Largest (width, height) of the float64 reference image; errors are measured on
+            images of ``min(size, ref_size)``.
         early_termination: Early ray termination of the sweep (the reference has none).
         stats: Also count samples per ray (one ``stats=True`` render per setting).
         analytic: Run the analytic cases; ``analytic_size`` and ``analytic_steps_vox`` set them up.
@@ -524,7 +521,7 @@ def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scen
     for name in scene_names:
         records += run_scene(name, data_dir, device, size, frames, tf_name=tfs.get(name), steps_vox=steps_vox,
                              interpolations=interpolations, skips=skips, no_ert=no_ert, ref_step_vox=ref_step_vox,
-                             early_termination=early_termination, stats=stats, log=log)
+                             ref_size=ref_size, early_termination=early_termination, stats=stats, log=log)
     if analytic:
         for case in analytic_cases():
             records += run_analytic(case, device, analytic_size, analytic_steps_vox, interpolations, log=log)
@@ -553,6 +550,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     meta = dict(common.environment(args.device), small=args.small, frames=frames, size=list(size),
                 analytic_size=list(asize), steps_vox=list(STEPS_VOX), ref_step_vox=REF_STEP_VOX,
+                ref_size=list(REF_SIZE), reference="warpvol.reference.render_reference (float64 NumPy)",
                 analytic_steps_vox=list(ANALYTIC_STEPS_VOX), early_termination=DEFAULT_ERT,
                 run_s=time.perf_counter() - t0)
     path = common.write_json(out / "bench_error.json", records, meta=meta)

@@ -16,6 +16,10 @@ from bench import bench_error as be  # noqa: E402
 
 import warpvol as wv  # noqa: E402
 from warpvol.compare import max_abs, mean_abs  # noqa: E402
+from warpvol.reference import render_reference  # noqa: E402
+
+#: A harness test: it runs the benchmark code (deselect with -m "not slow").
+pytestmark = pytest.mark.slow
 
 #: How far a fitted convergence order may sit from the expected one (box 1, layer 2). Measured on
 #: CPU at 24² to 48²: box 0.96–1.01, layer 1.93–2.02, layer over all pixels 0.95–1.03.
@@ -162,6 +166,26 @@ def test_small_run_writes_the_records(small_run):
         assert math.isfinite(r["order"]) and r["order"] > 0.5, r  # every error shrinks with the step
         if r["expected_order"] is not None:
             assert r["order"] == pytest.approx(r["expected_order"], abs=ORDER_TOLERANCE), r
+
+
+def test_small_run_reference_is_the_float64_reference(small_run):
+    """The scenes' converged reference is warpvol.reference.render_reference, at the small size."""
+    from bench import common, scenes
+
+    ref = [r for r in small_run["records"] if r["kind"] == "reference"]
+    assert len(ref) == len(be.SMALL_SCENES)
+    size = [min(a, b) for a, b in zip(be.SMALL_SIZE, be.REF_SIZE)]
+    for r in ref:
+        assert r["renderer"].startswith("warpvol.reference.render_reference")
+        assert [r["ref_width"], r["ref_height"]] == size
+        vol, tfs = scenes.load_scene(r["scene"])
+        h = float(np.min(vol.spacing))
+        img = render_reference(vol, tfs[r["tf"]], common.orbit(vol, 1)[0], width=size[0], height=size[1],
+                               step=be.REF_STEP_VOX * h, early_termination=None)[..., :3]
+        assert r["ref_mean"] == pytest.approx(float(img.mean()), rel=1e-12) and r["ref_mean"] > 0.01
+    for r in small_run["records"]:
+        if r["kind"] == "sweep":
+            assert [r["ref_width"], r["ref_height"]] == size
 
 
 def test_small_run_errors_shrink_with_the_step(small_run):
