@@ -260,3 +260,46 @@ def test_off_grid_control_points_differ_by_the_table_only(device, blending):
         np.testing.assert_allclose(np.abs(got[hit][:, :3] - ref[hit][:, :3]), np.broadcast_to(tent, (hit.sum(), 3)),
                                    atol=1e-6)
         assert np.all(tent <= e[:3])
+
+
+def kink_samples(vol, cam, tf, step):
+    """Per pixel, how many lattice samples lie within one table cell of a control point (the
+    only samples where table and control points can differ), from the reference's own rays."""
+    from warpvol.reference import ray_samples, trilinear
+
+    p0, dstep, n, _ = ray_samples(vol, cam, W, H, step)
+    lo, hi = tf.domain
+    h = (hi - lo) / (wv.LUT_SIZE - 1)
+    kinks = np.concatenate([tf.color_values[1:-1], tf.opacity_values[1:-1]])
+    count = np.zeros(n.shape)
+    for i in range(int(n.max())):
+        v = trilinear(vol.data, p0 + dstep * i)
+        count += (i < n) & (np.abs(v[..., None] - kinks) < h).any(axis=-1)
+    return count
+
+
+@pytest.mark.parametrize("seed", [4, 7])
+def test_off_grid_composite_differs_by_the_table_only(device, seed):
+    """Composite with arbitrary control points, bounded per pixel.
+
+    C = sum_k c_k a_k prod_{j<k} (1 - a_j) and A = 1 - prod_k (1 - a_k) are affine in each c_k
+    and a_k with partial derivatives in [-1, 1], so a pixel errs by at most sum_k (|da_k| + |dc_k|)
+    in colour and sum_k |da_k| in alpha, over the K samples near a kink (elsewhere table and
+    control points agree). The step's opacity a = 1 - (1 - alpha)^e has slope at most
+    d = e (1 - alpha_max)^min(e - 1, 0) for alpha <= alpha_max, so |da_k| <= d e_alpha, and
+    |dc_k| <= e_rgb (:func:`table_bound`). 1e-5 more covers float32 rounding over the ray.
+    """
+    vol, _, cam = random_scene(seed)
+    step = 0.5 * float(np.min(vol.spacing))
+    got = wv.render(vol, OFF_GRID, cam, width=W, height=H, device=device, interpolation="exact",
+                    early_termination=None)
+    ref = render_reference(vol, OFF_GRID, cam, width=W, height=H, early_termination=None)
+    assert ref[..., 3].max() > 0.05
+    K = kink_samples(vol, cam, OFF_GRID, step)
+    assert K.max() >= 1, "some ray must sample near a kink, or this proves nothing"
+    e = table_bound(OFF_GRID)
+    expo = step / OFF_GRID.opacity_unit_distance
+    d = expo * (1.0 - OFF_GRID.opacities.max()) ** min(expo - 1.0, 0.0)
+    err = np.abs(got - ref)
+    assert np.all(err[..., 3] <= K * d * e[3] + 1e-5)
+    assert np.all(err[..., :3] <= K[..., None] * (d * e[3] + e[:3]) + 1e-5)
