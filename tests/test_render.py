@@ -202,6 +202,9 @@ def test_reference_takes_settings_and_keywords_alike():
         render_reference(vol, tf, cam, s, blending="mip")
     with pytest.raises(ValueError, match="jitter_offsets"):
         render_reference(vol, tf, cam, s, jitter=True)
+    named = render_reference(vol, "gray-ramp", cam, width=8, height=8)
+    ramp = wv.TransferFunction.preset("gray-ramp", value_range=vol.value_range)
+    np.testing.assert_array_equal(named, render_reference(vol, ramp, cam, width=8, height=8))
     default = render_reference(vol, None, cam, width=8, height=8)
     np.testing.assert_array_equal(default, render_reference(vol, wv.TransferFunction.default_for(vol), cam,
                                                             width=8, height=8))

@@ -292,8 +292,8 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
 
     Args:
         volume: The :class:`Volume`.
-        tf: A :class:`TransferFunction`; :meth:`TransferFunction.default_for` the volume when
-            omitted.
+        tf: A :class:`TransferFunction` or a preset name (relative presets over the volume's
+            value range); :meth:`TransferFunction.default_for` the volume when omitted.
         camera: A :class:`Camera`; :meth:`Camera.orbit` of the volume when omitted.
         settings: :class:`RenderSettings` (defaults and validation come from there); ``kwargs``
             are applied to it with :meth:`RenderSettings.from_kwargs`, which also takes the flat
@@ -318,7 +318,10 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
                          "jitter=warpvol.march.jitter_offsets(seed, height, width)")
     if jitter is not None and np.shape(jitter) != shape:
         raise ValueError(f"jitter must be an array of shape (height, width) = {shape}, got {np.shape(jitter)}")
-    tf = TransferFunction.default_for(volume) if tf is None else tf
+    if tf is None:
+        tf = TransferFunction.default_for(volume)
+    elif isinstance(tf, str):
+        tf = TransferFunction.preset(tf, value_range=volume.value_range)
     camera = Camera.orbit(volume) if camera is None else camera
     step = s.step_for(volume.spacing)
     p0, dstep, n, view = ray_samples(volume, camera, s.width, s.height, step, jitter)
