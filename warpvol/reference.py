@@ -305,7 +305,9 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
 
     Settings that only change how the kernels reach the image or encode it (``interpolation``,
     ``skip``, ``block_size``, ``dtype``, ``background``, ``stats``, ``depth``,
-    ``max_samples``) are ignored: the result is always the exact float64 image.
+    ``max_samples``) are ignored: the result is always the exact float64 image. Every ray visits
+    every lattice sample in NumPy, so give a small ``width`` and ``height`` (the settings' default
+    is 512 × 512).
     """
     if isinstance(jitter, (bool, np.bool_)):
         kwargs["jitter"], jitter = bool(jitter), None
@@ -329,4 +331,6 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
     window = tuple(float(np.float32(w)) for w in (tf.domain if s.window is None else s.window))
     ctx = dict(data=np.ascontiguousarray(volume.data), tf=tf, p0=p0, dstep=dstep, n=n, view=view, step=step,
                window=window, m=volume.world_to_index[:3, :3])
+    if s.blending not in _MARCH:  # a blend mode registered for the kernels but not written here
+        raise NotImplementedError(f"the reference has no {s.blending!r} blending; it has {', '.join(_MARCH)}")
     return _MARCH[s.blending](ctx, s)
