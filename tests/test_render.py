@@ -184,8 +184,8 @@ def test_reference_imports_no_renderer_or_kernel_code():
             names.add(base)
             names |= {f"{base}.{a.name}".replace("..", ".") for a in node.names}
     names = {n.removeprefix("warpvol.") for n in names}
-    banned = [n for n in names if n.split(".")[0] in ("renderer", "march", "skipmaps") or n.startswith("warp")
-              and not n.startswith("warpvol")]
+    banned = [n for n in names if n.split(".")[0] in ("renderer", "march", "skipmaps")
+              or (n.startswith("warp") and not n.startswith("warpvol"))]  # nor Warp itself
     assert not banned, banned
     assert "conventions" in names and "settings.RenderSettings" in names
 
