@@ -15,7 +15,7 @@ if str(ROOT) not in sys.path:  # `bench` is a folder beside `tests`, not an inst
 from bench import bench_error as be  # noqa: E402
 
 import warpvol as wv  # noqa: E402
-from warpvol.compare import max_abs, mean_abs  # noqa: E402
+from warpvol.metrics import max_abs, mean_abs  # noqa: E402
 
 #: How far a fitted convergence order may sit from the expected one (box 1, layer 2). Measured on
 #: CPU at 24² to 48²: box 0.96–1.01, layer 1.93–2.02, layer over all pixels 0.95–1.03.

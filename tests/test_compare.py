@@ -1,4 +1,4 @@
-"""warpvol.compare: the image metrics, and warpvol against PyVista's (VTK's) GPU ray caster.
+"""warpvol.metrics (image metrics) and warpvol.pyvista_compare (warpvol against PyVista's GPU ray caster).
 
 The PyVista tests render off-screen (EGL / OSMesa; llvmpipe on a machine without a GPU) and are
 skipped when PyVista is missing or cannot open an off-screen window. Sizes are tiny; nothing here
@@ -13,20 +13,20 @@ import numpy as np
 import pytest
 
 import warpvol as wv
-from warpvol.compare import (
-    PYVISTA_TRAPS,
+from pathlib import Path
+
+from warpvol.metrics import max_abs, mean_abs, metrics, psnr, ssim
+from warpvol.pyvista_compare import (
     ComparisonResult,
     PyVistaRenderer,
     apply_camera,
     compare,
-    max_abs,
-    mean_abs,
-    metrics,
     orbit_cameras,
-    psnr,
     pyvista_render,
-    ssim,
 )
+
+#: The PyVista conventions page (what the harness overrides and what still differs).
+PYVISTA_PAGE = Path(__file__).resolve().parents[1] / "docs" / "pyvista.md"
 from warpvol.image import composite
 
 
@@ -159,6 +159,7 @@ def _not_empty(img):
     assert img.mean() > 0.03 and np.mean(img.max(axis=-1) > 0.05) > 0.2, "image is (nearly) empty"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("parallel", [False, True], ids=["perspective", "parallel"])
 def test_composite_agrees_with_pyvista(pv, parallel):
     """Composite, same camera / step (0.5 mm) / transfer function: mean |Δ| ≤ 0.006, max |Δ| ≤ 0.05.
@@ -184,6 +185,7 @@ def test_composite_agrees_with_pyvista(pv, parallel):
     assert ssim(a, b) >= 0.99
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("parallel", [False, True], ids=["perspective", "parallel"])
 def test_maximum_agrees_with_pyvista(pv, parallel):
     """MIP: mean |Δ| ≤ 0.004, max |Δ| ≤ 0.06.
@@ -200,20 +202,22 @@ def test_maximum_agrees_with_pyvista(pv, parallel):
     assert max_abs(a, b) <= 0.06
 
 
+@pytest.mark.slow
 def test_shaded_diffuse_agrees_and_specular_is_documented(pv):
     """Shading: with ``specular=0`` the headlight diffuse + ambient terms agree (measured mean |Δ|
     0.0013); with the default specular they do not (0.010), because VTK's headlight specular is
-    Phong ``(r·v)^p`` and warpvol's Blinn-Phong ``|n·h|^p`` (listed in PYVISTA_TRAPS)."""
+    Phong ``(r·v)^p`` and warpvol's Blinn-Phong ``|n·h|^p`` (listed in docs/pyvista.md)."""
     vol = smooth_scene()
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=20, zoom=1.5)
     a, b = _pair_images(vol, cam, "composite", shade=True, specular=0.0)
     _not_empty(b)
     assert mean_abs(a, b) <= 0.005
     a, b = _pair_images(vol, cam, "composite", shade=True)
-    assert mean_abs(a, b) > 0.003  # if this starts to agree, update the docs in compare.py
-    assert any("Phong" in t for t in PYVISTA_TRAPS)
+    assert mean_abs(a, b) > 0.003  # if this starts to agree, update docs/pyvista.md
+    assert "Blinn-Phong" in PYVISTA_PAGE.read_text()
 
 
+@pytest.mark.slow
 def test_pyvista_renderer_applies_every_setting(pv):
     vol = smooth_scene(12)
     with PyVistaRenderer(vol, SCENE_TF, width=32, height=24, step=0.3, shade=True, ambient=0.2, diffuse=0.6,
@@ -243,6 +247,22 @@ def test_pyvista_renderer_applies_every_setting(pv):
         assert len(ms) == 3 and all(t > 0 for t in ms)
 
 
+@pytest.mark.slow
+def test_pyvista_renderer_takes_render_settings(pv):
+    """One RenderSettings sets up both renderers; unset lighting is RenderSettings().lighting."""
+    vol = smooth_scene(8)
+    s = wv.RenderSettings(width=20, height=16, step=0.4, shade=True)
+    with PyVistaRenderer(vol, SCENE_TF, s, diffuse=0.5) as r:
+        prop, light = r.actor.GetProperty(), wv.RenderSettings().lighting
+        assert r.plotter.window_size == [20, 16] and r.mapper.GetSampleDistance() == pytest.approx(0.4)
+        assert (prop.GetAmbient(), prop.GetDiffuse(), prop.GetSpecular(), prop.GetSpecularPower()) == (
+            pytest.approx(light.ambient), pytest.approx(0.5), pytest.approx(light.specular),
+            pytest.approx(light.specular_power))
+        assert prop.GetShade() == 1
+    with pytest.raises(TypeError, match="unknown render setting"):
+        PyVistaRenderer(vol, SCENE_TF, widht=20)
+
+
 def _camera_state(plotter):
     c = plotter.camera
     return (np.asarray(c.position), np.asarray(c.focal_point), np.asarray(c.up), c.view_angle,
@@ -267,6 +287,7 @@ CAMERAS = [
 ]
 
 
+@pytest.mark.slow
 def test_apply_camera_sets_the_plotter_camera_exactly(pv):
     vol = smooth_scene(8)
     pl = pv.Plotter(off_screen=True, window_size=(16, 16))
@@ -280,6 +301,7 @@ def test_apply_camera_sets_the_plotter_camera_exactly(pv):
     pl.close()
 
 
+@pytest.mark.slow
 def test_camera_apply_to_sets_the_plotter_camera(pv):
     vol = smooth_scene(8)
     pl = pv.Plotter(off_screen=True, window_size=(16, 16))
@@ -290,6 +312,7 @@ def test_camera_apply_to_sets_the_plotter_camera(pv):
     pl.close()
 
 
+@pytest.mark.slow
 def test_compare_end_to_end(pv, tmp_path):
     vol = smooth_scene(16)
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=20, zoom=1.4)

@@ -1,7 +1,7 @@
 """warpvol: GPU volume ray casting in NVIDIA Warp, with Chebyshev empty-space skipping."""
 
 from .camera import Camera
-from .compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
+from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .frame import Frame, FrameStats
