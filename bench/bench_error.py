@@ -80,18 +80,14 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    from . import common, scenes
-except ImportError:  # run as a script: python bench/bench_error.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import max_abs, mean_abs, metrics, psnr, time_warpvol
+from warpvol.metrics import max_abs, mean_abs, metrics, psnr
 from warpvol.conventions import DEFAULT_ERT
+
+from . import common, scenes
+from .timing import time_warpvol
 
 #: Sweep steps, in units of the smallest voxel spacing.
 STEPS_VOX = (2.0, 1.0, 0.5, 0.25, 0.125)

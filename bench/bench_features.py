@@ -18,18 +18,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-try:
-    from . import common, scenes
-except ImportError:  # run as a script: python bench/bench_features.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import time_warpvol
+
+from . import common, scenes
+from .timing import measure, ray_stats, time_warpvol
 
 #: Bone surface of the phantom, HU.
 ISOVALUE = 300.0
@@ -64,21 +58,24 @@ def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frame
         if r.tf.name != tfs[tf_name].name:
             r.set_transfer_function(tfs[tf_name])
         for skip in skips:
-            kw = dict(width=size[0], height=size[1], step=step, skip=skip, **extra)
-            cfg = r.config(**{k: v for k, v in kw.items() if k in (
-                "blending", "interpolation", "skip", "shade", "jitter", "gradient_opacity", "early_termination",
-                "stats")})
+            s = r.settings.replace(width=size[0], height=size[1], step=step, skip=skip, **extra)
+            cfg = s.config()
             wp.synchronize_device(device)
             t0 = time.perf_counter()
-            r.render(cams[0], **kw)
+            r.render(cams[0], s)
             first_ms = (time.perf_counter() - t0) * 1e3
-            gpu = []
-            _, kernel = time_warpvol(r, cams, read_back=False, gpu_ms=gpu, **kw)
-            r.render(cams[0], **{**kw, "stats": True})
+            # The stats variant measures what counting costs, so it is timed with stats on;
+            # measure() times every other variant without them.
+            if extra.get("stats"):
+                gpu = []
+                _, kernel = time_warpvol(r, cams, read_back=False, gpu_ms=gpu, settings=s)
+                m = dict(kernel_ms=common.median(kernel), kernel_ms_all=kernel, gpu_ms=common.median(gpu),
+                         gpu_ms_all=gpu or None, **ray_stats(r, cams[0], s))
+            else:
+                m = measure(r, cams, s, read_back=False, with_breakdown=False)
             rec = dict(scene=scene, dims=list(vol.dims), variant=label, tf=tf_name, skip=skip, width=size[0],
-                       height=size[1], step_mm=step, frames=len(cams), kernel_ms=common.median(kernel),
-                       kernel_ms_all=kernel, gpu_ms=common.median(gpu), gpu_ms_all=gpu, first_frame_ms=first_ms, mean_samples=r.stats.mean_samples,
-                       mean_steps=r.stats.mean_steps, config=cfg.key(), left_out=list(cfg.left_out()),
+                       height=size[1], step_mm=step, block_size=s.block_size, first_frame_ms=first_ms,
+                       config=cfg.key(), left_out=list(cfg.left_out()), **m,
                        **{k: v for k, v in extra.items() if isinstance(v, (bool, int, float, str))})
             records.append(rec)
             if log:
@@ -90,7 +87,7 @@ def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frame
     return records
 
 
-COLUMNS = ["variant", "skip", "kernel_ms", "relative_to_composite", "mean_samples", "first_frame_ms"]
+COLUMNS = ["variant", "skip", "gpu_ms", "kernel_ms", "relative_to_composite", "mean_samples", "first_frame_ms"]
 
 
 def main(argv=None) -> int:

@@ -2,12 +2,14 @@
 
 For every scene of :mod:`bench.scenes`, transfer function, image size and blending, both renderers
 draw the same scene (same transfer-function control points, sample step, camera; PyVista set up by
-:class:`warpvol.compare.PyVistaRenderer`, see ``warpvol.compare.PYVISTA_TRAPS``) over an orbit of
+:class:`warpvol.PyVistaRenderer`, see ``docs/pyvista.md``) over an orbit of
 ``frames`` cameras (:func:`bench.common.orbit`, one warm-up frame first). One record per
 (scene, tf, size, blending, warpvol skip mode) holds the median ms per frame of
 
-* ``warpvol_ms``: ``Renderer.render`` (kernel + copy to host),
+* ``warpvol_ms``: ``Renderer.render`` (kernel + copy to host), float32 frames,
 * ``warpvol_kernel_ms``: ``render_device`` between ``wp.synchronize_device`` calls,
+* ``warpvol_gpu_ms``: CUDA events around ``render_device``, and the host / launch / copy
+  breakdown of :func:`bench.timing.measure` (``host_ms``, ``launch_ms``, ``copy_ms``),
 * ``pyvista_ms``: PyVista render + screenshot (8-bit read-back),
 
 the speedups ``pyvista_ms / warpvol_ms`` and ``pyvista_ms / warpvol_kernel_ms``, and PSNR / SSIM /
@@ -26,18 +28,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-try:
-    from . import common, scenes
-except ImportError:  # run as a script: python bench/bench_pyvista.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import ComparisonResult, PyVistaRenderer, metrics, time_warpvol
+from warpvol.metrics import metrics
+from warpvol.pyvista_compare import ComparisonResult, PyVistaRenderer
+
+from . import common, scenes
+from .timing import measure
 
 #: Image sizes and timing frames of the --small smoke test.
 SMALL_SIZES = ((48, 48),)
@@ -90,29 +88,31 @@ def run(device=None, data_dir=None, sizes=((512, 512), (1024, 1024)), frames: in
             renderer.set_transfer_function(tf)
             for width, height in sizes:
                 for blending in blendings:
-                    kw = dict(width=width, height=height, blending=blending, step=step)
-                    with PyVistaRenderer(vol, tf, width=width, height=height, blending=blending, step=step) as pvr:
+                    base = wv.RenderSettings(width=width, height=height, blending=blending, step=step)
+                    with PyVistaRenderer(vol, tf, base) as pvr:
                         pv_img = pvr.render(cams[0])
                         pv_ms = pvr.time(cams)
                         gl = _gl_renderer(pvr.plotter)
                     for mode in modes:
-                        gpu = []
-                        full, kernel = time_warpvol(renderer, cams, gpu_ms=gpu, **kw, **mode)
-                        w_img = common.rgb(renderer.render(cams[0], **kw, **mode))
+                        s = base.replace(**mode)
+                        m = measure(renderer, cams, s)
+                        w_img = common.rgb(renderer.render(cams[0], s))
                         res = ComparisonResult(warpvol_image=w_img, pyvista_image=pv_img,
-                                               metrics=metrics(w_img, pv_img), warpvol_ms=common.median(full),
-                                               warpvol_kernel_ms=common.median(kernel),
-                                               pyvista_ms=common.median(pv_ms))
+                                               metrics=metrics(w_img, pv_img), warpvol_ms=m["frame_ms"],
+                                               warpvol_kernel_ms=m["kernel_ms"], pyvista_ms=common.median(pv_ms))
+                        timing = {k: v for k, v in m.items() if k not in ("frames", "frame_ms", "kernel_ms",
+                                                                           "gpu_ms", "frame_ms_all",
+                                                                           "kernel_ms_all", "gpu_ms_all")}
                         rec = dict(scene=name, dims=list(vol.dims), dtype=str(vol.dtype), tf=tf_name, width=width,
                                    height=height, blending=blending, step_mm=step, frames=len(cams), device=device,
-                                   opengl_renderer=gl, load_s=load_s, **mode,
+                                   opengl_renderer=gl, load_s=load_s, block_size=s.block_size, **mode,
                                    warpvol_ms=res.warpvol_ms, warpvol_kernel_ms=res.warpvol_kernel_ms,
                                    pyvista_ms=res.pyvista_ms,
                                    speedup=res.pyvista_ms / res.warpvol_ms,
                                    speedup_kernel=res.pyvista_ms / res.warpvol_kernel_ms,
-                                   warpvol_ms_all=full, warpvol_kernel_ms_all=kernel,
-                                   warpvol_gpu_ms=common.median(gpu), warpvol_gpu_ms_all=gpu, pyvista_ms_all=pv_ms,
-                                   **res.metrics)
+                                   warpvol_ms_all=m["frame_ms_all"], warpvol_kernel_ms_all=m["kernel_ms_all"],
+                                   warpvol_gpu_ms=m["gpu_ms"], warpvol_gpu_ms_all=m["gpu_ms_all"],
+                                   pyvista_ms_all=pv_ms, **timing, **res.metrics)
                         if out_dir is not None:
                             png = out_dir / f"{name}_{tf_name}_{width}x{height}_{blending}_{mode['skip']}.png"
                             rec["image"] = str(res.side_by_side(png))

@@ -1,16 +1,17 @@
 """Empty-space skipping: frame time per skip mode and block size, and skip-map rebuild time.
 
 For each scene / transfer function of :mod:`bench.scenes`, each block size B and each skip mode
-(``none``, ``block``, ``chebyshev``, ``anisotropic``) one record holds the median kernel time per
-frame over an orbit (``render_device`` between device synchronisations, texture interpolation,
-composite), the mean samples / lattice steps / map lookups per ray (a stats-enabled frame of the
-first camera), the speed-up over ``none`` and the largest pixel difference from ``none`` (skipping
-keeps the lattice, so it should be 0 up to float rounding).
+(``none``, ``block``, ``chebyshev``, ``anisotropic``, ``euclidean``) one record holds the timings
+of :func:`bench.timing.measure` over an orbit (``gpu_ms`` from CUDA events, ``kernel_ms`` and
+``frame_ms`` on the host clock; texture interpolation, composite), the mean samples / lattice
+steps / map lookups per ray (a separate stats frame of the first camera), the speed-up over
+``none`` and the largest pixel difference from ``none`` (skipping keeps the lattice, so it must be
+exactly 0: ``lossless``).
 
-Rebuild records time :meth:`warpvol.skipmaps.SkipMaps.update` (occupancy + Chebyshev map, and with
-the 8 anisotropic maps) after a transfer-function change, median of ``repeats`` alternations
-between the scene's transfer functions, on the scenes and on a 512×512×255 volume made by stacking
-the 512 px phantom (the size the issue's 2 ms target is stated for).
+Rebuild records time :meth:`warpvol.skipmaps.SkipMaps.update` after a transfer-function change,
+for the maps each skip mode needs, median of ``repeats`` alternations between the scene's transfer
+functions, on the scenes and on a 512×512×255 volume made by stacking the 512 px phantom (the size
+the issue's 2 ms target is stated for).
 
     python -m bench.bench_skip --device cuda:0 --data .bench-data --out bench/results/skip
     python -m bench.bench_skip --device cpu --small
@@ -24,23 +25,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-try:
-    from . import common, scenes
-except ImportError:  # run as a script: python bench/bench_skip.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import time_warpvol
+from warpvol.march.registry import SKIP_MODES as REGISTRY
 from warpvol.skipmaps import SkipMaps
 
-SKIP_MODES = ("none", "block", "chebyshev", "anisotropic")
-BLOCK_SIZES = (2, 4, 8, 16)
-SCENE_NAMES = ("phantom512", "body512", "embryo", "engine")
+from . import common, scenes
+from .timing import measure
+
+SKIP_MODES = ("none", "block", "chebyshev", "anisotropic", "euclidean")
+#: Modes whose maps take a rebuild beyond occupancy.
+REBUILT = ("block", "chebyshev", "anisotropic", "euclidean")
+BLOCK_SIZES = (2, 4, 8)
+SCENE_NAMES = ("phantom512", "embryo", "engine")
 
 
 def _stack_to(vol: wv.Volume, nz: int) -> wv.Volume:
@@ -50,8 +48,9 @@ def _stack_to(vol: wv.Volume, nz: int) -> wv.Volume:
     return wv.Volume(np.ascontiguousarray(data), spacing=vol.spacing, modality=vol.modality)
 
 
-def rebuild_times(vol: wv.Volume, tfs: dict, block_sizes, device, repeats: int = 20) -> list[dict]:
-    """Median ms of ``SkipMaps.update`` after a transfer-function change, per B, plain and anisotropic."""
+def rebuild_times(vol: wv.Volume, tfs: dict, block_sizes, device, repeats: int = 20,
+                  modes=REBUILT) -> list[dict]:
+    """Median ms of ``SkipMaps.update`` after a transfer-function change, per B and skip mode."""
     out = []
     names = list(tfs)
     values = wp.array(vol.data.astype(np.float32), dtype=wp.float32, device=device)
@@ -61,85 +60,96 @@ def rebuild_times(vol: wv.Volume, tfs: dict, block_sizes, device, repeats: int =
         maps = SkipMaps(values, B, device=device)
         wp.synchronize_device(device)
         minmax_ms = (time.perf_counter() - t0) * 1e3
-        for aniso in (False, True):
-            maps.update(tfs[names[0]], anisotropic=aniso)  # warm-up: kernel load
+        for mode in modes:
+            needs = REGISTRY[mode].needs
+            maps.update(tfs[names[0]], needs=needs)  # warm-up: kernel load
             ts = []
             for k in range(repeats):
                 tf = tfs[names[(k + 1) % len(names)]]
                 wp.synchronize_device(device)
                 t0 = time.perf_counter()
-                maps.update(tf, anisotropic=aniso)
+                maps.update(tf, needs=needs)
                 wp.synchronize_device(device)
                 ts.append((time.perf_counter() - t0) * 1e3)
             occ = maps.occupied.numpy()
-            out.append(dict(kind="rebuild", dims=list(vol.dims), block_size=B, blocks=list(maps.shape),
-                            anisotropic=aniso, rebuild_ms=statistics.median(ts), rebuild_ms_all=ts,
+            out.append(dict(kind="rebuild", dims=list(vol.dims), block_size=B, blocks=list(maps.shape), skip=mode,
+                            needs=sorted(needs), rebuild_ms=statistics.median(ts), rebuild_ms_all=ts,
                             minmax_ms=minmax_ms, occupied_fraction=float(occ.mean())))
     return out
 
 
+def _frame_record(r, cams, s, name, vol, tf_name, none) -> dict:
+    img = r.render(cams[0], s)
+    rec = dict(kind="frame", scene=name, dims=list(vol.dims), tf=tf_name, width=s.width, height=s.height,
+               step_mm=s.step, block_size=s.block_size, skip=s.skip, rebuild_ms=r.last_tf_update_ms,
+               **measure(r, cams, s, with_breakdown=False))
+    if s.skip == "none":
+        none[tf_name] = (img, rec)
+    if tf_name in none:
+        base_img, base = none[tf_name]
+        rec["speedup_vs_none"] = base["kernel_ms"] / rec["kernel_ms"]
+        if base["gpu_ms"] and rec["gpu_ms"]:
+            rec["gpu_speedup_vs_none"] = base["gpu_ms"] / rec["gpu_ms"]
+        rec["max_abs_vs_none"] = float(np.abs(img - base_img).max())
+        rec["lossless"] = rec["max_abs_vs_none"] == 0.0
+    return rec
+
+
 def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scene_names=SCENE_NAMES,
         block_sizes=BLOCK_SIZES, modes=SKIP_MODES, rebuild_dims=(512, 512, 255), repeats: int = 20,
-        log=print) -> list[dict]:
-    """All frame-time and rebuild records (see the module docstring)."""
+        scene_rebuilds: bool = True, log=print) -> list[dict]:
+    """All frame-time and rebuild records (see the module docstring); ``scene_rebuilds`` False
+    leaves out the rebuild times of the scenes themselves."""
     device = str(wp.get_device(device))
     width, height = size
     records = []
     for name in scene_names:
         vol, tfs = scenes.load_scene(name, data_dir)
-        step = 0.5 * float(np.min(vol.spacing))
         cams = common.orbit(vol, frames)
-        none = {}  # tf name -> (image, kernel ms) without skipping: B does not enter such a render
+        none = {}  # tf name -> (image, record) without skipping: B does not enter such a render
         for B in block_sizes:
             r = wv.Renderer(vol, next(iter(tfs.values())), device=device, block_size=B)
+            base = r.settings.replace(width=width, height=height, step=r.default_step())
             for tf_name, tf in tfs.items():
                 r.set_transfer_function(tf)
                 for mode in modes:
                     if mode == "none" and tf_name in none:
                         continue
-                    kw = dict(width=width, height=height, step=step, skip=mode)
-                    img = r.render(cams[0], **kw)
-                    gpu = []
-                    _, kernel = time_warpvol(r, cams, read_back=False, gpu_ms=gpu, **kw)
-                    r.render(cams[0], stats=True, **kw)
-                    st = r.stats
-                    rec = dict(kind="frame", scene=name, dims=list(vol.dims), tf=tf_name, width=width,
-                               height=height, step_mm=step, block_size=B, skip=mode, frames=len(cams),
-                               kernel_ms=common.median(kernel), kernel_ms_all=kernel,
-                               gpu_ms=common.median(gpu), gpu_ms_all=gpu, mean_samples=st.mean_samples, mean_steps=st.mean_steps,
-                               mean_lookups=st.mean_lookups, rebuild_ms=r.last_tf_update_ms)
-                    if mode == "none":
-                        none[tf_name] = (img, rec["kernel_ms"])
-                    if tf_name in none:
-                        rec["speedup_vs_none"] = none[tf_name][1] / rec["kernel_ms"]
-                        rec["max_abs_vs_none"] = float(np.abs(img - none[tf_name][0]).max())
+                    rec = _frame_record(r, cams, base.replace(skip=mode), name, vol, tf_name, none)
                     records.append(rec)
                     if log:
-                        log(f"{name:11s} {tf_name:13s} B={B:2d} {mode:11s} {rec['kernel_ms']:8.3f} ms  "
-                            f"x{rec.get('speedup_vs_none', float('nan')):5.2f}  samples {rec['mean_samples']:7.1f}  "
-                            f"steps {rec['mean_steps']:7.1f}  |d| {rec.get('max_abs_vs_none', float('nan')):.1e}")
+                        log(f"{name:11s} {tf_name:13s} B={B:2d} {mode:11s} gpu {rec['gpu_ms'] or float('nan'):8.3f} "
+                            f"host {rec['kernel_ms']:8.3f} ms  x{rec.get('speedup_vs_none', float('nan')):5.2f}  "
+                            f"samples {rec['mean_samples']:7.1f}  steps {rec['mean_steps']:7.1f}  "
+                            f"lookups {rec['mean_lookups']:6.1f}  |d| {rec.get('max_abs_vs_none', float('nan')):.1e}")
             del r
-        for rec in rebuild_times(vol, tfs, block_sizes, device, repeats):
+        for rec in rebuild_times(vol, tfs, block_sizes, device, repeats) if scene_rebuilds else ():
             rec.update(scene=name)
             records.append(rec)
             if log:
-                log(f"{name:11s} rebuild B={rec['block_size']:2d} aniso={rec['anisotropic']!s:5s} "
-                    f"{rec['rebuild_ms']:8.3f} ms (min/max once {rec['minmax_ms']:.2f} ms)")
+                log(f"{name:11s} rebuild B={rec['block_size']:2d} {rec['skip']:11s} {rec['rebuild_ms']:8.3f} ms "
+                    f"(min/max once {rec['minmax_ms']:.2f} ms)")
     if rebuild_dims is not None and "phantom512" in scene_names:
-        vol, tfs = scenes.load_scene("phantom512", data_dir)
-        big = _stack_to(vol, rebuild_dims[2])
-        for rec in rebuild_times(big, tfs, block_sizes, device, repeats):
-            rec.update(scene="phantom512x255")
-            records.append(rec)
-            if log:
-                log(f"{'512x512x255':11s} rebuild B={rec['block_size']:2d} aniso={rec['anisotropic']!s:5s} "
-                    f"{rec['rebuild_ms']:8.3f} ms")
+        records += rebuild_stacked(data_dir, block_sizes, device, repeats, rebuild_dims[2], log=log)
     return records
 
 
-COLUMNS = ["scene", "tf", "block_size", "skip", "kernel_ms", "speedup_vs_none", "mean_samples", "mean_steps",
-           "max_abs_vs_none"]
-REBUILD_COLUMNS = ["scene", "dims", "block_size", "anisotropic", "rebuild_ms", "minmax_ms", "occupied_fraction"]
+def rebuild_stacked(data_dir, block_sizes, device, repeats: int = 20, nz: int = 255, scene: str = "phantom512",
+                    log=print) -> list[dict]:
+    """Rebuild times on ``scene`` stacked to ``nz`` slices (the phantom at 255: the issue's target size)."""
+    vol, tfs = scenes.load_scene(scene, data_dir)
+    recs = rebuild_times(_stack_to(vol, nz), tfs, block_sizes, device, repeats)
+    for rec in recs:
+        rec.update(scene=f"{scene}x{nz}", stacked=True)
+        if log:
+            log(f"{'x'.join(map(str, rec['dims']))} rebuild B={rec['block_size']:2d} {rec['skip']:11s} "
+                f"{rec['rebuild_ms']:8.3f} ms")
+    return recs
+
+
+COLUMNS = ["scene", "tf", "block_size", "skip", "gpu_ms", "kernel_ms", "speedup_vs_none", "mean_samples",
+           "mean_steps", "mean_lookups", "max_abs_vs_none"]
+REBUILD_COLUMNS = ["scene", "dims", "block_size", "skip", "rebuild_ms", "minmax_ms", "occupied_fraction"]
 
 
 def main(argv=None) -> int:

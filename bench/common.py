@@ -1,16 +1,17 @@
-"""Helpers shared by the benchmark scripts: orbit cameras, JSON records, tables.
+"""Helpers shared by the benchmark scripts: run metadata, JSON records, tables, options.
 
-Frame timing is :func:`warpvol.compare.time_warpvol` (warpvol) and
-:meth:`warpvol.compare.PyVistaRenderer.time` (PyVista).
+Frame timing and the orbit cameras are in :mod:`bench.timing` (re-exported here for the scripts);
+PyVista's side is :meth:`warpvol.PyVistaRenderer.time`.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
-import statistics
+import subprocess
 import sys
 from pathlib import Path
 
@@ -19,21 +20,10 @@ import warp as wp
 
 import warpvol as wv
 
-#: Elevation (degrees) of every benchmark orbit.
-ELEVATION = 15.0
-#: Azimuth (degrees) of the first orbit camera: the one images and errors are measured from.
-AZIMUTH0 = 30.0
+from . import scenes
+from .timing import AZIMUTH0, ELEVATION, median, orbit  # noqa: F401  (the scripts' names for them)
 
-
-def orbit(volume: wv.Volume, frames: int, *, elevation: float = ELEVATION, zoom: float = 1.0,
-          parallel_projection: bool = False) -> list[wv.Camera]:
-    """``frames`` cameras from ``Camera.orbit`` with azimuths AZIMUTH0 + 360°·k/frames."""
-    return [wv.Camera.orbit(volume, azimuth=AZIMUTH0 + 360.0 * k / frames, elevation=elevation, zoom=zoom,
-                            parallel_projection=parallel_projection) for k in range(int(frames))]
-
-
-def median(xs) -> float | None:
-    return float(statistics.median(xs)) if len(xs) else None
+_REPO = Path(__file__).resolve().parents[1]
 
 
 def rgb(rgba: np.ndarray) -> np.ndarray:
@@ -41,11 +31,61 @@ def rgb(rgba: np.ndarray) -> np.ndarray:
     return wv.composite(rgba)
 
 
+def _git() -> dict:
+    """The commit the numbers come from, and whether the tree had uncommitted changes."""
+    def run(*args):
+        return subprocess.run(["git", *args], cwd=_REPO, capture_output=True, text=True, timeout=20).stdout.strip()
+
+    try:
+        commit = run("rev-parse", "HEAD")
+        if commit:
+            return {"commit": commit, "dirty": bool(run("status", "--porcelain", "-uno"))}
+    except (OSError, subprocess.SubprocessError):
+        pass
+    staged = scenes.DEFAULT_DATA / "git.json"  # a copy without .git: what bench.stage_data recorded
+    if staged.exists():
+        return dict(json.loads(staged.read_text()), commit_source=str(staged))
+    return {"commit": None, "dirty": None}
+
+
+def _gpu() -> dict:
+    try:
+        line = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version,memory.total,clocks.max.sm",
+                               "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip()
+    except (OSError, subprocess.SubprocessError) as e:
+        return {"nvidia_smi": f"unavailable: {e}"}
+    parts = [p.strip() for p in line.splitlines()[0].split(",")] if line else []
+    out = {"nvidia_smi": line}
+    if len(parts) >= 2:
+        out.update(gpu_name=parts[0], driver=parts[1])
+    return out
+
+
+def _versions() -> dict:
+    out = {}
+    try:
+        import pyvista as pv  # noqa: PLC0415
+        import vtk  # noqa: PLC0415
+
+        out.update(pyvista=pv.__version__, vtk=vtk.vtkVersion.GetVTKVersion())
+    except Exception as e:  # noqa: BLE001  (recorded, not fatal: the warpvol items still run)
+        out["pyvista_error"] = repr(e)
+    return out
+
+
 def environment(device) -> dict:
-    """Where the numbers come from: device name, Warp / Python / platform versions."""
+    """Where the numbers come from: commit, device, GPU and driver, Warp / VTK / PyVista / Python
+    versions, and every default (``dataclasses.asdict(RenderSettings())``)."""
     dev = wp.get_device(device)
-    return {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "warp": wp.config.version,
-            "warpvol": wv.__version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    env = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "warp": wp.config.version,
+           "warpvol": wv.__version__, "python": sys.version.split()[0], "numpy": np.__version__,
+           "platform": platform.platform()}
+    env.update(_git())
+    if dev.is_cuda:
+        env.update(_gpu())
+    env.update(_versions())
+    env["defaults"] = dataclasses.asdict(wv.RenderSettings())
+    return env
 
 
 def _json_safe(x):
@@ -90,11 +130,6 @@ def table(records: list[dict], columns: list[str]) -> str:
 
 def arg_parser(doc: str, out_default: str, scene_choices=None) -> argparse.ArgumentParser:
     """The options every benchmark script takes: --device --data --out --small --frames [--scenes]."""
-    try:
-        from . import scenes  # noqa: PLC0415
-    except ImportError:  # run as a script
-        import scenes  # type: ignore[no-redef]  # noqa: PLC0415
-
     p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
     p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")

@@ -1,21 +1,26 @@
 """Every GPU measurement in one script, in parts that each fit one device call.
 
-    python -m bench.run_gpu --out $OUT --deadline 480            # everything, most important first
-    python -m bench.run_gpu --out $OUT --only "skip" "features"  # some items
-    python -m bench.run_gpu --small --device cpu --out /tmp/x    # smoke test
+    python -m bench.stage_data                                    # once, here: → .bench-data
+    python -m bench.run_gpu --data .bench-data --out $OUT --deadline 480   # everything, most important first
+    python -m bench.run_gpu --out $OUT --only "frame" "skip"      # some items
+    python -m bench.run_gpu --small --device cpu --out /tmp/x     # smoke test of the whole list
 
-The work is a list of items (:func:`work_list`), the headline numbers first (the 512 px phantom
-against PyVista, its skip modes, feature costs and error sweep), then the other scenes. After
-each item its benchmark's JSON under ``--out`` is rewritten (one file per benchmark: the device
-returns at most 8), with the environment (GPU name, driver, Warp / VTK / PyVista versions) in
-its ``meta``, so a run cut short still returns what it measured; ``--deadline`` stops starting new
+The work is a list of items (:func:`work_list`), issue #9's targets first: the uint8 frame on the
+512 px phantom delivered to host memory with PyVista in the same run, ``render_many`` throughput
+and host work (:mod:`bench.bench_frame`), every skip mode × block size and the skip-map rebuilds at
+512×512×255 (:mod:`bench.bench_skip`), then PyVista on the phantom, feature costs, the error
+sweep, the other scenes and the scaling. After each item its benchmark's JSON under ``--out`` is
+rewritten (one file per benchmark, at most 8 files in all: the device returns no more), with the
+environment (commit, GPU name, driver, Warp / VTK / PyVista versions, every default) in its
+``meta``, so a run cut short still returns what it measured; ``--deadline`` stops starting new
 items. An item that fails is logged with its error and the rest go on. Side-by-side PNGs are
-packed into ``images.tar``.
+packed into ``images.tar``. A summary table of the headline numbers and checks is printed last.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tarfile
@@ -25,37 +30,23 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-
-try:
-    from . import bench_features, bench_pyvista, bench_skip, common, scenes
-except ImportError:  # run as a script
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import bench_features  # type: ignore[no-redef]
-    import bench_pyvista  # type: ignore[no-redef]
-    import bench_skip  # type: ignore[no-redef]
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import time_warpvol
+
+from . import bench_error, bench_features, bench_frame, bench_pyvista, bench_skip, common, scenes
+from .timing import measure
+
+#: The viewer benchmark another module may provide; run as an item when present.
+VIEWER = Path(__file__).resolve().parent / "bench_viewer.py"
 
 
 def environment(device) -> dict:
-    """common.environment plus the driver, the GPU's memory and the VTK / PyVista versions and GL renderer."""
+    """:func:`bench.common.environment` plus the OpenGL renderer VTK draws with (GPU, not llvmpipe?)."""
     env = common.environment(device)
     try:
-        env["nvidia_smi"] = subprocess.run(
-            ["nvidia-smi", "--query-gpu=name,driver_version,memory.total,clocks.max.sm", "--format=csv,noheader"],
-            capture_output=True, text=True, timeout=20).stdout.strip()
-    except (OSError, subprocess.SubprocessError) as e:
-        env["nvidia_smi"] = f"unavailable: {e}"
-    try:
         import pyvista as pv
-        import vtk
 
-        env["pyvista"], env["vtk"] = pv.__version__, vtk.vtkVersion.GetVTKVersion()
         pl = pv.Plotter(off_screen=True, window_size=(16, 16))
         pl.add_mesh(pv.Sphere())
         pl.screenshot(return_img=True)
@@ -99,7 +90,7 @@ def _pack_images(folder: Path, tar_path: Path, budget: int = 14 << 20) -> None:
 
 
 def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20, log=print) -> list[dict]:
-    """warpvol kernel time against volume size: the synthetic blobs at n³, fixed world box."""
+    """warpvol frame time against volume size: the synthetic blobs at n³, fixed world box."""
     out = []
     for n in sizes:
         vol, tfs = scenes.load_scene("synthetic1024", size=n)
@@ -107,42 +98,59 @@ def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20
         cams = common.orbit(vol, frames)
         for skip in ("none", "chebyshev"):
             r = wv.Renderer(vol, tf, device=device, skip=skip)
-            kw = dict(width=image[0], height=image[1])
-            r.render(cams[0], **kw)
-            _, kernel = time_warpvol(r, cams, read_back=False, **kw)
-            r.render(cams[0], stats=True, **kw)
+            s = r.settings.replace(width=image[0], height=image[1], step=r.default_step())
+            r.render(cams[0], s)
+            m = measure(r, cams, s, read_back=False, with_breakdown=False)
             rec = dict(scene="synthetic", n=n, dims=list(vol.dims), skip=skip, width=image[0], height=image[1],
-                       step_mm=r.default_step(), kernel_ms=common.median(kernel), kernel_ms_all=kernel,
-                       mean_samples=r.stats.mean_samples, rebuild_ms=r.last_tf_update_ms)
+                       step_mm=s.step, block_size=s.block_size, rebuild_ms=r.last_tf_update_ms, **m)
             out.append(rec)
-            log(f"synthetic {n:5d}^3 {skip:9s} {rec['kernel_ms']:8.3f} ms  samples {rec['mean_samples']:.1f}")
+            log(f"synthetic {n:5d}^3 {skip:9s} {rec['kernel_ms']:8.3f} ms  gpu {rec['gpu_ms'] or float('nan'):8.3f}"
+                f"  samples {rec['mean_samples']:.1f}")
             del r
     return out
+
+
+def viewer(dev, data, small: bool, log=print, timeout: float = 300) -> list[dict]:
+    """Run ``python -m bench.bench_viewer`` (if present) and keep its JSON records in ours.
+
+    Its records land in ``bench_frame.json`` (kind ``viewer``): the device returns at most 8 files.
+    """
+    with tempfile.TemporaryDirectory(prefix="warpvol-viewer-") as tmp:
+        cmd = [sys.executable, "-m", "bench.bench_viewer", "--device", str(dev), "--data", str(data), "--out", tmp]
+        cmd += ["--small"] if small else []
+        proc = subprocess.run(cmd, cwd=VIEWER.parents[1], capture_output=True, text=True, timeout=timeout)
+        log(proc.stdout[-3000:] + proc.stderr[-2000:])
+        recs = []
+        for path in sorted(Path(tmp).glob("**/*.json")):
+            d = json.loads(path.read_text())
+            rows = d.get("records", d) if isinstance(d, dict) else d
+            recs += [dict(r, kind="viewer", source=path.name) for r in (rows if isinstance(rows, list) else [rows])
+                     if isinstance(r, dict)]
+        if proc.returncode != 0:
+            raise RuntimeError(f"bench.bench_viewer exited {proc.returncode}: {proc.stderr[-1000:]}")
+        return recs or [dict(kind="viewer", stdout=proc.stdout[-4000:])]
 
 
 def work_list(args, log, small: bool):
     """(name, output JSON, thunk) in the order the run does them: the headline numbers first, so a
     run cut short by the device's time limit still has them."""
-    try:
-        from . import bench_error
-    except ImportError:
-        import bench_error  # type: ignore[no-redef]
-
     dev, data = args.device, args.data
     frames = 2 if small else 20
     size = (32, 32) if small else (1024, 1024)
     sizes = ((32, 32),) if small else ((512, 512), (1024, 1024))
     images = Path(tempfile.mkdtemp(prefix="warpvol-images-"))  # outside --out: only the tar travels
-    B = (4, 8) if small else bench_skip.BLOCK_SIZES
+    B = (2, 4) if small else bench_skip.BLOCK_SIZES
     main_scene = "sample128" if small else "phantom512"
 
     def pv(name, sz=sizes, blendings=bench_pyvista.BLENDINGS):
         return lambda: bench_pyvista.run(dev, data, sz, frames, out_dir=images, scene_names=(name,),
                                          blendings=blendings, synthetic_size=48 if small else None, log=log)
 
-    def skip(name, rebuild=None):
+    def skip(name):
+        # The smoke test skips the rebuild timing of the 256³ scenes: minutes on a CPU, nothing new.
         return lambda: bench_skip.run(dev, data, size, frames, scene_names=(name,), block_sizes=B,
-                                      rebuild_dims=rebuild, repeats=3 if small else 20, log=log)
+                                      rebuild_dims=None, repeats=3 if small else 20,
+                                      scene_rebuilds=not small or name == main_scene, log=log)
 
     def err(name, analytic=False):
         asize = bench_error.SMALL_ANALYTIC_SIZE if small else bench_error.ANALYTIC_SIZE
@@ -150,39 +158,71 @@ def work_list(args, log, small: bool):
                                        scene_names=(name,) if name else (), analytic=analytic,
                                        analytic_size=asize, log=log)
 
-    def rebuild_512x512x255():
-        vol, tfs = scenes.load_scene("phantom512", data)
-        recs = bench_skip.rebuild_times(bench_skip._stack_to(vol, 255), tfs, B, dev)
-        for r in recs:
-            r["scene"] = "phantom512x255"
-            log(f"512x512x255 rebuild B={r['block_size']:2d} aniso={r['anisotropic']!s:5s} {r['rebuild_ms']:8.3f} ms")
-        return recs
-
-    items = [(f"pyvista {main_scene}", "bench_pyvista.json", pv(main_scene)),
+    frame_kw = dict(bench_frame.SMALL) if small else dict(scene="phantom512", size=size, frames=frames)
+    rebuild_scene = "sample128" if small else "phantom512"
+    rebuild = (lambda: bench_skip.rebuild_stacked(data, B, dev, 3, 60, "sample128", log)) if small else (
+        lambda: bench_skip.rebuild_stacked(data, B, dev, 20, 255, "phantom512", log))
+    items = [(f"frame {main_scene}", "bench_frame.json", lambda: bench_frame.run(dev, data, log=log, **frame_kw)),
              (f"skip {main_scene}", "bench_skip.json", skip(main_scene)),
+             (f"rebuild {rebuild_scene} stacked", "bench_skip.json", rebuild),
+             ("skip embryo", "bench_skip.json", skip("embryo")),
+             ("skip engine", "bench_skip.json", skip("engine")),
+             (f"pyvista {main_scene}", "bench_pyvista.json", pv(main_scene)),
              ("features", "bench_features.json", lambda: bench_features.run(
                  dev, data, scene=main_scene, size=size, frames=frames, log=log)),
              (f"error {main_scene}", "bench_error.json", err(main_scene)),
              ("error analytic", "bench_error.json", err(None, analytic=True))]
+    if VIEWER.exists():
+        items.append(("viewer", "bench_frame.json", lambda: viewer(dev, data, small, log)))
     if not small:
         items += [("pyvista embryo", "bench_pyvista.json", pv("embryo")),
                   ("pyvista engine", "bench_pyvista.json", pv("engine")),
-                  ("skip embryo", "bench_skip.json", skip("embryo")),
-                  ("skip engine", "bench_skip.json", skip("engine")),
                   ("skip body512", "bench_skip.json", skip("body512")),
                   ("pyvista phantom512 1920x1080", "bench_pyvista.json", pv("phantom512", ((1920, 1080),),
                                                                               ("composite",))),
                   ("pyvista body512", "bench_pyvista.json", pv("body512")),
                   ("pyvista sample128", "bench_pyvista.json", pv("sample128")),
                   ("error engine", "bench_error.json", err("engine")),
-                  ("rebuild 512x512x255", "bench_skip.json", rebuild_512x512x255),
                   ("scaling", "bench_scaling.json", lambda: scaling(dev, (256, 512, 1024), size, frames, log=log)),
                   # 1024³ uint16 (2 GiB) once, at one size: it shows how the cost grows with size
                   ("pyvista synthetic1024", "bench_pyvista.json", pv("synthetic1024", ((1024, 1024),),
                                                                       ("composite",)))]
     else:
         items.append(("scaling", "bench_scaling.json", lambda: scaling(dev, (16, 32), size, frames, log=log)))
-    return items, images, dict(size=size, frames=frames)
+    return items, images, dict(size=list(size), frames=frames, block_sizes=list(B))
+
+
+def summary(results: dict) -> str:
+    """The headline numbers and every correctness check, as a short table."""
+    rows = []
+    for r in results.get("bench_frame.json", []):
+        k = r.get("kind")
+        if k == "frame":
+            rows.append(dict(what=f"render {r['dtype']} (host frame)", ms=r["frame_ms"], gpu_ms=r["gpu_ms"],
+                             note=f"host {r['host_ms']:.3f} launch {r['launch_ms']:.3f} copy {r['copy_ms']:.3f}"))
+        elif k == "render_many":
+            rows.append(dict(what=f"render_many uint8 reuse={r['reuse_buffers']}", ms=r["per_frame_ms"]))
+        elif k == "throughput":
+            rows.append(dict(what=f"orbit {r['frames']} frames reuse={r['reuse_buffers']}", ms=r["ms_per_frame"],
+                             note=f"{r['fps']:.1f} frames/s"))
+        elif k == "host_work":
+            rows.append(dict(what="render_device host work (busy/idle)", ms=r["host_busy_ms"],
+                             note=f"idle {r['host_idle_ms']:.4f} ms"))
+        elif k == "pyvista":
+            rows.append(dict(what="PyVista frame", ms=r["pyvista_ms"], note=f"x{r['ratio']:.2f} of render uint8"))
+        elif k == "check":
+            rows.append(dict(what=f"check: {r['check']}", note=f"max {r['max_lsb']} LSB",
+                             ok="ok" if r["passed"] else "FAILED"))
+    frames = [r for r in results.get("bench_skip.json", []) if r.get("kind") == "frame" and "lossless" in r]
+    if frames:
+        bad = [r for r in frames if not r["lossless"]]
+        rows.append(dict(what=f"check: skipping lossless ({len(frames)} rows)", ok="ok" if not bad else "FAILED",
+                         note="" if not bad else f"max |d| {max(r['max_abs_vs_none'] for r in bad):.2e}"))
+    for r in results.get("bench_skip.json", []):
+        if r.get("kind") == "rebuild" and r.get("stacked"):
+            rows.append(dict(what=f"rebuild {'x'.join(map(str, r['dims']))} B={r['block_size']} {r['skip']}",
+                             ms=r["rebuild_ms"]))
+    return common.table(rows, ["what", "ms", "gpu_ms", "ok", "note"])
 
 
 def main(argv=None) -> int:
@@ -227,6 +267,10 @@ def main(argv=None) -> int:
     for fname, recs in results.items():  # the final meta: every error and skipped item
         common.write_json(out / fname, recs, meta=dict(env, **settings, errors=errors, not_run=skipped))
     log(f"done in {time.perf_counter() - start:.0f} s; failed: {[e['part'] for e in errors]}; not run: {skipped}")
+    try:
+        log("\n" + summary(results))
+    except Exception:  # noqa: BLE001  (a missing field must not cost the results already written)
+        log(f"!! summary failed\n{traceback.format_exc()}")
     log_file.close()
     return 0
 

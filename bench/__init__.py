@@ -1,0 +1,1 @@
+"""warpvol's benchmarks: run each as ``python -m bench.NAME`` from the repository root."""

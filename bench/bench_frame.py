@@ -1,0 +1,175 @@
+"""The headline numbers of issue #9: one frame delivered to host memory, orbit throughput, host work.
+
+On one scene (the 512×512×140 phantom, ``ct-skin``, 1024², a 20-camera orbit, default settings:
+``skip="auto"``, B = the default block size) the records are
+
+* ``kind="frame"``: ``Renderer.render(cam, dtype=...)`` for ``uint8`` and ``float32``: host-clock
+  ms per delivered frame (``frame_ms``), GPU ms (CUDA events), and the breakdown of
+  :func:`bench.timing.measure` (host set-up, launch, copy);
+* ``kind="render_many"``: frames from ``render_many`` (uint8): the median interval between
+  successive frames over the orbit (``per_frame_ms``), the latency of a one-camera call
+  (``single_ms``), for ``reuse_buffers`` False and True;
+* ``kind="throughput"``: ``render_many`` over ``orbit_frames`` cameras (default 200): frames/s;
+* ``kind="pyvista"``: PyVista's frame ms on the same scene and camera path, its ratio to warpvol's
+  uint8 ``render`` and ``render_many`` frames, and the image metrics of the first camera;
+* ``kind="host_work"``: host ms per ``render_device`` call with the GPU busy (back to back) and
+  idle (synchronised before each call);
+* ``kind="check"``: the uint8 frame against ``to_uint8(composite(float_frame))`` (max LSB
+  difference), and ``render_many`` frames against single ``render`` calls (must be equal).
+
+    python -m bench.bench_frame --device cuda:0 --data .bench-data --out bench/results/frame
+    python -m bench.bench_frame --device cpu --small
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+import warpvol as wv
+from warpvol.metrics import metrics
+
+from . import common, scenes
+from .timing import host_work, measure, median
+
+
+def _render_many_times(r, cams, s, reuse: bool) -> dict:
+    """Median interval between frames of one ``render_many`` over ``cams``, and one-camera latency."""
+    for _ in r.render_many(cams[:2], s, reuse_buffers=reuse):  # warm-up: buffers, kernel
+        pass
+    wp.synchronize_device(r.device)
+    stamps = [time.perf_counter()]
+    for img in r.render_many(cams, s, reuse_buffers=reuse):
+        img[0, 0]  # noqa: B018  (touch the frame, as a consumer would)
+        stamps.append(time.perf_counter())
+    per = [(b - a) * 1e3 for a, b in zip(stamps, stamps[1:])]
+    single = []
+    for cam in cams:
+        wp.synchronize_device(r.device)
+        t0 = time.perf_counter()
+        for _ in r.render_many([cam], s, reuse_buffers=reuse):
+            pass
+        single.append((time.perf_counter() - t0) * 1e3)
+    return dict(per_frame_ms=median(per), per_frame_ms_all=per, single_ms=median(single), single_ms_all=single,
+                total_ms=(stamps[-1] - stamps[0]) * 1e3)
+
+
+def _throughput(r, cams, s, reuse: bool) -> dict:
+    for _ in r.render_many(cams[:2], s, reuse_buffers=reuse):
+        pass
+    wp.synchronize_device(r.device)
+    t0 = time.perf_counter()
+    n = 0
+    for img in r.render_many(cams, s, reuse_buffers=reuse):
+        img[0, 0]  # noqa: B018
+        n += 1
+    dt = time.perf_counter() - t0
+    return dict(frames=n, seconds=dt, fps=n / dt, ms_per_frame=dt * 1e3 / n)
+
+
+def checks(r, cams, s8, s32, n: int = 5) -> list[dict]:
+    """uint8 frames against the float path, and render_many against single renders."""
+    bg = s8.background
+    f32 = r.render(cams[0], s32)
+    u8 = r.render(cams[0], s8)
+    ref = wv.to_uint8(wv.composite(f32, bg))
+    lsb = np.abs(u8[..., :3].astype(np.int16) - ref.astype(np.int16))
+    out = [dict(kind="check", check="uint8 vs to_uint8(composite(float32))", max_lsb=int(lsb.max()),
+                frac_pixels_differing=float(np.mean(lsb.max(axis=-1) > 0)),
+                alpha_all_255=bool(np.all(u8[..., 3] == 255)) if bg is not None else None,
+                passed=bool(lsb.max() <= 1))]
+    singles = [r.render(c, s8) for c in cams[:n]]
+    for reuse in (False, True):
+        # A reused buffer is only valid until the next frame is asked for: copy each one first.
+        many = [img.copy() for img in r.render_many(cams[:n], s8, reuse_buffers=reuse)]
+        diff = max(int(np.abs(a.astype(np.int16) - b.astype(np.int16)).max()) for a, b in zip(many, singles))
+        out.append(dict(kind="check", check=f"render_many(reuse_buffers={reuse}) == render", frames=len(singles),
+                        max_lsb=diff, passed=diff == 0 and len(many) == len(singles)))
+    return out
+
+
+def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "ct-skin", size=(1024, 1024),
+        frames: int = 20, orbit_frames: int = 200, host_calls: int = 200, pyvista: bool = True,
+        log=print) -> list[dict]:
+    """Every record of the module docstring."""
+    device = str(wp.get_device(device))
+    vol, tfs = scenes.load_scene(scene, data_dir)
+    cams = common.orbit(vol, frames)
+    r = wv.Renderer(vol, tfs[tf_name], device=device)
+    s32 = r.settings.replace(width=size[0], height=size[1], step=r.default_step(), dtype="float32")
+    s8 = s32.replace(dtype="uint8")
+    base = dict(scene=scene, dims=list(vol.dims), tf=tf_name, width=size[0], height=size[1], step_mm=s32.step,
+                skip=s32.skip, resolved_skip=s32.resolved_skip, block_size=s32.block_size, frames=len(cams))
+    records = []
+    for s in (s8, s32):
+        rec = dict(base, kind="frame", path="render", dtype=s.dtype, **measure(r, cams, s))
+        records.append(rec)
+        log(f"render {s.dtype:7s} {rec['frame_ms']:8.3f} ms/frame  gpu {rec['gpu_ms'] or float('nan'):7.3f}  "
+            f"host {rec['host_ms']:.3f} launch {rec['launch_ms']:.3f} copy {rec['copy_ms']:.3f}  "
+            f"samples/ray {rec['mean_samples']:.1f}")
+    for reuse in (False, True):
+        rec = dict(base, kind="render_many", dtype="uint8", reuse_buffers=reuse, **_render_many_times(r, cams, s8, reuse))
+        records.append(rec)
+        log(f"render_many uint8 reuse={reuse!s:5s} {rec['per_frame_ms']:8.3f} ms/frame  single {rec['single_ms']:.3f} ms")
+    orbit = common.orbit(vol, orbit_frames)
+    for reuse in (False, True):
+        rec = dict(base, kind="throughput", dtype="uint8", reuse_buffers=reuse, **_throughput(r, orbit, s8, reuse))
+        records.append(rec)
+        log(f"throughput uint8 reuse={reuse!s:5s} {rec['fps']:8.1f} frames/s over {rec['frames']} frames")
+    rec = dict(base, kind="host_work", dtype="uint8", **host_work(r, cams[0], s8, host_calls))
+    records.append(rec)
+    log(f"host work per render_device: busy {rec['host_busy_ms']:.4f} ms, idle {rec['host_idle_ms']:.4f} ms")
+    for rec in checks(r, cams, s8, s32):
+        records.append(dict(base, **rec))
+        log(f"check {rec['check']}: max {rec['max_lsb']} LSB  {'ok' if rec['passed'] else 'FAILED'}")
+    if pyvista:
+        records.append(_pyvista(vol, tfs[tf_name], r, cams, s32, s8, base, records, log))
+    return records
+
+
+def _pyvista(vol, tf, r, cams, s32, s8, base, records, log) -> dict:
+    from warpvol.pyvista_compare import PyVistaRenderer  # noqa: PLC0415
+
+    with PyVistaRenderer(vol, tf, s32) as pvr:
+        pv_img = pvr.render(cams[0])
+        pv_ms = pvr.time(cams)
+    w_img = r.render(cams[0], s8)[..., :3].astype(np.float32) / 255.0
+    u8 = next(x for x in records if x["kind"] == "frame" and x["dtype"] == "uint8")
+    many = next(x for x in records if x["kind"] == "render_many" and not x["reuse_buffers"])
+    pv = common.median(pv_ms)
+    rec = dict(base, kind="pyvista", pyvista_ms=pv, pyvista_ms_all=pv_ms, warpvol_uint8_ms=u8["frame_ms"],
+               warpvol_render_many_ms=many["per_frame_ms"], ratio=pv / u8["frame_ms"],
+               ratio_render_many=pv / many["per_frame_ms"], **metrics(w_img, pv_img))
+    log(f"pyvista {pv:8.3f} ms/frame: x{rec['ratio']:.1f} of warpvol render uint8, "
+        f"x{rec['ratio_render_many']:.1f} of render_many; PSNR {rec['psnr']:.1f} dB")
+    return rec
+
+
+COLUMNS = ["kind", "path", "dtype", "reuse_buffers", "frame_ms", "gpu_ms", "host_ms", "launch_ms", "copy_ms",
+           "per_frame_ms", "fps", "host_busy_ms", "host_idle_ms", "pyvista_ms", "ratio", "max_lsb", "passed"]
+
+SMALL = dict(scene="sample128", size=(32, 32), frames=3, orbit_frames=6, host_calls=5)
+
+
+def main(argv=None) -> int:
+    p = common.arg_parser(__doc__, "bench/results/frame")
+    p.add_argument("--no-pyvista", action="store_true")
+    args = p.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    kw = dict(SMALL) if args.small else {}
+    if args.frames:
+        kw["frames"] = args.frames
+    records = run(args.device, args.data, pyvista=not args.no_pyvista, **kw)
+    path = common.write_json(Path(args.out) / "bench_frame.json", records,
+                             meta=dict(common.environment(args.device), small=args.small, **kw))
+    print(common.table(records, COLUMNS))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,188 @@
+"""Frame timing of warpvol for the benchmarks, and the orbit cameras they time over (one copy).
+
+:func:`measure` is what every benchmark row comes from. Per frame it records
+
+* ``frame_ms``: host clock of ``Renderer.render`` (march + copy into a new host array);
+* ``kernel_ms``: host clock of ``render_device`` + device synchronisation, into one reused buffer;
+* ``gpu_ms``: CUDA events around ``render_device`` (the march as the GPU saw it; None on CPU);
+* the breakdown, each frame after a synchronisation so the GPU is idle: ``host_ms`` (Python time
+  in ``render_device`` before it returns, launch included), ``launch_ms`` (the part spent in the
+  launch call itself) and ``copy_ms`` (device → pinned host buffer: CUDA events around a
+  ``wp.copy`` on CUDA, the host clock of the copy on CPU);
+* ``mean_samples`` / ``mean_lookups`` / ``mean_steps`` per ray from one extra frame rendered with
+  ``stats=True``, so the timed frames carry no counting.
+
+Nothing here asserts or interprets timings; the report does that.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import warp as wp
+
+import warpvol as wv
+
+#: Elevation (degrees) of every benchmark orbit.
+ELEVATION = 15.0
+#: Azimuth (degrees) of the first orbit camera: the one images and errors are measured from.
+AZIMUTH0 = 30.0
+
+
+def orbit(volume: wv.Volume, frames: int, *, elevation: float = ELEVATION, zoom: float = 1.0,
+          parallel_projection: bool = False) -> list[wv.Camera]:
+    """``frames`` cameras from ``Camera.orbit`` with azimuths AZIMUTH0 + 360°·k/frames."""
+    return [wv.Camera.orbit(volume, azimuth=AZIMUTH0 + 360.0 * k / frames, elevation=elevation, zoom=zoom,
+                            parallel_projection=parallel_projection) for k in range(int(frames))]
+
+
+def median(xs) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return float(statistics.median(xs)) if xs else None
+
+
+def _events(device):
+    dev = wp.get_device(device)
+    if not dev.is_cuda:
+        return None
+    return wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
+
+
+class _LaunchClock:
+    """Times the renderer's launch call: an instance attribute shadows ``Renderer._launch_kernel``
+    for the duration, so the library needs no timing hooks."""
+
+    def __init__(self, renderer):
+        self.renderer, self.ms = renderer, []
+
+    def __enter__(self):
+        inner = self.renderer._launch_kernel
+
+        def timed(*args):
+            t0 = time.perf_counter()
+            inner(*args)
+            self.ms.append((time.perf_counter() - t0) * 1e3)
+
+        self.renderer._launch_kernel = timed
+        return self
+
+    def __exit__(self, *exc):
+        del self.renderer._launch_kernel
+
+
+def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: bool = True,
+                 gpu_ms: list | None = None, **render_kwargs) -> tuple[list, list]:
+    """Per-camera ms ``(frame_ms, kernel_ms)``: ``render`` (empty unless ``read_back``) and
+    ``render_device`` + sync. A list passed as ``gpu_ms`` receives the CUDA-event time of each
+    ``render_device`` (nothing on CPU). ``warmup`` frames of the first camera run first."""
+    cameras = list(cameras)
+    dev = renderer.device
+    s = renderer.frame_settings(**render_kwargs)
+    out = None
+    for cam in cameras[:1] * int(warmup):
+        out = renderer.render_device(cam, s, out=out).image
+        if read_back:
+            renderer.render(cam, s)
+    ev = _events(dev) if gpu_ms is not None else None
+    kernel = []
+    for cam in cameras:
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        if ev:
+            wp.record_event(ev[0])
+        renderer.render_device(cam, s, out=out)
+        if ev:
+            wp.record_event(ev[1])
+        wp.synchronize_device(dev)
+        kernel.append((time.perf_counter() - t0) * 1e3)
+        if ev:
+            gpu_ms.append(wp.get_event_elapsed_time(ev[0], ev[1]))
+    full = []
+    for cam in cameras if read_back else ():
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        renderer.render(cam, s)
+        full.append((time.perf_counter() - t0) * 1e3)
+    return full, kernel
+
+
+def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> dict:
+    """Per-frame host set-up, launch and copy times (lists, ms), the GPU idle before each frame."""
+    dev = renderer.device
+    out = renderer.render_device(cameras[0], settings).image
+    pinned = wp.empty(out.shape, dtype=out.dtype, device="cpu", pinned=wp.get_device(dev).is_cuda)
+    ev = _events(dev)
+    host, copy = [], []
+    with _LaunchClock(renderer) as launches:
+        for cam in cameras:
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            renderer.render_device(cam, settings, out=out)
+            host.append((time.perf_counter() - t0) * 1e3)
+            wp.synchronize_device(dev)
+            if ev:
+                wp.record_event(ev[0])
+                wp.copy(pinned, out)
+                wp.record_event(ev[1])
+                copy.append(wp.get_event_elapsed_time(ev[0], ev[1]))
+            else:
+                t0 = time.perf_counter()
+                wp.copy(pinned, out)
+                copy.append((time.perf_counter() - t0) * 1e3)
+    return dict(host_ms_all=host, launch_ms_all=launches.ms[-len(cameras):], copy_ms_all=copy)
+
+
+def host_work(renderer: wv.Renderer, camera: wv.Camera, settings: wv.RenderSettings, calls: int = 200) -> dict:
+    """Host ms per ``render_device`` call, same ``out`` buffer, no synchronisation inside the loop.
+
+    ``busy``: back to back, so the GPU is still marching earlier frames while Python sets up the
+    next; ``idle``: a synchronisation before each call (the GPU has nothing queued). On the CPU
+    device the march runs inside the call, so these are whole frames there.
+    """
+    dev = renderer.device
+    out = renderer.render_device(camera, settings).image
+    wp.synchronize_device(dev)
+    busy = []
+    for _ in range(int(calls)):
+        t0 = time.perf_counter()
+        renderer.render_device(camera, settings, out=out)
+        busy.append((time.perf_counter() - t0) * 1e3)
+    wp.synchronize_device(dev)
+    idle = []
+    for _ in range(int(calls)):
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        renderer.render_device(camera, settings, out=out)
+        idle.append((time.perf_counter() - t0) * 1e3)
+    wp.synchronize_device(dev)
+    return dict(calls=int(calls), host_busy_ms=median(busy), host_idle_ms=median(idle),
+                host_busy_ms_all=busy, host_idle_ms_all=idle)
+
+
+def ray_stats(renderer: wv.Renderer, camera: wv.Camera, settings: wv.RenderSettings) -> dict:
+    """Mean samples / lookups / steps per ray of one separate ``stats=True`` frame."""
+    st = renderer.render_device(camera, settings.replace(stats=True, dtype="float32")).stats
+    return dict(mean_samples=st.mean_samples, mean_lookups=st.mean_lookups, mean_steps=st.mean_steps)
+
+
+def measure(renderer: wv.Renderer, cameras, settings: wv.RenderSettings | None = None, *, read_back: bool = True,
+            with_breakdown: bool = True, with_stats: bool = True, **kwargs) -> dict:
+    """Every timing of one configuration over ``cameras`` (see the module docstring).
+
+    Returns medians (``frame_ms``, ``kernel_ms``, ``gpu_ms``, ``host_ms``, ``launch_ms``,
+    ``copy_ms``), the per-frame lists they come from (``*_all``), and the ray statistics.
+    """
+    cameras = list(cameras)
+    s = renderer.frame_settings(settings, **kwargs).replace(stats=False, depth=False)
+    gpu = []
+    full, kernel = time_warpvol(renderer, cameras, read_back=read_back, gpu_ms=gpu, settings=s)
+    rec = dict(frames=len(cameras), frame_ms=median(full), kernel_ms=median(kernel), gpu_ms=median(gpu),
+               frame_ms_all=full, kernel_ms_all=kernel, gpu_ms_all=gpu or None)
+    if with_breakdown:
+        b = breakdown(renderer, cameras, s)
+        rec.update(b, host_ms=median(b["host_ms_all"]), launch_ms=median(b["launch_ms_all"]),
+                   copy_ms=median(b["copy_ms_all"]))
+    if with_stats:
+        rec.update(ray_stats(renderer, cameras[0], s))
+    return rec
