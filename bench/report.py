@@ -3,7 +3,9 @@
     python -m bench.report bench/results/<run> --docs docs
 
 Reads ``bench_*.json`` (and ``images.tar``) from the run folder, writes the plots and the chosen
-side-by-side images to ``<docs>/img/`` and the page to ``<docs>/benchmarks.md``. A hand-written
+side-by-side images to ``<docs>/img/`` and the page to ``<docs>/benchmarks.md``, with issue #9's
+targets judged met / not met (:mod:`bench.report_targets`); prints a README performance table and
+writes it to ``<run>/readme_performance.md`` (or ``--snippet``). A hand-written
 ``NOTES.md`` in the run folder (what the numbers say, what limits them) goes at the top of the page.
 """
 
@@ -11,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tarfile
 from collections import defaultdict
 from pathlib import Path
+
+from . import report_targets
+from .report_util import md_table
 
 
 def _load(folder: Path, name: str):
@@ -24,22 +28,6 @@ def _load(folder: Path, name: str):
         return None, []
     d = json.loads(p.read_text())
     return d.get("meta", {}), d.get("records", [])
-
-
-def _f(v, digits=3):
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "∞"
-        return f"{v:.{digits}g}" if abs(v) < 1000 else f"{v:.0f}"
-    return str(v)
-
-
-def md_table(rows: list[list], header: list[str]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_f(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def _plt():
@@ -52,8 +40,12 @@ def _plt():
 
 
 def section_environment(meta: dict) -> str:
-    keys = ("device_name", "nvidia_smi", "opengl_renderer", "warp", "vtk", "pyvista", "warpvol", "python", "platform")
+    keys = ("gpu_name", "driver", "device_name", "nvidia_smi", "opengl_renderer", "warp", "vtk", "pyvista", "warpvol",
+            "python", "platform", "commit", "dirty")
     rows = [[k, meta.get(k)] for k in keys if meta.get(k) is not None]
+    if meta.get("defaults"):
+        d = meta["defaults"]
+        rows.append(["defaults", ", ".join(f"{k}={v}" for k, v in d.items() if not isinstance(v, dict))])
     return "## Machine\n\n" + md_table(rows, ["", "value"])
 
 
@@ -61,15 +53,17 @@ def section_pyvista(recs: list[dict], img_dir: Path, tar_path: Path, docs: Path)
     if not recs:
         return ""
     rows = [[r["scene"], r["tf"], f"{r['width']}×{r['height']}", r["blending"], r["skip"], r["warpvol_ms"],
-             r["warpvol_kernel_ms"], r["pyvista_ms"], r["speedup"], r["speedup_kernel"], r.get("psnr"), r.get("ssim"),
-             r.get("mean_abs")] for r in recs]
+             r["warpvol_kernel_ms"], r.get("warpvol_gpu_ms"), r.get("copy_ms"), r["pyvista_ms"], r["speedup"],
+             r["speedup_kernel"], r.get("psnr"), r.get("ssim"), r.get("mean_abs")] for r in recs]
     out = ["## warpvol against PyVista (VTK GPU ray cast mapper)",
            "Median ms per frame over a 20-camera orbit, same GPU, same run. *warpvol* is `Renderer.render` "
-           "(kernel + copy to host), *kernel* is `render_device` alone, *PyVista* is render + 8-bit screenshot. "
+           "(float32 frame: kernel + copy to host), *kernel* is `render_device` alone (host clock), *GPU* its "
+           "CUDA-event time, *copy* the device→host copy, *PyVista* is render + 8-bit screenshot. "
            "Speed-up = PyVista / warpvol. PSNR / SSIM / mean |Δ| between the two images (RGB on black, 0–1) at "
            "the first camera. The transfer function, sample distance and camera are matched as "
-           "`warpvol.compare.PYVISTA_TRAPS` describes.",
-           md_table(rows, ["scene", "tf", "size", "blending", "warpvol skip", "warpvol ms", "kernel ms", "PyVista ms",
+           "[pyvista.md](pyvista.md) describes.",
+           md_table(rows, ["scene", "tf", "size", "blending", "warpvol skip", "warpvol ms", "kernel ms", "GPU ms",
+                           "copy ms", "PyVista ms",
                            "speed-up", "speed-up (kernel)", "PSNR dB", "SSIM", "mean abs"])]
     if tar_path.exists():
         # One composite image per scene (its first transfer function) and one MIP: enough to see
@@ -96,20 +90,22 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
     if not frames:
         return ""
     out = ["## Empty-space skipping",
-           "Median kernel ms per frame (composite, texture interpolation, step ½ voxel) over a 20-camera orbit "
-           "at the stated size, per skip mode and block size B; samples and steps are means per ray (every "
-           "pixel, hits and misses). `max |Δ|` is the largest pixel difference from `skip=\"none\"` "
-           "(the lattice is kept, so skipping is lossless)."]
+           "Median ms per frame (composite, texture interpolation, step ½ voxel) over a 20-camera orbit at the "
+           "stated size, per skip mode and block size B: *GPU* from CUDA events, *kernel* `render_device` on the "
+           "host clock; the speed-up over none uses GPU ms where measured. Samples, steps and lookups are means "
+           "per ray (every pixel, hits and misses). `max |Δ|` is the largest pixel difference from "
+           "`skip=\"none\"`: the lattice is kept, so it must be 0."]
     by_scene = defaultdict(list)
     for r in frames:
         by_scene[(r["scene"], r["tf"])].append(r)
     rows = []
     for (scene, tf), rs in by_scene.items():
         for r in rs:
-            rows.append([scene, tf, r["block_size"] if r["skip"] != "none" else "–", r["skip"], r["kernel_ms"],
-                         r.get("speedup_vs_none"), r["mean_samples"], r["mean_steps"], r.get("max_abs_vs_none")])
-    out.append(md_table(rows, ["scene", "tf", "B", "skip", "kernel ms", "speed-up", "samples/ray", "steps/ray",
-                               "max |Δ|"]))
+            rows.append([scene, tf, r["block_size"] if r["skip"] != "none" else "–", r["skip"], r.get("gpu_ms"),
+                         r["kernel_ms"], r.get("gpu_speedup_vs_none") or r.get("speedup_vs_none"), r["mean_samples"],
+                         r["mean_steps"], r.get("mean_lookups"), r.get("max_abs_vs_none")])
+    out.append(md_table(rows, ["scene", "tf", "B", "skip", "GPU ms", "kernel ms", "speed-up", "samples/ray",
+                               "steps/ray", "lookups/ray", "max |Δ|"]))
     # best per scene
     best_rows = []
     for (scene, tf), rs in by_scene.items():
@@ -128,7 +124,7 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
         ax.set_visible(False)
     for ax, ((scene, tf), rs) in zip(axes.flat, by_scene.items()):
         none = next((r for r in rs if r["skip"] == "none"), None)
-        for mode, mk in (("block", "s-"), ("chebyshev", "o-"), ("anisotropic", "^-")):
+        for mode, mk in (("block", "s-"), ("chebyshev", "o-"), ("anisotropic", "^-"), ("euclidean", "d-")):
             pts = sorted((r["block_size"], r["kernel_ms"]) for r in rs if r["skip"] == mode)
             if pts:
                 ax.plot(*zip(*pts), mk, label=mode)
@@ -146,12 +142,14 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
     plt.close(fig)
     out.append("![kernel time against block size](img/skip_block_size.png)")
     if rebuild:
-        rows = [[r["scene"], "×".join(map(str, r["dims"])), r["block_size"], r["anisotropic"], r["rebuild_ms"],
+        rows = [[r["scene"], "×".join(map(str, r["dims"])), r["block_size"],
+                 r.get("skip") or ("anisotropic" if r.get("anisotropic") else "chebyshev"), r["rebuild_ms"],
                  r["minmax_ms"], r["occupied_fraction"]] for r in rebuild]
-        out.append("### Rebuild after a transfer-function change\n\n`SkipMaps.update` (occupancy from the cached "
-                   "block min/max, then the Chebyshev map, and with `anisotropic` the 8 one-sided maps), median of 20 "
-                   "changes; *min/max* is the one-off pass over the volume.")
-        out.append(md_table(rows, ["scene", "dims", "B", "anisotropic", "rebuild ms", "min/max once ms",
+        out.append("### Rebuild after a transfer-function change\n\n`SkipMaps.update` for the maps each skip mode "
+                   "needs (occupancy from the cached block min/max, then its distance map: Chebyshev, the 8 "
+                   "one-sided anisotropic maps, or Euclidean), median of 20 changes; *min/max* is the one-off pass "
+                   "over the volume.")
+        out.append(md_table(rows, ["scene", "dims", "B", "skip", "rebuild ms", "min/max once ms",
                                    "occupied blocks"]))
     return "\n\n".join(out)
 
@@ -159,7 +157,7 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
 def section_features(recs: list[dict]) -> str:
     if not recs:
         return ""
-    rows = [[r["variant"], r["skip"], r["kernel_ms"], r["relative_to_composite"], r["mean_samples"],
+    rows = [[r["variant"], r["skip"], r.get("gpu_ms"), r["kernel_ms"], r["relative_to_composite"], r["mean_samples"],
              r["first_frame_ms"], ", ".join(r["left_out"])] for r in recs]
     return "\n\n".join([
         "## What each feature costs (and what leaving it out saves)",
@@ -167,17 +165,19 @@ def section_features(recs: list[dict]) -> str:
         "median kernel ms per frame. *relative* is against unshaded composite with the same skip mode. Each "
         "configuration is its own specialised kernel; *left out* lists what its code does not contain; "
         "*first frame* includes building or loading that kernel.",
-        md_table(rows, ["variant", "skip", "kernel ms", "relative", "samples/ray", "first frame ms", "left out"])])
+        md_table(rows, ["variant", "skip", "GPU ms", "kernel ms", "relative", "samples/ray", "first frame ms",
+                        "left out"])])
 
 
 def section_scaling(recs: list[dict]) -> str:
     if not recs:
         return ""
-    rows = [[f"{r['n']}³", r["skip"], r["kernel_ms"], r["mean_samples"], r.get("rebuild_ms")] for r in recs]
+    rows = [[f"{r['n']}³", r["skip"], r.get("gpu_ms"), r["kernel_ms"], r["mean_samples"], r.get("rebuild_ms")]
+            for r in recs]
     return "\n\n".join(["## Cost against volume size",
                         "Synthetic smooth blobs, n³ uint16 in the same world box (spacing 0.25·1024/n mm), "
                         f"{recs[0]['width']}×{recs[0]['height']}, step ½ voxel: samples per ray double with n.",
-                        md_table(rows, ["volume", "skip", "kernel ms", "samples/ray", "skip-map build ms"])])
+                        md_table(rows, ["volume", "skip", "GPU ms", "kernel ms", "samples/ray", "skip-map build ms"])])
 
 
 def _ert(r) -> str:
@@ -266,9 +266,10 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     return "\n\n".join(out)
 
 
-def build(run_dir, docs_dir, images=None) -> Path:
+def build(run_dir, docs_dir, images=None, snippet=None) -> Path:
     """Write ``<docs_dir>/benchmarks.md`` from ``run_dir``; ``images``: the run's images.tar, if not in run_dir
-    (it is too large to keep in the repository)."""
+    (it is too large to keep in the repository). The README performance snippet goes to ``snippet``
+    (default ``<run_dir>/readme_performance.md``)."""
     run_dir, docs_dir = Path(run_dir), Path(docs_dir)
     tar = Path(images) if images is not None else run_dir / "images.tar"
     img_dir = docs_dir / "img"
@@ -278,22 +279,29 @@ def build(run_dir, docs_dir, images=None) -> Path:
     _, feat = _load(run_dir, "bench_features.json")
     _, scale = _load(run_dir, "bench_scaling.json")
     meta_err, err = _load(run_dir, "bench_error.json")
-    meta = meta_pv or meta_sk or {}
+    meta_fr, frame = _load(run_dir, "bench_frame.json")
+    meta = meta_fr or meta_pv or meta_sk or {}
+    target_rows = report_targets.targets([r for r in frame if r.get("kind") != "viewer"], sk, err)
     notes = run_dir / "NOTES.md"
     parts = ["# Benchmarks",
              f"Generated by `python -m bench.report {run_dir.as_posix()}` from the JSON in that folder "
              "(measured by `bench/run_gpu.py`). Do not edit by hand: edit the run's NOTES.md or the script."]
     if notes.exists():
         parts.append(notes.read_text().strip())
-    parts += [section_environment(meta), section_pyvista(pv, img_dir, tar, docs_dir),
+    parts += [section_environment(meta), report_targets.section_targets(target_rows),
+              report_targets.section_frame(frame), section_pyvista(pv, img_dir, tar, docs_dir),
               section_skip(sk, img_dir), section_features(feat), section_error(meta_err or {}, err, img_dir),
               section_scaling(scale)]
-    errors = [e for m in (meta_pv, meta_sk, meta_err) if m for e in m.get("errors", [])]
+    errors = list({e["part"]: e for m in (meta_fr, meta_pv, meta_sk, meta_err) if m
+                   for e in m.get("errors", [])}.values())
     if errors:
         parts.append("## Parts that failed in this run\n\n" + "\n".join(
             f"- {e['part']}: `{e['error'].strip().splitlines()[-1]}`" for e in errors))
     page = docs_dir / "benchmarks.md"
     page.write_text("\n\n".join(p for p in parts if p) + "\n")
+    text = report_targets.readme_snippet(frame, target_rows, pv)
+    Path(snippet or run_dir / "readme_performance.md").write_text(text)
+    print(text)
     return page
 
 
@@ -302,8 +310,9 @@ def main(argv=None) -> int:
     p.add_argument("run", help="folder of one run's JSON (bench/results/<run>)")
     p.add_argument("--docs", default="docs")
     p.add_argument("--images", default=None, help="the run's images.tar (default: in the run folder)")
+    p.add_argument("--snippet", default=None, help="where the README table goes (default: in the run folder)")
     args = p.parse_args(argv)
-    print(build(args.run, args.docs, args.images))
+    print(build(args.run, args.docs, args.images, args.snippet))
     return 0
 
 

@@ -1,0 +1,168 @@
+"""Issue #9's targets against one run, the one-frame section of the page, and the README snippet.
+
+Used by :mod:`bench.report`. Every target row says met / not met / not measured, the number it
+was judged on, and what limits it, read from the per-frame breakdown of :mod:`bench.timing`
+(host set-up, GPU march, copy) or from the ray statistics.
+"""
+
+from __future__ import annotations
+
+from .report_util import f as _f
+from .report_util import md_table
+
+
+def _one(recs, **match):
+    return next((r for r in recs if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _limit_of_frame(r: dict) -> str:
+    """Which part of a delivered frame is the largest, from its breakdown."""
+    if not r or r.get("frame_ms") is None:
+        return "–"
+    parts = {"GPU march": r.get("gpu_ms"), "device→host copy": r.get("copy_ms"),
+             "host set-up (Python, launch included)": r.get("host_ms")}
+    known = {k: v for k, v in parts.items() if v is not None}
+    rest = r["frame_ms"] - sum(known.values())
+    if rest > 0:
+        known["rest (host array, synchronisation)"] = rest
+    name, ms = max(known.items(), key=lambda kv: kv[1])
+    shares = ", ".join(f"{k} {_f(v)}" for k, v in known.items())
+    cpu = "; no CUDA events: on the CPU the march runs inside the launch" if r.get("gpu_ms") is None else ""
+    return f"{name}: {_f(ms)} of {_f(r['frame_ms'])} ms ({shares}{cpu})"
+
+
+def _row(target, measured, ok, limit) -> dict:
+    return dict(target=target, measured=measured, met="not measured" if ok is None else ("met" if ok else "not met"),
+                limit=limit)
+
+
+def targets(frame: list[dict], skip: list[dict], err: list[dict]) -> list[dict]:
+    """One row per issue-#9 target (see the module docstring)."""
+    rows = []
+    u8 = _one(frame, kind="frame", dtype="uint8")
+    pv = _one(frame, kind="pyvista")
+    if pv and u8:
+        rows.append(_row(f"≥ 40× faster than PyVista per frame delivered to host (uint8, {u8['scene']}, "
+                         f"{u8['tf']}, {u8['width']}×{u8['height']})",
+                         f"{_f(pv['ratio'])}× ({_f(pv['pyvista_ms'])} vs {_f(u8['frame_ms'])} ms); render_many "
+                         f"{_f(pv['ratio_render_many'])}×", pv["ratio"] >= 40, _limit_of_frame(u8)))
+    else:
+        rows.append(_row("≥ 40× faster than PyVista per frame", "–", None, "–"))
+    if u8:
+        many = _one(frame, kind="render_many", reuse_buffers=True)
+        best = min(x for x in (u8["frame_ms"], many and many["per_frame_ms"]) if x is not None)
+        rows.append(_row(f"≤ 0.8 ms per frame (uint8 to host, {u8['scene']})",
+                         f"render {_f(u8['frame_ms'])} ms, GPU {_f(u8.get('gpu_ms'))} ms, render_many "
+                         f"{_f(many and many['per_frame_ms'])} ms", best <= 0.8, _limit_of_frame(u8)))
+    hw = _one(frame, kind="host_work")
+    if hw:
+        rows.append(_row("≤ 0.1 ms host work per render_device", f"busy {_f(hw['host_busy_ms'])} ms, idle "
+                         f"{_f(hw['host_idle_ms'])} ms", hw["host_busy_ms"] <= 0.1,
+                         f"launch {_f(u8 and u8.get('launch_ms'))} ms of the idle host set-up {_f(u8 and u8.get('host_ms'))} ms"))
+    default = [r for r in err if r.get("kind") == "sweep" and r.get("default")]
+    if default:
+        worst = max(default, key=lambda r: r["mean_abs"])
+        rows.append(_row("default settings within 1/255 mean error of the converged reference",
+                         f"{_f(worst['mean_abs'])} ({worst.get('scene')}); 1/255 = 3.9e-3",
+                         worst["mean_abs"] <= 1 / 255, "step and interpolation (see the error sweep)"))
+    rows += _skip_targets(skip)
+    return rows
+
+
+def _skip_targets(skip: list[dict]) -> list[dict]:
+    rows = []
+    frames = [r for r in skip if r.get("kind") == "frame" and r.get("skip") != "none"]
+    sparse = [r for r in frames if r.get("scene") in ("embryo", "phantom512")]
+    if sparse:
+        def speed(r):
+            return r.get("gpu_speedup_vs_none") or r.get("speedup_vs_none") or 0.0
+
+        best = max(sparse, key=speed)
+        none = _one(skip, kind="frame", scene=best["scene"], tf=best["tf"], skip="none")
+        cut = none["mean_samples"] / best["mean_samples"] if none and best["mean_samples"] else None
+        rows.append(_row("empty-space skipping ≥ 5× over none on sparse scenes",
+                         f"best {_f(speed(best))}× ({best['scene']} {best['tf']}, {best['skip']}, B = "
+                         f"{best['block_size']})", speed(best) >= 5,
+                         f"samples/ray cut {_f(cut)}× but steps/ray {_f(best['mean_steps'])} and lookups/ray "
+                         f"{_f(best['mean_lookups'])} remain"))
+    lossless = [r for r in skip if "lossless" in r]
+    if lossless:
+        rows.append(_row("skipping is lossless (max |Δ| = 0 against none)", f"{sum(r['lossless'] for r in lossless)}"
+                         f" of {len(lossless)} rows", all(r["lossless"] for r in lossless), "–"))
+    for mode in ("chebyshev", "anisotropic", "euclidean"):
+        r = _one(skip, kind="rebuild", stacked=True, block_size=4, skip=mode)
+        if r:
+            rows.append(_row(f"skip-map rebuild ≤ 2 ms, {'×'.join(map(str, r['dims']))}, B = 4, {mode}",
+                             f"{_f(r['rebuild_ms'])} ms", r["rebuild_ms"] <= 2.0 if r["dims"][2] >= 255 else None,
+                             "occupancy + distance transform passes"))
+    return rows
+
+
+def section_targets(rows: list[dict]) -> str:
+    if not rows:
+        return ""
+    return "\n\n".join(["## Issue #9 targets",
+                        "Judged on this run's numbers; *limited by* names the largest part of the frame from "
+                        "its breakdown (GPU march from CUDA events, the device→host copy from CUDA events "
+                        "around a `wp.copy` into pinned memory, the host set-up on the host clock with the "
+                        "GPU idle).",
+                        md_table([[r["target"], r["measured"], r["met"], r["limit"]] for r in rows],
+                                 ["target", "measured", "met?", "limited by"])])
+
+
+def section_frame(recs: list[dict]) -> str:
+    """One frame to host memory, render_many, throughput, host work, checks, viewer."""
+    if not recs:
+        return ""
+    r0 = recs[0]
+    out = ["## One frame to host memory",
+           f"{r0['scene']} ({'×'.join(map(str, r0['dims']))}), `{r0['tf']}`, {r0['width']}×{r0['height']}, "
+           f"{r0['frames']}-camera orbit, default settings (skip `{r0['skip']}` → `{r0.get('resolved_skip')}`, "
+           f"B = {r0['block_size']}). *frame* is `Renderer.render` on the host clock; *GPU* is CUDA events "
+           "around `render_device`; *host*, *launch* and *copy* are the per-frame breakdown."]
+    rows = [[x["dtype"], x["frame_ms"], x.get("gpu_ms"), x.get("host_ms"), x.get("launch_ms"), x.get("copy_ms"),
+             x.get("mean_samples"), x.get("mean_steps"), x.get("mean_lookups")] for x in recs if x["kind"] == "frame"]
+    out.append(md_table(rows, ["dtype", "frame ms", "GPU ms", "host ms", "launch ms", "copy ms", "samples/ray",
+                               "steps/ray", "lookups/ray"]))
+    rows = [[f"render_many uint8, reuse_buffers={x['reuse_buffers']}", x["per_frame_ms"], x["single_ms"], None]
+            for x in recs if x["kind"] == "render_many"]
+    rows += [[f"orbit of {x['frames']} frames, reuse_buffers={x['reuse_buffers']}", x["ms_per_frame"], None, x["fps"]]
+             for x in recs if x["kind"] == "throughput"]
+    out.append(md_table(rows, ["render_many", "ms per frame", "one-camera call ms", "frames/s"]))
+    for x in recs:
+        if x["kind"] == "host_work":
+            out.append(f"Host work per `render_device` ({x['calls']} calls, same `out`, no synchronisation inside): "
+                       f"{_f(x['host_busy_ms'])} ms with the GPU busy, {_f(x['host_idle_ms'])} ms idle.")
+        if x["kind"] == "pyvista":
+            out.append(f"PyVista, same scene and orbit: {_f(x['pyvista_ms'])} ms per frame, "
+                       f"{_f(x['ratio'])}× warpvol's uint8 `render`, {_f(x['ratio_render_many'])}× its "
+                       f"`render_many` frame; PSNR {_f(x['psnr'])} dB, SSIM {_f(x['ssim'])}.")
+    checks = [[x["check"], x["max_lsb"], "pass" if x["passed"] else "FAIL"] for x in recs if x["kind"] == "check"]
+    if checks:
+        out.append(md_table(checks, ["check", "max LSB difference", "result"]))
+    viewer = [x for x in recs if x["kind"] == "viewer"]
+    if viewer:
+        keys = [k for k in viewer[0] if k not in ("kind", "source") and not isinstance(viewer[0][k], (list, dict))]
+        out.append("### Viewer (`bench/bench_viewer.py`)\n\n" + md_table([[x.get(k) for k in keys] for x in viewer],
+                                                                          keys))
+    return "\n\n".join(out)
+
+
+def readme_snippet(frame: list[dict], rows: list[dict], pyvista: list[dict]) -> str:
+    """A short performance table for the README (the lead pastes it)."""
+    lines = ["| measurement | value |", "|---|---|"]
+    for x in frame:
+        if x["kind"] == "frame":
+            lines.append(f"| `render(dtype=\"{x['dtype']}\")`, frame to host | {_f(x['frame_ms'])} ms "
+                         f"(GPU {_f(x.get('gpu_ms'))} ms) |")
+        elif x["kind"] == "throughput" and x["reuse_buffers"]:
+            lines.append(f"| `render_many` orbit, uint8 | {_f(x['fps'])} frames/s |")
+        elif x["kind"] == "pyvista":
+            lines.append(f"| PyVista, same scene | {_f(x['pyvista_ms'])} ms ({_f(x['ratio'])}× slower) |")
+    for r in pyvista:
+        if r.get("width") == 1024 and r.get("blending") == "composite" and r.get("skip") == "chebyshev":
+            lines.append(f"| {r['scene']} {r['tf']} vs PyVista (float32 frame) | {_f(r['speedup'])}×, "
+                         f"PSNR {_f(r.get('psnr'))} dB |")
+    lines += ["", "| issue #9 target | measured | met? |", "|---|---|---|"]
+    lines += [f"| {r['target']} | {r['measured']} | {r['met']} |" for r in rows]
+    return "\n".join(lines) + "\n"
