@@ -4,7 +4,8 @@
 
 * ``frame_ms``: host clock of ``Renderer.render`` (march + copy into a new host array);
 * ``kernel_ms``: host clock of ``render_device`` + device synchronisation, into one reused buffer;
-* ``gpu_ms``: CUDA events around ``render_device`` (the march as the GPU saw it; None on CPU);
+* ``gpu_ms``: CUDA events around the kernel launch inside ``render_device`` (the march as the
+  GPU saw it; None on CPU);
 * the breakdown, each frame after a synchronisation so the GPU is idle: ``host_ms`` (Python time
   in ``render_device`` before it returns, launch included), ``launch_ms`` (the part spent in the
   launch call itself) and ``copy_ms`` (device → pinned host buffer: CUDA events around a
@@ -49,33 +50,49 @@ def _events(device):
     return wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
 
 
-class _LaunchClock:
-    """Times the renderer's launch call: an instance attribute shadows ``Renderer._launch_kernel``
-    for the duration, so the library needs no timing hooks."""
+class _LaunchHook:
+    """Calls ``before()`` and ``after()`` around the renderer's launch call and times it on the host.
 
-    def __init__(self, renderer):
-        self.renderer, self.ms = renderer, []
+    An instance attribute shadows ``Renderer._launch_kernel`` while the hook is active, so the
+    library needs no timing hooks. CUDA events recorded here bracket the kernel alone: recorded
+    before the host set-up instead, the start event would fire on an idle GPU and the set-up
+    would count as GPU time.
+    """
+
+    def __init__(self, renderer, before=None, after=None):
+        self.renderer, self.before, self.after, self.ms = renderer, before, after, []
 
     def __enter__(self):
         inner = self.renderer._launch_kernel
 
-        def timed(*args):
+        def hooked(*args):
             t0 = time.perf_counter()
+            if self.before:
+                self.before()
             inner(*args)
+            if self.after:
+                self.after()
             self.ms.append((time.perf_counter() - t0) * 1e3)
 
-        self.renderer._launch_kernel = timed
+        self.renderer._launch_kernel = hooked
         return self
 
     def __exit__(self, *exc):
         del self.renderer._launch_kernel
 
 
+def _event_hook(renderer, ev) -> _LaunchHook:
+    if ev is None:
+        return _LaunchHook(renderer)
+    stream = wp.get_stream(renderer.device)
+    return _LaunchHook(renderer, lambda: stream.record_event(ev[0]), lambda: stream.record_event(ev[1]))
+
+
 def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: bool = True,
                  gpu_ms: list | None = None, **render_kwargs) -> tuple[list, list]:
     """Per-camera ms ``(frame_ms, kernel_ms)``: ``render`` (empty unless ``read_back``) and
     ``render_device`` + sync. A list passed as ``gpu_ms`` receives the CUDA-event time of each
-    ``render_device`` (nothing on CPU). ``warmup`` frames of the first camera run first."""
+    frame's kernel (nothing on CPU). ``warmup`` frames of the first camera run first."""
     cameras = list(cameras)
     dev = renderer.device
     s = renderer.frame_settings(**render_kwargs)
@@ -86,18 +103,15 @@ def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: 
             renderer.render(cam, s)
     ev = _events(dev) if gpu_ms is not None else None
     kernel = []
-    for cam in cameras:
-        wp.synchronize_device(dev)
-        t0 = time.perf_counter()
-        if ev:
-            wp.record_event(ev[0])
-        renderer.render_device(cam, s, out=out)
-        if ev:
-            wp.record_event(ev[1])
-        wp.synchronize_device(dev)
-        kernel.append((time.perf_counter() - t0) * 1e3)
-        if ev:
-            gpu_ms.append(wp.get_event_elapsed_time(ev[0], ev[1]))
+    with _event_hook(renderer, ev):
+        for cam in cameras:
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            renderer.render_device(cam, s, out=out)
+            wp.synchronize_device(dev)
+            kernel.append((time.perf_counter() - t0) * 1e3)
+            if ev:
+                gpu_ms.append(wp.get_event_elapsed_time(ev[0], ev[1]))
     full = []
     for cam in cameras if read_back else ():
         wp.synchronize_device(dev)
@@ -114,7 +128,7 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
     pinned = wp.empty(out.shape, dtype=out.dtype, device="cpu", pinned=wp.get_device(dev).is_cuda)
     ev = _events(dev)
     host, copy = [], []
-    with _LaunchClock(renderer) as launches:
+    with _LaunchHook(renderer) as launches:
         for cam in cameras:
             wp.synchronize_device(dev)
             t0 = time.perf_counter()
@@ -122,9 +136,10 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
             host.append((time.perf_counter() - t0) * 1e3)
             wp.synchronize_device(dev)
             if ev:
-                wp.record_event(ev[0])
-                wp.copy(pinned, out)
-                wp.record_event(ev[1])
+                stream = wp.get_stream(dev)
+                stream.record_event(ev[0])
+                wp.copy(pinned, out, stream=stream)
+                stream.record_event(ev[1])
                 copy.append(wp.get_event_elapsed_time(ev[0], ev[1]))
             else:
                 t0 = time.perf_counter()
