@@ -115,10 +115,16 @@ def viewer(dev, data, small: bool, log=print, timeout: float = 300) -> list[dict
 
     Its records land in ``bench_frame.json`` (kind ``viewer``): the device returns at most 8 files.
     """
+    root = VIEWER.parents[1]
+    # Its options are another module's: pass only the ones its --help lists.
+    helptext = subprocess.run([sys.executable, "-m", "bench.bench_viewer", "--help"], cwd=root, capture_output=True,
+                              text=True, timeout=120).stdout
     with tempfile.TemporaryDirectory(prefix="warpvol-viewer-") as tmp:
-        cmd = [sys.executable, "-m", "bench.bench_viewer", "--device", str(dev), "--data", str(data), "--out", tmp]
-        cmd += ["--small"] if small else []
-        proc = subprocess.run(cmd, cwd=VIEWER.parents[1], capture_output=True, text=True, timeout=timeout)
+        cmd = [sys.executable, "-m", "bench.bench_viewer"]
+        for flag, value in (("--device", str(dev)), ("--data", str(data)), ("--out", tmp)):
+            cmd += [flag, value] if flag in helptext else []
+        cmd += ["--small"] if small and "--small" in helptext else []
+        proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=timeout)
         log(proc.stdout[-3000:] + proc.stderr[-2000:])
         recs = []
         for path in sorted(Path(tmp).glob("**/*.json")):
