@@ -8,7 +8,8 @@ On one scene (the 512×512×140 phantom, ``ct-skin``, 1024², a 20-camera orbit,
   :func:`bench.timing.measure` (host set-up, launch, copy);
 * ``kind="render_many"``: frames from ``render_many`` (uint8): the median interval between
   successive frames over the orbit (``per_frame_ms``), the latency of a one-camera call
-  (``single_ms``), for ``reuse_buffers`` False and True;
+  (``single_ms``, which also allocates render_many's buffers and stream), for ``reuse_buffers``
+  False and True;
 * ``kind="throughput"``: ``render_many`` over ``orbit_frames`` cameras (default 200): frames/s;
 * ``kind="pyvista"``: PyVista's frame ms on the same scene and camera path, its ratio to warpvol's
   uint8 ``render`` and ``render_many`` frames, and the image metrics of the first camera;

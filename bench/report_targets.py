@@ -129,6 +129,9 @@ def section_frame(recs: list[dict]) -> str:
     rows += [[f"orbit of {x['frames']} frames, reuse_buffers={x['reuse_buffers']}", x["ms_per_frame"], None, x["fps"]]
              for x in recs if x["kind"] == "throughput"]
     out.append(md_table(rows, ["render_many", "ms per frame", "one-camera call ms", "frames/s"]))
+    out.append("*ms per frame* is the median interval between successive frames of one call over the orbit (the "
+               "march of frame k + 1 overlaps the copy of frame k); a *one-camera call* also allocates its two "
+               "device and two pinned buffers and a copy stream.")
     for x in recs:
         if x["kind"] == "host_work":
             out.append(f"Host work per `render_device` ({x['calls']} calls, same `out`, no synchronisation inside): "

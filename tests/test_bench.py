@@ -157,3 +157,52 @@ def test_deadline_stops_new_items(tmp_path):
     assert run_gpu.main(["--small", "--device", "cpu", "--out", str(tmp_path), "--deadline", "0"]) == 0
     assert not list(tmp_path.glob("bench_*.json"))
     assert "not run" in (tmp_path / "log.txt").read_text()
+
+
+def _gpu_like_frame():
+    """Records shaped like a CUDA run's (gpu_ms measured), numbers made up for the judging logic."""
+    base = dict(scene="phantom512", tf="ct-skin", width=1024, height=1024, dims=[512, 512, 140], frames=20,
+                skip="auto", resolved_skip="chebyshev", block_size=4)
+    return [dict(base, kind="frame", dtype="uint8", frame_ms=1.0, gpu_ms=0.5, host_ms=0.2, launch_ms=0.05,
+                 copy_ms=0.25, mean_samples=20.0, mean_steps=30.0, mean_lookups=30.0),
+            dict(base, kind="render_many", dtype="uint8", reuse_buffers=True, per_frame_ms=0.7, single_ms=3.0),
+            dict(base, kind="host_work", calls=200, host_busy_ms=0.08, host_idle_ms=0.12),
+            dict(base, kind="pyvista", pyvista_ms=30.0, ratio=30.0, ratio_render_many=42.9, psnr=50.0, ssim=0.99)]
+
+
+def test_targets_are_judged_from_the_numbers_and_name_the_limit():
+    from bench import report_targets
+
+    skip = [dict(kind="frame", scene="embryo", tf="t", skip="none", block_size=4, mean_samples=100.0),
+            dict(kind="frame", scene="embryo", tf="t", skip="chebyshev", block_size=4, gpu_speedup_vs_none=6.0,
+                 mean_samples=10.0, mean_steps=20.0, mean_lookups=20.0, lossless=True, max_abs_vs_none=0.0),
+            dict(kind="rebuild", stacked=True, block_size=4, skip="chebyshev", dims=[512, 512, 255], rebuild_ms=2.5)]
+    rows = {r["target"].split(" (")[0].split(",")[0]: r for r in report_targets.targets(_gpu_like_frame(), skip, [])}
+    assert rows["≥ 40× faster than PyVista per frame delivered to host"]["met"] == "not met"  # 30×
+    assert "GPU march: 0.5 of 1 ms" in rows["≥ 40× faster than PyVista per frame delivered to host"]["limit"]
+    assert rows["≤ 0.8 ms per frame"]["met"] == "met"  # render_many's 0.7 ms
+    assert rows["≤ 0.1 ms host work per render_device"]["met"] == "met"
+    assert rows["empty-space skipping ≥ 5× over none on sparse scenes"]["met"] == "met"
+    assert "10×" in rows["empty-space skipping ≥ 5× over none on sparse scenes"]["limit"]
+    assert rows["skip-map rebuild ≤ 2 ms"]["met"] == "not met"
+
+
+def test_summary_table_flags_a_failed_check():
+    frame = _gpu_like_frame() + [dict(kind="check", check="render_many == render", max_lsb=3, passed=False)]
+    skip = [dict(kind="frame", lossless=False, max_abs_vs_none=1e-3)]
+    text = run_gpu.summary({"bench_frame.json": frame, "bench_skip.json": skip})
+    assert text.count("FAILED") == 2 and "PyVista frame" in text
+
+
+def test_stage_data_copies_what_it_finds(tmp_path):
+    from bench import stage_data
+
+    src = tmp_path / "src"
+    (src / "volumes").mkdir(parents=True)
+    (src / "volumes" / stage_data.COPIED[0]).write_bytes(b"x" * 1000)
+    lines = []
+    total = stage_data.stage(src, tmp_path / "dst", log=lines.append)
+    assert (tmp_path / "dst" / stage_data.COPIED[0]).read_bytes() == b"x" * 1000
+    assert "commit" in json.loads((tmp_path / "dst" / "git.json").read_text())
+    assert total >= 1000 and sum("missing" in s for s in lines) == 3  # two DICOM series, one volume
+    assert "MiB in all" in lines[-1]
