@@ -93,10 +93,46 @@ def checks(r, cams, s8, s32, n: int = 5) -> list[dict]:
     return out
 
 
+def _frames(r, cams, s8, s32, base, log) -> list[dict]:
+    out = []
+    for s in (s8, s32):
+        rec = dict(base, kind="frame", path="render", dtype=s.dtype, **measure(r, cams, s))
+        out.append(rec)
+        log(f"render {s.dtype:7s} {rec['frame_ms']:8.3f} ms/frame  gpu {rec['gpu_ms'] or float('nan'):7.3f}  "
+            f"host {rec['host_ms']:.3f} launch {rec['launch_ms']:.3f} copy {rec['copy_ms']:.3f}  "
+            f"samples/ray {rec['mean_samples']:.1f}")
+    return out
+
+
+def _many(r, cams, orbit, s8, base, log) -> list[dict]:
+    out = []
+    for reuse in (False, True):
+        rec = dict(base, kind="render_many", dtype="uint8", reuse_buffers=reuse, **_render_many_times(r, cams, s8, reuse))
+        out.append(rec)
+        log(f"render_many uint8 reuse={reuse!s:5s} {rec['per_frame_ms']:8.3f} ms/frame  single {rec['single_ms']:.3f} ms")
+    for reuse in (False, True):
+        rec = dict(base, kind="throughput", dtype="uint8", reuse_buffers=reuse, **_throughput(r, orbit, s8, reuse))
+        out.append(rec)
+        log(f"throughput uint8 reuse={reuse!s:5s} {rec['fps']:8.1f} frames/s over {rec['frames']} frames")
+    return out
+
+
+def _guard(name, fn, records, log) -> None:
+    """Run one part; a failure becomes a ``kind="error"`` record so the other parts still count."""
+    try:
+        records += fn()
+    except Exception:  # noqa: BLE001
+        import traceback  # noqa: PLC0415
+
+        msg = traceback.format_exc()
+        log(f"!! bench_frame {name} failed\n{msg}")
+        records.append(dict(kind="error", part=name, error=msg))
+
+
 def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "ct-skin", size=(1024, 1024),
         frames: int = 20, orbit_frames: int = 200, host_calls: int = 200, pyvista: bool = True,
         log=print) -> list[dict]:
-    """Every record of the module docstring."""
+    """Every record of the module docstring; a part that fails leaves a ``kind="error"`` record."""
     device = str(wp.get_device(device))
     vol, tfs = scenes.load_scene(scene, data_dir)
     cams = common.orbit(vol, frames)
@@ -106,29 +142,24 @@ def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "c
     base = dict(scene=scene, dims=list(vol.dims), tf=tf_name, width=size[0], height=size[1], step_mm=s32.step,
                 skip=s32.skip, resolved_skip=s32.resolved_skip, block_size=s32.block_size, frames=len(cams))
     records = []
-    for s in (s8, s32):
-        rec = dict(base, kind="frame", path="render", dtype=s.dtype, **measure(r, cams, s))
-        records.append(rec)
-        log(f"render {s.dtype:7s} {rec['frame_ms']:8.3f} ms/frame  gpu {rec['gpu_ms'] or float('nan'):7.3f}  "
-            f"host {rec['host_ms']:.3f} launch {rec['launch_ms']:.3f} copy {rec['copy_ms']:.3f}  "
-            f"samples/ray {rec['mean_samples']:.1f}")
-    for reuse in (False, True):
-        rec = dict(base, kind="render_many", dtype="uint8", reuse_buffers=reuse, **_render_many_times(r, cams, s8, reuse))
-        records.append(rec)
-        log(f"render_many uint8 reuse={reuse!s:5s} {rec['per_frame_ms']:8.3f} ms/frame  single {rec['single_ms']:.3f} ms")
-    orbit = common.orbit(vol, orbit_frames)
-    for reuse in (False, True):
-        rec = dict(base, kind="throughput", dtype="uint8", reuse_buffers=reuse, **_throughput(r, orbit, s8, reuse))
-        records.append(rec)
-        log(f"throughput uint8 reuse={reuse!s:5s} {rec['fps']:8.1f} frames/s over {rec['frames']} frames")
-    rec = dict(base, kind="host_work", dtype="uint8", **host_work(r, cams[0], s8, host_calls))
-    records.append(rec)
-    log(f"host work per render_device: busy {rec['host_busy_ms']:.4f} ms, idle {rec['host_idle_ms']:.4f} ms")
-    for rec in checks(r, cams, s8, s32):
-        records.append(dict(base, **rec))
-        log(f"check {rec['check']}: max {rec['max_lsb']} LSB  {'ok' if rec['passed'] else 'FAILED'}")
+
+    def host():
+        rec = dict(base, kind="host_work", dtype="uint8", **host_work(r, cams[0], s8, host_calls))
+        log(f"host work per render_device: busy {rec['host_busy_ms']:.4f} ms, idle {rec['host_idle_ms']:.4f} ms")
+        return [rec]
+
+    def check():
+        out = [dict(base, **rec) for rec in checks(r, cams, s8, s32)]
+        for rec in out:
+            log(f"check {rec['check']}: max {rec['max_lsb']} LSB  {'ok' if rec['passed'] else 'FAILED'}")
+        return out
+
+    _guard("frames", lambda: _frames(r, cams, s8, s32, base, log), records, log)
+    _guard("render_many", lambda: _many(r, cams, common.orbit(vol, orbit_frames), s8, base, log), records, log)
+    _guard("host work", host, records, log)
+    _guard("checks", check, records, log)
     if pyvista:
-        records.append(_pyvista(vol, tfs[tf_name], r, cams, s32, s8, base, records, log))
+        _guard("pyvista", lambda: [_pyvista(vol, tfs[tf_name], r, cams, s32, s8, base, records, log)], records, log)
     return records
 
 
@@ -139,14 +170,14 @@ def _pyvista(vol, tf, r, cams, s32, s8, base, records, log) -> dict:
         pv_img = pvr.render(cams[0])
         pv_ms = pvr.time(cams)
     w_img = r.render(cams[0], s8)[..., :3].astype(np.float32) / 255.0
-    u8 = next(x for x in records if x["kind"] == "frame" and x["dtype"] == "uint8")
-    many = next(x for x in records if x["kind"] == "render_many" and not x["reuse_buffers"])
+    u8 = next((x["frame_ms"] for x in records if x["kind"] == "frame" and x["dtype"] == "uint8"), None)
+    many = next((x["per_frame_ms"] for x in records if x["kind"] == "render_many" and not x["reuse_buffers"]), None)
     pv = common.median(pv_ms)
-    rec = dict(base, kind="pyvista", pyvista_ms=pv, pyvista_ms_all=pv_ms, warpvol_uint8_ms=u8["frame_ms"],
-               warpvol_render_many_ms=many["per_frame_ms"], ratio=pv / u8["frame_ms"],
-               ratio_render_many=pv / many["per_frame_ms"], **metrics(w_img, pv_img))
-    log(f"pyvista {pv:8.3f} ms/frame: x{rec['ratio']:.1f} of warpvol render uint8, "
-        f"x{rec['ratio_render_many']:.1f} of render_many; PSNR {rec['psnr']:.1f} dB")
+    rec = dict(base, kind="pyvista", pyvista_ms=pv, pyvista_ms_all=pv_ms, warpvol_uint8_ms=u8,
+               warpvol_render_many_ms=many, ratio=u8 and pv / u8, ratio_render_many=many and pv / many,
+               **metrics(w_img, pv_img))
+    log(f"pyvista {pv:8.3f} ms/frame: x{rec['ratio'] or float('nan'):.1f} of warpvol render uint8, "
+        f"x{rec['ratio_render_many'] or float('nan'):.1f} of render_many; PSNR {rec['psnr']:.1f} dB")
     return rec
 
 

@@ -41,7 +41,7 @@ def targets(frame: list[dict], skip: list[dict], err: list[dict]) -> list[dict]:
     rows = []
     u8 = _one(frame, kind="frame", dtype="uint8")
     pv = _one(frame, kind="pyvista")
-    if pv and u8:
+    if pv and u8 and pv.get("ratio"):
         rows.append(_row(f"≥ 40× faster than PyVista per frame delivered to host (uint8, {u8['scene']}, "
                          f"{u8['tf']}, {u8['width']}×{u8['height']})",
                          f"{_f(pv['ratio'])}× ({_f(pv['pyvista_ms'])} vs {_f(u8['frame_ms'])} ms); render_many "
@@ -112,9 +112,9 @@ def section_targets(rows: list[dict]) -> str:
 
 def section_frame(recs: list[dict]) -> str:
     """One frame to host memory, render_many, throughput, host work, checks, viewer."""
-    if not recs:
+    r0 = next((x for x in recs if "scene" in x and x["kind"] != "viewer"), None)
+    if r0 is None:
         return ""
-    r0 = recs[0]
     out = ["## One frame to host memory",
            f"{r0['scene']} ({'×'.join(map(str, r0['dims']))}), `{r0['tf']}`, {r0['width']}×{r0['height']}, "
            f"{r0['frames']}-camera orbit, default settings (skip `{r0['skip']}` → `{r0.get('resolved_skip')}`, "
@@ -143,6 +143,10 @@ def section_frame(recs: list[dict]) -> str:
     checks = [[x["check"], x["max_lsb"], "pass" if x["passed"] else "FAIL"] for x in recs if x["kind"] == "check"]
     if checks:
         out.append(md_table(checks, ["check", "max LSB difference", "result"]))
+    failed = [x for x in recs if x["kind"] == "error"]
+    if failed:
+        out.append("Parts that failed: " + "; ".join(
+            f"{x['part']} (`{x['error'].strip().splitlines()[-1]}`)" for x in failed) + ".")
     viewer = [x for x in recs if x["kind"] == "viewer"]
     if viewer:
         keys = [k for k in viewer[0] if k not in ("kind", "source") and not isinstance(viewer[0][k], (list, dict))]

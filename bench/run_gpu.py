@@ -215,7 +215,11 @@ def summary(results: dict) -> str:
             rows.append(dict(what="render_device host work (busy/idle)", ms=r["host_busy_ms"],
                              note=f"idle {r['host_idle_ms']:.4f} ms"))
         elif k == "pyvista":
-            rows.append(dict(what="PyVista frame", ms=r["pyvista_ms"], note=f"x{r['ratio']:.2f} of render uint8"))
+            rows.append(dict(what="PyVista frame", ms=r["pyvista_ms"],
+                             note=f"x{r['ratio']:.2f} of render uint8" if r.get("ratio") else ""))
+        elif k == "error":
+            rows.append(dict(what=f"bench_frame part {r['part']}", ok="FAILED",
+                             note=r["error"].strip().splitlines()[-1][:60]))
         elif k == "check":
             rows.append(dict(what=f"check: {r['check']}", note=f"max {r['max_lsb']} LSB",
                              ok="ok" if r["passed"] else "FAILED"))

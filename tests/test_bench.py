@@ -50,6 +50,7 @@ def test_at_most_eight_files(run_dir):
 def test_frame_records_and_checks(run_dir):
     recs = _records(run_dir / "bench_frame.json")
     kinds = {r["kind"] for r in recs}
+    assert "error" not in kinds, [r["error"] for r in recs if r["kind"] == "error"]
     assert {"frame", "render_many", "throughput", "host_work", "check", "pyvista"} <= kinds
     frames = {r["dtype"]: r for r in recs if r["kind"] == "frame"}
     assert set(frames) == {"uint8", "float32"}
