@@ -84,6 +84,11 @@ def section_pyvista(recs: list[dict], img_dir: Path, tar_path: Path, docs: Path)
     return "\n\n".join(out)
 
 
+def _ms(r: dict) -> float:
+    """A frame's GPU time where CUDA events measured it, else its host-clock kernel time."""
+    return r.get("gpu_ms") or r["kernel_ms"]
+
+
 def section_skip(recs: list[dict], img_dir: Path) -> str:
     frames = [r for r in recs if r.get("kind") == "frame"]
     rebuild = [r for r in recs if r.get("kind") == "rebuild"]
@@ -110,10 +115,11 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
     best_rows = []
     for (scene, tf), rs in by_scene.items():
         none = next((r for r in rs if r["skip"] == "none"), None)
-        best = min(rs, key=lambda r: r["kernel_ms"])
-        best_rows.append([scene, tf, none and none["kernel_ms"], best["skip"], best["block_size"], best["kernel_ms"],
-                          none and none["kernel_ms"] / best["kernel_ms"]])
-    out.append("Best setting per scene (the seed's comparison, “ray casting only” against distance-map skipping):")
+        best = min(rs, key=_ms)
+        best_rows.append([scene, tf, none and _ms(none), best["skip"], best["block_size"], _ms(best),
+                          none and _ms(none) / _ms(best)])
+    out.append("Best setting per scene (the seed's comparison, “ray casting only” against distance-map skipping; "
+               "GPU ms where measured, else kernel ms):")
     out.append(md_table(best_rows, ["scene", "tf", "none ms", "best skip", "B", "best ms", "speed-up"]))
     plt = _plt()
     n = len(by_scene)
@@ -125,22 +131,22 @@ def section_skip(recs: list[dict], img_dir: Path) -> str:
     for ax, ((scene, tf), rs) in zip(axes.flat, by_scene.items()):
         none = next((r for r in rs if r["skip"] == "none"), None)
         for mode, mk in (("block", "s-"), ("chebyshev", "o-"), ("anisotropic", "^-"), ("euclidean", "d-")):
-            pts = sorted((r["block_size"], r["kernel_ms"]) for r in rs if r["skip"] == mode)
+            pts = sorted((r["block_size"], _ms(r)) for r in rs if r["skip"] == mode)
             if pts:
                 ax.plot(*zip(*pts), mk, label=mode)
         if none:
-            ax.axhline(none["kernel_ms"], color="k", ls="--", lw=1, label="none")
+            ax.axhline(_ms(none), color="k", ls="--", lw=1, label="none")
         ax.set_xscale("log", base=2)
         ax.set_xlabel("block size B")
         ax.set_title(f"{scene} {tf}", fontsize=9)
         ax.set_ylim(bottom=0)
     for row in axes:
-        row[0].set_ylabel("kernel ms / frame")
+        row[0].set_ylabel("GPU ms / frame" if frames[0].get("gpu_ms") else "kernel ms / frame")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(img_dir / "skip_block_size.png", dpi=110)
     plt.close(fig)
-    out.append("![kernel time against block size](img/skip_block_size.png)")
+    out.append("![frame time against block size](img/skip_block_size.png)")
     if rebuild:
         rows = [[r["scene"], "×".join(map(str, r["dims"])), r["block_size"],
                  r.get("skip") or ("anisotropic" if r.get("anisotropic") else "chebyshev"), r["rebuild_ms"],
