@@ -15,11 +15,11 @@ step (``steps_vox`` × the smallest spacing) × interpolation (texture, exact) �
 chebyshev) setting, with the renderer's default early termination, and the (texture, none) and
 (exact, none) steps once more without it (:data:`NO_ERT`), is
 
-* timed over the orbit with :func:`warpvol.compare.time_warpvol`: ``kernel_ms`` (``render_device``
+* timed over the orbit with :func:`bench.timing.time_warpvol`: ``kernel_ms`` (``render_device``
   between synchronisations) and ``ms`` (``Renderer.render``, kernel + copy to host), medians;
 * compared with the reference on the first camera's RGB on black (:func:`warpvol.composite`),
   rendered at the reference's size:
-  ``mean_abs``, ``max_abs``, ``psnr``, ``ssim`` (:func:`warpvol.compare.metrics`);
+  ``mean_abs``, ``max_abs``, ``psnr``, ``ssim`` (:func:`warpvol.metrics.metrics`);
 * counted once with ``stats=True``: ``mean_samples`` (volume samples per pixel, rays that miss
   included), ``mean_steps`` (lattice positions visited), ``mean_lookups`` (skip-map reads).
 
@@ -89,19 +89,15 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    from . import common, scenes
-except ImportError:  # run as a script: python bench/bench_error.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import common  # type: ignore[no-redef]
-    import scenes  # type: ignore[no-redef]
-
 import warp as wp
 
 import warpvol as wv
-from warpvol.compare import max_abs, mean_abs, metrics, psnr, time_warpvol
+from warpvol.metrics import max_abs, mean_abs, metrics, psnr
 from warpvol.conventions import DEFAULT_ERT
 from warpvol.reference import clip_rays, render_reference
+
+from . import common, scenes
+from .timing import time_warpvol
 
 #: Sweep steps, in units of the smallest voxel spacing.
 STEPS_VOX = (2.0, 1.0, 0.5, 0.25, 0.125)

@@ -15,7 +15,7 @@ if str(ROOT) not in sys.path:  # `bench` is a folder beside `tests`, not an inst
 from bench import bench_error as be  # noqa: E402
 
 import warpvol as wv  # noqa: E402
-from warpvol.compare import max_abs, mean_abs  # noqa: E402
+from warpvol.metrics import max_abs, mean_abs  # noqa: E402
 from warpvol.reference import render_reference  # noqa: E402
 
 #: A harness test: it runs the benchmark code (deselect with -m "not slow").
