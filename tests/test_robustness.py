@@ -495,7 +495,7 @@ def test_over_2_31_voxels_is_refused_without_allocating(device):
     assert fake.size > 2**31 - 1 and fake.base.nbytes == 1
     # Volume() would copy the view to make it contiguous; swap it in to reach the renderer's guard.
     vol = wv.Volume(np.zeros((1, 1, 1), np.uint8))
-    vol.data = fake
+    object.__setattr__(vol, "data", fake)  # bypass the contiguity copy (Volume.data assignment checks it)
     message = r"has 2148532224 voxels, over the 2\*\*31 - 1"
     t0 = time.perf_counter()
     with pytest.raises(ValueError, match=message):

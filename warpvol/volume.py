@@ -4,11 +4,16 @@ Geometry follows VTK's ``vtkImageData`` so that renders line up with PyVista: vo
 ``(i, j, k)`` (x, y, z index) sits at the world point ``origin + direction @ (spacing * (i, j, k))``
 and the volume spans ``origin`` … ``origin + direction @ ((dims - 1) * spacing)``. Voxel values
 are point samples at those positions; between them the volume is trilinear.
+
+``Volume.data`` is read-only, so cached summaries (:attr:`Volume.value_range`) can never go
+stale: change the values with :meth:`Volume.with_data` (or ``dataclasses.replace``), or by
+assigning a new array to ``volume.data``, which is checked like the constructor's and clears
+the cache.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -28,6 +33,50 @@ def _vec3(name: str, value, *, positive: bool = False) -> np.ndarray:
     return arr
 
 
+def _frozen_data(data) -> np.ndarray:
+    """Check voxel data and return it C-contiguous, of a native dtype and read-only.
+
+    A writable input is copied so that no one else can change it; a read-only one is kept.
+    """
+    if data is None or isinstance(data, (str, bytes)):
+        raise TypeError(f"Volume data must be a 3-D numeric array (nz, ny, nx), got {type(data).__name__}")
+    original = data
+    data = np.asarray(data)
+    if data.ndim != 3:
+        raise ValueError(f"Volume data must be 3-D (nz, ny, nx), got shape {data.shape}")
+    if min(data.shape) < 1:
+        raise ValueError(f"Volume data must have at least one voxel on every axis, got shape {data.shape}")
+    if data.dtype.kind not in "uif" and data.dtype != np.bool_:
+        raise TypeError(f"Volume data must be numeric, got dtype {data.dtype}")
+    if not any(data.dtype == d for d in NATIVE_DTYPES):
+        with np.errstate(over="ignore"):
+            converted = data.astype(np.float32)
+        if data.dtype.kind == "f" and np.count_nonzero(np.isinf(converted)) > np.count_nonzero(np.isinf(data)):
+            big = float(np.nanmax(np.where(np.isinf(data), np.nan, np.abs(data))))
+            raise ValueError(
+                f"Volume data holds values up to |{big:g}|, beyond float32's {np.finfo(np.float32).max:g}; "
+                "rescale the data (e.g. to other units) first"
+            )
+        data = converted  # a fresh array: nothing else refers to it
+    elif not data.dtype.isnative:
+        data = data.astype(data.dtype.newbyteorder("="))
+    elif not data.flags.c_contiguous:
+        data = np.ascontiguousarray(data)
+    elif _writable_somewhere(data) and (isinstance(original, np.ndarray) or not data.flags.owndata):
+        data = data.copy()  # the caller may still write to it, or to an array it views
+    data.flags.writeable = False
+    return data
+
+
+def _writable_somewhere(data: np.ndarray) -> bool:
+    """True when ``data`` or any array it is a view of can be written to."""
+    while isinstance(data, np.ndarray):
+        if data.flags.writeable:
+            return True
+        data = data.base
+    return False
+
+
 @dataclass(eq=False)
 class Volume:
     """A scalar volume on a regular grid.
@@ -35,7 +84,13 @@ class Volume:
     Args:
         data: Voxel values, shape (nz, ny, nx) (slowest axis first, as NumPy and DICOM stacks are
             laid out). uint8, int16, uint16 and float32 are kept as they are; other dtypes are
-            converted to float32.
+            converted to float32. Stored read-only and C-contiguous: a writable array is copied
+            (so later writes to the caller's array cannot change the volume; this costs one copy
+            of the data), a read-only contiguous array of a native dtype is kept as it is
+            (what the loaders hand over, so loading makes no extra copy). Writing into
+            ``volume.data[...]`` raises NumPy's "assignment destination is read-only"; to change
+            values, build a new array and use :meth:`with_data` (e.g.
+            ``vol.with_data(np.clip(vol.data, -1000, 2000))``) or assign it to ``volume.data``.
         spacing: Voxel spacing (x, y, z) in mm.
         origin: World position (x, y, z) in mm of voxel (0, 0, 0).
         direction: 3×3 matrix whose columns are the world directions of the i, j, k index axes
@@ -52,26 +107,8 @@ class Volume:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.data is None or isinstance(self.data, (str, bytes)):
-            raise TypeError(f"Volume data must be a 3-D numeric array (nz, ny, nx), got {type(self.data).__name__}")
-        data = np.asarray(self.data)
-        if data.ndim != 3:
-            raise ValueError(f"Volume data must be 3-D (nz, ny, nx), got shape {data.shape}")
-        if min(data.shape) < 1:
-            raise ValueError(f"Volume data must have at least one voxel on every axis, got shape {data.shape}")
-        if data.dtype.kind not in "uif" and data.dtype != np.bool_:
-            raise TypeError(f"Volume data must be numeric, got dtype {data.dtype}")
-        if not any(data.dtype == d for d in NATIVE_DTYPES):
-            with np.errstate(over="ignore"):
-                converted = data.astype(np.float32)
-            if data.dtype.kind == "f" and np.count_nonzero(np.isinf(converted)) > np.count_nonzero(np.isinf(data)):
-                big = float(np.nanmax(np.where(np.isinf(data), np.nan, np.abs(data))))
-                raise ValueError(
-                    f"Volume data holds values up to |{big:g}|, beyond float32's {np.finfo(np.float32).max:g}; "
-                    "rescale the data (e.g. to other units) first"
-                )
-            data = converted
-        self.data = np.ascontiguousarray(data)
+        object.__setattr__(self, "data", _frozen_data(self.data))
+        object.__setattr__(self, "_range", None)
         self.spacing = _vec3("spacing", self.spacing, positive=True)
         self.origin = _vec3("origin", self.origin)
         if self.direction is None:
@@ -83,7 +120,26 @@ class Volume:
             raise ValueError(f"direction must be invertible, got {direction.tolist()}")
         self.direction = direction
         self.metadata = dict(self.metadata)
-        self._range = None
+
+    def __setattr__(self, name, value):
+        # A new data array is checked and frozen like the constructor's, and the cached range reset.
+        if name == "data" and "_range" in self.__dict__:
+            object.__setattr__(self, "data", _frozen_data(value))
+            object.__setattr__(self, "_range", None)
+            return
+        object.__setattr__(self, name, value)
+
+    def with_data(self, data) -> Volume:
+        """A new Volume with the same geometry, modality and metadata (a copy) and ``data``.
+
+        Args:
+            data: New voxel values, shape (nz, ny, nx); any shape is accepted (the geometry's
+                spacing, origin and direction are kept, so the extent follows the new shape).
+
+        Returns:
+            The new volume; ``self`` is unchanged.
+        """
+        return replace(self, data=data, metadata=dict(self.metadata))
 
     # -- geometry ---------------------------------------------------------------------------
     @property
@@ -161,6 +217,42 @@ class Volume:
             f"range=[{lo:.6g}, {hi:.6g}], modality={self.modality!r})"
         )
 
+    def describe(self) -> str:
+        """Multi-line human-readable summary (what ``warpvol info`` prints).
+
+        Returns:
+            Lines for dims (x × y × z), spacing and extent in mm, origin, direction (when not
+            the identity), dtype, value range, modality, DICOM series, memory size and source.
+        """
+        nx, ny, nz = self.dims
+        lo, hi = self.value_range
+        sx, sy, sz = self.spacing
+        ex, ey, ez = self.extent_mm
+        lines = [
+            f"dims       {nx} × {ny} × {nz} (x × y × z), {nx * ny * nz:,} voxels",
+            f"spacing    {sx:.4g} × {sy:.4g} × {sz:.4g} mm",
+            f"extent     {ex:.4g} × {ey:.4g} × {ez:.4g} mm",
+            "origin     ({:.4g}, {:.4g}, {:.4g}) mm".format(*self.origin),
+        ]
+        if not np.allclose(self.direction, np.eye(3)):
+            cols = ", ".join("({:.4g}, {:.4g}, {:.4g})".format(*self.direction[:, a]) for a in range(3))
+            lines.append(f"direction  i, j, k axes along {cols}")
+        lines += [
+            f"dtype      {self.dtype}",
+            f"range      {lo:.6g} … {hi:.6g}",
+            f"modality   {self.modality or 'unknown'}",
+        ]
+        meta = self.metadata
+        if meta.get("SeriesInstanceUID"):
+            desc = meta.get("SeriesDescription")
+            lines.append(f"series     {meta['SeriesInstanceUID']}" + (f" ({desc})" if desc else ""))
+        if meta.get("resampled"):
+            lines.append("resampled  yes (the slices were not on a regular grid)")
+        lines.append(f"memory     {_format_bytes(self.data.nbytes)}")
+        if meta.get("source"):
+            lines.append(f"source     {meta['source']}")
+        return "\n".join(lines)
+
     # -- PyVista interop --------------------------------------------------------------------
     def to_pyvista(self, name: str = "values"):
         """Return a ``pyvista.ImageData`` with the same geometry and the values as point data."""
@@ -212,3 +304,11 @@ class Volume:
             modality=modality,
             metadata={"scalars": scalars},
         )
+
+
+def _format_bytes(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")
