@@ -276,7 +276,7 @@ def test_missing_jpeg2000_decoder_names_the_extra(monkeypatch, precheck):
         pytest.skip("this pydicom keeps its plugins elsewhere")
     monkeypatch.setattr(decoder, "_available", {})  # as if no plugin were installed
     if not precheck:
-        monkeypatch.setattr(wio, "_decoder_missing", lambda uid: False)  # reach pydicom's own error
+        monkeypatch.setattr(wio.dicom, "_decoder_missing", lambda uid: False)  # reach pydicom's own error
     with pytest.raises(RuntimeError) as err:
         load(BODY_J2K, progress=False)
     assert "warpvol[dicom-codecs]" in str(err.value)

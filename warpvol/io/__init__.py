@@ -1,0 +1,168 @@
+"""Load volumes from DICOM series and common 3-D file formats.
+
+:func:`load` returns a :class:`~warpvol.volume.Volume` whatever the source:
+
+* DICOM (:mod:`warpvol.io.dicom`): a folder of slices, a list of slice files, a single slice or
+  a multi-frame (enhanced) file. Read with pydicom; compressed transfer syntaxes need the
+  decoder plugins of ``pip install "warpvol[dicom-codecs]"``.
+* MetaImage ``.mha``/``.mhd`` (:mod:`~warpvol.io.metaimage`; header checked here, then VTK),
+  VTK ``.vti``/``.vtk`` (:mod:`~warpvol.io.vtkformats`), NIfTI ``.nii``/``.nii.gz``
+  (:mod:`~warpvol.io.nifti`, nibabel) and NRRD ``.nrrd``/``.nhdr`` (:mod:`~warpvol.io.nrrd`, pynrrd).
+* NumPy arrays ``.npy``/``.npz`` and headerless raw files ``.raw``/``.raw.gz``
+  (:mod:`~warpvol.io.arrays`).
+
+Readers never return partial data: a header that does not parse, a data file that is missing
+or holds a different byte count than its header says, or a compressed stream that ends early
+raises (``ValueError``, ``FileNotFoundError`` or, for DICOM geometry, :class:`GeometryError`)
+with the file, the field and what to do. The arrays they return are read-only (see
+:class:`~warpvol.volume.Volume`).
+
+World coordinates are DICOM patient coordinates (LPS: +x towards the patient's left, +y towards
+the back, +z towards the head), in mm. NIfTI (RAS) and NRRD spaces declared as RAS/LAS are
+converted to LPS, so a series loads at the same world position in any of these formats.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from warpvol.volume import Volume
+
+from ._common import GeometryError, extension
+from .arrays import read_npy, read_npz, read_raw
+from .dicom import is_dicom, load_dicom
+from .metaimage import read_metaimage
+from .nifti import read_nifti
+from .nrrd import read_nrrd
+from .vtkformats import read_vtk
+
+__all__ = ["SUPPORTED_FORMATS", "GeometryError", "describe", "load"]
+
+#: The one extension table: file name ending → (reader, the load() keywords it takes).
+#: DICOM is recognised by content instead (any name, or a folder).
+_READERS: dict[str, tuple[Callable[..., Volume], tuple[str, ...]]] = {
+    ".mha": (read_metaimage, ()),
+    ".mhd": (read_metaimage, ()),
+    ".nii": (read_nifti, ()),
+    ".nii.gz": (read_nifti, ()),
+    ".nrrd": (read_nrrd, ()),
+    ".nhdr": (read_nrrd, ()),
+    ".vti": (read_vtk, ()),
+    ".vtk": (read_vtk, ()),
+    ".npy": (read_npy, ("spacing", "origin")),
+    ".npz": (read_npz, ("spacing", "origin", "key")),
+    ".raw": (read_raw, ("spacing", "origin", "shape", "dtype")),
+    ".raw.gz": (read_raw, ("spacing", "origin", "shape", "dtype")),
+}
+
+#: File name endings :func:`load` understands besides DICOM (which is recognised by content).
+SUPPORTED_FORMATS = tuple(_READERS)
+
+
+def load(
+    path,
+    *,
+    series: str | int | None = None,
+    resample: bool | float = False,
+    progress: bool = True,
+    spacing=None,
+    origin=None,
+    key: str | None = None,
+    modality: str | None = None,
+    shape: Sequence[int] | None = None,
+    dtype=None,
+) -> Volume:
+    """Load a volume from a DICOM series or a 3-D image file.
+
+    Args:
+        path: A DICOM folder (files directly inside it; subfolders are not searched and
+            non-DICOM files are skipped, but an empty or damaged slice is an error), a
+            list/tuple of DICOM files, a single DICOM file (one slice or multi-frame), or a file
+            of another format chosen by its extension (see :data:`SUPPORTED_FORMATS`).
+        series: Which series to load when a DICOM folder holds several: a SeriesInstanceUID or
+            an index into the list the error message prints.
+        resample: DICOM only. When the slices are not on a regular grid (gantry tilt, uneven
+            gaps), ``True`` resamples them onto one along the slice normal with the smallest
+            gap as z spacing; a number gives the z spacing in mm instead. Ignored for regular
+            stacks.
+        progress: Show a progress bar (stderr) while reading more than 50 DICOM files.
+        spacing: Voxel spacing (x, y, z) in mm for ``.npy``/``.npz``/raw files; default 1 mm.
+        origin: World position (x, y, z) in mm of the first voxel for ``.npy``/``.npz``/raw
+            files; default (0, 0, 0).
+        key: Array name inside a ``.npz`` file; default ``"volume"``, else the first array.
+        modality: Overrides the modality (DICOM reads it from the Modality tag).
+        shape: Array shape (nz, ny, nx) of a raw file (x fastest on disk); required there.
+        dtype: NumPy dtype of a raw file, e.g. ``"uint8"`` or ``"<i2"``; required there.
+
+    Returns:
+        The volume, its ``data`` read-only. DICOM metadata (series UID and description,
+        patient ID, transfer syntax, source, file count) is in ``volume.metadata``; every
+        format records ``metadata["source"]``.
+
+    Raises:
+        FileNotFoundError: ``path``, a listed file, or a header's data file does not exist.
+        ValueError: Unsupported extension; a damaged, truncated or inconsistent file (the
+            message names the file and the field); several DICOM series and no ``series=``;
+            duplicate slice positions; slices of different sizes; or bad arguments.
+        GeometryError: The DICOM slices are not on a regular grid and ``resample`` is off.
+        RuntimeError: No decoder plugin is installed for a compressed DICOM transfer syntax.
+    """
+    given = {"spacing": spacing, "origin": origin, "key": key, "shape": shape, "dtype": dtype}
+    given = {name: value for name, value in given.items() if value is not None}
+    if isinstance(path, (list, tuple)):
+        files = [Path(p) for p in path]
+        if not files:
+            raise ValueError("load() got an empty list of DICOM files")
+        for f in files:
+            if not f.is_file():
+                raise FileNotFoundError(f"no such DICOM file: {f}")
+        _refuse(given, (), "DICOM")
+        vol = load_dicom(files, source=files[0].parent, strict=True, series=series, resample=resample,
+                         progress=progress)  # fmt: skip
+        return _with_modality(vol, modality)
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such file or folder: {path}")
+    if path.is_dir():
+        _refuse(given, (), "DICOM")
+        files = sorted(p for p in path.iterdir() if p.is_file())
+        vol = load_dicom(files, source=path, strict=False, series=series, resample=resample, progress=progress)
+        return _with_modality(vol, modality)
+
+    ext = extension(path)
+    if ext in _READERS:
+        reader, takes = _READERS[ext]
+        _refuse(given, takes, ext)
+        vol = reader(path, **given)
+        vol.metadata["source"] = str(path)
+    elif is_dicom(path):
+        _refuse(given, (), "DICOM")
+        vol = load_dicom([path], source=path, strict=True, series=series, resample=resample, progress=progress)
+    else:
+        raise ValueError(
+            f"{path} is not a DICOM file and its extension {ext or '(none)'!r} is not supported; "
+            f"expected a DICOM file or folder or one of {', '.join(SUPPORTED_FORMATS)}"
+        )
+    return _with_modality(vol, modality)
+
+
+def describe(volume: Volume) -> str:
+    """Multi-line summary of a volume: the same as :meth:`Volume.describe() <warpvol.volume.Volume.describe>`."""
+    return volume.describe()
+
+
+def _refuse(given: dict, takes: tuple[str, ...], fmt: str) -> None:
+    """Reject keywords that do not apply to ``fmt``, saying which formats they are for."""
+    unused = [name for name in given if name not in takes]
+    if not unused:
+        return
+    where = sorted({ext for ext, (_, names) in _READERS.items() if any(n in names for n in unused)})
+    carries = "carry their own geometry" if not takes else f"take only {', '.join(n + '=' for n in takes)}"
+    raise ValueError(f"{', '.join(n + '=' for n in unused)} only apply to {'/'.join(where)} files; {fmt} files {carries}")
+
+
+def _with_modality(vol: Volume, modality: str | None) -> Volume:
+    if modality is not None:
+        vol.modality = modality
+    return vol
