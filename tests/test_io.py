@@ -553,3 +553,155 @@ def test_describe_lists_dims_dtype_and_series():
 def test_describe_plain_volume():
     text = describe(Volume(np.zeros((2, 3, 4), np.float32)))
     assert "4 × 3 × 2" in text and "float32" in text and "unknown" in text
+
+
+# -- loader errors point the right way (issue #12) ----------------------------------------------
+@requires_data(HEAD_128)
+@pytest.mark.filterwarnings("ignore:Invalid value for VR DS")
+def test_nan_image_position_names_the_tag_and_file(tmp_path):
+    files = copy_series(HEAD_128, tmp_path)
+    ds = pydicom.dcmread(tmp_path / files[3].name)
+    ds.ImagePositionPatient = ["nan", "0", "0"]
+    ds.save_as(tmp_path / files[3].name)
+    with pytest.raises(ValueError, match="ImagePositionPatient") as err:
+        load(tmp_path)
+    message = str(err.value)
+    assert files[3].name in message and "nan" in message and "finite" in message
+    assert "spacing" not in message  # it used to blame the volume's z spacing
+
+
+@requires_data(HEAD_128)
+@pytest.mark.parametrize("content", [b"", bytes(60)], ids=["empty", "zero-preamble"])
+def test_damaged_slice_is_reported_before_geometry(tmp_path, content):
+    files = copy_series(HEAD_128, tmp_path)
+    (tmp_path / files[4].name).write_bytes(content)
+    with pytest.raises(ValueError, match="damaged DICOM slice") as err:
+        load(tmp_path)
+    assert files[4].name in str(err.value)
+    assert not isinstance(err.value, GeometryError) and "resample=True" not in str(err.value).split(":")[0]
+
+
+def test_non_dicom_named_dcm_is_damaged_but_other_files_are_skipped(tmp_path):
+    for k in range(3):
+        write_slice(tmp_path / f"{k}.dcm", np.full((2, 3), k, np.int16), (0, 0, k))
+    (tmp_path / "README.txt").write_text("notes")
+    assert load(tmp_path).shape == (3, 2, 3)
+    (tmp_path / "9.dcm").write_text("this is not DICOM")
+    with pytest.raises(ValueError, match=r"9\.dcm is named \.dcm but has no DICOM header"):
+        load(tmp_path)
+
+
+@requires_data(HEAD_128)
+def test_wrong_rows_tag_is_reported_against_pixel_data_length(tmp_path):
+    copy_series(HEAD_128, tmp_path)
+    for f in tmp_path.iterdir():
+        ds = pydicom.dcmread(f)
+        ds.Rows = 127  # every file, so the slices still agree in size
+        ds.save_as(f)
+    with pytest.raises(ValueError, match=r"Rows 127 × Columns 128 .* needs 32512 bytes of PixelData, but it holds 32768"):
+        load(tmp_path)
+
+
+# -- readers verify what they read (issue #12) --------------------------------------------------
+def _mha_bytes(data, **fields):
+    header = {"ObjectType": "Image", "NDims": 3, "DimSize": " ".join(map(str, data.shape[::-1])),
+              "ElementType": "MET_SHORT", "ElementSpacing": "1 2 3", **fields}  # fmt: skip
+    text = "".join(f"{k} = {v}\n" for k, v in header.items() if v is not None)
+    return text.encode()
+
+
+def test_metaimage_header_problems_are_errors(tmp_path):
+    data = np.arange(2 * 3 * 4, dtype=np.int16).reshape(2, 3, 4)
+    good = tmp_path / "good.mha"
+    good.write_bytes(_mha_bytes(data, ElementDataFile="LOCAL") + data.tobytes())
+    np.testing.assert_array_equal(load(good).data, data)
+    np.testing.assert_allclose(load(good).spacing, (1, 2, 3))
+
+    short = tmp_path / "short.mha"
+    short.write_bytes(_mha_bytes(data, ElementDataFile="LOCAL") + data.tobytes()[:-10])
+    with pytest.raises(ValueError, match=r"short\.mha.*needs 48 bytes.*38.*truncated"):
+        load(short)
+    lying = tmp_path / "lying.mha"
+    lying.write_bytes(_mha_bytes(data, DimSize="4 3 3", ElementDataFile="LOCAL") + data.tobytes())
+    with pytest.raises(ValueError, match=r"lying\.mha.*DimSize 4 3 3.*72 bytes.*48"):
+        load(lying)
+    text = tmp_path / "text.mha"
+    text.write_text("just some notes\nnothing else\n")
+    with pytest.raises(ValueError, match=r"text\.mha is not a valid MetaImage file.*line 1"):
+        load(text)
+    detached = tmp_path / "detached.mhd"
+    detached.write_bytes(_mha_bytes(data, ElementDataFile="detached.raw"))
+    with pytest.raises(FileNotFoundError, match=r"detached\.mhd.*ElementDataFile.*detached\.raw.*does not exist"):
+        load(detached)
+    (tmp_path / "detached.raw").write_bytes(data.tobytes())
+    np.testing.assert_array_equal(load(detached).data, data)
+    (tmp_path / "detached.raw").write_bytes(data.tobytes()[:20])
+    with pytest.raises(ValueError, match=r"detached\.mhd.*needs 48 bytes.*20 in .*detached\.raw"):
+        load(detached)
+
+
+def test_vtk_reader_errors_become_exceptions(tmp_path):
+    import pyvista as pv
+
+    grid = pv.ImageData(dimensions=(4, 3, 2))
+    grid.point_data["v"] = np.arange(24, dtype=np.float32)
+    for suffix in (".vti", ".vtk"):
+        path = tmp_path / f"v{suffix}"
+        grid.save(path)
+        np.testing.assert_array_equal(load(path).data.reshape(-1), grid.point_data["v"])
+        blob = path.read_bytes()
+        path.write_bytes(blob[: len(blob) * 2 // 3])
+        with pytest.raises(ValueError, match=re.escape(str(path))):
+            load(path)
+
+
+def test_truncated_nifti_and_nrrd_gzip_are_errors(tmp_path):
+    import nibabel as nib
+
+    data = np.arange(4 * 5 * 6, dtype=np.int16).reshape(4, 5, 6)  # (z, y, x)
+    nib.save(nib.Nifti1Image(data.transpose(2, 1, 0), np.diag([2.0, 3.0, 4.0, 1.0])), tmp_path / "v.nii.gz")
+    vol = load(tmp_path / "v.nii.gz")
+    np.testing.assert_array_equal(vol.data, data)
+    np.testing.assert_allclose(vol.spacing, (2, 3, 4))
+    np.testing.assert_allclose(vol.direction, np.diag([-1, -1, 1]))  # RAS → LPS
+    blob = (tmp_path / "v.nii.gz").read_bytes()
+    for cut in (len(blob) - 3, len(blob) // 2, 30):
+        (tmp_path / "cut.nii.gz").write_bytes(blob[:cut])
+        with pytest.raises(ValueError, match=r"cut\.nii\.gz.*(ends early|damaged|truncated)"):
+            load(tmp_path / "cut.nii.gz")
+
+    header = "NRRD0004\ntype: short\ndimension: 3\nsizes: 6 5 4\nencoding: gzip\nendian: little\n\n"
+    body = gzip.compress(data.tobytes())
+    (tmp_path / "v.nrrd").write_bytes(header.encode() + body)
+    np.testing.assert_array_equal(load(tmp_path / "v.nrrd").data, data)
+    for cut in (len(body) - 3, len(body) // 2):
+        (tmp_path / "cut.nrrd").write_bytes(header.encode() + body[:cut])
+        with pytest.raises(ValueError, match=r"cut\.nrrd"):
+            load(tmp_path / "cut.nrrd")
+
+
+# -- a Volume cannot go stale (issue #12) -------------------------------------------------------
+def test_volume_data_is_read_only_and_replaceable():
+    source = np.zeros((2, 3, 4), np.float32)
+    vol = Volume(source)
+    source[0, 0, 0] = 100  # the caller's array was copied
+    assert vol.value_range == (0.0, 0.0)
+    with pytest.raises(ValueError, match="read-only"):
+        vol.data[0, 0, 0] = 5
+    bigger = vol.with_data(np.full((2, 3, 4), 7, np.int16))
+    assert bigger.value_range == (7.0, 7.0) and vol.value_range == (0.0, 0.0)
+    np.testing.assert_array_equal(bigger.spacing, vol.spacing)
+    vol.data = np.arange(24, dtype=np.float64).reshape(2, 3, 4)  # checked like the constructor's
+    assert vol.value_range == (0.0, 23.0) and vol.dtype == np.float32 and not vol.data.flags.writeable
+    with pytest.raises(ValueError, match="3-D"):
+        vol.data = np.zeros((2, 2))
+    frozen = np.frombuffer(bytes(8), np.uint8).reshape(2, 2, 2)
+    assert Volume(frozen).data is frozen  # read-only input: no copy
+
+
+def test_loaders_hand_over_read_only_arrays_without_copy(tmp_path):
+    arr = np.arange(24, dtype=np.int16).reshape(2, 3, 4)
+    np.save(tmp_path / "a.npy", arr)
+    vol = load(tmp_path / "a.npy")
+    assert not vol.data.flags.writeable
+    assert vol.data.base is None or not vol.data.base.flags.writeable

@@ -6,6 +6,7 @@ Read with pydicom; compressed transfer syntaxes need the decoder plugins of
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ _PROGRESS_MIN_FILES = 50
 
 _CODECS_HINT = 'pip install "warpvol[dicom-codecs]" (pylibjpeg, pylibjpeg-libjpeg, pylibjpeg-openjpeg)'
 _DICOMDIR_UID = "1.2.840.10008.1.3.10"
+_DICOM_SUFFIXES = (".dcm", ".dicom", ".dic", ".ima")
 
 
 @dataclass
@@ -71,7 +73,12 @@ def load_dicom(files, *, source, strict, series, resample, progress) -> Volume:
 
 
 def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
-    """Read every file's header (no pixel data); skip non-DICOM files unless ``strict``."""
+    """Read every file's header (no pixel data); skip non-DICOM files unless ``strict``.
+
+    In a folder, a file is skipped as "not DICOM" only when it looks like another kind of file:
+    an empty file, one cut inside the 128-byte preamble, or one named ``*.dcm`` that is not DICOM
+    is a damaged slice, and is reported (before any geometry check blames the gap it leaves).
+    """
     import pydicom  # noqa: PLC0415
     from pydicom.errors import InvalidDicomError  # noqa: PLC0415
 
@@ -82,8 +89,14 @@ def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
         except InvalidDicomError:
             if strict:
                 raise ValueError(f"{path} is not a DICOM file") from None
+            reason = _damage(path)
+            if reason:
+                raise ValueError(
+                    f"{path} {reason}: a damaged DICOM slice. Replace it with an intact copy, or remove it "
+                    "(the gap it leaves may then need resample=True)"
+                ) from None
             continue
-        except (EOFError, OSError) as exc:
+        except Exception as exc:  # pydicom raises EOFError, OSError, struct.error, ... on damaged files
             raise ValueError(f"cannot read DICOM file {path} (truncated or damaged?): {exc}") from exc
         if "Rows" not in ds or "Columns" not in ds:
             if not strict and _is_non_image_object(ds):
@@ -91,10 +104,32 @@ def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
             raise ValueError(
                 f"{path} is a DICOM file without Rows/Columns: it is truncated or damaged, or not an image"
             )
-        if int(ds.get("SamplesPerPixel", 1)) != 1:
-            raise ValueError(f"{path} is a colour image (SamplesPerPixel={ds.SamplesPerPixel}); need grayscale")
-        out.append(_DicomFile(path, ds, _frames_of(ds, path)))
+        try:
+            if int(ds.get("SamplesPerPixel", 1)) != 1:
+                raise ValueError(f"{path} is a colour image (SamplesPerPixel={ds.SamplesPerPixel}); need grayscale")
+            frames = _frames_of(ds, path)
+        except ValueError:
+            raise
+        except Exception as exc:  # a damaged tag value that pydicom could not convert
+            raise ValueError(f"cannot read the header of DICOM file {path} (damaged?): {exc}") from exc
+        out.append(_DicomFile(path, ds, frames))
     return out
+
+
+def _damage(path: Path) -> str | None:
+    """Why a file that pydicom does not recognise is a damaged slice rather than another file; None if not."""
+    size = path.stat().st_size
+    if size == 0:
+        return "is empty (0 bytes)"
+    with open(path, "rb") as fh:
+        head = fh.read(132)
+    if not head.strip(b"\0"):
+        if size < 132:
+            return f"holds only {size} zero bytes (cut inside the 128-byte DICOM preamble)"
+        return "has a zero preamble but no 'DICM' marker at byte 128"
+    if path.suffix.lower() in _DICOM_SUFFIXES:
+        return f"is named {path.suffix} but has no DICOM header ('DICM' at byte 128)"
+    return None
 
 
 def _is_non_image_object(ds) -> bool:
@@ -150,15 +185,16 @@ def _frames_of(ds, path: Path) -> list[Frame]:
         if ps is None:
             warnings.warn(f"{path} has no PixelSpacing; assuming 1 mm pixels", stacklevel=4)
             ps = (1.0, 1.0)
+        where = f"{path}" + (f" (frame {k + 1})" if n_frames > 1 else "")
         frames.append(
             Frame(
                 path=path,
                 frame=k,
-                position=None if ipp is None else np.array([float(v) for v in ipp]),
-                orientation=np.array([float(v) for v in iop]),
-                pixel_spacing=(float(ps[0]), float(ps[1])),
-                slope=1.0 if slope is None else float(slope),
-                intercept=0.0 if intercept is None else float(intercept),
+                position=None if ipp is None else _numbers(where, "ImagePositionPatient", ipp, 3),
+                orientation=_orientation(where, iop),
+                pixel_spacing=tuple(_numbers(where, "PixelSpacing", ps, 2, positive=True)),
+                slope=1.0 if slope is None else float(_numbers(where, "RescaleSlope", [slope], 1)[0]),
+                intercept=0.0 if intercept is None else float(_numbers(where, "RescaleIntercept", [intercept], 1)[0]),
                 size=size,
                 n_frames=n_frames,
                 thickness=_positive(lookup(k, "PixelMeasuresSequence", "SpacingBetweenSlices"))
@@ -173,8 +209,43 @@ def _frames_of(ds, path: Path) -> list[Frame]:
     return frames
 
 
+def _numbers(where: str, tag: str, value, n: int, *, positive: bool = False) -> np.ndarray:
+    """A tag's ``n`` numbers as float64, or a ValueError naming the file, the tag and its value."""
+    try:
+        values = np.array([float(v) for v in (value if not isinstance(value, (str, bytes)) else [value])])
+    except (TypeError, ValueError):
+        values = None
+    bad = values is None or values.shape != (n,) or not np.all(np.isfinite(values))
+    if bad or (positive and np.any(values <= 0)):
+        need = f"{n} finite number{'s' if n > 1 else ''}" + (" > 0" if positive else "")
+        raise ValueError(
+            f"{where}: {tag} is {_shown(value)}, not {need}; the tag is damaged. Fix it, or remove this file "
+            "from the series"
+        )
+    return values
+
+
+def _orientation(where: str, iop) -> np.ndarray:
+    values = _numbers(where, "ImageOrientationPatient", iop, 6)
+    if min(np.linalg.norm(values[:3]), np.linalg.norm(values[3:])) < 1e-6:
+        raise ValueError(f"{where}: ImageOrientationPatient {values.tolist()} has a zero row or column "
+                         "direction; the tag is damaged. Fix it, or remove this file from the series")
+    return values
+
+
+def _shown(value) -> str:
+    try:
+        return repr([str(v) for v in value]) if not isinstance(value, (str, bytes)) else repr(value)
+    except TypeError:
+        return repr(value)
+
+
 def _positive(value) -> float | None:
-    return float(value) if value is not None and float(value) > 0 else None
+    try:
+        v = float(value) if value is not None else None
+    except (TypeError, ValueError):
+        return None  # optional tags: a damaged one is as good as absent
+    return v if v is not None and math.isfinite(v) and v > 0 else None
 
 
 def _synthesize_positions(path: Path, frames: list[Frame]) -> None:
@@ -271,6 +342,8 @@ def _read_pixels(files: list[_DicomFile], frames: list[Frame], *, progress) -> n
         if not any(tag in ds for tag in ("PixelData", "FloatPixelData", "DoubleFloatPixelData")):
             raise ValueError(f"{f.path} has no PixelData element (truncated, or not an image)")
         ts = _transfer_syntax(ds)
+        if not ts.is_compressed:
+            _check_pixel_bytes(ds, f.path)
         try:
             pixels = ds.pixel_array
         except Exception as exc:  # damaged data and missing plugins surface as assorted exception types
@@ -286,6 +359,27 @@ def _read_pixels(files: list[_DicomFile], frames: list[Frame], *, progress) -> n
         for fr in f.frames:
             raw[index[(fr.path, fr.frame)]] = pixels[fr.frame]
     return _rescale(raw, frames)
+
+
+def _check_pixel_bytes(ds, path: Path) -> None:
+    """Uncompressed PixelData holds Rows × Columns × frames × BitsAllocated/8 bytes (+1 pad byte)."""
+    if "PixelData" not in ds or int(ds.get("BitsAllocated", 8)) % 8:
+        return  # float pixel data is checked by pydicom; 1-bit data packs across frames
+    rows, cols = int(ds.Rows), int(ds.Columns)
+    n_frames = int(ds.get("NumberOfFrames", 1) or 1)
+    bits = int(ds.BitsAllocated)
+    need = rows * cols * n_frames * bits // 8
+    have = len(ds.PixelData)
+    if have in (need, need + 1):
+        return
+    if have < need and have % (cols * bits // 8 or 1) != 0:
+        what = "the pixel data is truncated (or Rows/Columns is wrong)"
+    else:
+        what = "the Rows/Columns tag (or NumberOfFrames/BitsAllocated) does not match the pixel data"
+    raise ValueError(
+        f"{path}: Rows {rows} × Columns {cols} × {n_frames} frame(s) × {bits // 8} byte(s) needs {need} bytes of "
+        f"PixelData, but it holds {have}: {what}. Fix the tag, or replace the file with an intact copy"
+    )
 
 
 def _rescale(raw: np.ndarray, frames: list[Frame]) -> np.ndarray:

@@ -53,15 +53,21 @@ def run_reader(vtk_reader, path: Path, read=None):
     for target in targets:
         for event in ("ErrorEvent", "WarningEvent"):
             tags.append((target, target.AddObserver(event, record_text)))
+    # Helpers inside a reader (e.g. the vtkDataReader of legacy .vtk files) report through the
+    # global output window instead; pyvista's catcher records those.
+    from pyvista.core.utilities.observers import VtkErrorCatcher  # noqa: PLC0415
+
     try:
-        try:
-            out = read() if read is not None else (vtk_reader.Update(), vtk_reader.GetOutput())[1]
-        except Exception as exc:  # pyvista raises its own VTKExecutionError for some failures
-            messages.append(str(exc).strip().splitlines()[-1])
-            out = None
+        with VtkErrorCatcher(raise_errors=False, send_to_logging=False) as catcher:
+            try:
+                out = read() if read is not None else (vtk_reader.Update(), vtk_reader.GetOutput())[1]
+            except Exception as exc:  # pyvista raises its own VTKExecutionError for some failures
+                messages.append(str(exc).strip().splitlines()[-1])
+                out = None
     finally:
         for target, tag in tags:
             target.RemoveObserver(tag)
+    messages += [str(getattr(e, "alert", e)).strip().splitlines()[-1] for e in catcher.events]
     if messages or out is None:
         detail = "; ".join(dict.fromkeys(messages)) or "the reader returned nothing"
         raise ValueError(f"cannot read {path}: VTK reports {detail}. The file is truncated or damaged; "
