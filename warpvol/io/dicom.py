@@ -86,6 +86,7 @@ def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
     for path in _progress(files, progress, "Reading DICOM headers"):
         try:
             ds = pydicom.dcmread(path, stop_before_pixels=True, force=False)
+            ds.walk(lambda *_: None)  # pydicom decodes values lazily: surface damaged ones here, by file
         except InvalidDicomError:
             if strict:
                 raise ValueError(f"{path} is not a DICOM file") from None
@@ -123,6 +124,8 @@ def _damage(path: Path) -> str | None:
         return "is empty (0 bytes)"
     with open(path, "rb") as fh:
         head = fh.read(132)
+    if head[128:132] == b"DICM":
+        return "has the 'DICM' marker but its header cannot be parsed (truncated or damaged)"
     if not head.strip(b"\0"):
         if size < 132:
             return f"holds only {size} zero bytes (cut inside the 128-byte DICOM preamble)"
@@ -135,8 +138,8 @@ def _damage(path: Path) -> str | None:
 def _is_non_image_object(ds) -> bool:
     """True for well-formed DICOM files that hold no image (DICOMDIR, reports, presentation states)."""
     sop_class = ds.get("SOPClassUID") or getattr(ds.get("file_meta"), "MediaStorageSOPClassUID", None)
-    if sop_class is None:
-        return False  # too damaged to tell: better an error than a silently missing slice
+    if not isinstance(sop_class, str) or not hasattr(sop_class, "name") or sop_class.name == str(sop_class):
+        return False  # absent, or not a known SOP class (a cut-off UID): better an error than a lost slice
     return sop_class == _DICOMDIR_UID or "Image" not in sop_class.name
 
 

@@ -83,6 +83,8 @@ def _check_fields(path: Path, header) -> None:
     if header.get("encoding") not in ("raw", "gzip", "gz"):
         raise ValueError(f"{path}: NRRD encoding {header.get('encoding')!r} is not supported (use raw or gzip)")
     data_file = header.get("data file", header.get("datafile"))
+    if data_file is not None and not data_file.strip():
+        raise ValueError(f"{path}: the NRRD 'data file' field is empty; name the data file (or remove the field)")
     if data_file is not None and (data_file.split()[0] == "LIST" or len(data_file.split()) > 1):
         raise ValueError(f"{path}: NRRD data split over several files is not supported")
 
