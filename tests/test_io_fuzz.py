@@ -36,6 +36,8 @@ ORIGIN = (1.0, 2.0, 3.0)
 FUZZ = settings(max_examples=int(os.environ.get("WARPVOL_FUZZ_EXAMPLES", "25")), deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
 ERRORS = (ValueError, FileNotFoundError, RuntimeError)
+# pydicom warns about each damaged value it decodes; damage is what these tests make.
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning:pydicom.valuerep")
 
 
 @dataclass
@@ -348,7 +350,7 @@ def test_header_byte_flips(tmp_path_factory, fmt, data):
     if fmt == "nrrd-gzip":
         end = len(blob)  # the text header and the gzip stream (CRC-checked)
     pos = data.draw(st.integers(0, end - 1), label="pos")
-    if sample.binary_header or compressed:
+    if sample.binary_header or (compressed and pos >= sample.header_len):
         blob[pos] ^= data.draw(st.integers(1, 255), label="xor")
     else:
         blob[pos] ^= 0x80

@@ -8,8 +8,6 @@ hold exactly what its header describes (``np.load`` alone accepts trailing bytes
 from __future__ import annotations
 
 import math
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +66,7 @@ def read_npz(path: Path, *, key=None, spacing=None, origin=None) -> Volume:
     """One array of a ``.npz`` archive: ``key``, else ``"volume"``, else the first."""
     try:
         archive = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+    except Exception as exc:  # zipfile raises BadZipFile, NotImplementedError, OSError, ... on damage
         raise ValueError(f"{path} is not a valid .npz archive (truncated or damaged?): {exc}") from exc
     with archive:
         names = list(archive.files)
@@ -80,7 +78,7 @@ def read_npz(path: Path, *, key=None, spacing=None, origin=None) -> Volume:
             raise ValueError(f"{path} has no array {key!r}; it holds {names}")
         try:
             data = archive[key]  # the zip's CRC and sizes are checked while inflating
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error) as exc:
+        except Exception as exc:  # BadZipFile (CRC), zlib.error, NotImplementedError, ValueError ...
             raise ValueError(f"{path}: array {key!r} is damaged (truncated?): {exc}") from exc
     return _volume(frozen(data), path, spacing, origin)
 

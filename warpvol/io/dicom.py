@@ -109,8 +109,11 @@ def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
             if int(ds.get("SamplesPerPixel", 1)) != 1:
                 raise ValueError(f"{path} is a colour image (SamplesPerPixel={ds.SamplesPerPixel}); need grayscale")
             frames = _frames_of(ds, path)
-        except ValueError:
-            raise
+            _transfer_syntax(ds).is_compressed  # noqa: B018  (raises for a UID that is no transfer syntax)
+        except ValueError as exc:
+            if str(path) in str(exc):
+                raise
+            raise ValueError(f"cannot read the header of DICOM file {path} (damaged?): {exc}") from exc
         except Exception as exc:  # a damaged tag value that pydicom could not convert
             raise ValueError(f"cannot read the header of DICOM file {path} (damaged?): {exc}") from exc
         out.append(_DicomFile(path, ds, frames))
@@ -288,7 +291,7 @@ def _select_series(headers: list[_DicomFile], series) -> list[_DicomFile]:
             return groups[uids[0]]
         listing = "\n".join(
             f"  [{i}] {uid}  {str(groups[uid][0].header.get('SeriesDescription', '')) or '(no description)'!r}  "
-            f"({sum(len(h.frames) for h in groups[uid])} slices)"
+            f"({sum(len(h.frames) for h in groups[uid])} slices, e.g. {groups[uid][0].path.name})"
             for i, uid in enumerate(uids)
         )
         raise ValueError(

@@ -84,6 +84,8 @@ def read_header(path: Path) -> MetaHeader:
         raise ValueError(f"{path}: ElementNumberOfChannels = {channels}; a volume needs scalar (1-channel) data")
     compressed = fields.get("CompressedData", "False").lower() == "true"
     data_file = need("ElementDataFile")
+    if not data_file:
+        raise ValueError(f"{path}: ElementDataFile is empty; it must be LOCAL or the data file's name")
     if data_file == "LOCAL":
         data_path, offset = path, header_bytes
     elif data_file.split()[0] == "LIST" or "%" in data_file or len(data_file.split()) > 1:

@@ -9,6 +9,7 @@ or LPS) to LPS.
 
 from __future__ import annotations
 
+import re
 import zlib
 from pathlib import Path
 
@@ -62,8 +63,8 @@ def read_nrrd(path: Path) -> Volume:
 def _check_header_text(path: Path, fh) -> None:
     """The header (up to its blank line) is ASCII; pynrrd silently drops other bytes."""
     first = fh.readline(64)
-    if not first.startswith(b"NRRD"):
-        raise ValueError(f"{path} is not a NRRD file: it does not start with the 'NRRD000X' magic line")
+    if re.fullmatch(rb"NRRD000[1-5]\r?\n", first) is None:
+        raise ValueError(f"{path} is not a NRRD file: its first line {first[:20]!r} is not the magic 'NRRD000X'")
     for number in range(2, _MAX_HEADER_LINES):
         line = fh.readline(4096)
         if not line or line in (b"\n", b"\r\n"):
