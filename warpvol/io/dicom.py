@@ -328,8 +328,6 @@ def _codec_error(transfer_syntax, path) -> RuntimeError:
 
 def _read_pixels(files: list[_DicomFile], frames: list[Frame], *, progress) -> np.ndarray:
     """Decode the sorted frames and apply RescaleSlope/Intercept; returns (n, rows, cols)."""
-    import pydicom  # noqa: PLC0415
-
     checked = set()
     for f in files:
         ts = _transfer_syntax(f.header)
@@ -341,23 +339,7 @@ def _read_pixels(files: list[_DicomFile], frames: list[Frame], *, progress) -> n
     rows, cols = int(files[0].header.Rows), int(files[0].header.Columns)
     raw = None
     for f in _progress(files, progress, "Reading DICOM slices"):
-        try:
-            ds = pydicom.dcmread(f.path)
-        except Exception as exc:  # pydicom raises many types on damaged files
-            raise ValueError(f"cannot read DICOM file {f.path} (truncated or damaged?): {exc}") from exc
-        if not any(tag in ds for tag in ("PixelData", "FloatPixelData", "DoubleFloatPixelData")):
-            raise ValueError(f"{f.path} has no PixelData element (truncated, or not an image)")
-        ts = _transfer_syntax(ds)
-        if not ts.is_compressed:
-            _check_pixel_bytes(ds, f.path)
-        try:
-            pixels = ds.pixel_array
-        except Exception as exc:  # damaged data and missing plugins surface as assorted exception types
-            message = str(exc).lower()
-            if ts.is_compressed and any(w in message for w in ("plugin", "handler", "dependenc", "not installed")):
-                raise _codec_error(ts, f.path) from exc
-            raise ValueError(f"cannot decode the pixel data of {f.path} (truncated or damaged?): {exc}") from exc
-        pixels = pixels.reshape(len(f.frames), rows, cols)
+        pixels = _decode(f, rows, cols)
         if raw is None:
             raw = np.empty((len(frames), rows, cols), dtype=pixels.dtype)
         elif pixels.dtype != raw.dtype:
@@ -367,10 +349,37 @@ def _read_pixels(files: list[_DicomFile], frames: list[Frame], *, progress) -> n
     return _rescale(raw, frames)
 
 
+def _decode(f: _DicomFile, rows: int, cols: int) -> np.ndarray:
+    """One file's frames as (frames, rows, cols); any failure is a ValueError naming the file."""
+    import pydicom  # noqa: PLC0415
+
+    try:
+        ds = pydicom.dcmread(f.path)
+    except Exception as exc:  # pydicom raises many types on damaged files
+        raise ValueError(f"cannot read DICOM file {f.path} (truncated or damaged?): {exc}") from exc
+    if not any(tag in ds for tag in ("PixelData", "FloatPixelData", "DoubleFloatPixelData")):
+        raise ValueError(f"{f.path} has no PixelData element (truncated, or not an image)")
+    ts = _transfer_syntax(ds)
+    if not ts.is_compressed:
+        _check_pixel_bytes(ds, f.path)
+    try:
+        return ds.pixel_array.reshape(len(f.frames), rows, cols)
+    except Exception as exc:  # damaged data and missing plugins surface as assorted exception types
+        message = str(exc).lower()
+        if ts.is_compressed and any(w in message for w in ("plugin", "handler", "dependenc", "not installed")):
+            raise _codec_error(ts, f.path) from exc
+        raise ValueError(f"cannot decode the pixel data of {f.path} (truncated or damaged?): {exc}") from exc
+
+
 def _check_pixel_bytes(ds, path: Path) -> None:
     """Uncompressed PixelData holds Rows × Columns × frames × BitsAllocated/8 bytes (+1 pad byte)."""
-    if "PixelData" not in ds or int(ds.get("BitsAllocated", 8)) % 8:
-        return  # float pixel data is checked by pydicom; 1-bit data packs across frames
+    if "PixelData" not in ds:
+        return  # float pixel data is checked by pydicom
+    if "BitsAllocated" not in ds:
+        raise ValueError(f"{path} has PixelData but no BitsAllocated tag: the header is damaged; "
+                         "replace the file with an intact copy")
+    if int(ds.BitsAllocated) % 8:
+        return  # 1-bit data packs across frames
     rows, cols = int(ds.Rows), int(ds.Columns)
     n_frames = int(ds.get("NumberOfFrames", 1) or 1)
     bits = int(ds.BitsAllocated)
