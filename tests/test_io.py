@@ -598,7 +598,8 @@ def test_wrong_rows_tag_is_reported_against_pixel_data_length(tmp_path):
         ds = pydicom.dcmread(f)
         ds.Rows = 127  # every file, so the slices still agree in size
         ds.save_as(f)
-    with pytest.raises(ValueError, match=r"Rows 127 × Columns 128 .* needs 32512 bytes of PixelData, but it holds 32768"):
+    expected = r"Rows 127 × Columns 128 .* needs 32512 bytes of PixelData, but it holds 32768"
+    with pytest.raises(ValueError, match=expected):
         load(tmp_path)
 
 

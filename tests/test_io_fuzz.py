@@ -33,8 +33,13 @@ DATA = RNG.integers(-1000, 3000, size=(3, 4, 5), dtype=np.int16)  # (z, y, x)
 SPACING = (0.5, 0.75, 2.0)
 ORIGIN = (1.0, 2.0, 3.0)
 #: Examples per format and test; WARPVOL_FUZZ_EXAMPLES raises it for a longer hunt (CI keeps 25).
-FUZZ = settings(max_examples=int(os.environ.get("WARPVOL_FUZZ_EXAMPLES", "25")), deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+FUZZ = settings(
+    max_examples=int(os.environ.get("WARPVOL_FUZZ_EXAMPLES", "25")),
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
 ERRORS = (ValueError, FileNotFoundError, RuntimeError)
 # pydicom warns about each damaged value it decodes; damage is what these tests make.
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning:pydicom.valuerep")

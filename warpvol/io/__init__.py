@@ -159,7 +159,8 @@ def _refuse(given: dict, takes: tuple[str, ...], fmt: str) -> None:
         return
     where = sorted({ext for ext, (_, names) in _READERS.items() if any(n in names for n in unused)})
     carries = "carry their own geometry" if not takes else f"take only {', '.join(n + '=' for n in takes)}"
-    raise ValueError(f"{', '.join(n + '=' for n in unused)} only apply to {'/'.join(where)} files; {fmt} files {carries}")
+    names = ", ".join(n + "=" for n in unused)
+    raise ValueError(f"{names} only apply to {'/'.join(where)} files; {fmt} files {carries}")
 
 
 def _with_modality(vol: Volume, modality: str | None) -> Volume:

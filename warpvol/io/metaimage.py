@@ -122,7 +122,9 @@ def check_data(header: MetaHeader, path: Path) -> None:
         blob = fh.read()
     stated = header.fields.get("CompressedDataSize")
     if stated is not None and _int_field(path, "CompressedDataSize", stated) != len(blob):
-        raise ValueError(f"{path}: CompressedDataSize = {stated}, but {len(blob)} compressed bytes follow {where}; {_FIX}")
+        raise ValueError(
+            f"{path}: CompressedDataSize = {stated}, but {len(blob)} compressed bytes follow {where}; {_FIX}"
+        )
     inflater = zlib.decompressobj(zlib.MAX_WBITS | 32)  # zlib or gzip stream, told apart by its header
     try:
         n = len(inflater.decompress(blob)) + len(inflater.flush())

@@ -71,7 +71,10 @@ def _open(path: Path):
 
 
 def _check_size(path: Path, header, offset: int, nbytes: int) -> None:
-    """The voxel data after vox_offset (nibabel zeroes it in img.header; the proxy keeps it) holds exactly prod(dim) × bitpix/8 bytes."""
+    """The voxel data after ``offset`` holds exactly prod(dim) × bitpix/8 bytes.
+
+    ``offset`` is the image proxy's: nibabel zeroes vox_offset in ``img.header``.
+    """
     dims = [int(n) for n in header.get_data_shape()]
     need = int(np.prod(dims, dtype=np.int64)) * header.get_data_dtype().itemsize
     have = nbytes - offset
