@@ -134,7 +134,12 @@ def load(
     if ext in _READERS:
         reader, takes = _READERS[ext]
         _refuse(given, takes, ext)
-        vol = reader(path, **given)
+        try:
+            vol = reader(path, **given)
+        except (ValueError, TypeError) as exc:  # e.g. Volume's own checks of a header's spacing
+            if str(path) in str(exc):
+                raise
+            raise _named(exc, path) from exc
         vol.metadata["source"] = str(path)
     elif is_dicom(path):
         _refuse(given, (), "DICOM")
@@ -161,6 +166,14 @@ def _refuse(given: dict, takes: tuple[str, ...], fmt: str) -> None:
     carries = "carry their own geometry" if not takes else f"take only {', '.join(n + '=' for n in takes)}"
     names = ", ".join(n + "=" for n in unused)
     raise ValueError(f"{names} only apply to {'/'.join(where)} files; {fmt} files {carries}")
+
+
+def _named(exc: Exception, path: Path) -> Exception:
+    """``exc`` with the file name in front, of the same type where that type allows."""
+    try:
+        return type(exc)(f"{path}: {exc}")
+    except Exception:
+        return ValueError(f"{path}: {exc}")
 
 
 def _with_modality(vol: Volume, modality: str | None) -> Volume:

@@ -360,8 +360,13 @@ def _decode(f: _DicomFile, rows: int, cols: int) -> np.ndarray:
     if not any(tag in ds for tag in ("PixelData", "FloatPixelData", "DoubleFloatPixelData")):
         raise ValueError(f"{f.path} has no PixelData element (truncated, or not an image)")
     ts = _transfer_syntax(ds)
-    if not ts.is_compressed:
-        _check_pixel_bytes(ds, f.path)
+    try:
+        if not ts.is_compressed:
+            _check_pixel_bytes(ds, f.path)
+    except ValueError:
+        raise
+    except Exception as exc:  # e.g. a flipped VR byte: pydicom decodes the element lazily, here
+        raise ValueError(f"cannot read the pixel data element of {f.path} (damaged?): {exc}") from exc
     try:
         return ds.pixel_array.reshape(len(f.frames), rows, cols)
     except Exception as exc:  # damaged data and missing plugins surface as assorted exception types

@@ -39,11 +39,13 @@ def read_nifti(path: Path) -> Volume:
     if max(int(header["sform_code"]), int(header["qform_code"])) > 0:
         m = to_lps("RAS") @ affine[:3, :3]
         spacing = np.linalg.norm(m, axis=0)
-        if not (np.all(np.isfinite(m)) and np.all(spacing > 0) and abs(np.linalg.det(m)) > 1e-12 * spacing.prod()):
+        ok = np.all(np.isfinite(affine[:3])) and np.all(spacing > 0)
+        direction = m / np.where(spacing > 0, spacing, 1.0)
+        if not ok or abs(np.linalg.det(direction)) < 1e-9:  # the check Volume applies
             form = "sform" if int(header["sform_code"]) > 0 else "qform"
-            raise ValueError(f"{path}: the NIfTI {form} matrix {affine[:3, :3].tolist()} is singular or not "
-                             "finite; fix the header's orientation (srow_x/y/z or the quaternion)")
-        direction, origin = m / spacing, to_lps("RAS") @ affine[:3, 3]
+            raise ValueError(f"{path}: the NIfTI {form} matrix {affine[:3].tolist()} is singular or not "
+                             "finite; fix the header's orientation (srow_x/y/z, or the quaternion and pixdim)")
+        origin = to_lps("RAS") @ affine[:3, 3]
     else:
         zooms = np.array([float(z) for z in header.get_zooms()[:3]] + [1.0] * (3 - len(shape)))
         spacing, direction, origin = np.where(zooms > 0, zooms, 1.0), np.eye(3), np.zeros(3)
