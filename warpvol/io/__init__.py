@@ -129,7 +129,11 @@ def load(
         files = sorted(p for p in path.iterdir() if p.is_file())
         vol = load_dicom(files, source=path, strict=False, series=series, resample=resample, progress=progress)
         return _with_modality(vol, modality)
+    return _with_modality(_load_file(path, given, series=series, resample=resample, progress=progress), modality)
 
+
+def _load_file(path: Path, given: dict, *, series, resample, progress) -> Volume:
+    """One file: a reader from the extension table, else DICOM recognised by its content."""
     ext = extension(path)
     if ext in _READERS:
         reader, takes = _READERS[ext]
@@ -141,15 +145,14 @@ def load(
                 raise
             raise _named(exc, path) from exc
         vol.metadata["source"] = str(path)
-    elif is_dicom(path):
+        return vol
+    if is_dicom(path):
         _refuse(given, (), "DICOM")
-        vol = load_dicom([path], source=path, strict=True, series=series, resample=resample, progress=progress)
-    else:
-        raise ValueError(
-            f"{path} is not a DICOM file and its extension {ext or '(none)'!r} is not supported; "
-            f"expected a DICOM file or folder or one of {', '.join(SUPPORTED_FORMATS)}"
-        )
-    return _with_modality(vol, modality)
+        return load_dicom([path], source=path, strict=True, series=series, resample=resample, progress=progress)
+    raise ValueError(
+        f"{path} is not a DICOM file and its extension {ext or '(none)'!r} is not supported; "
+        f"expected a DICOM file or folder or one of {', '.join(SUPPORTED_FORMATS)}"
+    )
 
 
 def describe(volume: Volume) -> str:
