@@ -133,8 +133,9 @@ class Volume:
         """A new Volume with the same geometry, modality and metadata (a copy) and ``data``.
 
         Args:
-            data: New voxel values, shape (nz, ny, nx); any shape is accepted (the geometry's
-                spacing, origin and direction are kept, so the extent follows the new shape).
+            data: New voxel values, shape (nz, ny, nx), checked and stored as the constructor
+                does (a writable array is copied). The shape may differ from the current one:
+                spacing, origin and direction are kept, so the extent follows the new shape.
 
         Returns:
             The new volume; ``self`` is unchanged.
