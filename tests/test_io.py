@@ -239,8 +239,11 @@ def test_missing_slice_is_a_gap_unless_resampled(tmp_path):
         f for f in files if float(pydicom.dcmread(f, stop_before_pixels=True).ImagePositionPatient[2]) == z[middle]
     )
     (tmp_path / "gap" / victim.name).unlink()
-    with pytest.raises(GeometryError, match=r"5\.000 to 10\.000 mm.*resample=True"):
+    with pytest.raises(GeometryError, match=r"5\.000 to 10\.000 mm.*resample=True") as err:
         load(tmp_path / "gap")
+    # The message names the two slices around the gap.
+    name_at = {float(pydicom.dcmread(f, stop_before_pixels=True).ImagePositionPatient[2]): f.name for f in files}
+    assert f"10.000 mm between {name_at[z[middle - 1]]} and {name_at[z[middle + 1]]}" in str(err.value)
     vol = load(tmp_path / "gap", resample=True)
     assert vol.shape == (28, 128, 128)
     assert vol.spacing[2] == pytest.approx(5.0)
@@ -698,6 +701,12 @@ def test_volume_data_is_read_only_and_replaceable():
         vol.data = np.zeros((2, 2))
     frozen = np.frombuffer(bytes(8), np.uint8).reshape(2, 2, 2)
     assert Volume(frozen).data is frozen  # read-only input: no copy
+    import copy
+    import pickle
+
+    for clone in (copy.deepcopy(vol), pickle.loads(pickle.dumps(vol))):
+        np.testing.assert_array_equal(clone.data, vol.data)
+        assert not clone.data.flags.writeable and clone.value_range == vol.value_range
 
 
 def test_loaders_hand_over_read_only_arrays_without_copy(tmp_path):

@@ -129,6 +129,13 @@ class Volume:
             return
         object.__setattr__(self, name, value)
 
+    def __setstate__(self, state):
+        # copy.deepcopy and unpickling hand over fresh, writable arrays: freeze them in place.
+        data = state.get("data")
+        if isinstance(data, np.ndarray) and data.flags.writeable and data.flags.owndata:
+            data.flags.writeable = False
+        self.__dict__.update(state)
+
     def with_data(self, data) -> Volume:
         """A new Volume with the same geometry, modality and metadata (a copy) and ``data``.
 

@@ -153,7 +153,11 @@ def _irregular_error(frames: list[Frame], gaps: np.ndarray, tilt_deg: float | No
         problems.append(f"gantry tilt of {tilt_deg:.2f}° (slice positions drift in-plane, shearing the stack)")
     if uneven:
         median = float(np.median(gaps))
-        problems.append(f"uneven gaps between slices: {gaps.min():.3f} to {gaps.max():.3f} mm (median {median:.3f} mm)")
+        worst = int(np.argmax(np.abs(gaps - median)))  # name the slices, so a misplaced one can be found
+        problems.append(
+            f"uneven gaps between slices: {gaps.min():.3f} to {gaps.max():.3f} mm (median {median:.3f} mm; "
+            f"{gaps[worst]:.3f} mm between {_short(frames[worst])} and {_short(frames[worst + 1])})"
+        )
     else:
         problems.append(f"gaps {gaps.min():.3f} to {gaps.max():.3f} mm")
     return GeometryError(
@@ -161,6 +165,11 @@ def _irregular_error(frames: list[Frame], gaps: np.ndarray, tilt_deg: float | No
         f"Pass resample=True to resample them onto a regular grid along the slice normal "
         f"(z spacing = smallest gap, {gaps.min():.3f} mm) or resample=<z spacing in mm>"
     )
+
+
+def _short(frame: Frame) -> str:
+    """A frame's file name (and frame number), without the folder the message already names."""
+    return frame.name.replace(str(frame.path), frame.path.name)
 
 
 def _stack_source(frames: list[Frame]) -> Path:
