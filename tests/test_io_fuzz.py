@@ -365,3 +365,22 @@ def test_header_byte_flips(tmp_path_factory, fmt, data):
     if fmt == "nii" and 112 <= pos < 120:
         return
     check(sample, victim, geometry_may_change=sample.binary_header)
+
+
+@pytest.mark.slow
+@FUZZ
+@given(data=st.data())
+def test_any_header_byte_change_never_changes_the_values(tmp_path_factory, fmt, data):
+    """Any new value of any header byte: the geometry may change (a valid other header), the values may not."""
+    if fmt in ("raw", "npz", "raw.gz", "nii.gz"):
+        pytest.skip("no separate header: the byte-flip test covers the whole (CRC-checked) file")
+    tmp = tmp_path_factory.mktemp(fmt)
+    sample = make(fmt, tmp)
+    victim = _victim(sample)
+    blob = bytearray(victim.read_bytes())
+    pos = data.draw(st.integers(0, sample.header_len - 1), label="pos")
+    blob[pos] = data.draw(st.integers(0, 255).filter(lambda b: b != blob[pos]), label="byte")
+    victim.write_bytes(bytes(blob))
+    if fmt == "nii" and 112 <= pos < 120:
+        return  # scl_slope/scl_inter: a new value rescales the data, by design
+    check(sample, victim, geometry_may_change=True)

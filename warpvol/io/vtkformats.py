@@ -7,6 +7,7 @@ naming the file, and the grid read is checked (one value per point) before it be
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,8 @@ def read_vtk(path: Path) -> Volume:
     """Read a ``.vti``/``.vtk`` image into a Volume (VTK's world geometry, direction included)."""
     import pyvista as pv  # noqa: PLC0415  (heavy import, only when needed)
 
+    if path.suffix.lower() == ".vti":
+        check_vti_extents(path)
     try:
         reader = pv.get_reader(str(path))
     except ValueError as exc:
@@ -25,6 +28,31 @@ def read_vtk(path: Path) -> Volume:
     grid = run_reader(reader.reader, path, reader.read)
     grid = as_image_data(pv.wrap(grid) if not isinstance(grid, pv.DataSet) else grid, path)
     return volume_from_grid(grid, path)
+
+
+def check_vti_extents(path: Path) -> None:
+    """The pieces of a ``.vti`` file cover its WholeExtent (VTK leaves uncovered points uninitialised)."""
+    with open(path, "rb") as fh:
+        blob = fh.read()
+    cut = blob.find(b"<AppendedData")
+    head = blob if cut < 0 else blob[:cut]  # raw appended bytes could match the patterns by chance
+    whole = re.search(rb"<ImageData\b[^>]*\bWholeExtent=\"([^\"]*)\"", head)
+    pieces = re.findall(rb"<Piece\b[^>]*\bExtent=\"([^\"]*)\"", head)
+    if whole is None or not pieces:
+        return  # not the XML layout checked here; VTK's own errors still apply
+    try:
+        w = np.array(whole.group(1).split(), dtype=np.int64).reshape(3, 2)
+        p = np.array([e.split() for e in pieces], dtype=np.int64).reshape(len(pieces), 3, 2)
+    except ValueError:
+        raise ValueError(f"{path}: WholeExtent {whole.group(1)!r} or a Piece Extent is not 6 integers; "
+                         "the file is damaged, re-export it") from None
+    inside = np.all(p[:, :, 0] >= w[:, 0]) and np.all(p[:, :, 1] <= w[:, 1]) and np.all(p[:, :, 1] >= p[:, :, 0])
+    covered = np.array_equal(p[:, :, 0].min(axis=0), w[:, 0]) and np.array_equal(p[:, :, 1].max(axis=0), w[:, 1])
+    if not (inside and covered):
+        raise ValueError(
+            f"{path}: the Piece Extent(s) {[e.decode() for e in pieces]} do not cover WholeExtent "
+            f"{whole.group(1).decode()!r}; the file is damaged (VTK would leave points uninitialised), re-export it"
+        )
 
 
 def run_reader(vtk_reader, path: Path, read=None):
