@@ -715,3 +715,13 @@ def test_loaders_hand_over_read_only_arrays_without_copy(tmp_path):
     vol = load(tmp_path / "a.npy")
     assert not vol.data.flags.writeable
     assert vol.data.base is None or not vol.data.base.flags.writeable
+
+
+def test_slice_with_another_pixel_type_is_reported(tmp_path):
+    for k in range(3):
+        write_slice(tmp_path / f"{k}.dcm", np.full((2, 3), -5 + k, np.int16), (0, 0, k))
+    ds = pydicom.dcmread(tmp_path / "1.dcm")
+    ds.PixelRepresentation = 0  # as if a flipped bit made it unsigned: -4 would read as 65532
+    ds.save_as(tmp_path / "1.dcm")
+    with pytest.raises(ValueError, match=r"1\.dcm stores pixels differently .*PixelRepresentation 1 vs 0"):
+        load(tmp_path)

@@ -10,7 +10,12 @@ other exception, or a volume with other values, fails.
 Header flips: text headers (MetaImage, NRRD, .npy, VTK XML) get their high bit flipped, which
 no valid header holds, so the flip must be caught or land in an ignored byte. In the binary
 headers of NIfTI and DICOM a byte may instead become another valid value (a different pixdim is
-a different, valid file), so there the geometry may change but the voxel values may not.
+a different, valid file), so there the geometry may change but the voxel values may not. A third
+property sets any header byte of any format to any other value: the geometry may change, the
+values may not.
+
+The Hypothesis tests are marked ``slow`` and draw 25 examples each (about 10 s for the module);
+``WARPVOL_FUZZ_EXAMPLES=2000`` runs a longer hunt (a few minutes).
 """
 
 from __future__ import annotations
@@ -167,6 +172,16 @@ def _fix_uids(path: Path, k: int, **tags) -> None:
     for name, value in tags.items():
         setattr(ds, name, value)
     ds.save_as(path)
+
+
+def _pixel_type_values(blob: bytes) -> list[tuple[int, int]]:
+    """Byte ranges of the values of BitsStored, HighBit and PixelRepresentation (US, explicit VR LE)."""
+    ranges = []
+    for element in (b"\x01\x01", b"\x02\x01", b"\x03\x01"):  # (0028,0101), (0028,0102), (0028,0103)
+        at = blob.find(b"\x28\x00" + element + b"US")
+        if at >= 0:
+            ranges.append((at + 8, at + 10))
+    return ranges
 
 
 def _dicom_header_len(path: Path) -> int:
@@ -364,6 +379,8 @@ def test_header_byte_flips(tmp_path_factory, fmt, data):
     # a valid different file. NIfTI's scl_slope/scl_inter (bytes 112-120) would change the values.
     if fmt == "nii" and 112 <= pos < 120:
         return
+    if fmt == "dicom" and any(lo <= pos < hi for lo, hi in _pixel_type_values(victim.read_bytes())):
+        return  # a single slice's BitsStored/PixelRepresentation may be any valid value: a different file
     check(sample, victim, geometry_may_change=sample.binary_header)
 
 
@@ -383,4 +400,6 @@ def test_any_header_byte_change_never_changes_the_values(tmp_path_factory, fmt, 
     victim.write_bytes(bytes(blob))
     if fmt == "nii" and 112 <= pos < 120:
         return  # scl_slope/scl_inter: a new value rescales the data, by design
+    if fmt == "dicom" and any(lo <= pos < hi for lo, hi in _pixel_type_values(bytes(blob))):
+        return  # a single slice's BitsStored/PixelRepresentation may be any valid value: a different file
     check(sample, victim, geometry_may_change=True)

@@ -44,6 +44,7 @@ def load_dicom(files, *, source, strict, series, resample, progress) -> Volume:
     if not headers:
         raise ValueError(f"no DICOM image files in {source} (subfolders are not searched)")
     chosen = _select_series(headers, series)
+    _check_pixel_types(chosen)
     frames = [f for h in chosen for f in h.frames]
     geom = stack_geometry(frames, resample=resample)
     stack = _read_pixels(chosen, geom.frames, progress=progress)
@@ -118,6 +119,27 @@ def _read_headers(files, *, strict, progress) -> list[_DicomFile]:
             raise ValueError(f"cannot read the header of DICOM file {path} (damaged?): {exc}") from exc
         out.append(_DicomFile(path, ds, frames))
     return out
+
+
+def _check_pixel_types(files: list[_DicomFile]) -> None:
+    """All files of a series store pixels alike (bits allocated and stored, signedness).
+
+    A slice that differs is far more often a damaged header than a real mix; merging it would
+    change its values (a signed slice read as unsigned) or the series' dtype without a word.
+    """
+    tags = ("BitsAllocated", "BitsStored", "PixelRepresentation")
+
+    def kind(f):
+        return tuple(f.header.get(t) for t in tags)
+
+    ref = kind(files[0])
+    for f in files[1:]:
+        if kind(f) != ref:
+            shown = ", ".join(f"{t} {a} vs {b}" for t, a, b in zip(tags, ref, kind(f), strict=True) if a != b)
+            raise ValueError(
+                f"{f.path} stores pixels differently from {files[0].path} ({shown}); one of them has a damaged "
+                "header. Fix the tag, or load the slices separately"
+            )
 
 
 def _damage(path: Path) -> str | None:
