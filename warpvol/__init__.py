@@ -12,6 +12,16 @@ from .volume import Volume
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # The viewer pulls in trame: imported on first use of wv.Viewer, not by `import warpvol`.
+    if name == "Viewer":
+        from .viewer import Viewer  # noqa: PLC0415
+
+        return Viewer
+    raise AttributeError(f"module 'warpvol' has no attribute {name!r}")
+
+
 __all__ = [
     "BLENDINGS",
     "INTERPOLATIONS",
@@ -27,6 +37,7 @@ __all__ = [
     "RenderConfig",
     "Renderer",
     "TransferFunction",
+    "Viewer",
     "Volume",
     "anisotropic_distance_maps",
     "chebyshev_distance_map",

@@ -39,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--background", default="black", help="background colour (default: black)")
     r.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
 
+    from .viewer.cli import add_subparser as add_view  # noqa: PLC0415  (trame imported only by `view`)
+    add_view(sub)
     i = sub.add_parser("info", help="describe a volume: dims, spacing, dtype, value range, modality, series")
     i.add_argument("path")
     return p
@@ -84,6 +86,8 @@ def _info(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
+        if args.command == "view":
+            return __import__("warpvol.viewer.cli", fromlist=["run"]).run(args)
         return _render(args) if args.command == "render" else _info(args)
     except (ValueError, FileNotFoundError, RuntimeError, TypeError) as e:
         print(f"warpvol: error: {e}", file=sys.stderr)

@@ -1,0 +1,173 @@
+"""Interactive viewer: ``warpvol view`` in a browser, ``warpvol.Viewer`` in Python and Jupyter.
+
+Needs the ``viewer`` extra (``pip install "warpvol[viewer]"``): trame, trame-vuetify, trame-rca,
+trame-color-opacity-editor and simplejpeg. See docs/viewer.md.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+
+from ..camera import Camera
+from ..transfer import TransferFunction
+from ..volume import Volume
+from .state import ViewSettings
+
+__all__ = ["Viewer", "ViewSettings"]
+
+
+def _in_jupyter() -> bool:
+    ip = sys.modules.get("IPython")
+    shell = ip.get_ipython() if ip is not None and hasattr(ip, "get_ipython") else None
+    return shell is not None and type(shell).__name__ == "ZMQInteractiveShell"
+
+
+class Viewer:
+    """An interactive view of a volume, served by trame.
+
+    Args:
+        volume: A :class:`Volume`, or a path that :func:`warpvol.load` reads.
+        tf: A :class:`TransferFunction` or preset name; the modality's preset when omitted.
+        device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
+        max_size: Frame edge cap in pixels (``max_size**2`` pixels at most); None: no cap.
+
+    ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
+    re-renders every connected page. ``screenshot()`` returns the current full-quality frame.
+    """
+
+    def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512)):
+        from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
+        from .session import Session  # noqa: PLC0415
+
+        if not isinstance(volume, Volume):
+            from ..io import load  # noqa: PLC0415
+
+            volume = load(Path(volume), progress=False)
+        self.session = Session(volume, tf, device=device, size=size)
+        self.app = ViewerApp(self.session, max_size=max_size)
+        self.server = self.app.server
+        self._thread = None
+
+    # -- live properties -------------------------------------------------------------------------
+    @property
+    def camera(self) -> Camera:
+        return self.session.camera
+
+    @camera.setter
+    def camera(self, camera: Camera) -> None:
+        self.session.camera = camera
+        self._refresh()
+
+    @property
+    def tf(self) -> TransferFunction:
+        return self.session.tf
+
+    @tf.setter
+    def tf(self, tf) -> None:
+        if isinstance(tf, str):
+            self.update(preset=tf)
+            return
+        self.session.set_tf(tf)
+        self._refresh(volume_state=True)
+
+    @property
+    def settings(self) -> ViewSettings:
+        return self.session.settings
+
+    @settings.setter
+    def settings(self, settings: ViewSettings) -> None:
+        self.update(**settings.to_dict())
+
+    @property
+    def volume(self) -> Volume:
+        return self.session.volume
+
+    def update(self, **changes) -> ViewSettings:
+        """Change settings by name (``blending="maximum"``, ``shade=True``...), validated."""
+        new = self.session.update(**changes)
+        self._refresh(volume_state=True)
+        return new
+
+    def screenshot(self, size=None):
+        """The current frame at full quality, (H, W, 3) uint8; ``size=(w, h)`` to choose its size."""
+        return self.session.screenshot(size)
+
+    def reset_camera(self) -> None:
+        self.session.reset_camera()
+        self._refresh()
+
+    def _refresh(self, volume_state=False):
+        if not self.server.running:
+            return
+
+        def push():
+            if volume_state:
+                self.app._push_volume_state()
+                self.server.state.flush()
+            self.app.render()
+
+        loop = getattr(self, "_loop", None)
+        if loop is not None and loop.is_running() and threading.current_thread() is not self._thread:
+            loop.call_soon_threadsafe(push)
+        else:
+            push()
+
+    # -- serving ---------------------------------------------------------------------------------
+    @property
+    def url(self) -> str | None:
+        if not self.server.running:
+            return None
+        return f"http://{self._host or '127.0.0.1'}:{self.server.port}/"
+
+    _host = None
+
+    def serve(self, port: int = 0, host: str = "127.0.0.1", open_browser: bool = False, block: bool = True):
+        """Serve the page on ``host:port`` (0: a free port). Blocks unless ``block=False``, in
+        which case the server runs in a background thread and this returns the URL."""
+        self._host = host
+        kwargs = dict(port=port, host=host, open_browser=open_browser, timeout=0, show_connection_info=False,
+                      disable_logging=True)
+        if block:
+            self.server.start(**kwargs)
+            return self.url
+        ready = threading.Event()
+
+        def run():
+            import asyncio  # noqa: PLC0415
+
+            self._loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(self._loop)
+            self.server.controller.on_server_ready.add(lambda **_: ready.set())
+            self.server.start(thread=True, **kwargs)
+
+        self._thread = threading.Thread(target=run, name="warpvol-viewer", daemon=True)
+        self._thread.start()
+        if not ready.wait(60):
+            raise RuntimeError("the viewer's server did not start within 60 s")
+        return self.url
+
+    def show(self, port: int = 0):
+        """Inline in a Jupyter notebook (an iframe of the page); elsewhere a browser tab.
+
+        In Jupyter this returns a task: the cell shows the viewer once the server is up.
+        """
+        if _in_jupyter():
+            return self._show_jupyter()
+        url = self.serve(port=port, block=False)
+        import webbrowser  # noqa: PLC0415
+
+        webbrowser.open(url)
+        return url
+
+    def _show_jupyter(self):
+        import asyncio  # noqa: PLC0415
+
+        async def display():
+            await self.app.ui.ready
+            from IPython.display import display as ipy_display  # noqa: PLC0415
+
+            ipy_display(self.app.ui)
+
+        return asyncio.ensure_future(display())

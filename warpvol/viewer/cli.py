@@ -1,0 +1,56 @@
+"""``warpvol view [INPUT]``: serve the viewer on 127.0.0.1 and open a browser."""
+
+from __future__ import annotations
+
+import socket
+import webbrowser
+
+from ..march import BLENDINGS
+from ..transfer import PRESETS
+
+
+def add_subparser(subparsers) -> None:
+    v = subparsers.add_parser("view", help="explore a volume in the browser (interactive viewer)")
+    v.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
+    v.add_argument("--port", type=int, default=0, help="port to serve on (default: a free one)")
+    v.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 opens it to the network)")
+    v.add_argument("--no-browser", action="store_true", help="print the URL but do not open a browser")
+    v.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
+    v.add_argument("--preset", choices=PRESETS, help="transfer-function preset (default: by modality)")
+    v.add_argument("--blending", choices=BLENDINGS, default=None)
+    v.add_argument("--max-size", type=int, default=None,
+                   help="cap the frame at this many pixels squared (default: 1024 on a GPU, 256 on the CPU)")
+    v.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def run(args) -> int:
+    import warp as wp  # noqa: PLC0415
+
+    from ..cli import sample_path  # noqa: PLC0415
+    from ..io import load  # noqa: PLC0415
+    from . import Viewer  # noqa: PLC0415
+
+    wp.config.log_level = wp.LOG_WARNING
+    volume = load(args.input or sample_path(), series=args.series, progress=True)
+    viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size)
+    if args.max_size is None:  # the device is only known once the renderer exists
+        cpu = viewer.session.renderer.device.is_cpu
+        viewer.app.adapter.max_pixel_count = (256 if cpu else 1024) ** 2
+    if args.blending:
+        viewer.update(blending=args.blending)
+    port = args.port or free_port(args.host)
+    url = f"http://{args.host}:{port}/"
+    info = f"({volume!r}, device {viewer.session.renderer.device}); Ctrl+C stops it"
+    # Printed once the server listens: scripts (and the browser test) wait for this line.
+    viewer.server.controller.on_server_ready.add(lambda **_: print(f"warpvol viewer: {url}  {info}", flush=True))
+    if not args.no_browser:
+        viewer.server.controller.on_server_ready.add(lambda **_: webbrowser.open(url))
+    viewer.serve(port=port, host=args.host, open_browser=False, block=True)
+    return 0
