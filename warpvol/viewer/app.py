@@ -273,8 +273,8 @@ class ViewerApp:
             v3.VDivider(classes="my-2")
             v3.VTextField(label="open DICOM folder or file (path on the server)", v_model=("load_path",),
                           density="compact", hide_details=True, id="load-path",
-                          keydown_enter="trigger('load_path')")
-            v3.VBtn("open", click="trigger('load_path')", disabled=("loading",), block=True, classes="mt-1",
+                          __events=[("keydown_enter", "keydown.enter")], keydown_enter="trigger('load_path', [load_path])")
+            v3.VBtn("open", click="trigger('load_path', [load_path])", disabled=("loading",), block=True, classes="mt-1",
                     id="load-btn")
             v3.VProgressLinear(v_show="loading", indeterminate=True, color="primary", classes="mt-1", id="progress")
             html.Div("{{ info }}", classes="text-caption")

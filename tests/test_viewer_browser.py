@@ -1,0 +1,189 @@
+"""The viewer in a real browser: system headless Chromium driven by Selenium.
+
+Starts ``warpvol view --no-browser --device cpu`` and checks, from the page alone, that a frame
+arrives, that a drag turns the camera and changes the image, that a preset change and a new
+opacity point change the image, and that a bad path shows a message while the old volume keeps
+rendering. Skips (with how to install a browser) when chromium or chromedriver is missing,
+unless WARPVOL_REQUIRE_BROWSER=1 (CI), where a missing browser fails.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+HOW = "install a browser with: apt-get install -y chromium chromium-driver"
+
+
+def _browser_or_skip():
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not Path(p).exists()]
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        missing.append("the selenium package (pip install '.[test]')")
+    if missing:
+        msg = f"no browser for the viewer test ({', '.join(missing)} missing); {HOW}"
+        if os.environ.get("WARPVOL_REQUIRE_BROWSER"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    _browser_or_skip()
+    port = _free_port()
+    cmd = [sys.executable, "-m", "warpvol.cli", "view", "--no-browser", "--device", "cpu", "--port", str(port),
+           "--max-size", "160"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        lines.append(line)
+        if line.startswith("warpvol viewer: http"):
+            break
+    else:
+        proc.kill()
+        pytest.fail("warpvol view did not print its URL within 120 s:\n" + "".join(lines))
+    if proc.poll() is not None:
+        pytest.fail(f"warpvol view exited with {proc.returncode}:\n" + "".join(lines))
+    yield f"http://127.0.0.1:{port}/"
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def driver(server):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1100,760"):
+        opts.add_argument(a)
+    d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    d.set_page_load_timeout(60)
+    d.get(server)
+    yield d
+    d.quit()
+
+
+def _wait(pred, timeout=60.0, what="condition"):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            v = pred()
+        except Exception:  # noqa: BLE001  (element not there yet)
+            v = None
+        if v:
+            return v
+        time.sleep(0.25)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def _frames(d) -> int:
+    return int(d.execute_script("return window.trame && window.trame.state.get('frames') || 0"))
+
+
+def _view_pixels(d) -> np.ndarray:
+    from PIL import Image
+
+    img = d.find_element("css selector", "#view img")
+    return np.asarray(Image.open(io.BytesIO(img.screenshot_as_png)).convert("RGB"), dtype=np.float32)
+
+
+def _settled(d, timeout=60.0):
+    """Wait for a full-quality frame newer than now, then return the view's pixels."""
+    n = _frames(d)
+    _wait(lambda: _frames(d) > n and "full quality" in d.find_element("id", "readout").text, timeout,
+          "a new full-quality frame")
+    time.sleep(0.5)  # the <img> swaps its source asynchronously
+    return _view_pixels(d)
+
+
+def _camera(d) -> dict:
+    return json.loads(d.find_element("id", "camera").text)
+
+
+def _changed(a, b) -> float:
+    return float(np.abs(a - b).mean())
+
+
+def test_viewer_in_browser(driver):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    d = driver
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
+          "the first rendered frame")
+    d.execute_script("window.trame.trigger('reset_camera')")
+    first = _settled(d)
+    assert first.std() > 1.0, "the first frame is blank"
+    cam0 = _camera(d)
+
+    # drag across the view: the camera turns, the picture changes
+    view = d.find_element("id", "view")
+    ActionChains(d).move_to_element(view).click_and_hold().move_by_offset(60, 0).pause(0.2) \
+        .move_by_offset(60, 20).pause(0.2).release().perform()
+    dragged = _settled(d)
+    cam1 = _camera(d)
+    assert np.linalg.norm(np.subtract(cam1["position"], cam0["position"])) > 1.0, (cam0, cam1)
+    assert _changed(first, dragged) > 1.0
+
+    # 'r' resets the view
+    view.send_keys("r")
+    reset = _settled(d)
+    assert np.allclose(_camera(d)["position"], cam0["position"], atol=1e-2)
+    assert _changed(reset, first) < 1.0
+
+    # a new opacity point, by double-clicking the editor's opacity canvas high up in the middle
+    canvas = d.find_elements("css selector", "#tf-editor canvas.controls-canvas")[0]
+    ActionChains(d).move_to_element_with_offset(canvas, -canvas.size["width"] // 6, -canvas.size["height"] // 3) \
+        .double_click().perform()
+    _wait(lambda: len(d.execute_script("return window.trame.state.get('opacity_nodes')")) > 5, 30,
+          "the new opacity point to reach the state")
+    edited = _settled(d)
+    assert _changed(reset, edited) > 1.0
+
+    # another preset
+    d.execute_script("window.trame.state.set('preset', 'ct-skin')")
+    skin = _settled(d)
+    assert _changed(edited, skin) > 1.0
+
+    # a bad path: message in the page, the old volume still renders
+    field = d.find_element("id", "load-path")
+    if field.tag_name != "input":
+        field = field.find_element("css selector", "input")
+    field.send_keys("/no/such/scan", Keys.ENTER)
+    err = _wait(lambda: d.find_element("id", "error").text, 30, "the error message")
+    assert "/no/such/scan" in err
+    d.execute_script("window.trame.state.set('blending', 'maximum')")
+    mip = _settled(d)
+    assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
