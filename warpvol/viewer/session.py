@@ -134,6 +134,10 @@ class Session:
 
     def swap_volume(self, volume) -> None:
         """Show another volume; on any error the current one stays."""
+        from ..volume import Volume  # noqa: PLC0415
+
+        if not isinstance(volume, Volume):
+            raise TypeError(f"swap_volume needs a warpvol.Volume, got {type(volume).__name__}")
         preset = default_preset(volume)
         renderer = frames.make_renderer(volume, preset, self.device, self.settings.block_size)
         with self._lock:

@@ -1,0 +1,348 @@
+"""The viewer without a browser: trackball math against VTK's own camera, settings mapping,
+refusals of bad input, frames through the session on the CPU, and the scheduler's frame dropping."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import math
+import time
+
+import numpy as np
+import pytest
+
+import warpvol as wv
+from warpvol.cli import sample_path
+from warpvol.viewer import interaction as ia
+from warpvol.viewer.state import ViewSettings, nodes_to_tf, parse_color, render_settings, tf_to_nodes
+
+vtk = pytest.importorskip("vtkmodules.vtkRenderingCore")
+
+W, H = 400, 300
+
+
+def _cam(**kw):
+    base = dict(position=(10.0, -500.0, 40.0), focal_point=(5.0, 0.0, -3.0), view_up=(0.1, 0.0, 1.0), view_angle=30.0)
+    base.update(kw)
+    return wv.Camera(**base)
+
+
+def _vtk_cam(cam: wv.Camera):
+    c = vtk.vtkCamera()
+    c.SetPosition(*cam.position)
+    c.SetFocalPoint(*cam.focal_point)
+    c.SetViewUp(*cam.view_up)
+    c.OrthogonalizeViewUp()
+    c.SetViewAngle(cam.view_angle)
+    return c
+
+
+def _same(cam: wv.Camera, c, atol=1e-6):
+    np.testing.assert_allclose(cam.position, c.GetPosition(), atol=atol * 500)
+    np.testing.assert_allclose(cam.focal_point, c.GetFocalPoint(), atol=atol * 500)
+    np.testing.assert_allclose(cam.basis()[2], c.GetViewUp(), atol=1e-6)
+
+
+def _project(cam: wv.Camera, point, width, height):
+    """Pixel (col, row from the top) where a world point lands, perspective."""
+    forward, right, up = cam.basis()
+    v = np.subtract(point, cam.position)
+    z = v @ forward
+    half_h = math.tan(math.radians(cam.view_angle) / 2)
+    x = (v @ right) / z / (half_h * width / height)
+    y = (v @ up) / z / half_h
+    return (x + 1) * width / 2, (1 - y) * height / 2
+
+
+# -- trackball math: the same numbers as vtkInteractorStyleTrackballCamera --------------------------
+def test_rotate_matches_vtk_azimuth_elevation():
+    cam = _cam()
+    dx, dy = 37.0, -21.0
+    got = ia.rotate(cam, dx, dy, W, H)
+    c = _vtk_cam(cam)  # what TrackballCamera::Rotate does, step by step
+    c.Azimuth(dx * (-20.0 / W) * 10.0)
+    c.Elevation(dy * (-20.0 / H) * 10.0)
+    c.OrthogonalizeViewUp()
+    _same(got, c)
+
+
+def test_rotate_right_drag_turns_camera_left_by_hand():
+    # Camera on -y looking at the origin, z up: a drag of W/20 px to the right is -10 deg azimuth,
+    # which moves the eye towards -x (the scene turns with the mouse).
+    d = 500.0
+    cam = wv.Camera(position=(0, -d, 0), focal_point=(0, 0, 0), view_up=(0, 0, 1))
+    got = ia.rotate(cam, W / 20, 0, W, H)
+    np.testing.assert_allclose(got.position, (-d * math.sin(math.radians(10)), -d * math.cos(math.radians(10)), 0),
+                               atol=1e-9)
+    np.testing.assert_allclose(got.view_up, (0, 0, 1), atol=1e-12)
+
+
+def test_rotate_over_the_pole_keeps_a_valid_frame():
+    cam = _cam()
+    for _ in range(40):  # 40 drags of 10 degrees elevation: over the top and beyond
+        cam = ia.rotate(cam, 0.0, -H / 20, W, H)
+    f, r, u = cam.basis()
+    assert abs(f @ u) < 1e-9 and abs(np.linalg.norm(u) - 1) < 1e-9
+    assert cam.distance == pytest.approx(_cam().distance)
+
+
+def test_dolly_matches_vtk():
+    cam = _cam()
+    got = ia.drag_dolly(cam, 30.0, H)
+    c = _vtk_cam(cam)
+    c.Dolly(1.1 ** (10.0 * 30.0 / (H / 2)))
+    _same(got, c)
+    assert got.distance < cam.distance  # dragging up zooms in
+
+
+def test_wheel_one_notch_is_vtks_factor_and_fractions_are_smooth():
+    cam = _cam()
+    assert ia.wheel(cam, -1).distance == pytest.approx(cam.distance / 1.1**2)
+    assert ia.wheel(cam, 1).distance == pytest.approx(cam.distance * 1.1**2)
+    half = ia.wheel(cam, -0.5).distance  # a touchpad sends fractions
+    assert cam.distance > half > ia.wheel(cam, -1).distance
+    assert ia.wheel(cam, -1000).distance == pytest.approx(cam.distance / 1.1 ** (2 * ia.MAX_SPIN))
+
+
+def test_parallel_dolly_changes_scale_not_position():
+    cam = _cam(parallel_projection=True, parallel_scale=100.0)
+    got = ia.dolly(cam, 2.0)
+    assert got.parallel_scale == pytest.approx(50.0) and got.position == cam.position
+
+
+def test_pan_keeps_the_point_under_the_mouse():
+    cam = _cam()
+    fp = np.asarray(cam.focal_point)
+    c0, r0 = _project(cam, fp, W, H)
+    got = ia.pan(cam, 25.0, 10.0, H)  # mouse right 25 px and up 10 px (display y is up)
+    c1, r1 = _project(got, fp, W, H)
+    assert c1 - c0 == pytest.approx(25.0, abs=1e-6)
+    assert r1 - r0 == pytest.approx(-10.0, abs=1e-6)
+    np.testing.assert_allclose(np.subtract(got.position, cam.position), np.subtract(got.focal_point, fp))
+
+
+def test_spin_rolls_about_the_view_direction():
+    cam = _cam()
+    got = ia.spin(cam, W, H / 2, W / 2, H, W, H)  # from 3 o'clock to 12 o'clock: +90 degrees
+    c = _vtk_cam(cam)
+    c.Roll(90.0)
+    _same(got, c)
+
+
+def test_trackball_buttons_and_modifiers():
+    cam = _cam()
+    tb = ia.Trackball(cam, (W, H))
+    tb.handle({"type": "LeftButtonPress", "x": 100, "y": 100})
+    assert tb.active and tb.motion == "rotate"
+    assert tb.handle({"type": "MouseMove", "x": 130, "y": 90})
+    _same(tb.camera, _rotated := _vtk_rotate(cam, 30, -10))
+    tb.handle({"type": "LeftButtonRelease", "x": 130, "y": 90})
+    assert not tb.active
+    assert not tb.handle({"type": "MouseMove", "x": 200, "y": 200})  # no button: nothing moves
+    for event, motion in ((dict(type="LeftButtonPress", shiftKey=1), "pan"),
+                          (dict(type="MiddleButtonPress"), "pan"),
+                          (dict(type="RightButtonPress"), "dolly"),
+                          (dict(type="LeftButtonPress", ctrlKey=1), "spin")):
+        tb.handle({"x": 0, "y": 0, **event})
+        assert tb.motion == motion
+        tb.release()
+    before = tb.camera
+    tb.handle({"type": "StartMouseWheel", "spinY": -1, "x": 0, "y": 0})  # vtk-js repeats it as MouseWheel
+    assert tb.camera is before
+    tb.handle({"type": "MouseWheel", "spinY": -1, "x": 0, "y": 0})
+    assert tb.camera.distance == pytest.approx(before.distance / 1.21)
+
+
+def _vtk_rotate(cam, dx, dy):
+    c = _vtk_cam(cam)
+    c.Azimuth(dx * (-20.0 / W) * 10.0)
+    c.Elevation(dy * (-20.0 / H) * 10.0)
+    c.OrthogonalizeViewUp()
+    return c
+
+
+@pytest.mark.parametrize("event", [{"type": "MouseMove", "x": "a", "y": 0}, {"type": "MouseMove", "x": float("nan")},
+                                   {"x": 1}, {"type": "MouseWheel", "spinY": None}])
+def test_trackball_refuses_malformed_events(event):
+    tb = ia.Trackball(_cam(), (W, H))
+    tb.press("left", 0, 0)
+    with pytest.raises(ValueError):
+        tb.handle(event)
+
+
+# -- settings -------------------------------------------------------------------------------------
+def test_render_settings_mapping():
+    s = ViewSettings(shade=True, ambient=0.3, background=(0.1, 0.2, 0.3), step_factor=1.0)
+    full = render_settings(s, 320, 200, default_step=0.25, tf_domain=(-1000, 3000))
+    assert full["width"] == 320 and full["height"] == 200
+    assert full["step"] == pytest.approx(0.5)  # one voxel = twice the default half-voxel step
+    assert full["lighting"] == dict(ambient=0.3, diffuse=0.7, specular=0.2, specular_power=10.0)
+    assert full["isovalue"] is None and full["dtype"] == "uint8" and full["background"] == (0.1, 0.2, 0.3)
+    coarse = render_settings(s, 320, 200, default_step=0.25, tf_domain=(-1000, 3000), interactive=True)
+    assert (coarse["width"], coarse["height"]) == (160, 100) and coarse["step"] == pytest.approx(1.0)
+    iso = render_settings(s.replace(blending="isosurface"), 8, 8, default_step=1, tf_domain=(-1000, 3000))
+    assert iso["isovalue"] == pytest.approx(1000.0)
+    assert render_settings(ViewSettings(), 8, 8, default_step=0.4, tf_domain=(0, 1))["step"] == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize("change", [dict(blending="bogus"), dict(ambient=2.0), dict(ambient="x"), dict(block_size=3.5),
+                                    dict(block_size=40), dict(shade="yes"), dict(background="#zzzzzz"),
+                                    dict(background=(2, 0, 0)), dict(step_factor=float("inf")), dict(isovalue="nan"),
+                                    dict(preset="nope"), dict(nonsense=1)])
+def test_settings_refuse_bad_values(change):
+    s = ViewSettings()
+    with pytest.raises(ValueError):
+        s.replace(**change)
+
+
+def test_parse_color():
+    assert parse_color("#ff8000") == (1.0, 128 / 255, 0.0)
+    assert parse_color([0, 0.5, 1]) == (0.0, 0.5, 1.0)
+
+
+def test_tf_nodes_round_trip_and_refusals():
+    tf = wv.TransferFunction.preset("ct-skin")
+    color, opacity = tf_to_nodes(tf)
+    back = nodes_to_tf(color, opacity)
+    np.testing.assert_allclose(back.lut(), tf.lut())
+    for bad in ([[0, 1.5], [1, 0.2]], [[0, 0.1], [0, 0.2]], [["a", 0.1]], [], "x"):
+        with pytest.raises(ValueError):
+            nodes_to_tf(color, bad)
+
+
+# -- the session on the CPU -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def volume():
+    return wv.load(sample_path(), progress=False)
+
+
+@pytest.fixture
+def session(volume):
+    from warpvol.viewer.session import Session
+
+    return Session(volume, device="cpu", size=(48, 40))
+
+
+def _decode(content):
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(content)).convert("RGB"), dtype=np.float32)
+
+
+def test_session_frames_coarse_and_fine(session):
+    content, meta = session.frame(interactive=True)
+    assert meta["type"] == "image/jpeg" and (meta["w"], meta["h"]) == (24, 20)
+    assert _decode(content).shape == (20, 24, 3)
+    content, meta = session.frame(interactive=False)
+    assert meta["type"] == "image/png" and (meta["w"], meta["h"]) == (48, 40)
+    still = _decode(content)
+    np.testing.assert_array_equal(still, session.screenshot().astype(np.float32))  # PNG is lossless
+    assert still.std() > 1 and session.timings["render_ms"] > 0 and session.timings["encode_ms"] > 0
+
+
+def test_session_camera_tf_and_settings_change_the_image(session):
+    base = session.screenshot().astype(np.float32)
+    session.process_interaction_event({"type": "LeftButtonPress", "x": 10, "y": 10})
+    session.process_interaction_event({"type": "MouseMove", "x": 25, "y": 10})
+    assert session.interactive()
+    session.process_interaction_event({"type": "LeftButtonRelease", "x": 25, "y": 10})
+    turned = session.screenshot().astype(np.float32)
+    assert np.abs(turned - base).mean() > 1
+    session.reset_camera()
+    np.testing.assert_array_equal(session.screenshot(), base)
+    session.update(preset="ct-skin")
+    assert session.tf.name == "ct-skin" and np.abs(session.screenshot() - base).mean() > 1
+    assert session.timings.get("tf_ms") is not None  # LUT + skip maps rebuilt, timed
+    session.update(blending="maximum", background="#ffffff")
+    assert session.settings.background == (1.0, 1.0, 1.0)
+    assert session.screenshot()[0, 0].tolist() == [255, 255, 255]
+
+
+def test_session_keeps_state_on_bad_input(session, volume):
+    old = session.settings
+    with pytest.raises(ValueError):
+        session.update(ambient=-1)
+    assert session.settings is old
+    with pytest.raises(TypeError):
+        session.swap_volume("not a volume")
+    assert session.volume is volume and session.screenshot().std() > 1
+
+
+# -- the page's handlers without a browser ------------------------------------------------------------
+@pytest.fixture
+def app(volume):
+    pytest.importorskip("trame")
+    from warpvol.viewer.app import ViewerApp
+    from warpvol.viewer.session import Session
+
+    return ViewerApp(Session(volume, device="cpu", size=(32, 32)))
+
+
+def test_app_refuses_out_of_range_values_and_puts_the_control_back(app):
+    app._make_setter("ambient")(ambient=7.0)
+    assert "ambient" in app.state.error and app.state.ambient == pytest.approx(0.1)
+    assert app.session.settings.ambient == pytest.approx(0.1)
+    app._make_setter("isovalue")(isovalue=1e9)
+    assert "isovalue" in app.state.error
+    app._on_nodes(color_nodes=app.state.color_nodes, opacity_nodes=[[0, 3.0], [1, 0.0]])
+    assert "transfer function" in app.state.error and app.session.tf.name == "ct-bone"
+
+
+@pytest.mark.parametrize("path", ["/no/such/scan", str(sample_path() / "LICENSE")])
+def test_app_load_bad_path_keeps_the_volume(app, path):
+    before = app.session.volume
+    asyncio.run(app._load(path))
+    assert path in app.state.error and not app.state.loading
+    assert app.session.volume is before and app.session.screenshot().std() > 1
+
+
+def test_app_load_good_path(app, tmp_path):
+    data = np.zeros((6, 8, 10), np.float32)
+    data[2:4, 3:5, 4:6] = 1.0
+    np.save(tmp_path / "cube.npy", data)
+    asyncio.run(app._load(str(tmp_path / "cube.npy")))
+    assert not app.state.error and app.session.volume.dims == (10, 8, 6)
+    assert app.state.preset == "mr-default" and app.state.value_range == [0.0, 1.0]
+
+
+# -- the scheduler: newest state only, coarse then fine ----------------------------------------------
+class _SlowSession:
+    def __init__(self):
+        self.rendered = []
+        self.version = 0
+        self.timings = {}
+        self.moving = True
+
+    def interactive(self):
+        return self.moving
+
+    def frame(self, interactive):
+        v = self.version
+        time.sleep(0.05)
+        self.rendered.append((v, interactive))
+        return b"x", {"type": "image/jpeg"}
+
+
+def test_scheduler_drops_stale_frames_and_finishes_at_full_quality():
+    from warpvol.viewer.session import FrameScheduler
+
+    async def scenario():
+        s = _SlowSession()
+        pushed = []
+        sched = FrameScheduler(s, settle_s=0.1)
+        sched.set_push_callback(lambda c, m: pushed.append(m))
+        for i in range(20):  # 20 requests in 0.2 s while each frame takes 0.05 s
+            s.version = i
+            sched.schedule_render()
+            await asyncio.sleep(0.01)
+        s.moving = False
+        await asyncio.sleep(0.6)
+        await sched.close()
+        return s, pushed
+
+    s, pushed = asyncio.run(scenario())
+    assert len(s.rendered) <= 8, s.rendered  # not 20: requests made during a frame coalesce
+    assert len(pushed) == len(s.rendered)
+    last_version, last_interactive = s.rendered[-1]
+    assert last_version == 19 and last_interactive is False  # newest state, then the still frame
+    assert any(i for _, i in s.rendered[:-1])
