@@ -128,6 +128,14 @@ def _settled(d, timeout=60.0):
     return _view_pixels(d)
 
 
+def _url(d, handle) -> str:
+    here = d.current_window_handle
+    d.switch_to.window(handle)
+    url = d.current_url
+    d.switch_to.window(here)
+    return url
+
+
 def _camera(d) -> dict:
     return json.loads(d.find_element("id", "camera").text)
 
@@ -138,6 +146,7 @@ def _changed(a, b) -> float:
 
 def test_viewer_in_browser(driver):
     from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
     from selenium.webdriver.common.keys import Keys
 
     d = driver
@@ -156,6 +165,12 @@ def test_viewer_in_browser(driver):
     cam1 = _camera(d)
     assert np.linalg.norm(np.subtract(cam1["position"], cam0["position"])) > 1.0, (cam0, cam1)
     assert _changed(first, dragged) > 1.0
+
+    # the wheel (a touchpad scroll arrives the same way) zooms: the eye moves towards the focal point
+    ActionChains(d).scroll_from_origin(ScrollOrigin.from_element(view), 0, -120).perform()
+    _settled(d)
+    cam2 = _camera(d)
+    assert np.linalg.norm(cam2["position"]) != pytest.approx(np.linalg.norm(cam1["position"]), rel=1e-3), (cam1, cam2)
 
     # 'r' resets the view
     view.send_keys("r")
@@ -187,3 +202,13 @@ def test_viewer_in_browser(driver):
     d.execute_script("window.trame.state.set('blending', 'maximum')")
     mip = _settled(d)
     assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
+    assert float(d.execute_script("return window.trame.state.get('transport_ms')")) >= 0
+
+    # a second tab on the same server gets frames too
+    first_tab = d.current_window_handle
+    d.switch_to.new_window("tab")
+    d.get(_url(d, first_tab))
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed(), 60, "a frame in the second tab")
+    assert _view_pixels(d).std() > 1.0
+    d.close()
+    d.switch_to.window(first_tab)
