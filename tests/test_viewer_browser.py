@@ -212,3 +212,28 @@ def test_viewer_in_browser(driver):
     assert _view_pixels(d).std() > 1.0
     d.close()
     d.switch_to.window(first_tab)
+
+
+NOTEBOOK_CELLS = [
+    "import asyncio, urllib.request\nimport warpvol as wv\nfrom warpvol.cli import sample_path\n"
+    "v = wv.Viewer(sample_path(), device='cpu', max_size=48)",
+    "await v.show()",
+    # fetched from a thread: the kernel's event loop is the one serving the page
+    "r = await asyncio.to_thread(urllib.request.urlopen, v.app.ui.url)\nprint('status', r.status)",
+    "v.update(blending='maximum')\nv.camera = wv.Camera.orbit(v.volume, azimuth=40)\n"
+    "print('frame', v.settings.blending, v.screenshot(size=(40, 30)).shape)",
+]
+
+
+def test_viewer_in_a_notebook():
+    """``await Viewer.show()`` in a Jupyter kernel shows an iframe whose server answers."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(c) for c in NOTEBOOK_CELLS]
+    nbclient.NotebookClient(nb, timeout=180, kernel_name="python3").execute()
+    html = [o["data"].get("text/html", "") for o in nb.cells[1].outputs if o.get("output_type") == "display_data"]
+    assert any("<iframe" in h and "trame__template" in h for h in html), nb.cells[1].outputs
+    text = "".join(o.get("text", "") for c in nb.cells[2:] for o in c.outputs if o.get("output_type") == "stream")
+    assert "status 200" in text and "frame maximum (30, 40, 3)" in text, text
