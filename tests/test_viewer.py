@@ -346,3 +346,51 @@ def test_scheduler_drops_stale_frames_and_finishes_at_full_quality():
     last_version, last_interactive = s.rendered[-1]
     assert last_version == 19 and last_interactive is False  # newest state, then the still frame
     assert any(i for _, i in s.rendered[:-1])
+
+
+def test_render_error_is_reported_and_the_next_frame_works(app, monkeypatch):
+    from warpvol.viewer import frames
+
+    real = frames.render_frame
+    calls = []
+
+    def flaky(*a, **kw):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError("device lost")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(frames, "render_frame", flaky)
+    pushed = []
+
+    async def scenario():
+        app.scheduler.set_push_callback(lambda c, m: pushed.append(m))
+        app.scheduler.schedule_render()
+        await asyncio.sleep(0.5)
+        assert "render failed: device lost" in app.state.error and not pushed
+        app.scheduler.schedule_render()
+        await asyncio.sleep(1.0)
+        await app.scheduler.close()
+
+    asyncio.run(scenario())
+    assert pushed and pushed[-1]["type"] == "image/png"
+
+
+def test_viewer_serves_in_a_thread_and_scripts_drive_it(volume):
+    pytest.importorskip("trame")
+    import urllib.request
+
+    v = wv.Viewer(volume, device="cpu", max_size=32)
+    url = v.serve(block=False)
+    try:
+        assert url.startswith("http://127.0.0.1:")
+        assert urllib.request.urlopen(url, timeout=30).status == 200
+        v.update(blending="maximum")
+        v.camera = wv.Camera.orbit(volume, azimuth=90)
+        assert v.settings.blending == "maximum" and v.camera.position != wv.Camera.orbit(volume).position
+        assert v.screenshot(size=(20, 16)).shape == (16, 20, 3)
+        with pytest.raises(ValueError):
+            v.update(diffuse=3)
+    finally:
+        v.stop()
+    assert not v.server.running

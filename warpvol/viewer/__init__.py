@@ -148,6 +148,17 @@ class Viewer:
             raise RuntimeError("the viewer's server did not start within 60 s")
         return self.url
 
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop a server started with ``serve(block=False)`` or ``show()`` outside Jupyter."""
+        import asyncio  # noqa: PLC0415
+
+        loop = getattr(self, "_loop", None)
+        if self._thread is None or loop is None or not loop.is_running():
+            return
+        asyncio.run_coroutine_threadsafe(self.server.stop(), loop).result(timeout)
+        self._thread.join(timeout)
+        self._thread = None
+
     def show(self, port: int = 0):
         """Inline in a Jupyter notebook (an iframe of the page); elsewhere a browser tab.
 

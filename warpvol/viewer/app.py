@@ -84,8 +84,6 @@ class ViewerApp:
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(self.session.tf.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
                                    volume_info=repr(vol), histogram=_histogram(vol, self.session.tf.domain)))
-            if s.isovalue is None:
-                self.state.isovalue = 0.5 * (lo + hi)
         finally:
             self._syncing = False
 

@@ -45,6 +45,12 @@ def encode(rgb: np.ndarray, interactive: bool, jpeg_quality: int = 85, still_for
     return buf.getvalue(), "image/png"
 
 
+def _mid(volume) -> float:
+    """The isosurface slider's start: the middle of the data range."""
+    lo, hi = volume.value_range
+    return 0.5 * (float(lo) + float(hi))
+
+
 def default_preset(volume) -> str:
     return "ct-bone" if (volume.modality or "").upper() == "CT" else "mr-default"
 
@@ -63,7 +69,7 @@ class Session:
     def __init__(self, volume, tf=None, device=None, size=(512, 512), settings: ViewSettings | None = None,
                  still_format: str = "png"):
         preset = tf if isinstance(tf, str) else default_preset(volume)
-        self.settings = settings or ViewSettings(preset=preset)
+        self.settings = settings or ViewSettings(preset=preset, isovalue=_mid(volume))
         self.device = device
         self.volume = volume
         self.renderer = frames.make_renderer(volume, tf if tf is not None else preset, device,
@@ -143,7 +149,7 @@ class Session:
         with self._lock:
             self.volume, self.renderer, self.tf = volume, renderer, renderer.tf
             self._pending_tf = None
-            self.settings = self.settings.replace(preset=preset, isovalue=None, cmap="preset")
+            self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset")
             self.trackball.camera = Camera.orbit(volume)
         self.touch()
 
