@@ -394,3 +394,20 @@ def test_viewer_serves_in_a_thread_and_scripts_drive_it(volume):
     finally:
         v.stop()
     assert not v.server.running
+
+
+def test_app_load_dicom_reports_progress(app, monkeypatch):
+    seen = []
+    monkeypatch.setattr(type(app), "_set_progress", lambda self, p, text: seen.append((p, text)))
+    asyncio.run(app._load(str(sample_path())))
+    assert not app.state.error and app.session.volume.dims == (128, 128, 28)
+    assert seen[-1] == (100, "Reading DICOM slices 28/28")
+    assert any(text.startswith("Reading DICOM headers") for _, text in seen)
+
+
+def test_load_progress_callback():
+    calls = []
+    wv.load(sample_path(), progress=lambda done, total, stage: calls.append((done, total, stage)))
+    stages = {c[2] for c in calls}
+    assert stages == {"Reading DICOM headers", "Reading DICOM slices"}
+    assert (28, 28, "Reading DICOM slices") in calls and all(0 <= d <= t for d, t, _ in calls)

@@ -66,7 +66,7 @@ def load(
     *,
     series: str | int | None = None,
     resample: bool | float = False,
-    progress: bool = True,
+    progress=True,
     spacing=None,
     origin=None,
     key: str | None = None,
@@ -87,7 +87,9 @@ def load(
             gaps), ``True`` resamples them onto one along the slice normal with the smallest
             gap as z spacing; a number gives the z spacing in mm instead. Ignored for regular
             stacks.
-        progress: Show a progress bar (stderr) while reading more than 50 DICOM files.
+        progress: Show a progress bar (stderr) while reading more than 50 DICOM files; or a
+            callable ``progress(done, total, stage)`` called per DICOM file instead (the viewer's
+            progress bar).
         spacing: Voxel spacing (x, y, z) in mm for ``.npy``/``.npz``/raw files; default 1 mm.
         origin: World position (x, y, z) in mm of the first voxel for ``.npy``/``.npz``/raw
             files; default (0, 0, 0).
@@ -523,12 +525,22 @@ def _is_non_image_object(ds) -> bool:
     return sop_class == _DICOMDIR_UID or "Image" not in sop_class.name
 
 
-def _progress(items, progress: bool, desc: str):
+def _progress(items, progress, desc: str):
+    if callable(progress):
+        return _report_progress(items, progress, desc)
     if not progress or len(items) <= _PROGRESS_MIN_FILES:
         return items
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     return tqdm(items, desc=desc, unit="file", file=sys.stderr, leave=False)
+
+
+def _report_progress(items, callback, desc: str):
+    total = len(items)
+    for i, item in enumerate(items):
+        callback(i, total, desc)
+        yield item
+    callback(total, total, desc)
 
 
 def _transfer_syntax(ds):

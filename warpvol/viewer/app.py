@@ -69,7 +69,7 @@ class ViewerApp:
     def _init_state(self):
         st = self.state
         st.update(dict(error="", info="", loading=False, load_path="", fps=0.0, render_ms=0.0, encode_ms=0.0,
-                       transport_ms=0.0, tf_ms=0.0, samples=0.0, frame_size="", camera_json="", frames=0,
+                       transport_ms=0.0, tf_ms=0.0, load_progress=0, samples=0.0, frame_size="", camera_json="", frames=0,
                        quality_mode=""))
         self._push_volume_state()
 
@@ -192,8 +192,14 @@ class ViewerApp:
 
         with self.state:
             self.state.loading, self.state.error, self.state.info = True, "", f"loading {path} …"
+            self.state.load_progress = 0
+        loop = asyncio.get_running_loop()
+
+        def progress(done, total, stage):  # called on the loading thread: hand over to the loop
+            loop.call_soon_threadsafe(self._set_progress, round(100 * done / max(total, 1)), f"{stage} {done}/{total}")
+
         try:
-            volume = await asyncio.to_thread(load, path, progress=False)
+            volume = await asyncio.to_thread(load, path, progress=progress)
             await asyncio.to_thread(self.session.swap_volume, volume)
         except Exception as exc:  # noqa: BLE001  (any failure: message, keep the old volume)
             with self.state:
@@ -205,6 +211,10 @@ class ViewerApp:
             self.state.info = f"loaded {path}"
             self._push_volume_state()
         self.render()
+
+    def _set_progress(self, percent, text):
+        with self.state:
+            self.state.load_progress, self.state.info = percent, text
 
     # -- layout --------------------------------------------------------------------------------
     def _layout(self):
@@ -274,6 +284,8 @@ class ViewerApp:
                           __events=[("keydown_enter", "keydown.enter")], keydown_enter="trigger('load_path', [load_path])")
             v3.VBtn("open", click="trigger('load_path', [load_path])", disabled=("loading",), block=True, classes="mt-1",
                     id="load-btn")
-            v3.VProgressLinear(v_show="loading", indeterminate=True, color="primary", classes="mt-1", id="progress")
+            # Determinate while DICOM files are read (load reports each file), indeterminate otherwise.
+            v3.VProgressLinear(v_show="loading", model_value=("load_progress",),
+                               indeterminate=("!load_progress",), color="primary", classes="mt-1", id="progress")
             html.Div("{{ info }}", classes="text-caption")
             html.Div("{{ volume_info }}", classes="text-caption", style="word-break: break-all;")
