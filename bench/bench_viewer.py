@@ -70,6 +70,7 @@ async def _measure(session: Session, events: int, stills: int, edits: int) -> di
     adapter.on_interaction("bench", {"type": "LeftButtonRelease", "x": w / 2, "y": h / 2})
     for _ in range(stills):
         session.last_change = 0.0  # at rest: the scheduler draws the full-quality frame
+        session.invalidate()  # (it skips a still of a view already on screen)
         ms, t = await one(scheduler.schedule_render)
         out["still_ms"].append(ms)
         out["still_render_ms"].append(t["render_ms"])
@@ -88,7 +89,8 @@ async def _measure(session: Session, events: int, stills: int, edits: int) -> di
         ms, t = await one(edit)
         out["tf_edit_ms"].append(ms)
         out["tf_update_ms"].append(t.get("tf_ms"))
-        await asyncio.sleep(0.1)  # let the still frame after the edit go by
+        session.last_change = 0.0  # wait out the still frame after the edit: each edit starts at rest
+        await one(scheduler.schedule_render)
     await scheduler.close()
     return out
 

@@ -210,6 +210,19 @@ def test_tf_nodes_round_trip_and_refusals():
             nodes_to_tf(color, bad)
 
 
+def test_device_composite_matches_the_host_one(volume):
+    from warpvol.viewer import frames
+    from warpvol.viewer.session import Session
+
+    s = Session(volume, device="cpu", size=(40, 30))
+    st = s.frame_settings(False)
+    st["background"] = (0.2, 0.4, 0.6)
+    ref = wv.to_uint8(wv.composite(s.renderer.render(s.camera, **frames._kwargs(st)), st["background"]))
+    got = frames.render_frame(s.renderer, s.camera, st)
+    assert got.dtype == np.uint8 and got.shape == (30, 40, 3)
+    assert np.abs(got.astype(int) - ref).max() <= 1  # rounding half up vs NumPy's half to even
+
+
 # -- the session on the CPU -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def volume():
@@ -233,6 +246,10 @@ def test_session_frames_coarse_and_fine(session):
     content, meta = session.frame(interactive=True)
     assert meta["type"] == "image/jpeg" and (meta["w"], meta["h"]) == (24, 20)
     assert _decode(content).shape == (20, 24, 3)
+    content, meta = session.frame(interactive=False)
+    assert meta["type"] == "image/jpeg" and (meta["w"], meta["h"]) == (48, 40)
+    assert np.abs(_decode(content) - session.screenshot()).mean() < 3  # quality 95
+    session.still_format = "png"
     content, meta = session.frame(interactive=False)
     assert meta["type"] == "image/png" and (meta["w"], meta["h"]) == (48, 40)
     still = _decode(content)
@@ -373,7 +390,7 @@ def test_render_error_is_reported_and_the_next_frame_works(app, monkeypatch):
         await app.scheduler.close()
 
     asyncio.run(scenario())
-    assert pushed and pushed[-1]["type"] == "image/png"
+    assert pushed and pushed[-1]["type"] == "image/jpeg" and pushed[-1]["quality"] == 100
 
 
 def test_viewer_serves_in_a_thread_and_scripts_drive_it(volume):
@@ -411,3 +428,22 @@ def test_load_progress_callback():
     stages = {c[2] for c in calls}
     assert stages == {"Reading DICOM headers", "Reading DICOM slices"}
     assert (28, 28, "Reading DICOM slices") in calls and all(0 <= d <= t for d, t, _ in calls)
+
+
+def test_scheduler_does_not_redraw_an_unchanged_still():
+    from warpvol.viewer.session import FrameScheduler
+
+    async def scenario():
+        s = _SlowSession()
+        s.moving = False
+        sched = FrameScheduler(s, settle_s=0.05)
+        for _ in range(3):  # e.g. clicks without a drag: same view, nothing new to draw
+            sched.schedule_render()
+            await asyncio.sleep(0.15)
+        s.version += 1
+        sched.schedule_render()
+        await asyncio.sleep(0.15)
+        await sched.close()
+        return s.rendered
+
+    assert asyncio.run(scenario()) == [(0, False), (1, False)]

@@ -32,12 +32,14 @@ class Viewer:
         tf: A :class:`TransferFunction` or preset name; the modality's preset when omitted.
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         max_size: Frame edge cap in pixels (``max_size**2`` pixels at most); None: no cap.
+        still_format: Frames at rest as ``"jpeg"`` (quality 95, 4:4:4) or ``"png"`` (lossless).
 
     ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
     re-renders every connected page. ``screenshot()`` returns the current full-quality frame.
     """
 
-    def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512)):
+    def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512),
+                 still_format: str = "jpeg"):
         from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
         from .session import Session  # noqa: PLC0415
 
@@ -45,7 +47,9 @@ class Viewer:
             from ..io import load  # noqa: PLC0415
 
             volume = load(Path(volume), progress=False)
-        self.session = Session(volume, tf, device=device, size=size)
+        if still_format not in ("jpeg", "png"):
+            raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
+        self.session = Session(volume, tf, device=device, size=size, still_format=still_format)
         self.app = ViewerApp(self.session, max_size=max_size)
         self.server = self.app.server
         self._thread = None

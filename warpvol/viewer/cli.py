@@ -21,6 +21,8 @@ def add_subparser(subparsers) -> None:
     v.add_argument("--blending", choices=BLENDINGS, default=None)
     v.add_argument("--max-size", type=int, default=None,
                    help="cap the frame at this many pixels squared (default: 1024 on a GPU, 256 on the CPU)")
+    v.add_argument("--lossless", action="store_true",
+                   help="send frames at rest as PNG (default: JPEG quality 95, which is faster at 1024²)")
     v.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
 
 
@@ -39,7 +41,8 @@ def run(args) -> int:
 
     wp.config.log_level = wp.LOG_WARNING
     volume = load(args.input or sample_path(), series=args.series, progress=True)
-    viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size)
+    viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size,
+                    still_format="png" if args.lossless else "jpeg")
     if args.max_size is None:  # the device is only known once the renderer exists
         cpu = viewer.session.renderer.device.is_cpu
         viewer.app.adapter.max_pixel_count = (256 if cpu else 1024) ** 2

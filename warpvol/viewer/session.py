@@ -29,8 +29,11 @@ from .state import ViewSettings, colormap_nodes, nodes_to_tf, render_settings, t
 SETTLE_S = 0.25
 
 
-def encode(rgb: np.ndarray, interactive: bool, jpeg_quality: int = 85, still_format: str = "png") -> tuple[bytes, str]:
-    """(bytes, mime type): libjpeg-turbo (simplejpeg) while moving; PNG (lossless) at rest by default."""
+def encode(rgb: np.ndarray, interactive: bool, jpeg_quality: int = 85, still_format: str = "jpeg") -> tuple[bytes, str]:
+    """(bytes, mime type): libjpeg-turbo (simplejpeg) while moving (quality 85, 4:2:0, fast DCT);
+    at rest JPEG quality 95 with full-resolution colour (4:4:4), or lossless PNG with
+    ``still_format="png"`` (PNG at 1024² took 34–49 ms on the 2-core dev machine, JPEG 95 took
+    6–8 ms: PNG would overrun the still frame's 15 ms budget, hence not the default)."""
     if interactive or still_format == "jpeg":
         import simplejpeg  # noqa: PLC0415
 
@@ -63,11 +66,11 @@ class Session:
         tf: A TransferFunction or preset name; the modality's preset when omitted.
         device: Warp device.
         size: Initial frame size (width, height); the page's widget size replaces it.
-        still_format: ``"png"`` (lossless) or ``"jpeg"`` (quality 95) for frames at rest.
+        still_format: ``"jpeg"`` (quality 95, 4:4:4; the default) or ``"png"`` (lossless) for frames at rest.
     """
 
     def __init__(self, volume, tf=None, device=None, size=(512, 512), settings: ViewSettings | None = None,
-                 still_format: str = "png"):
+                 still_format: str = "jpeg"):
         preset = tf if isinstance(tf, str) else default_preset(volume)
         self.settings = settings or ViewSettings(preset=preset, isovalue=_mid(volume))
         self.device = device
@@ -78,6 +81,7 @@ class Session:
         self.trackball = Trackball(Camera.orbit(volume), size)
         self.still_format = still_format
         self.last_change = 0.0
+        self.version = 0  # bumped on every change: a still frame of an unchanged view is not redrawn
         self.timings: dict = {}
         self._lock = threading.Lock()  # the renderer is swapped and used under it
         self._pending_tf: TransferFunction | None = None
@@ -101,6 +105,11 @@ class Session:
     def touch(self) -> None:
         """Note a change: frames stay coarse until nothing has changed for SETTLE_S."""
         self.last_change = time.monotonic()
+        self.version += 1
+
+    def invalidate(self) -> None:
+        """Make the next frame at rest be drawn even though nothing changed."""
+        self.version += 1
 
     def interactive(self) -> bool:
         return self.trackball.active or time.monotonic() - self.last_change < SETTLE_S
@@ -213,10 +222,11 @@ class Session:
 
     def process_resize_event(self, width: int, height: int) -> None:
         self.trackball.size = (max(16, int(width)), max(16, int(height)))
+        self.invalidate()
 
     def process_interaction_event(self, event: dict) -> None:
         if self.trackball.handle(event):
-            self.last_change = time.monotonic()
+            self.touch()
 
 
 class FrameScheduler:
@@ -235,6 +245,7 @@ class FrameScheduler:
         self._event: asyncio.Event | None = None
         self._task = None
         self._still_timer = None
+        self._still_version = None  # Session.version of the last frame at rest that was pushed
         self.frames_rendered = 0
 
     @property
@@ -258,6 +269,9 @@ class FrameScheduler:
             await self._event.wait()
             self._event.clear()  # requests made while this frame renders coalesce into one
             interactive = self._rca.interactive()
+            version = getattr(self._rca, "version", None)
+            if not interactive and version is not None and version == self._still_version:
+                continue  # that exact view is already on screen at full quality
             try:
                 content, meta = await loop.run_in_executor(self._executor, self._rca.frame, interactive)
             except Exception as exc:  # noqa: BLE001  (a bad frame must not end the loop)
@@ -265,6 +279,8 @@ class FrameScheduler:
                     self.on_error(exc)
                 continue
             self.frames_rendered += 1
+            if not interactive:
+                self._still_version = version
             if self._push:
                 self._push(content, meta)
             if self.on_frame:
