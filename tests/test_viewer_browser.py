@@ -80,12 +80,19 @@ def server():
 
 
 @pytest.fixture(scope="module")
-def driver(server):
+def downloads(tmp_path_factory):
+    return tmp_path_factory.mktemp("downloads")
+
+
+@pytest.fixture(scope="module")
+def driver(server, downloads):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
+    opts.add_experimental_option("prefs", {"download.default_directory": str(downloads),
+                                           "download.prompt_for_download": False})
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1100,760"):
         opts.add_argument(a)
     d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
@@ -144,7 +151,24 @@ def _changed(a, b) -> float:
     return float(np.abs(a - b).mean())
 
 
-def test_viewer_in_browser(driver):
+def _drag(d, element, button, dx, dy, shift=False):
+    """Press ``button`` in the middle of ``element``, move by (dx, dy) in two steps, release."""
+    from selenium.webdriver.common.actions.action_builder import ActionBuilder
+    from selenium.webdriver.common.keys import Keys
+
+    r = element.rect
+    x, y = int(r["x"] + r["width"] / 2), int(r["y"] + r["height"] / 2)
+    ab = ActionBuilder(d)
+    if shift:
+        ab.key_action.key_down(Keys.SHIFT)
+    ab.pointer_action.move_to_location(x, y).pointer_down(button).move_to_location(x + dx, y + dy).pause(0.2) \
+        .move_to_location(x + 2 * dx, y + 2 * dy).pointer_up(button)
+    if shift:
+        ab.key_action.key_up(Keys.SHIFT)
+    ab.perform()
+
+
+def test_viewer_in_browser(driver, downloads):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
     from selenium.webdriver.common.keys import Keys
@@ -171,6 +195,20 @@ def test_viewer_in_browser(driver):
     _settled(d)
     cam2 = _camera(d)
     assert np.linalg.norm(cam2["position"]) != pytest.approx(np.linalg.norm(cam1["position"]), rel=1e-3), (cam1, cam2)
+
+    # right-drag up zooms in; middle-drag and shift+left-drag pan (eye and focal point move sideways)
+    from selenium.webdriver.common.actions.mouse_button import MouseButton
+
+    for button, dx, dy, shift in ((MouseButton.RIGHT, 0, -30, False), (MouseButton.MIDDLE, 30, 0, False),
+                                  (MouseButton.LEFT, 30, 0, True)):
+        before = _camera(d)
+        _drag(d, view, button, dx, dy, shift)
+        _settled(d)
+        after = _camera(d)
+        moved = np.subtract(after["position"], before["position"])
+        assert np.linalg.norm(moved) > 1.0, (button, shift, before, after)
+        if button == MouseButton.RIGHT:
+            assert np.linalg.norm(after["position"]) < np.linalg.norm(before["position"])  # closer
 
     # 'r' resets the view
     view.send_keys("r")
@@ -203,6 +241,16 @@ def test_viewer_in_browser(driver):
     mip = _settled(d)
     assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
     assert float(d.execute_script("return window.trame.state.get('transport_ms')")) >= 0
+
+    # the snapshot button downloads the full-quality frame as a PNG
+    from PIL import Image
+
+    d.find_element("id", "snapshot").click()
+    png = _wait(lambda: next(iter(downloads.glob("*.png")), None), 30, "the snapshot download")
+    time.sleep(0.5)
+    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    snap = Image.open(png)
+    assert snap.format == "PNG" and snap.size == (w, h) and np.asarray(snap).std() > 1.0
 
     # a second tab on the same server gets frames too
     first_tab = d.current_window_handle
