@@ -68,9 +68,9 @@ class ViewerApp:
     # -- state ---------------------------------------------------------------------------------
     def _init_state(self):
         st = self.state
-        st.update(dict(error="", info="", loading=False, load_path="", fps=0.0, render_ms=0.0, encode_ms=0.0,
-                       transport_ms=0.0, tf_ms=0.0, load_progress=0, samples=0.0, frame_size="", camera_json="", frames=0,
-                       quality_mode=""))
+        st.update(dict(error="", info="", loading=False, load_path="", load_progress=0, fps=0.0, render_ms=0.0,
+                       encode_ms=0.0, transport_ms=0.0, tf_ms=0.0, samples=0.0, frame_size="", camera_json="",
+                       frames=0, quality_mode=""))
         self._push_volume_state()
 
     def _push_volume_state(self):
@@ -105,6 +105,9 @@ class ViewerApp:
             if self._syncing:
                 return
             value = kwargs[key]
+            current = getattr(self.session.settings, key)
+            if value == (to_hex(current) if key == "background" else current):
+                return  # our own echo (e.g. after a preset change): nothing to do
             try:
                 self._check_range(key, value)
                 self.session.update(**{key: value})
@@ -112,8 +115,7 @@ class ViewerApp:
                 self._report(str(exc))
                 self._syncing = True
                 try:  # put the control back to what is in force
-                    old = getattr(self.session.settings, key)
-                    self.state[key] = to_hex(old) if key == "background" else old
+                    self.state[key] = to_hex(current) if key == "background" else current
                 finally:
                     self._syncing = False
                 return
@@ -130,8 +132,8 @@ class ViewerApp:
                 raise ValueError(f"isovalue must lie in the data range [{lo:g}, {hi:g}], got {v:g}")
 
     def _on_nodes(self, color_nodes, opacity_nodes, **_):
-        if self._syncing:
-            return
+        if self._syncing or [color_nodes, opacity_nodes] == list(tf_to_nodes(self.session.tf)):
+            return  # unchanged, e.g. the state we pushed after a preset change
         try:
             tf = nodes_to_tf(color_nodes, opacity_nodes, opacity_unit_distance=self.session.tf.opacity_unit_distance,
                              name=self.session.tf.name)
