@@ -211,7 +211,7 @@ def test_viewer_in_browser(driver, downloads):
             assert np.linalg.norm(after["position"]) < np.linalg.norm(before["position"])  # closer
 
     # 'r' resets the view
-    view.send_keys("r")
+    ActionChains(d).click(view).send_keys("r").perform()  # a click focuses the view, as a user would
     reset = _settled(d)
     assert np.allclose(_camera(d)["position"], cam0["position"], atol=1e-2)
     assert _changed(reset, first) < 1.0
