@@ -12,10 +12,12 @@ from __future__ import annotations
 import io
 import json
 import os
+import select
 import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -58,6 +60,9 @@ def server():
     deadline = time.monotonic() + 120
     lines = []
     while time.monotonic() < deadline:
+        # select: a server that hangs silently must not block readline past the deadline
+        if not select.select([proc.stdout], [], [], 1.0)[0]:
+            continue
         line = proc.stdout.readline()
         if not line:
             if proc.poll() is not None:
@@ -71,6 +76,8 @@ def server():
         pytest.fail("warpvol view did not print its URL within 120 s:\n" + "".join(lines))
     if proc.poll() is not None:
         pytest.fail(f"warpvol view exited with {proc.returncode}:\n" + "".join(lines))
+    # Keep reading the server's output so a full pipe never blocks it.
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     yield f"http://127.0.0.1:{port}/"
     proc.terminate()
     try:
