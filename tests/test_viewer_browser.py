@@ -292,3 +292,13 @@ def test_viewer_in_a_notebook():
     assert any("<iframe" in h and "trame__template" in h for h in html), nb.cells[1].outputs
     text = "".join(o.get("text", "") for c in nb.cells[2:] for o in c.outputs if o.get("output_type") == "stream")
     assert "status 200" in text and "frame maximum (30, 40, 3)" in text, text
+
+
+def test_missing_browser_skips_with_how_to_install_or_fails_in_ci(monkeypatch):
+    monkeypatch.setitem(globals(), "CHROMIUM", "/nonexistent/chromium")
+    monkeypatch.delenv("WARPVOL_REQUIRE_BROWSER", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install -y chromium chromium-driver"):
+        _browser_or_skip()
+    monkeypatch.setenv("WARPVOL_REQUIRE_BROWSER", "1")
+    with pytest.raises(pytest.fail.Exception, match="/nonexistent/chromium"):
+        _browser_or_skip()
