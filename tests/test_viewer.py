@@ -135,7 +135,7 @@ def test_trackball_buttons_and_modifiers():
     tb.handle({"type": "LeftButtonPress", "x": 100, "y": 100})
     assert tb.active and tb.motion == "rotate"
     assert tb.handle({"type": "MouseMove", "x": 130, "y": 90})
-    _same(tb.camera, _rotated := _vtk_rotate(cam, 30, -10))
+    _same(tb.camera, _vtk_rotate(cam, 30, -10))
     tb.handle({"type": "LeftButtonRelease", "x": 130, "y": 90})
     assert not tb.active
     assert not tb.handle({"type": "MouseMove", "x": 200, "y": 200})  # no button: nothing moves

@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..camera import Camera
-from ..transfer import PRESETS, TransferFunction
+from ..transfer import TransferFunction
 from . import frames
 from .interaction import Trackball
 from .state import ViewSettings, colormap_nodes, nodes_to_tf, render_settings, tf_to_nodes
