@@ -447,3 +447,21 @@ def test_scheduler_does_not_redraw_an_unchanged_still():
         return s.rendered
 
     assert asyncio.run(scenario()) == [(0, False), (1, False)]
+
+
+def test_view_without_the_viewer_extra_says_how_to_install(monkeypatch, capsys):
+    import importlib.util
+
+    from warpvol.cli import main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "trame_rca" else real(name, *a))
+    assert main(["view", "--no-browser"]) == 2
+    assert "pip install 'warpvol[viewer]'" in capsys.readouterr().err
+
+
+def test_view_bad_input_is_an_error_not_a_traceback(capsys):
+    from warpvol.cli import main
+
+    assert main(["view", "/no/such/scan", "--no-browser"]) == 2
+    assert "warpvol: error:" in capsys.readouterr().err

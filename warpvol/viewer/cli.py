@@ -33,6 +33,15 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def run(args) -> int:
+    import importlib.util  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    missing = [m for m in ("trame", "trame_rca", "trame_vuetify", "trame_color_opacity_editor", "simplejpeg")
+               if importlib.util.find_spec(m) is None]
+    if missing:
+        print(f"warpvol view needs the viewer extra ({', '.join(missing)} missing): pip install 'warpvol[viewer]'",
+              file=sys.stderr)
+        return 2
     import warp as wp  # noqa: PLC0415
 
     from ..cli import sample_path  # noqa: PLC0415
