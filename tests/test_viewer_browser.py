@@ -281,7 +281,7 @@ NOTEBOOK_CELLS = [
 
 
 def test_viewer_in_a_notebook():
-    """``await Viewer.show()`` in a Jupyter kernel shows an iframe whose server answers."""
+    """``await Viewer.show()`` in a Jupyter kernel shows an iframe in its cell whose server answers."""
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")
     pytest.importorskip("ipykernel")

@@ -166,7 +166,9 @@ class Viewer:
     def show(self, port: int = 0):
         """Inline in a Jupyter notebook (an iframe of the page); elsewhere a browser tab.
 
-        In Jupyter this returns a task: the cell shows the viewer once the server is up.
+        In Jupyter, ``await v.show()``: the cell shows the viewer once the server is up.
+        In a script the server runs in a background thread that ends with the script: use
+        ``serve()`` (blocking) there, or keep the script alive.
         """
         if _in_jupyter():
             return self._show_jupyter()
@@ -185,4 +187,20 @@ class Viewer:
 
             ipy_display(self.app.ui)
 
-        return asyncio.ensure_future(display())
+        return _Showing(asyncio.ensure_future(display()))
+
+
+class _Showing:
+    """What ``show()`` returns in Jupyter: ``await v.show()`` displays the view in that cell.
+
+    Not awaited, the display comes after the cell has finished and Jupyter may put it elsewhere
+    or nowhere, so the repr says to await."""
+
+    def __init__(self, task):
+        self.task = task
+
+    def __await__(self):
+        return self.task.__await__()
+
+    def __repr__(self) -> str:
+        return "warpvol viewer starting: use `await viewer.show()` to display it in this cell"
