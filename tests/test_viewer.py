@@ -465,3 +465,20 @@ def test_view_bad_input_is_an_error_not_a_traceback(capsys):
 
     assert main(["view", "/no/such/scan", "--no-browser"]) == 2
     assert "warpvol: error:" in capsys.readouterr().err
+
+
+def test_isosurface_and_shading_controls_render(session):
+    base = session.screenshot().astype(np.float32)
+    session.update(blending="isosurface", isovalue=300.0)
+    iso = session.screenshot().astype(np.float32)
+    assert iso.std() > 1 and np.abs(iso - base).mean() > 1
+    session.update(shade=True, specular=0.8, specular_power=40)
+    shaded = session.screenshot().astype(np.float32)
+    assert np.abs(shaded - iso).mean() > 1
+    session.update(isovalue=-500.0)  # the skin instead of the bone
+    assert np.abs(session.screenshot() - shaded).mean() > 1
+    session.update(skip="none")
+    plain = session.screenshot()
+    for skip in ("block", "chebyshev", "anisotropic"):  # the skip menu never changes the picture
+        session.update(skip=skip)
+        assert np.abs(session.screenshot().astype(int) - plain).max() <= 1, skip
