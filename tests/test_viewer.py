@@ -482,3 +482,13 @@ def test_isosurface_and_shading_controls_render(session):
     for skip in ("block", "chebyshev", "anisotropic"):  # the skip menu never changes the picture
         session.update(skip=skip)
         assert np.abs(session.screenshot().astype(int) - plain).max() <= 1, skip
+
+
+def test_block_size_and_interpolation_controls(session):
+    before = session.screenshot()
+    session.update(block_size=8)
+    after = session.screenshot()
+    assert session.renderer.block_size == 8  # skip maps rebuilt with the new block edge
+    assert np.abs(after.astype(int) - before).max() <= 1
+    session.update(interpolation="exact")
+    assert np.abs(session.screenshot().astype(int) - before).mean() < 2  # same picture, other sampler
