@@ -249,6 +249,21 @@ def test_viewer_in_browser(driver, downloads):
     assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
     assert float(d.execute_script("return window.trame.state.get('transport_ms')")) >= 0
 
+    # an out-of-range value from the client: a message, and the control goes back
+    d.execute_script("window.trame.state.set('error', ''); window.trame.state.set('ambient', 5)")
+    err = _wait(lambda: d.find_element("id", "error").text, 30, "the out-of-range message")
+    assert "ambient" in err
+    _wait(lambda: d.execute_script("return window.trame.state.get('ambient')") == pytest.approx(0.1), 30,
+          "the ambient control to go back to 0.1")
+
+    # the background colour picker (a native colour input)
+    d.execute_script("window.trame.state.set('error', '')")  # the message would cover the corner
+    d.execute_script("const e = document.querySelector('input[type=color]'); e.value = '#ffffff';"
+                     "e.dispatchEvent(new Event('input', {bubbles: true}))")
+    white = _settled(d)
+    corner = white[10:20, 10:20].reshape(-1, 3)  # a corner of the view, below the app bar's shadow
+    assert np.all(corner >= 250), corner.min(axis=0)
+
     # the snapshot button downloads the full-quality frame as a PNG
     from PIL import Image
 

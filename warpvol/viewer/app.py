@@ -222,6 +222,7 @@ class ViewerApp:
     def _layout(self):
         with SinglePageWithDrawerLayout(self.server, full_height=True) as layout:
             layout.title.set_text("warpvol")
+            layout.footer.hide()  # the view takes the whole height below the app bar
             with layout.toolbar:
                 v3.VSpacer()
                 html.Div("{{ fps }} fps · render {{ render_ms }} ms · encode {{ encode_ms }} ms · transport "
