@@ -14,7 +14,8 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name):
-    # The viewer pulls in trame: imported on first use of wv.Viewer, not by `import warpvol`.
+    # The viewer pulls in trame: imported on first use of wv.Viewer, not by `import warpvol`
+    # (and not in __all__, so `from warpvol import *` works without the viewer extra).
     if name == "Viewer":
         from .viewer import Viewer  # noqa: PLC0415
 
@@ -37,7 +38,6 @@ __all__ = [
     "RenderConfig",
     "Renderer",
     "TransferFunction",
-    "Viewer",
     "Volume",
     "anisotropic_distance_maps",
     "chebyshev_distance_map",
