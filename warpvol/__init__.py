@@ -15,6 +15,17 @@ from .volume import Volume
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # The viewer pulls in trame: imported on first use of wv.Viewer, not by `import warpvol`
+    # (and not in __all__, so `from warpvol import *` works without the viewer extra).
+    if name == "Viewer":
+        from .viewer import Viewer  # noqa: PLC0415
+
+        return Viewer
+    raise AttributeError(f"module 'warpvol' has no attribute {name!r}")
+
+
 __all__ = [
     "BLENDINGS",
     "DTYPES",

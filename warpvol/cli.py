@@ -107,6 +107,10 @@ def _parser() -> argparse.ArgumentParser:
 
     movie_cli.add_subparser(sub)
     sub.choices["orbit"].set_defaults(func=movie_cli.run)
+    from .viewer import cli as view_cli  # noqa: PLC0415  (trame is imported only when `view` runs)
+
+    view_cli.add_subparser(sub)
+    sub.choices["view"].set_defaults(func=view_cli.run)
     return p
 
 

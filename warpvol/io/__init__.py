@@ -65,7 +65,7 @@ def load(
     *,
     series: str | int | None = None,
     resample: bool | float = False,
-    progress: bool = True,
+    progress=True,
     spacing=None,
     origin=None,
     key: str | None = None,
@@ -86,7 +86,9 @@ def load(
             gaps), ``True`` resamples them onto one along the slice normal with the smallest
             gap as z spacing; a number gives the z spacing in mm instead. Ignored for regular
             stacks.
-        progress: Show a progress bar (stderr) while reading more than 50 DICOM files.
+        progress: Show a progress bar (stderr) while reading more than 50 DICOM files; or a
+            callable ``progress(done, total, stage)`` called per DICOM file instead (the viewer's
+            progress bar).
         spacing: Voxel spacing (x, y, z) in mm for ``.npy``/``.npz``/raw files; default 1 mm.
         origin: World position (x, y, z) in mm of the first voxel for ``.npy``/``.npz``/raw
             files; default (0, 0, 0).

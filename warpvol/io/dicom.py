@@ -168,12 +168,23 @@ def _is_non_image_object(ds) -> bool:
     return sop_class == _DICOMDIR_UID or "Image" not in sop_class.name
 
 
-def _progress(items, progress: bool, desc: str):
+def _progress(items, progress, desc: str):
+    if callable(progress):
+        return _report_progress(items, progress, desc)
     if not progress or len(items) <= _PROGRESS_MIN_FILES:
         return items
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     return tqdm(items, desc=desc, unit="file", file=sys.stderr, leave=False)
+
+
+def _report_progress(items, callback, desc: str):
+    """Call ``callback(done, total, stage)`` around each item (the viewer's progress bar)."""
+    total = len(items)
+    for i, item in enumerate(items):
+        callback(i, total, desc)
+        yield item
+    callback(total, total, desc)
 
 
 def _transfer_syntax(ds):

@@ -1,0 +1,319 @@
+"""The viewer in a real browser: system headless Chromium driven by Selenium.
+
+Starts ``warpvol view --no-browser --device cpu`` and checks, from the page alone, that a frame
+arrives, that a drag turns the camera and changes the image, that a preset change and a new
+opacity point change the image, and that a bad path shows a message while the old volume keeps
+rendering. Skips (with how to install a browser) when chromium or chromedriver is missing,
+unless WARPVOL_REQUIRE_BROWSER=1 (CI), where a missing browser fails.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import select
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+HOW = "install a browser with: apt-get install -y chromium chromium-driver"
+
+
+def _browser_or_skip():
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not Path(p).exists()]
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        missing.append("the selenium package (pip install '.[test]')")
+    if missing:
+        msg = f"no browser for the viewer test ({', '.join(missing)} missing); {HOW}"
+        if os.environ.get("WARPVOL_REQUIRE_BROWSER"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    _browser_or_skip()
+    port = _free_port()
+    cmd = [sys.executable, "-m", "warpvol.cli", "view", "--no-browser", "--device", "cpu", "--port", str(port),
+           "--max-size", "160"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    lines = []
+    while time.monotonic() < deadline:
+        # select: a server that hangs silently must not block readline past the deadline
+        if not select.select([proc.stdout], [], [], 1.0)[0]:
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        lines.append(line)
+        if line.startswith("warpvol viewer: http"):
+            break
+    else:
+        proc.kill()
+        pytest.fail("warpvol view did not print its URL within 120 s:\n" + "".join(lines))
+    if proc.poll() is not None:
+        pytest.fail(f"warpvol view exited with {proc.returncode}:\n" + "".join(lines))
+    # Keep reading the server's output so a full pipe never blocks it.
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    yield f"http://127.0.0.1:{port}/"
+    proc.terminate()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def downloads(tmp_path_factory):
+    return tmp_path_factory.mktemp("downloads")
+
+
+@pytest.fixture(scope="module")
+def driver(server, downloads):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    opts.add_experimental_option("prefs", {"download.default_directory": str(downloads),
+                                           "download.prompt_for_download": False})
+    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1100,760"):
+        opts.add_argument(a)
+    d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    d.set_page_load_timeout(60)
+    d.get(server)
+    yield d
+    d.quit()
+
+
+def _wait(pred, timeout=60.0, what="condition"):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            v = pred()
+        except Exception:  # noqa: BLE001  (element not there yet)
+            v = None
+        if v:
+            return v
+        time.sleep(0.25)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def _frames(d) -> int:
+    return int(d.execute_script("return window.trame && window.trame.state.get('frames') || 0"))
+
+
+def _view_pixels(d) -> np.ndarray:
+    from PIL import Image
+
+    img = d.find_element("css selector", "#view img")
+    return np.asarray(Image.open(io.BytesIO(img.screenshot_as_png)).convert("RGB"), dtype=np.float32)
+
+
+def _settled(d, timeout=60.0):
+    """Wait for a full-quality frame newer than now, then return the view's pixels."""
+    n = _frames(d)
+    _wait(lambda: _frames(d) > n and "full quality" in d.find_element("id", "readout").text, timeout,
+          "a new full-quality frame")
+    time.sleep(0.5)  # the <img> swaps its source asynchronously
+    return _view_pixels(d)
+
+
+def _url(d, handle) -> str:
+    here = d.current_window_handle
+    d.switch_to.window(handle)
+    url = d.current_url
+    d.switch_to.window(here)
+    return url
+
+
+def _camera(d) -> dict:
+    return json.loads(d.find_element("id", "camera").text)
+
+
+def _changed(a, b) -> float:
+    return float(np.abs(a - b).mean())
+
+
+def _drag(d, element, button, dx, dy, shift=False):
+    """Press ``button`` in the middle of ``element``, move by (dx, dy) in two steps, release."""
+    from selenium.webdriver.common.actions.action_builder import ActionBuilder
+    from selenium.webdriver.common.keys import Keys
+
+    r = element.rect
+    x, y = int(r["x"] + r["width"] / 2), int(r["y"] + r["height"] / 2)
+    ab = ActionBuilder(d)
+    if shift:
+        ab.key_action.key_down(Keys.SHIFT)
+    ab.pointer_action.move_to_location(x, y).pointer_down(button).move_to_location(x + dx, y + dy).pause(0.2) \
+        .move_to_location(x + 2 * dx, y + 2 * dy).pointer_up(button)
+    if shift:
+        ab.key_action.key_up(Keys.SHIFT)
+    ab.perform()
+
+
+def test_viewer_in_browser(driver, downloads):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+    from selenium.webdriver.common.keys import Keys
+
+    d = driver
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
+          "the first rendered frame")
+    d.execute_script("window.trame.trigger('reset_camera')")
+    first = _settled(d)
+    assert first.std() > 1.0, "the first frame is blank"
+    cam0 = _camera(d)
+
+    # drag across the view: the camera turns, the picture changes
+    view = d.find_element("id", "view")
+    ActionChains(d).move_to_element(view).click_and_hold().move_by_offset(60, 0).pause(0.2) \
+        .move_by_offset(60, 20).pause(0.2).release().perform()
+    dragged = _settled(d)
+    cam1 = _camera(d)
+    assert np.linalg.norm(np.subtract(cam1["position"], cam0["position"])) > 1.0, (cam0, cam1)
+    assert _changed(first, dragged) > 1.0
+
+    # the wheel (a touchpad scroll arrives the same way) zooms: the eye moves towards the focal point
+    ActionChains(d).scroll_from_origin(ScrollOrigin.from_element(view), 0, -120).perform()
+    _settled(d)
+    cam2 = _camera(d)
+    assert np.linalg.norm(cam2["position"]) != pytest.approx(np.linalg.norm(cam1["position"]), rel=1e-3), (cam1, cam2)
+
+    # right-drag up zooms in; middle-drag and shift+left-drag pan (eye and focal point move sideways)
+    from selenium.webdriver.common.actions.mouse_button import MouseButton
+
+    for button, dx, dy, shift in ((MouseButton.RIGHT, 0, -30, False), (MouseButton.MIDDLE, 30, 0, False),
+                                  (MouseButton.LEFT, 30, 0, True)):
+        before = _camera(d)
+        _drag(d, view, button, dx, dy, shift)
+        _settled(d)
+        after = _camera(d)
+        moved = np.subtract(after["position"], before["position"])
+        assert np.linalg.norm(moved) > 1.0, (button, shift, before, after)
+        if button == MouseButton.RIGHT:
+            assert np.linalg.norm(after["position"]) < np.linalg.norm(before["position"])  # closer
+
+    # 'r' resets the view
+    ActionChains(d).click(view).send_keys("r").perform()  # a click focuses the view, as a user would
+    reset = _settled(d)
+    assert np.allclose(_camera(d)["position"], cam0["position"], atol=1e-2)
+    assert _changed(reset, first) < 1.0
+
+    # a new opacity point, by double-clicking the editor's opacity canvas high up in the middle
+    canvas = d.find_elements("css selector", "#tf-editor canvas.controls-canvas")[0]
+    ActionChains(d).move_to_element_with_offset(canvas, -canvas.size["width"] // 6, -canvas.size["height"] // 3) \
+        .double_click().perform()
+    _wait(lambda: len(d.execute_script("return window.trame.state.get('opacity_nodes')")) > 5, 30,
+          "the new opacity point to reach the state")
+    edited = _settled(d)
+    assert _changed(reset, edited) > 1.0
+
+    # another preset
+    d.execute_script("window.trame.state.set('preset', 'ct-skin')")
+    skin = _settled(d)
+    assert _changed(edited, skin) > 1.0
+
+    # a bad path: message in the page, the old volume still renders
+    field = d.find_element("id", "load-path")
+    if field.tag_name != "input":
+        field = field.find_element("css selector", "input")
+    field.send_keys("/no/such/scan", Keys.ENTER)
+    err = _wait(lambda: d.find_element("id", "error").text, 30, "the error message")
+    assert "/no/such/scan" in err
+    d.execute_script("window.trame.state.set('blending', 'maximum')")
+    mip = _settled(d)
+    assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
+    assert float(d.execute_script("return window.trame.state.get('transport_ms')")) >= 0
+
+    # an out-of-range value from the client: a message, and the control goes back
+    d.execute_script("window.trame.state.set('error', ''); window.trame.state.set('ambient', 5)")
+    err = _wait(lambda: d.find_element("id", "error").text, 30, "the out-of-range message")
+    assert "ambient" in err
+    _wait(lambda: d.execute_script("return window.trame.state.get('ambient')") == pytest.approx(0.1), 30,
+          "the ambient control to go back to 0.1")
+
+    # the background colour picker (a native colour input)
+    d.execute_script("window.trame.state.set('error', '')")  # the message would cover the corner
+    d.execute_script("const e = document.querySelector('input[type=color]'); e.value = '#ffffff';"
+                     "e.dispatchEvent(new Event('input', {bubbles: true}))")
+    white = _settled(d)
+    corner = white[10:20, 10:20].reshape(-1, 3)  # a corner of the view, below the app bar's shadow
+    assert np.all(corner >= 250), corner.min(axis=0)
+
+    # the snapshot button downloads the full-quality frame as a PNG
+    from PIL import Image
+
+    d.find_element("id", "snapshot").click()
+    png = _wait(lambda: next(iter(downloads.glob("*.png")), None), 30, "the snapshot download")
+    time.sleep(0.5)
+    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    snap = Image.open(png)
+    assert snap.format == "PNG" and snap.size == (w, h) and np.asarray(snap).std() > 1.0
+
+    # a second tab on the same server gets frames too
+    first_tab = d.current_window_handle
+    d.switch_to.new_window("tab")
+    d.get(_url(d, first_tab))
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed(), 60, "a frame in the second tab")
+    assert _view_pixels(d).std() > 1.0
+    d.close()
+    d.switch_to.window(first_tab)
+
+
+NOTEBOOK_CELLS = [
+    "import asyncio, urllib.request\nimport warpvol as wv\nfrom warpvol.cli import sample_path\n"
+    "v = wv.Viewer(sample_path(), device='cpu', max_size=48)",
+    "await v.show()",
+    # fetched from a thread: the kernel's event loop is the one serving the page
+    "r = await asyncio.to_thread(urllib.request.urlopen, v.app.ui.url)\nprint('status', r.status)",
+    "v.update(blending='maximum')\nv.camera = wv.Camera.orbit(v.volume, azimuth=40)\n"
+    "print('frame', v.settings.blending, v.screenshot(size=(40, 30)).shape)",
+]
+
+
+def test_viewer_in_a_notebook():
+    """``await Viewer.show()`` in a Jupyter kernel shows an iframe in its cell whose server answers."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(c) for c in NOTEBOOK_CELLS]
+    nbclient.NotebookClient(nb, timeout=180, kernel_name="python3").execute()
+    html = [o["data"].get("text/html", "") for o in nb.cells[1].outputs if o.get("output_type") == "display_data"]
+    assert any("<iframe" in h and "trame__template" in h for h in html), nb.cells[1].outputs
+    text = "".join(o.get("text", "") for c in nb.cells[2:] for o in c.outputs if o.get("output_type") == "stream")
+    assert "status 200" in text and "frame maximum (30, 40, 3)" in text, text
+
+
+def test_missing_browser_skips_with_how_to_install_or_fails_in_ci(monkeypatch):
+    monkeypatch.setitem(globals(), "CHROMIUM", "/nonexistent/chromium")
+    monkeypatch.delenv("WARPVOL_REQUIRE_BROWSER", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install -y chromium chromium-driver"):
+        _browser_or_skip()
+    monkeypatch.setenv("WARPVOL_REQUIRE_BROWSER", "1")
+    with pytest.raises(pytest.fail.Exception, match="/nonexistent/chromium"):
+        _browser_or_skip()
