@@ -1,4 +1,4 @@
-"""warpvol: GPU volume ray casting in NVIDIA Warp, with Chebyshev empty-space skipping."""
+"""warpvol: GPU volume ray casting in NVIDIA Warp, with distance-map empty-space skipping."""
 
 from .camera import Camera
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
@@ -13,7 +13,7 @@ from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclide
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def __getattr__(name):
