@@ -28,7 +28,7 @@ from warpvol.march.sampling import corrected_alpha
 from warpvol.reference import ray_samples, render_reference
 from warpvol.conventions import DEFAULT_MAX_SAMPLES
 
-SKIPS = wv.SKIPS  # ("none", "block", "chebyshev", "anisotropic")
+SKIPS = wv.SKIPS  # every registered skip mode, "none" first
 W, H = 12, 12
 
 
