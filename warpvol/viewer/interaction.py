@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import limits
 from ..camera import Camera
 
 MOTION_FACTOR = 10.0
@@ -193,10 +194,4 @@ class Trackball:
 
 
 def _finite(v) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        f = math.nan
-    if isinstance(v, bool) or not math.isfinite(f):
-        raise ValueError(f"interaction event holds a non-numeric coordinate {v!r}")
-    return f
+    return limits.float32("interaction event coordinate", v)

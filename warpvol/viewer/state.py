@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from .. import limits
 from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
 from ..transfer import PRESETS, TransferFunction
 
@@ -106,13 +107,7 @@ def check(name: str, value):
 
 
 def _number(name, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if isinstance(value, bool) or not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return v
+    return limits.float32(name, value)  # the value ends up in a kernel argument
 
 
 def parse_color(value) -> tuple:
