@@ -197,9 +197,12 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     analytic = [r for r in recs if r.get("kind") == "analytic"]
     fits = [r for r in recs if r.get("kind") == "fit"]
     out = ["## Error against run time",
-           "Each setting's image against a converged reference of the same scene (exact interpolation, step 1/16 "
-           "voxel, no skipping, no early termination) at the first orbit camera, on the composited RGB (0–1); time "
-           "is the median kernel ms over the orbit. *ERT* is early ray termination (at opacity 1 − 1/512 when on). "
+           "Each setting's image against a converged reference of the same scene at the first orbit camera, on the "
+           "composited RGB (0–1). Runs from 2026-12-16 on take it from the independent float64 NumPy ray caster "
+           "`warpvol.reference.render_reference` (control points evaluated exactly, no lookup table, step 1/16 voxel, "
+           "no early termination) at `ref_width` × `ref_height` (128² unless the sweep is smaller), each setting's "
+           "error on its image at that size; earlier runs used warpvol's own exact path. Time is the median kernel "
+           "ms over the orbit. *ERT* is early ray termination (at opacity 1 − 1/512 when on). "
            "The default row is `Renderer(volume).render(camera)` with nothing else set."]
     if sweep:
         rows = [[r.get("scene"), r.get("interpolation"), r.get("skip"), _ert(r), r.get("step_vox"), r.get("kernel_ms"),
