@@ -60,10 +60,7 @@ class Frame:
 
     def numpy(self) -> np.ndarray:
         """The image on the host, a new array of its own: (H, W, 4) float32 or uint8."""
-        host = _own(self.image)
-        if self.settings.dtype == "uint8":
-            return host.view(np.uint8).reshape(self.shape)
-        return host.reshape(self.shape)
+        return rgba_view(_own(self.image))
 
     @property
     def stats(self) -> FrameStats | None:
@@ -77,6 +74,16 @@ class Frame:
     def depth(self) -> np.ndarray | None:
         """(H, W) float32 hit distances copied to the host (None unless ``depth=True``)."""
         return None if self.depth_array is None else _own(self.depth_array)
+
+
+def rgba_view(host: np.ndarray) -> np.ndarray:
+    """A host image array with its (..., 4) channels: ``wp.vec4`` → float32, packed RGBA8 → uint8.
+
+    A view, no copy: ``uint32`` pixels (R in the low byte) are read as four bytes each.
+    """
+    if host.dtype == np.uint32:
+        return host.view(np.uint8).reshape(*host.shape, 4)
+    return host.reshape(*host.shape[:-1], 4)  # wp.vec4 comes back as (..., 4) float32 already
 
 
 def _own(arr: wp.array) -> np.ndarray:

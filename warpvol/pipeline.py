@@ -7,15 +7,9 @@ copy on a second stream, ordered by events. On the CPU frames are simply rendere
 
 from __future__ import annotations
 
-import numpy as np
 import warp as wp
 
-
-def _host_view(pinned: wp.array, settings) -> np.ndarray:
-    host = pinned.numpy()
-    if settings.dtype == "uint8":
-        return host.view(np.uint8).reshape(settings.height, settings.width, 4)
-    return host.reshape(settings.height, settings.width, 4)
+from .frame import rgba_view
 
 
 def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
@@ -27,11 +21,11 @@ def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     if not device.is_cuda:
         # On the CPU the device arrays are host memory already: nothing to overlap.
         for k, cam in enumerate(cameras):
-            img = _host_view(renderer.render_device(cam, settings, out=outs[k % 2]).image, settings)
+            img = rgba_view(renderer.render_device(cam, settings, out=outs[k % 2]).image.numpy())
             yield img if reuse_buffers else img.copy()
         return
     pinned = [wp.empty(shape, dtype=dtype, device="cpu", pinned=True) for _ in range(2)]
-    hosts = [_host_view(p, settings) for p in pinned]
+    hosts = [rgba_view(p.numpy()) for p in pinned]
     compute = device.stream
     copier = wp.Stream(device)
     copied = [None, None]  # event: copy out of outs[k % 2] into pinned[k % 2] finished

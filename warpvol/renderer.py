@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from .camera import Camera
+from .conventions import default_step
 from .frame import Frame, FrameStats
 from .limits import INT32_MAX
 from .march import get_kernel
@@ -217,7 +218,7 @@ class Renderer:
 
     def default_step(self) -> float:
         """Half the smallest voxel spacing, mm."""
-        return self.settings.replace(step=None).step_for(self.volume.spacing)
+        return default_step(self.volume.spacing)
 
     def _step(self, settings: RenderSettings) -> float:
         step = settings.step_for(self.volume.spacing)
@@ -230,6 +231,13 @@ class Renderer:
                 "max_samples"
             )
         return step
+
+    def _inputs(self, s: RenderSettings, cfg):
+        """(step, shading struct, skip maps, volume, pixel type): what a launch takes besides rays and outputs."""
+        step = self._step(s)
+        vol = self.texture if cfg.interpolation == "texture" else self.values
+        pixel = wp.uint32 if cfg.output == "uint8" else wp.vec4
+        return step, self._shade(s, step), self._maps(s, cfg.skip), vol, pixel
 
     def _shade(self, settings: RenderSettings, step: float):
         s = settings
@@ -258,13 +266,9 @@ class Renderer:
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
-        step = self._step(s)
-        sp = self._shade(s, step)
+        step, sp, maps, vol, dtype = self._inputs(s, cfg)
         rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
-        maps = self._maps(s, cfg.skip)
-        vol = self.texture if cfg.interpolation == "texture" else self.values
         shape = (s.height, s.width)
-        dtype = wp.uint32 if cfg.output == "uint8" else wp.vec4
         if out is None:
             out = wp.empty(shape, dtype=dtype, device=self.device)
         elif out.shape != shape or out.dtype != dtype or out.device != self.device:
@@ -330,21 +334,14 @@ class Renderer:
         if s.stats or s.depth:
             raise ValueError("render_batch records no stats or depth; use render for those frames")
         cfg = dataclasses.replace(s.config(), batched=True)
-        step = self._step(s)
-        sp = self._shade(s, step)
+        step, sp, maps, vol, pixel = self._inputs(s, cfg)
         rays = wp.array([ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams],
                         dtype=RayParams, device=self.device)
-        maps = self._maps(s, cfg.skip)
-        vol = self.texture if cfg.interpolation == "texture" else self.values
         shape = (len(cams), s.height, s.width)
-        out = wp.empty(shape, dtype=wp.uint32 if cfg.output == "uint8" else wp.vec4, device=self.device)
+        out = wp.empty(shape, dtype=pixel, device=self.device)
         wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, sp, maps, self._lut, out, None, None],
                   device=self.device)
-        host = out.numpy()
-        host = host.copy() if self.device.is_cpu else host
-        if cfg.output == "uint8":
-            return host.view(np.uint8).reshape(*shape, 4)
-        return host.reshape(*shape, 4)
+        return Frame(out, s).numpy()
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):
