@@ -19,22 +19,17 @@ import numpy as np
 
 from . import limits
 from .conventions import DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_ISOVALUES, default_step
+from .march.config import OUTPUTS, check_choice
 from .march.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
 #: Output types of a frame: float32 premultiplied RGBA (analysis) or 8-bit RGBA (display, movies).
-DTYPES = ("float32", "uint8")
+DTYPES = OUTPUTS
 
 #: Block edges the skip maps accept, voxels.
 MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
 
 _LIGHTING_NAMES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
                    "specular_power": "specular_power", "light_direction": "direction"}
-
-
-def _choice(name: str, value, valid) -> str:
-    if not isinstance(value, str) or value not in valid:
-        raise ValueError(f"unknown {name} {value!r}; valid values are {', '.join(valid)}")
-    return value
 
 
 def _set(obj, name, value):
@@ -158,10 +153,10 @@ class RenderSettings:
             raise ValueError(f"width * height = {w * h} pixels is over the 2**31 - 1 a launch can index")
         _set(self, "width", w)
         _set(self, "height", h)
-        _choice("blending", self.blending, tuple(BLEND_MODES))
-        _choice("interpolation", self.interpolation, INTERPOLATIONS)
-        _choice("skip", self.skip, ("auto",) + tuple(SKIP_MODES))
-        _choice("dtype", self.dtype, DTYPES)
+        check_choice("blending", self.blending, tuple(BLEND_MODES))
+        check_choice("interpolation", self.interpolation, INTERPOLATIONS)
+        check_choice("skip", self.skip, ("auto",) + tuple(SKIP_MODES))
+        check_choice("dtype", self.dtype, DTYPES)
         if self.step is not None:
             _set(self, "step", limits.positive("step", self.step))
         _set(self, "block_size", limits.int32("block_size", self.block_size, lo=MIN_BLOCK_SIZE, hi=MAX_BLOCK_SIZE))

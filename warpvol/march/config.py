@@ -10,7 +10,8 @@ from .registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 OUTPUTS = ("float32", "uint8")
 
 
-def _check_choice(name: str, value, valid) -> str:
+def check_choice(name: str, value, valid) -> str:
+    """``value`` if it is one of ``valid``, else ValueError listing them."""
     if not isinstance(value, str) or value not in valid:
         raise ValueError(f"unknown {name} {value!r}; valid values are {', '.join(valid)}")
     return value
@@ -52,10 +53,10 @@ class RenderConfig:
     batched: bool = False
 
     def __post_init__(self):
-        _check_choice("blending", self.blending, tuple(BLEND_MODES))
-        _check_choice("interpolation", self.interpolation, INTERPOLATIONS)
-        _check_choice("skip", self.skip, tuple(SKIP_MODES))
-        _check_choice("output", self.output, OUTPUTS)
+        check_choice("blending", self.blending, tuple(BLEND_MODES))
+        check_choice("interpolation", self.interpolation, INTERPOLATIONS)
+        check_choice("skip", self.skip, tuple(SKIP_MODES))
+        check_choice("output", self.output, OUTPUTS)
         # Features a blend mode cannot use are switched off, so one scene never builds two
         # kernels that differ only in dead code.
         mode = BLEND_MODES[self.blending]
