@@ -15,6 +15,13 @@ On one scene (the 512×512×140 phantom, ``ct-skin``, 1024², a 20-camera orbit,
   uint8 ``render`` and ``render_many`` frames, and the image metrics of the first camera;
 * ``kind="host_work"``: host ms per ``render_device`` call with the GPU busy (back to back) and
   idle (synchronised before each call);
+* ``kind="batch"``: ``render_batch`` of all cameras in one launch (dim (N, H, W)), uint8: ms
+  per frame (host clock of the whole call / N), against ``render_many`` on the same cameras;
+* ``kind="graph"``: a prototype, not a library path: one captured graph per frame (camera
+  copied from a pinned host struct, the batched kernel with N = 1, the frame copied to a
+  pinned host buffer), replayed with ``wp.capture_launch``; ms per delivered frame and host ms
+  to fill the camera and launch. It answers whether graph capture would pay over the
+  recorded launch that ``render_device`` replays;
 * ``kind="check"``: the uint8 frame against ``to_uint8(composite(float_frame))`` (max LSB
   difference), and ``render_many`` frames against single ``render`` calls (must be equal).
 
@@ -24,6 +31,7 @@ On one scene (the 512×512×140 phantom, ``ct-skin``, 1024², a 20-camera orbit,
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -32,6 +40,9 @@ import numpy as np
 import warp as wp
 
 import warpvol as wv
+from warpvol.frame import rgba_view
+from warpvol.march.kernel import get_kernel
+from warpvol.march.params import RayParams, ray_params
 from warpvol.metrics import metrics
 
 from . import common, scenes
@@ -117,6 +128,64 @@ def _many(r, cams, orbit, s8, base, log) -> list[dict]:
     return out
 
 
+def _batch(r, cams, s8, base, log) -> list[dict]:
+    """render_batch over ``cams``: ms per frame, and its frames against single renders."""
+    r.render_batch(cams[:2], s8)  # warm-up: the batched kernel
+    times = []
+    for _ in range(3):
+        wp.synchronize_device(r.device)
+        t0 = time.perf_counter()
+        imgs = r.render_batch(cams, s8)
+        times.append((time.perf_counter() - t0) * 1e3 / len(cams))
+    diff = max(int(np.abs(imgs[i].astype(np.int16) - r.render(c, s8).astype(np.int16)).max())
+               for i, c in enumerate(cams[:5]))
+    rec = dict(base, kind="batch", dtype="uint8", batch=len(cams), per_frame_ms=median(times),
+               per_frame_ms_all=times, max_lsb=diff, passed=diff == 0)
+    log(f"render_batch uint8 N={len(cams)} {rec['per_frame_ms']:8.3f} ms/frame  vs render: max {diff} LSB")
+    return [rec]
+
+
+def _graph(r, cams, s8, base, log) -> list[dict]:
+    """The captured-graph prototype of the module docstring (camera in, frame out, one replay)."""
+    dev = wp.get_device(r.device)
+    cfg = dataclasses.replace(s8.config(), batched=True)
+    step, sp, maps, vol, pixel = r._inputs(s8, cfg)
+
+    def rays(cam):
+        return ray_params(cam, s8.width, s8.height, r.geometry, step, s8.seed, s8.max_samples)
+
+    host_rays = wp.array([rays(cams[0])], dtype=RayParams, device="cpu", pinned=dev.is_cuda)
+    dev_rays = wp.empty(1, dtype=RayParams, device=dev)
+    out = wp.empty((1, s8.height, s8.width), dtype=pixel, device=dev)
+    host_out = wp.empty(out.shape, dtype=pixel, device="cpu", pinned=dev.is_cuda)
+    kernel, args = get_kernel(cfg), [vol, dev_rays, sp, maps, r._lut, out, None, None]
+    wp.launch(kernel, dim=out.shape, inputs=args, device=dev)  # loads the module outside the capture
+    wp.synchronize_device(dev)
+    with wp.ScopedCapture(device=dev) as cap:
+        wp.copy(dev_rays, host_rays)
+        wp.launch(kernel, dim=out.shape, inputs=args, device=dev)
+        wp.copy(host_out, out)
+    slot, pixels = host_rays.numpy(), host_out.numpy()
+    frame, host, diff = [], [], 0
+    for k, cam in enumerate(cams * 2):
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        slot[0] = rays(cam).numpy_value()
+        wp.capture_launch(cap.graph)
+        t1 = time.perf_counter()
+        wp.synchronize_device(dev)
+        img = rgba_view(pixels[0]).copy()  # a new host array, as render returns
+        frame.append((time.perf_counter() - t0) * 1e3)
+        host.append((t1 - t0) * 1e3)
+        if k < 5:
+            diff = max(diff, int(np.abs(img.astype(np.int16) - r.render(cam, s8).astype(np.int16)).max()))
+    rec = dict(base, kind="graph", dtype="uint8", frame_ms=median(frame), host_ms=median(host),
+               frame_ms_all=frame, host_ms_all=host, max_lsb=diff, passed=diff == 0)
+    log(f"graph replay uint8 {rec['frame_ms']:8.3f} ms/frame  host {rec['host_ms']:.4f} ms  "
+        f"vs render: max {diff} LSB")
+    return [rec]
+
+
 def _guard(name, fn, records, log) -> None:
     """Run one part; a failure becomes a ``kind="error"`` record so the other parts still count."""
     try:
@@ -156,6 +225,8 @@ def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "c
 
     _guard("frames", lambda: _frames(r, cams, s8, s32, base, log), records, log)
     _guard("render_many", lambda: _many(r, cams, common.orbit(vol, orbit_frames), s8, base, log), records, log)
+    _guard("render_batch", lambda: _batch(r, cams, s8, base, log), records, log)
+    _guard("graph", lambda: _graph(r, cams, s8, base, log), records, log)
     _guard("host work", host, records, log)
     _guard("checks", check, records, log)
     if pyvista:
@@ -181,7 +252,7 @@ def _pyvista(vol, tf, r, cams, s32, s8, base, records, log) -> dict:
     return rec
 
 
-COLUMNS = ["kind", "path", "dtype", "reuse_buffers", "frame_ms", "gpu_ms", "host_ms", "launch_ms", "copy_ms",
+COLUMNS = ["kind", "path", "dtype", "reuse_buffers", "batch", "frame_ms", "gpu_ms", "host_ms", "launch_ms", "copy_ms",
            "per_frame_ms", "fps", "host_busy_ms", "host_idle_ms", "pyvista_ms", "ratio", "max_lsb", "passed"]
 
 SMALL = dict(scene="sample128", size=(32, 32), frames=3, orbit_frames=6, host_calls=5)
