@@ -1,4 +1,4 @@
-"""Issue #9's targets against one run, the one-frame section of the page, and the README snippet.
+"""Issue #9's and #10's targets against one run, the one-frame section of the page, and the README snippet.
 
 Used by :mod:`bench.report`. Every target row says met / not met / not measured, the number it
 was judged on, and what limits it, read from the per-frame breakdown of :mod:`bench.timing`
@@ -36,24 +36,33 @@ def _row(target, measured, ok, limit) -> dict:
                 limit=limit)
 
 
-def targets(frame: list[dict], skip: list[dict], err: list[dict]) -> list[dict]:
-    """One row per issue-#9 target (see the module docstring)."""
+def targets(frame: list[dict], skip: list[dict], err: list[dict], viewer: list[dict] = ()) -> list[dict]:
+    """One row per target of issues #9 and #10 (see the module docstring)."""
     rows = []
     u8 = _one(frame, kind="frame", dtype="uint8")
     pv = _one(frame, kind="pyvista")
+    many = _one(frame, kind="render_many", reuse_buffers=True)
+    if u8:
+        rows.append(_row(f"uint8 frame to host ≤ 0.75 ms median ({u8['scene']}, {u8['tf']}, "
+                         f"{u8['width']}×{u8['height']})",
+                         f"render {_f(u8['frame_ms'])} ms; render_many {_f(many and many['per_frame_ms'])} ms a frame",
+                         u8["frame_ms"] <= 0.75, _limit_of_frame(u8)))
+        rows.append(_row("GPU time ≤ 0.35 ms (CUDA events around the march)", f"{_f(u8.get('gpu_ms'))} ms",
+                         None if u8.get("gpu_ms") is None else u8["gpu_ms"] <= 0.35,
+                         f"samples/ray {_f(u8.get('mean_samples'))}, steps/ray {_f(u8.get('mean_steps'))}, "
+                         f"lookups/ray {_f(u8.get('mean_lookups'))}"))
     if pv and u8 and pv.get("ratio"):
-        rows.append(_row(f"≥ 40× faster than PyVista per frame delivered to host (uint8, {u8['scene']}, "
-                         f"{u8['tf']}, {u8['width']}×{u8['height']})",
+        rows.append(_row("≥ 40× PyVista's frame (uint8 render, same scene and cameras)",
                          f"{_f(pv['ratio'])}× ({_f(pv['pyvista_ms'])} vs {_f(u8['frame_ms'])} ms); render_many "
                          f"{_f(pv['ratio_render_many'])}×", pv["ratio"] >= 40, _limit_of_frame(u8)))
     else:
-        rows.append(_row("≥ 40× faster than PyVista per frame", "–", None, "–"))
-    if u8:
-        many = _one(frame, kind="render_many", reuse_buffers=True)
-        best = min(x for x in (u8["frame_ms"], many and many["per_frame_ms"]) if x is not None)
-        rows.append(_row(f"≤ 0.8 ms per frame (uint8 to host, {u8['scene']})",
-                         f"render {_f(u8['frame_ms'])} ms, GPU {_f(u8.get('gpu_ms'))} ms, render_many "
-                         f"{_f(many and many['per_frame_ms'])} ms", best <= 0.8, _limit_of_frame(u8)))
+        rows.append(_row("≥ 40× PyVista's frame", "–", None, "–"))
+    thr = _one(frame, kind="throughput", reuse_buffers=True) or _one(frame, kind="throughput")
+    if thr:
+        rows.append(_row("render_many orbit ≥ 1500 uint8 frames/s on the host",
+                         f"{_f(thr['fps'])} frames/s over {thr['frames']} frames (reuse_buffers={thr['reuse_buffers']})",
+                         thr["fps"] >= 1500, f"per frame {_f(thr['ms_per_frame'])} ms against GPU "
+                         f"{_f(u8 and u8.get('gpu_ms'))} ms + copy {_f(u8 and u8.get('copy_ms'))} ms"))
     hw = _one(frame, kind="host_work")
     if hw:
         rows.append(_row("≤ 0.1 ms host work per render_device", f"busy {_f(hw['host_busy_ms'])} ms, idle "
@@ -65,43 +74,61 @@ def targets(frame: list[dict], skip: list[dict], err: list[dict]) -> list[dict]:
         rows.append(_row("default settings within 1/255 mean error of the converged reference",
                          f"{_f(worst['mean_abs'])} ({worst.get('scene')}); 1/255 = 3.9e-3",
                          worst["mean_abs"] <= 1 / 255, "step and interpolation (see the error sweep)"))
-    rows += _skip_targets(skip)
-    return rows
+    return rows + _skip_targets(skip) + _viewer_targets(viewer)
 
 
 def _skip_targets(skip: list[dict]) -> list[dict]:
     rows = []
-    frames = [r for r in skip if r.get("kind") == "frame" and r.get("skip") != "none"]
-    sparse = [r for r in frames if r.get("scene") in ("embryo", "phantom512")]
-    if sparse:
-        def speed(r):
-            return r.get("gpu_speedup_vs_none") or r.get("speedup_vs_none") or 0.0
-
-        best = max(sparse, key=speed)
-        none = _one(skip, kind="frame", scene=best["scene"], tf=best["tf"], skip="none")
+    for scene, tf in (("phantom512", "ct-bone"), ("embryo", None)):
+        cands = [r for r in skip if r.get("kind") == "frame" and r.get("scene") == scene and r.get("skip") != "none"
+                 and (tf is None or r.get("tf") == tf) and r.get("gpu_speedup_vs_none")]
+        if not cands:
+            rows.append(_row(f"skipping ≥ 3× GPU time over none, {scene} {tf or ''}", "–", None, "–"))
+            continue
+        best = max(cands, key=lambda r: r["gpu_speedup_vs_none"])
+        none = _one(skip, kind="frame", scene=scene, tf=best["tf"], skip="none")
         cut = none["mean_samples"] / best["mean_samples"] if none and best["mean_samples"] else None
-        rows.append(_row("empty-space skipping ≥ 5× over none on sparse scenes",
-                         f"best {_f(speed(best))}× ({best['scene']} {best['tf']}, {best['skip']}, B = "
-                         f"{best['block_size']})", speed(best) >= 5,
-                         f"samples/ray cut {_f(cut)}× but steps/ray {_f(best['mean_steps'])} and lookups/ray "
+        rows.append(_row(f"skipping ≥ 3× GPU time over none, {scene} {best['tf']}",
+                         f"best {_f(best['gpu_speedup_vs_none'])}× ({best['skip']}, B = {best['block_size']}; GPU "
+                         f"{_f(none and none['gpu_ms'])} → {_f(best['gpu_ms'])} ms)",
+                         best["gpu_speedup_vs_none"] >= 3,
+                         f"samples/ray cut {_f(cut)}×; steps/ray {_f(best['mean_steps'])}, lookups/ray "
                          f"{_f(best['mean_lookups'])} remain"))
     lossless = [r for r in skip if "lossless" in r]
     if lossless:
         rows.append(_row("skipping is lossless (max |Δ| = 0 against none)", f"{sum(r['lossless'] for r in lossless)}"
                          f" of {len(lossless)} rows", all(r["lossless"] for r in lossless), "–"))
-    for mode in ("chebyshev", "anisotropic", "euclidean"):
+    for mode, limit in (("chebyshev", 1.0), ("anisotropic", 2.0), ("euclidean", None)):
         r = _one(skip, kind="rebuild", stacked=True, block_size=4, skip=mode)
         if r:
-            rows.append(_row(f"skip-map rebuild ≤ 2 ms, {'×'.join(map(str, r['dims']))}, B = 4, {mode}",
-                             f"{_f(r['rebuild_ms'])} ms", r["rebuild_ms"] <= 2.0 if r["dims"][2] >= 255 else None,
+            big = r["dims"][2] >= 255
+            rows.append(_row(f"skip-map rebuild, {'×'.join(map(str, r['dims']))}, B = 4, {mode}"
+                             + (f" ≤ {limit:g} ms" if limit else " (no target)"),
+                             f"{_f(r['rebuild_ms'])} ms", r["rebuild_ms"] <= limit if limit and big else None,
                              "occupancy + distance transform passes"))
     return rows
+
+
+def _viewer_targets(viewer: list[dict]) -> list[dict]:
+    v = next((x for x in viewer if x.get("median_drag_ms") is not None), None)
+    if v is None:
+        return []
+    where = f"{v['scene']}, {v['size']}², drag frames {v['interactive_size']}²"
+    return [_row(f"viewer: mouse event → encoded frame ≤ 6 ms median while dragging ({where})",
+                 f"{_f(v['median_drag_ms'])} ms", v["median_drag_ms"] <= 6,
+                 f"render {_f(v['median_drag_render_ms'])} ms, encode {_f(v['median_drag_encode_ms'])} ms"),
+            _row(f"viewer: full-quality still frame ≤ 15 ms ({v['scene']}, {v['size']}²)",
+                 f"{_f(v['median_still_ms'])} ms", v["median_still_ms"] <= 15,
+                 f"render {_f(v['median_still_render_ms'])} ms, encode {_f(v['median_still_encode_ms'])} ms"),
+            _row("viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included",
+                 f"{_f(v['median_tf_edit_ms'])} ms", v["median_tf_edit_ms"] <= 8,
+                 f"transfer function + skip maps {_f(v['median_tf_update_ms'])} ms")]
 
 
 def section_targets(rows: list[dict]) -> str:
     if not rows:
         return ""
-    return "\n\n".join(["## Issue #9 targets",
+    return "\n\n".join(["## Targets of issues #9 and #10",
                         "Judged on this run's numbers; *limited by* names the largest part of the frame from "
                         "its breakdown (GPU march from CUDA events, the device→host copy from CUDA events "
                         "around a `wp.copy` into pinned memory, the host set-up on the host clock with the "
@@ -128,10 +155,23 @@ def section_frame(recs: list[dict]) -> str:
             for x in recs if x["kind"] == "render_many"]
     rows += [[f"orbit of {x['frames']} frames, reuse_buffers={x['reuse_buffers']}", x["ms_per_frame"], None, x["fps"]]
              for x in recs if x["kind"] == "throughput"]
-    out.append(md_table(rows, ["render_many", "ms per frame", "one-camera call ms", "frames/s"]))
+    rows += [[f"render_batch of {x['batch']} cameras in one launch", x["per_frame_ms"], None, 1e3 / x["per_frame_ms"]]
+             for x in recs if x["kind"] == "batch"]
+    rows += [["captured graph, one per frame (prototype)", x["frame_ms"], None, 1e3 / x["frame_ms"]]
+             for x in recs if x["kind"] == "graph"]
+    out.append(md_table(rows, ["frames to host, uint8", "ms per frame", "one-camera call ms", "frames/s"]))
     out.append("*ms per frame* is the median interval between successive frames of one call over the orbit (the "
                "march of frame k + 1 overlaps the copy of frame k); a *one-camera call* also allocates its two "
-               "device and two pinned buffers and a copy stream.")
+               "device and two pinned buffers and a copy stream. *render_batch* is the whole call over N, its "
+               "frames copied at once. The *captured graph* replays one `wp.capture_launch` per frame (camera "
+               "copied in from pinned memory, the march, the frame copied out) and is compared with the "
+               "recorded launch that `render` uses.")
+    for x in recs:
+        if x["kind"] in ("batch", "graph"):
+            out.append(f"{'render_batch' if x['kind'] == 'batch' else 'Captured graph'} frames against single "
+                       f"`render` calls: max {x['max_lsb']} LSB ({'equal' if x['passed'] else 'DIFFERENT'})."
+                       + (f" Host time to fill the camera and launch the graph: {_f(x['host_ms'])} ms."
+                          if x["kind"] == "graph" else ""))
     for x in recs:
         if x["kind"] == "host_work":
             out.append(f"Host work per `render_device` ({x['calls']} calls, same `out`, no synchronisation inside): "
@@ -170,6 +210,6 @@ def readme_snippet(frame: list[dict], rows: list[dict], pyvista: list[dict]) -> 
         if r.get("width") == 1024 and r.get("blending") == "composite" and r.get("skip") == "chebyshev":
             lines.append(f"| {r['scene']} {r['tf']} vs PyVista (float32 frame) | {_f(r['speedup'])}×, "
                          f"PSNR {_f(r.get('psnr'))} dB |")
-    lines += ["", "| issue #9 target | measured | met? |", "|---|---|---|"]
+    lines += ["", "| target (issues #9, #10) | measured | met? |", "|---|---|---|"]
     lines += [f"| {r['target']} | {r['measured']} | {r['met']} |" for r in rows]
     return "\n".join(lines) + "\n"

@@ -113,17 +113,20 @@ def test_summary_is_printed_last(run_dir):
 def test_report_builds_the_page(run_dir, tmp_path):
     page = report.build(run_dir, tmp_path, snippet=tmp_path / "readme_performance.md")
     text = page.read_text()
-    for heading in ("## Machine", "## Issue #9 targets", "## One frame to host memory",
+    for heading in ("## Machine", "## Targets of issues #9 and #10", "## One frame to host memory",
                     "## warpvol against PyVista", "## Empty-space skipping", "## What each feature",
                     "## Cost against volume size"):
         assert heading in text, heading
-    targets = text[text.index("## Issue #9 targets"):text.index("## One frame to host memory")]
-    assert "≥ 40× faster than PyVista" in targets and "skipping is lossless" in targets
+    targets = text[text.index("## Targets of issues #9 and #10"):text.index("## One frame to host memory")]
+    assert "≥ 40× PyVista's frame" in targets and "skipping is lossless" in targets
+    assert "render_many orbit ≥ 1500" in targets and "GPU time ≤ 0.35 ms" in targets
+    frame = text[text.index("## One frame to host memory"):text.index("## warpvol against PyVista")]
+    assert "render_batch of" in frame and "captured graph" in frame and "DIFFERENT" not in frame
     assert "| met |" in targets  # the smoke run's lossless skipping, at least
     assert "euclidean" in text and "\\|Δ\\|" in text  # pipes inside cells are escaped
     for png in ("skip_block_size.png",):
         assert (tmp_path / "img" / png).exists()
-    assert "| issue #9 target |" in (tmp_path / "readme_performance.md").read_text()
+    assert "| target (issues #9, #10) |" in (tmp_path / "readme_performance.md").read_text()
 
 
 def test_measure_records_every_part_on_cpu():
