@@ -1,13 +1,30 @@
 #!/usr/bin/env bash
 # Runs ON the GPU machine, in the copied working tree, after the wheel parts were sent
-# (see bench/README.md): installs the wheels, then every GPU measurement of issues #9 and #10,
+# (see bench/README.md; bench/pack_wheels.sh makes 3 parts of warp-lang + vtk): installs them, then every GPU measurement of issues #9 and #10,
 # the most important first, each under its own time limit so one slow part cannot eat the call.
 #   run  carry=[".whl/small", ".whl/install_on_device.sh", ".whl/viewer", ".bench-data"]
 #        command='bash bench/gpu_session.sh'   timeout_s=600
 set -u
-bash .whl/install_on_device.sh || exit 3
-python3 -m pip install -q --no-index --no-deps --no-compile --target /root/site --upgrade .whl/viewer/*.whl
-export PYTHONPATH=/root/site:$PWD PYTHONUNBUFFERED=1
+site=/root/site
+if [ ! -f $site/.installed ]; then
+  # warp-lang + vtk as one .tar.xz in parts (bench/pack_wheels.sh), or the split wheels of stage_wheels.sh
+  if ls /root/parts/big.tar.xz.part00 >/dev/null 2>&1; then
+    mkdir -p $site
+    cat /root/parts/big.tar.xz.part* | python3 -c "import sys, tarfile; \
+tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall(sys.argv[1], filter='fully_trusted')" $site \
+      || { echo "broken big.tar.xz: a part is missing (the machine went cold?)"; exit 3; }
+    touch $site/.installed
+  else
+    bash .whl/install_on_device.sh || exit 3
+  fi
+fi
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target $site \
+    .whl/small/*.whl .whl/viewer/*.whl
+for deb in .whl/small/gl/*.deb; do dpkg -x "$deb" /; done
+ldconfig
+export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1
+python3 -c "import warp, vtk, pyvista, trame; print('warp', warp.__version__, 'vtk', vtk.vtkVersion.GetVTKVersion())"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
 timeout 150 python -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
@@ -16,6 +33,10 @@ mkdir -p "$OUT/viewer" "$OUT/skip"
 timeout 100 python -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
-timeout 240 python -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" --deadline 150 \
-    --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
+timeout $((500 - SECONDS)) python -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
+    --deadline $((420 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
+# The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
+timeout $((585 - SECONDS)) python -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
+    tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
+tail -5 "$OUT/pytest_cuda.txt"
 ls -R "$OUT"
