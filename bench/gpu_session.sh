@@ -18,25 +18,28 @@ tarfile.open(fileobj=sys.stdin.buffer, mode='r|xz').extractall(sys.argv[1], filt
     bash .whl/install_on_device.sh || exit 3
   fi
 fi
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target $site \
-    .whl/small/*.whl .whl/viewer/*.whl
-for deb in .whl/small/gl/*.deb; do dpkg -x "$deb" /; done
+# The small wheels come in this call's tree, or were sent ahead beside the parts (cp -r .whl/small /root/parts/).
+shopt -s nullglob
+wheels=(.whl/small/*.whl .whl/viewer/*.whl /root/parts/small/*.whl /root/parts/viewer/*.whl)
+python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target $site "${wheels[@]}"
+for deb in .whl/small/gl/*.deb /root/parts/small/gl/*.deb; do dpkg -x "$deb" /; done
 ldconfig
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1
-python3 -c "import warp, vtk, pyvista, trame; print('warp', warp.__version__, 'vtk', vtk.vtkVersion.GetVTKVersion())"
+python3 -c "import warp, trame; print('warp', warp.__version__)"
+python3 -c "import vtk, pyvista; print('vtk', vtk.vtkVersion.GetVTKVersion())" || echo "no vtk: PyVista is not compared"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
-timeout 150 python -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
+timeout 150 python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
 mkdir -p "$OUT/viewer" "$OUT/skip"
 # Viewer latencies through its own handlers (scripted drag, still frame, TF edit).
-timeout 100 python -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
+timeout 100 python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
-timeout $((500 - SECONDS)) python -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
+timeout $((500 - SECONDS)) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((420 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
-timeout $((585 - SECONDS)) python -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
+timeout $((585 - SECONDS)) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
     tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
 tail -5 "$OUT/pytest_cuda.txt"
 ls -R "$OUT"
