@@ -5,6 +5,7 @@
 #   run  carry=[".whl/small", ".whl/install_on_device.sh", ".whl/viewer", ".bench-data"]
 #        command='bash bench/gpu_session.sh'   timeout_s=600
 set -u
+end=${END:-585}  # seconds: when the call must be done (pass END=... with a shorter timeout_s)
 site=/root/site
 if [ ! -f $site/.installed ]; then
   # warp-lang + vtk as one .tar.xz in parts (bench/pack_wheels.sh), or the split wheels of stage_wheels.sh
@@ -36,10 +37,10 @@ mkdir -p "$OUT/viewer" "$OUT/skip"
 timeout 100 python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
-timeout $((500 - SECONDS)) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
-    --deadline $((420 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
+timeout $((end - 85 - SECONDS)) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
+    --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
-timeout $((585 - SECONDS)) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
+timeout $((end - SECONDS)) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
     tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
 tail -5 "$OUT/pytest_cuda.txt"
 ls -R "$OUT"
