@@ -90,7 +90,7 @@ def _skip_targets(skip: list[dict]) -> list[dict]:
         cut = none["mean_samples"] / best["mean_samples"] if none and best["mean_samples"] else None
         rows.append(_row(f"skipping ≥ 3× GPU time over none, {scene} {best['tf']}",
                          f"best {_f(best['gpu_speedup_vs_none'])}× ({best['skip']}, B = {best['block_size']}; GPU "
-                         f"{_f(none and none['gpu_ms'])} → {_f(best['gpu_ms'])} ms)",
+                         f"{_f(none and none.get('gpu_ms'))} → {_f(best.get('gpu_ms'))} ms)",
                          best["gpu_speedup_vs_none"] >= 3,
                          f"samples/ray cut {_f(cut)}×; steps/ray {_f(best['mean_steps'])}, lookups/ray "
                          f"{_f(best['mean_lookups'])} remain"))

@@ -176,18 +176,33 @@ def _gpu_like_frame():
 def test_targets_are_judged_from_the_numbers_and_name_the_limit():
     from bench import report_targets
 
-    skip = [dict(kind="frame", scene="embryo", tf="t", skip="none", block_size=4, mean_samples=100.0),
+    skip = [dict(kind="frame", scene="embryo", tf="t", skip="none", block_size=4, mean_samples=100.0, gpu_ms=3.0),
             dict(kind="frame", scene="embryo", tf="t", skip="chebyshev", block_size=4, gpu_speedup_vs_none=6.0,
-                 mean_samples=10.0, mean_steps=20.0, mean_lookups=20.0, lossless=True, max_abs_vs_none=0.0),
-            dict(kind="rebuild", stacked=True, block_size=4, skip="chebyshev", dims=[512, 512, 255], rebuild_ms=2.5)]
-    rows = {r["target"].split(" (")[0].split(",")[0]: r for r in report_targets.targets(_gpu_like_frame(), skip, [])}
-    assert rows["≥ 40× faster than PyVista per frame delivered to host"]["met"] == "not met"  # 30×
-    assert "GPU march: 0.5 of 1 ms" in rows["≥ 40× faster than PyVista per frame delivered to host"]["limit"]
-    assert rows["≤ 0.8 ms per frame"]["met"] == "met"  # render_many's 0.7 ms
-    assert rows["≤ 0.1 ms host work per render_device"]["met"] == "met"
-    assert rows["empty-space skipping ≥ 5× over none on sparse scenes"]["met"] == "met"
-    assert "10×" in rows["empty-space skipping ≥ 5× over none on sparse scenes"]["limit"]
-    assert rows["skip-map rebuild ≤ 2 ms"]["met"] == "not met"
+                 gpu_ms=0.5, mean_samples=10.0, mean_steps=20.0, mean_lookups=20.0, lossless=True,
+                 max_abs_vs_none=0.0),
+            dict(kind="rebuild", stacked=True, block_size=4, skip="chebyshev", dims=[512, 512, 255], rebuild_ms=2.5),
+            dict(kind="rebuild", stacked=True, block_size=4, skip="anisotropic", dims=[512, 512, 255], rebuild_ms=1.5)]
+    viewer = [dict(kind="viewer", scene="phantom512", size=1024, interactive_size=512, median_drag_ms=5.0,
+                   median_drag_render_ms=3.0, median_drag_encode_ms=1.5, median_still_ms=20.0,
+                   median_still_render_ms=12.0, median_still_encode_ms=7.0, median_tf_edit_ms=7.0,
+                   median_tf_update_ms=1.0)]
+    frame = _gpu_like_frame() + [dict(kind="throughput", reuse_buffers=True, frames=200, fps=1600.0, ms_per_frame=0.62)]
+    rows = {r["target"].split(" (")[0]: r for r in report_targets.targets(frame, skip, [], viewer)}
+    met = {k: r["met"] for k, r in rows.items()}
+    assert met["uint8 frame to host ≤ 0.75 ms median"] == "not met"  # 1 ms
+    assert "GPU march: 0.5 of 1 ms" in rows["uint8 frame to host ≤ 0.75 ms median"]["limit"]
+    assert met["GPU time ≤ 0.35 ms"] == "not met"  # 0.5 ms
+    assert met["≥ 40× PyVista's frame"] == "not met"  # 30×
+    assert met["render_many orbit ≥ 1500 uint8 frames/s on the host"] == "met"
+    assert met["≤ 0.1 ms host work per render_device"] == "met"
+    assert met["skipping ≥ 3× GPU time over none, embryo t"] == "met"
+    assert "10×" in rows["skipping ≥ 3× GPU time over none, embryo t"]["limit"]  # samples cut 100 → 10
+    assert met["skipping ≥ 3× GPU time over none, phantom512 ct-bone"] == "not measured"
+    assert met["skip-map rebuild, 512×512×255, B = 4, chebyshev ≤ 1 ms"] == "not met"
+    assert met["skip-map rebuild, 512×512×255, B = 4, anisotropic ≤ 2 ms"] == "met"
+    assert met["viewer: mouse event → encoded frame ≤ 6 ms median while dragging"] == "met"
+    assert met["viewer: full-quality still frame ≤ 15 ms"] == "not met"
+    assert met["viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included"] == "met"
 
 
 def test_summary_table_flags_a_failed_check():
