@@ -83,6 +83,17 @@ def _throughput(r, cams, s, reuse: bool) -> dict:
     return dict(frames=n, seconds=dt, fps=n / dt, ms_per_frame=dt * 1e3 / n)
 
 
+def _max_lsb(images, references) -> int:
+    """Largest difference, in 8-bit steps, between paired uint8 images."""
+    return max(int(np.abs(a.astype(np.int16) - b.astype(np.int16)).max()) for a, b in zip(images, references))
+
+
+def _equal_check(name, images, r, cams, s8) -> dict:
+    """``kind="check"`` record: ``images`` (one per camera) against single ``render`` calls."""
+    diff = _max_lsb(images, [r.render(c, s8) for c in cams])
+    return dict(kind="check", check=f"{name} == render", frames=len(images), max_lsb=diff, passed=diff == 0)
+
+
 def checks(r, cams, s8, s32, n: int = 5) -> list[dict]:
     """uint8 frames against the float path, and render_many against single renders."""
     bg = s8.background
@@ -98,7 +109,7 @@ def checks(r, cams, s8, s32, n: int = 5) -> list[dict]:
     for reuse in (False, True):
         # A reused buffer is only valid until the next frame is asked for: copy each one first.
         many = [img.copy() for img in r.render_many(cams[:n], s8, reuse_buffers=reuse)]
-        diff = max(int(np.abs(a.astype(np.int16) - b.astype(np.int16)).max()) for a, b in zip(many, singles))
+        diff = _max_lsb(many, singles)
         out.append(dict(kind="check", check=f"render_many(reuse_buffers={reuse}) == render", frames=len(singles),
                         max_lsb=diff, passed=diff == 0 and len(many) == len(singles)))
     return out
@@ -129,7 +140,7 @@ def _many(r, cams, orbit, s8, base, log) -> list[dict]:
 
 
 def _batch(r, cams, s8, base, log) -> list[dict]:
-    """render_batch over ``cams``: ms per frame, and its frames against single renders."""
+    """render_batch over ``cams``: ms per frame, and a check of its frames against single renders."""
     r.render_batch(cams[:2], s8)  # warm-up: the batched kernel
     times = []
     for _ in range(3):
@@ -137,12 +148,9 @@ def _batch(r, cams, s8, base, log) -> list[dict]:
         t0 = time.perf_counter()
         imgs = r.render_batch(cams, s8)
         times.append((time.perf_counter() - t0) * 1e3 / len(cams))
-    diff = max(int(np.abs(imgs[i].astype(np.int16) - r.render(c, s8).astype(np.int16)).max())
-               for i, c in enumerate(cams[:5]))
-    rec = dict(base, kind="batch", dtype="uint8", batch=len(cams), per_frame_ms=median(times),
-               per_frame_ms_all=times, max_lsb=diff, passed=diff == 0)
-    log(f"render_batch uint8 N={len(cams)} {rec['per_frame_ms']:8.3f} ms/frame  vs render: max {diff} LSB")
-    return [rec]
+    rec = dict(base, kind="batch", dtype="uint8", batch=len(cams), per_frame_ms=median(times), per_frame_ms_all=times)
+    log(f"render_batch uint8 N={len(cams)} {rec['per_frame_ms']:8.3f} ms/frame")
+    return [rec, dict(base, **_equal_check(f"render_batch(N={len(cams)})", imgs[:5], r, cams[:5], s8))]
 
 
 def _graph(r, cams, s8, base, log) -> list[dict]:
@@ -166,7 +174,7 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
         wp.launch(kernel, dim=out.shape, inputs=args, device=dev)
         wp.copy(host_out, out)
     slot, pixels = host_rays.numpy(), host_out.numpy()
-    frame, host, diff = [], [], 0
+    frame, host, kept = [], [], []
     for k, cam in enumerate(cams * 2):
         wp.synchronize_device(dev)
         t0 = time.perf_counter()
@@ -178,24 +186,29 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
         frame.append((time.perf_counter() - t0) * 1e3)
         host.append((t1 - t0) * 1e3)
         if k < 5:
-            diff = max(diff, int(np.abs(img.astype(np.int16) - r.render(cam, s8).astype(np.int16)).max()))
+            kept.append(img)
     rec = dict(base, kind="graph", dtype="uint8", frame_ms=median(frame), host_ms=median(host),
-               frame_ms_all=frame, host_ms_all=host, max_lsb=diff, passed=diff == 0)
-    log(f"graph replay uint8 {rec['frame_ms']:8.3f} ms/frame  host {rec['host_ms']:.4f} ms  "
-        f"vs render: max {diff} LSB")
-    return [rec]
+               frame_ms_all=frame, host_ms_all=host)
+    log(f"graph replay uint8 {rec['frame_ms']:8.3f} ms/frame  host {rec['host_ms']:.4f} ms")
+    return [rec, dict(base, **_equal_check("captured graph", kept, r, (cams * 2)[:len(kept)], s8))]
 
 
 def _guard(name, fn, records, log) -> None:
-    """Run one part; a failure becomes a ``kind="error"`` record so the other parts still count."""
+    """Run one part and log its checks; a failure becomes a ``kind="error"`` record so the other parts
+    still count."""
     try:
-        records += fn()
+        out = fn()
     except Exception:  # noqa: BLE001
         import traceback  # noqa: PLC0415
 
         msg = traceback.format_exc()
         log(f"!! bench_frame {name} failed\n{msg}")
         records.append(dict(kind="error", part=name, error=msg))
+        return
+    for rec in out:
+        if rec["kind"] == "check":
+            log(f"check {rec['check']}: max {rec['max_lsb']} LSB  {'ok' if rec['passed'] else 'FAILED'}")
+    records += out
 
 
 def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "ct-skin", size=(1024, 1024),
@@ -217,18 +230,12 @@ def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "c
         log(f"host work per render_device: busy {rec['host_busy_ms']:.4f} ms, idle {rec['host_idle_ms']:.4f} ms")
         return [rec]
 
-    def check():
-        out = [dict(base, **rec) for rec in checks(r, cams, s8, s32)]
-        for rec in out:
-            log(f"check {rec['check']}: max {rec['max_lsb']} LSB  {'ok' if rec['passed'] else 'FAILED'}")
-        return out
-
     _guard("frames", lambda: _frames(r, cams, s8, s32, base, log), records, log)
     _guard("render_many", lambda: _many(r, cams, common.orbit(vol, orbit_frames), s8, base, log), records, log)
     _guard("render_batch", lambda: _batch(r, cams, s8, base, log), records, log)
     _guard("graph", lambda: _graph(r, cams, s8, base, log), records, log)
     _guard("host work", host, records, log)
-    _guard("checks", check, records, log)
+    _guard("checks", lambda: [dict(base, **rec) for rec in checks(r, cams, s8, s32)], records, log)
     if pyvista:
         _guard("pyvista", lambda: [_pyvista(vol, tfs[tf_name], r, cams, s32, s8, base, records, log)], records, log)
     return records

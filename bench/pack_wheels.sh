@@ -5,12 +5,17 @@
 # warp-clang.so (Warp's CPU JIT) is left out: the GPU run launches no CPU kernels, Warp starts
 # without it (wp.is_cpu_available() is False, CPU arrays still work), and without it 3 parts suffice.
 # Run from the project root after stage_wheels.sh; it takes a few minutes on two cores.
+# Arguments, if any, are wheel-name prefixes to keep (`warp_lang` alone gives 2 parts, no PyVista).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for first in .whl/parts/*.whl.part00; do
-  whl=$tmp/$(basename "${first%.part00}")
+  name=$(basename "${first%.part00}")
+  keep=$#
+  for prefix in "$@"; do [[ $name == "$prefix"* ]] && keep=0; done
+  [ "$keep" -eq 0 ] || continue
+  whl=$tmp/$name
   cat "${first%.part00}".part* > "$whl"
   python3 -c "import sys, zipfile; z = zipfile.ZipFile(sys.argv[1]); z.testzip(); \
 z.extractall(sys.argv[2], [n for n in z.namelist() if not n.startswith(('warp/examples/', 'warp/tests/', 'warp/bin/warp-clang'))])" \

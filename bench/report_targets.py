@@ -165,13 +165,10 @@ def section_frame(recs: list[dict]) -> str:
                "device and two pinned buffers and a copy stream. *render_batch* is the whole call over N, its "
                "frames copied at once. The *captured graph* replays one `wp.capture_launch` per frame (camera "
                "copied in from pinned memory, the march, the frame copied out) and is compared with the "
-               "recorded launch that `render` uses.")
+               "recorded launch that `render` uses; the checks below compare both with single `render` frames.")
     for x in recs:
-        if x["kind"] in ("batch", "graph"):
-            out.append(f"{'render_batch' if x['kind'] == 'batch' else 'Captured graph'} frames against single "
-                       f"`render` calls: max {x['max_lsb']} LSB ({'equal' if x['passed'] else 'DIFFERENT'})."
-                       + (f" Host time to fill the camera and launch the graph: {_f(x['host_ms'])} ms."
-                          if x["kind"] == "graph" else ""))
+        if x["kind"] == "graph":
+            out.append(f"Host time to fill the camera and launch the graph: {_f(x['host_ms'])} ms.")
     for x in recs:
         if x["kind"] == "host_work":
             out.append(f"Host work per `render_device` ({x['calls']} calls, same `out`, no synchronisation inside): "

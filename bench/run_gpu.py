@@ -211,6 +211,11 @@ def summary(results: dict) -> str:
         elif k == "throughput":
             rows.append(dict(what=f"orbit {r['frames']} frames reuse={r['reuse_buffers']}", ms=r["ms_per_frame"],
                              note=f"{r['fps']:.1f} frames/s"))
+        elif k == "batch":
+            rows.append(dict(what=f"render_batch uint8 N={r['batch']}", ms=r["per_frame_ms"]))
+        elif k == "graph":
+            rows.append(dict(what="captured graph uint8 (prototype)", ms=r["frame_ms"],
+                             note=f"host {r['host_ms']:.4f} ms"))
         elif k == "host_work":
             rows.append(dict(what="render_device host work (busy/idle)", ms=r["host_busy_ms"],
                              note=f"idle {r['host_idle_ms']:.4f} ms"))

@@ -60,7 +60,8 @@ def test_frame_records_and_checks(run_dir):
         assert r["launch_ms"] <= r["host_ms"]
         assert 0 < r["mean_samples"] <= r["mean_steps"]
     checks = [r for r in recs if r["kind"] == "check"]
-    assert len(checks) == 3 and all(r["passed"] for r in checks), checks
+    assert len(checks) == 5 and all(r["passed"] for r in checks), checks
+    assert {"render_batch(N=3) == render", "captured graph == render"} <= {r["check"] for r in checks}
     assert {r["reuse_buffers"] for r in recs if r["kind"] == "throughput"} == {False, True}
     assert all(r["frames"] == 6 and r["fps"] > 0 for r in recs if r["kind"] == "throughput")
     pv = next(r for r in recs if r["kind"] == "pyvista")
@@ -121,7 +122,9 @@ def test_report_builds_the_page(run_dir, tmp_path):
     assert "≥ 40× PyVista's frame" in targets and "skipping is lossless" in targets
     assert "render_many orbit ≥ 1500" in targets and "GPU time ≤ 0.35 ms" in targets
     frame = text[text.index("## One frame to host memory"):text.index("## warpvol against PyVista")]
-    assert "render_batch of" in frame and "captured graph" in frame and "DIFFERENT" not in frame
+    assert "render_batch of" in frame and "captured graph, one per frame" in frame
+    # their frames are checked against single renders, in the checks table, and all pass
+    assert "render_batch(N=" in frame and "captured graph == render" in frame and "| FAIL |" not in frame
     assert "| met |" in targets  # the smoke run's lossless skipping, at least
     assert "euclidean" in text and "\\|Δ\\|" in text  # pipes inside cells are escaped
     for png in ("skip_block_size.png",):
