@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -99,11 +98,7 @@ def main(argv=None) -> int:
     else:
         kw = dict(frames=args.frames or 20)
     records = run(args.device, args.data, **kw)
-    path = common.write_json(Path(args.out) / "bench_features.json", records,
-                             meta=dict(common.environment(args.device), small=args.small, **kw))
-    print(common.table(records, COLUMNS))
-    print(f"wrote {path}")
-    return 0
+    return common.finish(args.out, "bench_features.json", records, COLUMNS, args.device, small=args.small, **kw)
 
 
 if __name__ == "__main__":

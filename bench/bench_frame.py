@@ -34,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -274,11 +273,7 @@ def main(argv=None) -> int:
     if args.frames:
         kw["frames"] = args.frames
     records = run(args.device, args.data, pyvista=not args.no_pyvista, **kw)
-    path = common.write_json(Path(args.out) / "bench_frame.json", records,
-                             meta=dict(common.environment(args.device), small=args.small, **kw))
-    print(common.table(records, COLUMNS))
-    print(f"wrote {path}")
-    return 0
+    return common.finish(args.out, "bench_frame.json", records, COLUMNS, args.device, small=args.small, **kw)
 
 
 if __name__ == "__main__":

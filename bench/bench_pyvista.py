@@ -140,11 +140,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     records = run(args.device, args.data, sizes, frames, out_dir=out / "images", scene_names=args.scenes or scenes.SCENES,
                   synthetic_size=synth)
-    path = common.write_json(out / "bench_pyvista.json", records,
-                             meta=dict(common.environment(args.device), small=args.small, frames=frames))
-    print(common.table(records, COLUMNS))
-    print(f"wrote {path}")
-    return 0
+    return common.finish(out, "bench_pyvista.json", records, COLUMNS, args.device, small=args.small, frames=frames)
 
 
 if __name__ == "__main__":

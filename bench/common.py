@@ -113,6 +113,15 @@ def write_json(path, records: list[dict], meta: dict | None = None) -> Path:
     return path
 
 
+def finish(out_dir, name: str, records: list[dict], columns: list[str], device, **meta) -> int:
+    """A benchmark's last step: ``out_dir/name`` with the environment of ``device`` and ``meta``,
+    the table of ``columns`` printed, the path said; the exit status of ``main``."""
+    path = write_json(Path(out_dir) / name, records, meta=dict(environment(device), **meta))
+    print(table(records, columns))
+    print(f"wrote {path}")
+    return 0
+
+
 def table(records: list[dict], columns: list[str]) -> str:
     """A plain-text table of ``columns`` (floats to 4 significant digits)."""
 

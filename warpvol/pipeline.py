@@ -36,18 +36,21 @@ def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
         img = hosts[k % 2]
         return img if reuse_buffers else img.copy()
 
-    k = -1
-    for k, cam in enumerate(cameras):
-        b = k % 2
-        if copied[b] is not None:
-            compute.wait_event(copied[b])  # the buffer's last copy must be done before it is overwritten
-        renderer.render_device(cam, settings, out=outs[b])
-        marched = compute.record_event()
-        copier.wait_event(marched)
-        wp.copy(pinned[b], outs[b], stream=copier)
-        copied[b] = copier.record_event()
+    try:
+        for k, cam in enumerate(cameras):
+            b = k % 2
+            if copied[b] is not None:
+                compute.wait_event(copied[b])  # the buffer's last copy must be done before it is overwritten
+            renderer.render_device(cam, settings, out=outs[b])
+            marched = compute.record_event()
+            copier.wait_event(marched)
+            wp.copy(pinned[b], outs[b], stream=copier)
+            copied[b] = copier.record_event()
+            if pending is not None:
+                yield finish(pending)
+            pending = k
         if pending is not None:
             yield finish(pending)
-        pending = k
-    if pending is not None:
-        yield finish(pending)
+    finally:
+        # A caller that stops early (break, an exception) must not free buffers a copy still reads.
+        wp.synchronize_stream(copier)
