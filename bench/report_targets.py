@@ -36,6 +36,11 @@ def _row(target, measured, ok, limit) -> dict:
                 limit=limit)
 
 
+def _unmeasured(target: str) -> dict:
+    """A target this run has no numbers for: listed, so a missing part never looks like a met one."""
+    return _row(target, "–", None, "–")
+
+
 def targets(frame: list[dict], skip: list[dict], err: list[dict], viewer: list[dict] = ()) -> list[dict]:
     """One row per target of issues #9 and #10 (see the module docstring)."""
     rows = []
@@ -51,23 +56,30 @@ def targets(frame: list[dict], skip: list[dict], err: list[dict], viewer: list[d
                          None if u8.get("gpu_ms") is None else u8["gpu_ms"] <= 0.35,
                          f"samples/ray {_f(u8.get('mean_samples'))}, steps/ray {_f(u8.get('mean_steps'))}, "
                          f"lookups/ray {_f(u8.get('mean_lookups'))}"))
+    else:
+        rows += [_unmeasured("uint8 frame to host ≤ 0.75 ms median"),
+                 _unmeasured("GPU time ≤ 0.35 ms (CUDA events around the march)")]
     if pv and u8 and pv.get("ratio"):
         rows.append(_row("≥ 40× PyVista's frame (uint8 render, same scene and cameras)",
                          f"{_f(pv['ratio'])}× ({_f(pv['pyvista_ms'])} vs {_f(u8['frame_ms'])} ms); render_many "
                          f"{_f(pv['ratio_render_many'])}×", pv["ratio"] >= 40, _limit_of_frame(u8)))
     else:
-        rows.append(_row("≥ 40× PyVista's frame", "–", None, "–"))
+        rows.append(_unmeasured("≥ 40× PyVista's frame"))
     thr = _one(frame, kind="throughput", reuse_buffers=True) or _one(frame, kind="throughput")
     if thr:
         rows.append(_row("render_many orbit ≥ 1500 uint8 frames/s on the host",
                          f"{_f(thr['fps'])} frames/s over {thr['frames']} frames (reuse_buffers={thr['reuse_buffers']})",
                          thr["fps"] >= 1500, f"per frame {_f(thr['ms_per_frame'])} ms against GPU "
                          f"{_f(u8 and u8.get('gpu_ms'))} ms + copy {_f(u8 and u8.get('copy_ms'))} ms"))
+    else:
+        rows.append(_unmeasured("render_many orbit ≥ 1500 uint8 frames/s on the host"))
     hw = _one(frame, kind="host_work")
     if hw:
         rows.append(_row("≤ 0.1 ms host work per render_device", f"busy {_f(hw['host_busy_ms'])} ms, idle "
                          f"{_f(hw['host_idle_ms'])} ms", hw["host_busy_ms"] <= 0.1,
                          f"launch {_f(u8 and u8.get('launch_ms'))} ms of the idle host set-up {_f(u8 and u8.get('host_ms'))} ms"))
+    else:
+        rows.append(_unmeasured("≤ 0.1 ms host work per render_device"))
     default = [r for r in err if r.get("kind") == "sweep" and r.get("default")]
     if default:
         worst = max(default, key=lambda r: r["mean_abs"])
@@ -83,7 +95,7 @@ def _skip_targets(skip: list[dict]) -> list[dict]:
         cands = [r for r in skip if r.get("kind") == "frame" and r.get("scene") == scene and r.get("skip") != "none"
                  and (tf is None or r.get("tf") == tf) and r.get("gpu_speedup_vs_none")]
         if not cands:
-            rows.append(_row(f"skipping ≥ 3× GPU time over none, {scene} {tf or ''}", "–", None, "–"))
+            rows.append(_unmeasured(f"skipping ≥ 3× GPU time over none, {scene}" + (f" {tf}" if tf else "")))
             continue
         best = max(cands, key=lambda r: r["gpu_speedup_vs_none"])
         none = _one(skip, kind="frame", scene=scene, tf=best["tf"], skip="none")
@@ -99,20 +111,35 @@ def _skip_targets(skip: list[dict]) -> list[dict]:
         rows.append(_row("skipping is lossless (max |Δ| = 0 against none)", f"{sum(r['lossless'] for r in lossless)}"
                          f" of {len(lossless)} rows", all(r["lossless"] for r in lossless), "–"))
     for mode, limit in (("chebyshev", 1.0), ("anisotropic", 2.0), ("euclidean", None)):
-        r = _one(skip, kind="rebuild", stacked=True, block_size=4, skip=mode)
+        r = next((x for x in skip if x.get("kind") == "rebuild" and x.get("block_size") == 4 and _stacked(x)
+                  and _rebuild_mode(x) == mode), None)
         if r:
             big = r["dims"][2] >= 255
             rows.append(_row(f"skip-map rebuild, {'×'.join(map(str, r['dims']))}, B = 4, {mode}"
                              + (f" ≤ {limit:g} ms" if limit else " (no target)"),
                              f"{_f(r['rebuild_ms'])} ms", r["rebuild_ms"] <= limit if limit and big else None,
                              "occupancy + distance transform passes"))
+        elif limit:
+            rows.append(_unmeasured(f"skip-map rebuild, 512×512×255, B = 4, {mode} ≤ {limit:g} ms"))
     return rows
+
+
+def _rebuild_mode(r: dict) -> str:
+    # Runs of warpvol 0.1 named the mode by an ``anisotropic`` flag (no Euclidean map then).
+    return r.get("skip") or ("anisotropic" if r.get("anisotropic") else "chebyshev")
+
+
+def _stacked(r: dict) -> bool:
+    # 0.1 runs marked the stacked phantom only by its scene name.
+    return bool(r.get("stacked")) or str(r.get("scene", "")).endswith("x255")
 
 
 def _viewer_targets(viewer: list[dict]) -> list[dict]:
     v = next((x for x in viewer if x.get("median_drag_ms") is not None), None)
     if v is None:
-        return []
+        return [_unmeasured("viewer: mouse event → encoded frame ≤ 6 ms median while dragging"),
+                _unmeasured("viewer: full-quality still frame ≤ 15 ms"),
+                _unmeasured("viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included")]
     where = f"{v['scene']}, {v['size']}², drag frames {v['interactive_size']}²"
     return [_row(f"viewer: mouse event → encoded frame ≤ 6 ms median while dragging ({where})",
                  f"{_f(v['median_drag_ms'])} ms", v["median_drag_ms"] <= 6,

@@ -208,6 +208,28 @@ def test_targets_are_judged_from_the_numbers_and_name_the_limit():
     assert met["viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included"] == "met"
 
 
+def test_a_run_without_numbers_lists_every_target_as_not_measured():
+    from bench import report_targets
+
+    rows = report_targets.targets([], [], [], [])
+    assert len(rows) == 12 and {r["met"] for r in rows} == {"not measured"}
+    # a 0.1-era rebuild record (an ``anisotropic`` flag, the stacked phantom known by its name) still counts
+    old = [dict(kind="rebuild", block_size=4, anisotropic=True, scene="phantom512x255", dims=[512, 512, 255],
+                rebuild_ms=2.5)]
+    met = {r["target"]: r["met"] for r in report_targets.targets([], old, [], [])}
+    assert met["skip-map rebuild, 512×512×255, B = 4, anisotropic ≤ 2 ms"] == "not met"
+    assert met["skip-map rebuild, 512×512×255, B = 4, chebyshev ≤ 1 ms"] == "not measured"
+
+
+def test_status_warns_when_the_run_predates_the_code_or_misses_targets():
+    met = [dict(target="a", met="met")]
+    assert report.section_status({"warpvol": "9.9"}, met, "9.9") == ""
+    stale = report.section_status({"warpvol": "0.1.0"}, met, "0.2.0")
+    assert "warpvol 0.1.0" in stale and "warpvol 0.2.0" in stale
+    missing = report.section_status({"warpvol": "9.9"}, met + [dict(target="b ≤ 1 ms", met="not measured")], "9.9")
+    assert "1 of the 2 targets were not measured in this run: b ≤ 1 ms." in missing and "0.1" not in missing
+
+
 def test_summary_table_flags_a_failed_check():
     frame = _gpu_like_frame() + [dict(kind="check", check="render_many == render", max_lsb=3, passed=False)]
     skip = [dict(kind="frame", lossless=False, max_abs_vs_none=1e-3)]
