@@ -166,6 +166,7 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     out = wp.empty((1, s8.height, s8.width), dtype=pixel, device=dev)
     host_out = wp.empty(out.shape, dtype=pixel, device="cpu", pinned=dev.is_cuda)
     kernel, args = get_kernel(cfg), [vol, dev_rays, sp, maps, r._lut, out, None, None]
+    wp.copy(dev_rays, host_rays)  # wp.empty memory is stale on CUDA: never march from it
     wp.launch(kernel, dim=out.shape, inputs=args, device=dev)  # loads the module outside the capture
     wp.synchronize_device(dev)
     with wp.ScopedCapture(device=dev) as cap:

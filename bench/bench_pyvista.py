@@ -8,8 +8,9 @@ draw the same scene (same transfer-function control points, sample step, camera;
 
 * ``warpvol_ms``: ``Renderer.render`` (kernel + copy to host), float32 frames,
 * ``warpvol_kernel_ms``: ``render_device`` between ``wp.synchronize_device`` calls,
-* ``warpvol_gpu_ms``: CUDA events around ``render_device``, and the host / launch / copy
-  breakdown of :func:`bench.timing.measure` (``host_ms``, ``launch_ms``, ``copy_ms``),
+* ``warpvol_gpu_ms``: CUDA events around the kernels ``render_device`` launches (Warp's activity
+  timing), and the host / launch / copy breakdown of :func:`bench.timing.measure` (``host_ms``,
+  ``launch_ms``, ``copy_ms``),
 * ``pyvista_ms``: PyVista render + screenshot (8-bit read-back),
 
 the speedups ``pyvista_ms / warpvol_ms`` and ``pyvista_ms / warpvol_kernel_ms``, and PSNR / SSIM /

@@ -173,7 +173,7 @@ def section_frame(recs: list[dict]) -> str:
            f"{r0['scene']} ({'×'.join(map(str, r0['dims']))}), `{r0['tf']}`, {r0['width']}×{r0['height']}, "
            f"{r0['frames']}-camera orbit, default settings (skip `{r0['skip']}` → `{r0.get('resolved_skip')}`, "
            f"B = {r0['block_size']}). *frame* is `Renderer.render` on the host clock; *GPU* is CUDA events "
-           "around `render_device`; *host*, *launch* and *copy* are the per-frame breakdown."]
+           "Warp records around the kernels `render_device` launches; *host*, *launch* and *copy* are the per-frame breakdown."]
     rows = [[x["dtype"], x["frame_ms"], x.get("gpu_ms"), x.get("host_ms"), x.get("launch_ms"), x.get("copy_ms"),
              x.get("mean_samples"), x.get("mean_steps"), x.get("mean_lookups")] for x in recs if x["kind"] == "frame"]
     out.append(md_table(rows, ["dtype", "frame ms", "GPU ms", "host ms", "launch ms", "copy ms", "samples/ray",

@@ -4,12 +4,14 @@
 
 * ``frame_ms``: host clock of ``Renderer.render`` (march + copy into a new host array);
 * ``kernel_ms``: host clock of ``render_device`` + device synchronisation, into one reused buffer;
-* ``gpu_ms``: CUDA events around the kernel launch inside ``render_device`` (the march as the
-  GPU saw it; None on CPU);
+* ``gpu_ms``: the GPU time of the kernels one ``render_device`` launches, from Warp's activity
+  timing (``wp.timing_begin``: events recorded by Warp's native launch right around
+  ``cuLaunchKernel``, so the Python set-up stays out; None on CPU), in a loop of its own so its
+  bookkeeping stays out of ``kernel_ms``;
 * the breakdown, each frame after a synchronisation so the GPU is idle: ``host_ms`` (Python time
   in ``render_device`` before it returns, launch included), ``launch_ms`` (the part spent in the
-  launch call itself) and ``copy_ms`` (device → pinned host buffer: CUDA events around a
-  ``wp.copy`` on CUDA, the host clock of the copy on CPU);
+  launch call itself) and ``copy_ms`` (device → pinned host buffer: Warp's activity timing of
+  the memcpy on CUDA, the host clock of the copy on CPU);
 * ``mean_samples`` / ``mean_lookups`` / ``mean_steps`` per ray from one extra frame rendered with
   ``stats=True``, so the timed frames carry no counting.
 
@@ -43,35 +45,38 @@ def median(xs) -> float | None:
     return float(statistics.median(xs)) if xs else None
 
 
-def _events(device):
-    dev = wp.get_device(device)
-    if not dev.is_cuda:
+def gpu_activity_ms(device, fn, flag=wp.TIMING_KERNEL) -> float | None:
+    """GPU ms of the ``flag`` activities (kernels, memcpys) that ``fn()`` enqueues; None on CPU.
+
+    Warp's native launch and memcpy record the events right around the CUDA call, so the host's
+    Python work before it is not counted (events recorded here, on an idle GPU, would count it)."""
+    if not wp.get_device(device).is_cuda:
+        fn()
         return None
-    return wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
+    wp.timing_begin(cuda_filter=flag)
+    try:
+        fn()
+    finally:
+        results = wp.timing_end()
+    return sum(r.elapsed for r in results if r.filter & flag)
 
 
 class _LaunchHook:
-    """Calls ``before()`` and ``after()`` around the renderer's launch call and times it on the host.
+    """Times the renderer's launch call on the host.
 
     An instance attribute shadows ``Renderer._launch_kernel`` while the hook is active, so the
-    library needs no timing hooks. CUDA events recorded here bracket the kernel alone: recorded
-    before the host set-up instead, the start event would fire on an idle GPU and the set-up
-    would count as GPU time.
+    library needs no timing hooks.
     """
 
-    def __init__(self, renderer, before=None, after=None):
-        self.renderer, self.before, self.after, self.ms = renderer, before, after, []
+    def __init__(self, renderer):
+        self.renderer, self.ms = renderer, []
 
     def __enter__(self):
         inner = self.renderer._launch_kernel
 
         def hooked(*args):
             t0 = time.perf_counter()
-            if self.before:
-                self.before()
             inner(*args)
-            if self.after:
-                self.after()
             self.ms.append((time.perf_counter() - t0) * 1e3)
 
         self.renderer._launch_kernel = hooked
@@ -79,13 +84,6 @@ class _LaunchHook:
 
     def __exit__(self, *exc):
         del self.renderer._launch_kernel
-
-
-def _event_hook(renderer, ev) -> _LaunchHook:
-    if ev is None:
-        return _LaunchHook(renderer)
-    stream = wp.get_stream(renderer.device)
-    return _LaunchHook(renderer, lambda: stream.record_event(ev[0]), lambda: stream.record_event(ev[1]))
 
 
 def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: bool = True,
@@ -101,17 +99,15 @@ def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: 
         out = renderer.render_device(cam, s, out=out).image
         if read_back:
             renderer.render(cam, s)
-    ev = _events(dev) if gpu_ms is not None else None
     kernel = []
-    with _event_hook(renderer, ev):
-        for cam in cameras:
-            wp.synchronize_device(dev)
-            t0 = time.perf_counter()
-            renderer.render_device(cam, s, out=out)
-            wp.synchronize_device(dev)
-            kernel.append((time.perf_counter() - t0) * 1e3)
-            if ev:
-                gpu_ms.append(wp.get_event_elapsed_time(ev[0], ev[1]))
+    for cam in cameras:
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        renderer.render_device(cam, s, out=out)
+        wp.synchronize_device(dev)
+        kernel.append((time.perf_counter() - t0) * 1e3)
+    for cam in cameras if gpu_ms is not None and wp.get_device(dev).is_cuda else ():
+        gpu_ms.append(gpu_activity_ms(dev, lambda c=cam: renderer.render_device(c, s, out=out)))
     full = []
     for cam in cameras if read_back else ():
         wp.synchronize_device(dev)
@@ -126,7 +122,6 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
     dev = renderer.device
     out = renderer.render_device(cameras[0], settings).image
     pinned = wp.empty(out.shape, dtype=out.dtype, device="cpu", pinned=wp.get_device(dev).is_cuda)
-    ev = _events(dev)
     host, copy = [], []
     with _LaunchHook(renderer) as launches:
         for cam in cameras:
@@ -135,12 +130,8 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
             renderer.render_device(cam, settings, out=out)
             host.append((time.perf_counter() - t0) * 1e3)
             wp.synchronize_device(dev)
-            if ev:
-                stream = wp.get_stream(dev)
-                stream.record_event(ev[0])
-                wp.copy(pinned, out, stream=stream)
-                stream.record_event(ev[1])
-                copy.append(wp.get_event_elapsed_time(ev[0], ev[1]))
+            if wp.get_device(dev).is_cuda:
+                copy.append(gpu_activity_ms(dev, lambda: wp.copy(pinned, out), wp.TIMING_MEMCPY))
             else:
                 t0 = time.perf_counter()
                 wp.copy(pinned, out)

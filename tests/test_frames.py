@@ -60,6 +60,25 @@ def test_render_device_copies_nothing_and_frames_never_alias(device):
     assert s.samples.shape == (H, W) and s.mean_steps >= s.mean_samples > 0
 
 
+@pytest.mark.parametrize("skip", ["none", "chebyshev"])
+def test_render_replays_its_launch_when_only_the_camera_changes(device, skip, monkeypatch):
+    vol, tf = scene()
+    cams = [wv.Camera.orbit(vol, azimuth=a, elevation=10) for a in (0, 70, 140, 210)]
+    fresh = [wv.Renderer(vol, tf, device=device, width=W, height=H, skip=skip).render(c) for c in cams]
+    r = wv.Renderer(vol, tf, device=device, width=W, height=H, skip=skip)
+    first = r.render(cams[0])
+    launches = []
+    real = wp.launch
+    monkeypatch.setattr(wp, "launch", lambda *a, **k: launches.append(a) or real(*a, **k))
+    frames = [first] + [r.render(c) for c in cams[1:]]
+    assert launches == [], "a new camera alone must replay the recorded launch, not record another"
+    for k, (got, want) in enumerate(zip(frames, fresh)):
+        assert np.array_equal(got, want), f"frame {k}"
+    assert not any(np.shares_memory(frames[i], frames[j]) for i in range(4) for j in range(i))
+    # a new size still gets its own launch
+    assert r.render(cams[0], width=W + 2).shape == (H, W + 2, 4) and len(launches) == 1
+
+
 def test_render_many_equals_single_renders(device):
     vol, tf = scene()
     for dtype in ("float32", "uint8"):

@@ -76,6 +76,12 @@ class Frame:
         return None if self.depth_array is None else _own(self.depth_array)
 
 
+def pixel_type(dtype: str):
+    """The device pixel of a frame of ``dtype`` (a ``RenderSettings.dtype``): ``wp.uint32``
+    holding RGBA8 (R in the low byte) for ``"uint8"``, ``wp.vec4`` for ``"float32"``."""
+    return wp.uint32 if dtype == "uint8" else wp.vec4
+
+
 def rgba_view(host: np.ndarray) -> np.ndarray:
     """A host image array with its (..., 4) channels: ``wp.vec4`` → float32, packed RGBA8 → uint8.
 

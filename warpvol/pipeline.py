@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import warp as wp
 
-from .frame import rgba_view
+from .frame import pixel_type, rgba_view
 
 
 def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     """Yield host images for ``cameras``; see :meth:`warpvol.Renderer.render_many`."""
     device = renderer.device
     shape = (settings.height, settings.width)
-    dtype = wp.uint32 if settings.dtype == "uint8" else wp.vec4
+    dtype = pixel_type(settings.dtype)
     outs = [wp.empty(shape, dtype=dtype, device=device) for _ in range(2)]
     if not device.is_cuda:
         # On the CPU the device arrays are host memory already: nothing to overlap.

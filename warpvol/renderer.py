@@ -10,7 +10,7 @@ import warp as wp
 
 from .camera import Camera
 from .conventions import default_step
-from .frame import Frame, FrameStats
+from .frame import Frame, FrameStats, pixel_type
 from .limits import INT32_MAX
 from .march import get_kernel
 from .march.kernel import built_configs
@@ -121,6 +121,8 @@ class Renderer:
         self._shade_cache = (None, None)
         self._launches = {}  # recorded launches, by what they were recorded for
         self._rp = None  # the last frame's RayParams, refilled with the next camera
+        self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
+        self._scratch = None  # render()'s device image: it copies the frame out, so one buffer serves
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
@@ -174,7 +176,7 @@ class Renderer:
 
         mode = SKIP_MODES[skip]
         if mode.build is None:
-            return mode.maps()
+            return self._no_maps.setdefault(skip, mode.maps())
         B = settings.block_size
         if B not in self._skipmaps:
             # Block min/max need the values once; a texture-only renderer does not keep them.
@@ -236,7 +238,7 @@ class Renderer:
         """(step, shading struct, skip maps, volume, pixel type): what a launch takes besides rays and outputs."""
         step = self._step(s)
         vol = self.texture if cfg.interpolation == "texture" else self.values
-        pixel = wp.uint32 if cfg.output == "uint8" else wp.vec4
+        pixel = pixel_type(cfg.output)
         return step, self._shade(s, step), self._maps(s, cfg.skip), vol, pixel
 
     def _shade(self, settings: RenderSettings, step: float):
@@ -311,7 +313,14 @@ class Renderer:
             display and movies). Row 0 is the top of the image. With ``stats=True`` /
             ``depth=True`` the counts and hit distances land in :attr:`stats` / :attr:`depth`.
         """
-        frame = self.render_device(camera, settings, **kwargs)
+        s = self.frame_settings(settings, **kwargs)
+        pixel = pixel_type(s.dtype)
+        shape = (s.height, s.width)
+        sc = self._scratch
+        if sc is None or sc.shape != shape or sc.dtype != pixel:
+            # A fresh buffer would give each frame a new recorded launch instead of a replay.
+            sc = self._scratch = wp.empty(shape, dtype=pixel, device=self.device)
+        frame = self.render_device(camera, s, out=sc)
         self.stats = frame.stats
         self.depth = frame.depth
         return frame.numpy()

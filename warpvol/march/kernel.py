@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from ..frame import pixel_type
 from .config import RenderConfig
 from .params import RayParams, ShadeParams
 from .rays import ray_setup
@@ -105,7 +106,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     stats_on, jitter, uint8, batched = cfg.stats, cfg.jitter, cfg.output == "uint8", cfg.batched
     if batched and (stats_on or cfg.depth):
         raise ValueError("a camera batch records no stats or depth; render those frames one at a time")
-    pixel = wp.uint32 if uint8 else wp.vec4
+    pixel = pixel_type(cfg.output)
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
     RaysT = wp.array(dtype=RayParams) if batched else RayParams
 
