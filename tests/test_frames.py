@@ -77,6 +77,13 @@ def test_render_replays_its_launch_when_only_the_camera_changes(device, skip, mo
     assert not any(np.shares_memory(frames[i], frames[j]) for i in range(4) for j in range(i))
     # a new size still gets its own launch
     assert r.render(cams[0], width=W + 2).shape == (H, W + 2, 4) and len(launches) == 1
+    # a replay writes its per-ray counts into the new frame's own stats array
+    r.render(cams[0], stats=True)
+    r.render(cams[1], stats=True)
+    assert len(launches) == 2, "the second frame with stats replays the first's launch"
+    want = wv.Renderer(vol, tf, device=device, width=W, height=H, skip=skip)
+    want.render(cams[1], stats=True)
+    assert np.array_equal(r.stats.steps, want.stats.steps) and np.array_equal(r.stats.samples, want.stats.samples)
 
 
 def test_render_many_equals_single_renders(device):

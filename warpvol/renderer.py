@@ -122,7 +122,6 @@ class Renderer:
         self._launches = {}  # recorded launches, by what they were recorded for
         self._rp = None  # the last frame's RayParams, refilled with the next camera
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
-        self._scratch = None  # render()'s device image: it copies the frame out, so one buffer serves
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
@@ -176,7 +175,9 @@ class Renderer:
 
         mode = SKIP_MODES[skip]
         if mode.build is None:
-            return self._no_maps.setdefault(skip, mode.maps())
+            if skip not in self._no_maps:
+                self._no_maps[skip] = mode.maps()
+            return self._no_maps[skip]
         B = settings.block_size
         if B not in self._skipmaps:
             # Block min/max need the values once; a texture-only renderer does not keep them.
@@ -282,16 +283,22 @@ class Renderer:
         return Frame(out, s, stats, depth)
 
     def _launch_kernel(self, cfg, shape, args) -> None:
-        """Launch, replaying the recorded launch when only the camera changed (less host work)."""
-        key = (cfg, shape, *(id(a) for a in args[2:]))
+        """Launch, replaying the recorded launch when only the camera or the output arrays changed
+        (less host work). ``args``: volume, rays, shading, skip maps, LUT, image, stats, depth."""
+        key = (cfg, shape, *(id(a) for a in args[2:5]))
         hit = self._launches.get(key)
         if hit is not None:
-            hit[0].set_param_at_index(1, args[1])
-            hit[0].launch()
+            launch, kept = hit
+            launch.set_param_at_index(1, args[1])  # the rays: one struct, refilled for every camera
+            for i in (5, 6, 7):  # a new image, stats or depth array (render allocates one a frame)
+                if args[i] is not kept[i]:
+                    launch.set_param_at_index(i, args[i])
+                    kept[i] = args[i]
+            launch.launch()
             return
         launch = wp.launch(get_kernel(cfg), dim=shape, inputs=args, device=self.device, record_cmd=True)
         launch.launch()
-        if len(self._launches) >= 4:  # a few: render_many alternates two output buffers
+        if len(self._launches) >= 4:  # a few configurations (sizes, blendings) in turn
             self._launches.pop(next(iter(self._launches)))
         # The arguments are kept with the key: an id cannot be reused while its array is cached.
         self._launches[key] = (launch, args)
@@ -313,14 +320,7 @@ class Renderer:
             display and movies). Row 0 is the top of the image. With ``stats=True`` /
             ``depth=True`` the counts and hit distances land in :attr:`stats` / :attr:`depth`.
         """
-        s = self.frame_settings(settings, **kwargs)
-        pixel = pixel_type(s.dtype)
-        shape = (s.height, s.width)
-        sc = self._scratch
-        if sc is None or sc.shape != shape or sc.dtype != pixel:
-            # A fresh buffer would give each frame a new recorded launch instead of a replay.
-            sc = self._scratch = wp.empty(shape, dtype=pixel, device=self.device)
-        frame = self.render_device(camera, s, out=sc)
+        frame = self.render_device(camera, settings, **kwargs)
         self.stats = frame.stats
         self.depth = frame.depth
         return frame.numpy()
