@@ -45,14 +45,11 @@ def median(xs) -> float | None:
     return float(statistics.median(xs)) if xs else None
 
 
-def gpu_activity_ms(device, fn, flag=wp.TIMING_KERNEL) -> float | None:
-    """GPU ms of the ``flag`` activities (kernels, memcpys) that ``fn()`` enqueues; None on CPU.
+def gpu_activity_ms(fn, flag=wp.TIMING_KERNEL) -> float:
+    """GPU ms of the ``flag`` activities (kernels, memcpys) that ``fn()`` enqueues on a CUDA device.
 
     Warp's native launch and memcpy record the events right around the CUDA call, so the host's
     Python work before it is not counted (events recorded here, on an idle GPU, would count it)."""
-    if not wp.get_device(device).is_cuda:
-        fn()
-        return None
     wp.timing_begin(cuda_filter=flag)
     try:
         fn()
@@ -107,7 +104,7 @@ def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: 
         wp.synchronize_device(dev)
         kernel.append((time.perf_counter() - t0) * 1e3)
     for cam in cameras if gpu_ms is not None and wp.get_device(dev).is_cuda else ():
-        gpu_ms.append(gpu_activity_ms(dev, lambda c=cam: renderer.render_device(c, s, out=out)))
+        gpu_ms.append(gpu_activity_ms(lambda c=cam: renderer.render_device(c, s, out=out)))
     full = []
     for cam in cameras if read_back else ():
         wp.synchronize_device(dev)
@@ -131,7 +128,7 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
             host.append((time.perf_counter() - t0) * 1e3)
             wp.synchronize_device(dev)
             if wp.get_device(dev).is_cuda:
-                copy.append(gpu_activity_ms(dev, lambda: wp.copy(pinned, out), wp.TIMING_MEMCPY))
+                copy.append(gpu_activity_ms(lambda: wp.copy(pinned, out), wp.TIMING_MEMCPY))
             else:
                 t0 = time.perf_counter()
                 wp.copy(pinned, out)
