@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs ON the GPU machine, in the copied working tree, after the wheel parts were sent
-# (see bench/README.md; bench/pack_wheels.sh makes 3 parts of warp-lang + vtk): installs them, then every GPU measurement of issues #9 and #10,
+# (see bench/README.md; bench/pack_wheels.sh makes 3 parts of warp-lang + vtk): installs them, then every GPU measurement of issues #9, #10 and #17,
 # the most important first, each under its own time limit so one slow part cannot eat the call.
 #   run  carry=[".whl/small", ".whl/install_on_device.sh", ".whl/viewer", ".bench-data"]
 #        command='bash bench/gpu_session.sh'   timeout_s=600
@@ -30,6 +30,9 @@ export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1
 python3 -c "import warp, trame; print('warp', warp.__version__)"
 python3 -c "import vtk, pyvista; print('vtk', vtk.vtkVersion.GetVTKVersion())" || echo "no vtk: PyVista is not compared"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
+# The card's floors (issue #17): texture-sample rate of coherent rays, uint8 1024² read-back.
+mkdir -p "$OUT/floor"
+timeout 60 python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
 timeout 150 python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
 mkdir -p "$OUT/viewer" "$OUT/skip"
