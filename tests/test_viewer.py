@@ -300,27 +300,42 @@ def test_app_refuses_out_of_range_values_and_puts_the_control_back(app):
     app._make_setter("ambient")(ambient=7.0)
     assert "ambient" in app.state.error and app.state.ambient == pytest.approx(0.1)
     assert app.session.settings.ambient == pytest.approx(0.1)
+    app.state.value_range = [-1e12, 1e12]  # a page's copy of the range is not what the check trusts
     app._make_setter("isovalue")(isovalue=1e9)
     assert "isovalue" in app.state.error
     app._on_nodes(color_nodes=app.state.color_nodes, opacity_nodes=[[0, 3.0], [1, 0.0]])
     assert "transfer function" in app.state.error and app.session.tf.name == "ct-bone"
 
 
-@pytest.mark.parametrize("path", ["/no/such/scan", str(sample_path() / "LICENSE")])
-def test_app_load_bad_path_keeps_the_volume(app, path):
+@pytest.mark.parametrize("name", ["no/such/scan", "LICENSE"])
+def test_app_load_bad_path_keeps_the_volume(app, name, tmp_path):
+    from warpvol.viewer.access import Access
+
+    (tmp_path / "LICENSE").write_text("root:x:0:0:secret contents\n")
+    app.access = Access(allow_open=tmp_path)
     before = app.session.volume
-    asyncio.run(app._load(path))
-    assert path in app.state.error and not app.state.loading
+    asyncio.run(app._load(name))
+    assert name in app.state.error and not app.state.loading
+    assert "secret contents" not in app.state.error and "root:x" not in app.state.error
     assert app.session.volume is before and app.session.screenshot().std() > 1
 
 
 def test_app_load_good_path(app, tmp_path):
+    from warpvol.viewer.access import Access
+
     data = np.zeros((6, 8, 10), np.float32)
     data[2:4, 3:5, 4:6] = 1.0
     np.save(tmp_path / "cube.npy", data)
-    asyncio.run(app._load(str(tmp_path / "cube.npy")))
+    app.access = Access(allow_open=tmp_path)
+    asyncio.run(app._load(str(tmp_path / "cube.npy")))  # absolute paths inside the folder work too
     assert not app.state.error and app.session.volume.dims == (10, 8, 6)
     assert app.state.preset == "mr-default" and app.state.value_range == [0.0, 1.0]
+
+
+def test_app_opens_no_file_without_allow_open(app):
+    before = app.session.volume
+    asyncio.run(app._load(str(sample_path())))
+    assert "--allow-open" in app.state.error and app.session.volume is before
 
 
 # -- the scheduler: newest state only, coarse then fine ----------------------------------------------
@@ -415,9 +430,12 @@ def test_viewer_serves_in_a_thread_and_scripts_drive_it(volume):
 
 
 def test_app_load_dicom_reports_progress(app, monkeypatch):
+    from warpvol.viewer.access import Access
+
     seen = []
     monkeypatch.setattr(type(app), "_set_progress", lambda self, p, text: seen.append((p, text)))
-    asyncio.run(app._load(str(sample_path())))
+    app.access = Access(allow_open=sample_path().parent)  # the page opens files only with --allow-open
+    asyncio.run(app._load(sample_path().name))
     assert not app.state.error and app.session.volume.dims == (128, 128, 28)
     assert seen[-1] == (100, "Reading DICOM slices 28/28")
     assert any(text.startswith("Reading DICOM headers") for _, text in seen)

@@ -51,11 +51,12 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def server():
+def server(tmp_path_factory):
     _browser_or_skip()
     port = _free_port()
+    scans = tmp_path_factory.mktemp("scans")  # the only folder the page may open scans from
     cmd = [sys.executable, "-m", "warpvol.cli", "view", "--no-browser", "--device", "cpu", "--port", str(port),
-           "--max-size", "160"]
+           "--max-size", "160", "--allow-open", str(scans)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 120
     lines = []
@@ -70,6 +71,7 @@ def server():
             continue
         lines.append(line)
         if line.startswith("warpvol viewer: http"):
+            url = line.split()[2]  # the printed URL, with the access token
             break
     else:
         proc.kill()
@@ -78,7 +80,8 @@ def server():
         pytest.fail(f"warpvol view exited with {proc.returncode}:\n" + "".join(lines))
     # Keep reading the server's output so a full pipe never blocks it.
     threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
-    yield f"http://127.0.0.1:{port}/"
+    assert url.startswith(f"http://127.0.0.1:{port}/?secret="), url
+    yield url
     proc.terminate()
     try:
         proc.wait(10)
@@ -241,9 +244,15 @@ def test_viewer_in_browser(driver, downloads):
     field = d.find_element("id", "load-path")
     if field.tag_name != "input":
         field = field.find_element("css selector", "input")
-    field.send_keys("/no/such/scan", Keys.ENTER)
+    field.send_keys("no/such/scan", Keys.ENTER)
     err = _wait(lambda: d.find_element("id", "error").text, 30, "the error message")
-    assert "/no/such/scan" in err
+    assert "no/such/scan" in err
+    d.execute_script("window.trame.state.set('error', '')")
+    field.send_keys(Keys.CONTROL, "a")
+    field.send_keys(Keys.DELETE)
+    field.send_keys("/etc/passwd", Keys.ENTER)  # outside the folder: refused, nothing read
+    err = _wait(lambda: d.find_element("id", "error").text, 30, "the refusal")
+    assert "only scans under" in err and "x:0:0" not in err
     d.execute_script("window.trame.state.set('blending', 'maximum')")
     mip = _settled(d)
     assert mip.std() > 1.0 and _changed(skin, mip) > 1.0
@@ -284,12 +293,91 @@ def test_viewer_in_browser(driver, downloads):
     d.switch_to.window(first_tab)
 
 
+def _evil_site(tmp_path, viewer_url):
+    """A page served from another origin (another port of the same machine) that tries the viewer's
+    WebSocket, with and without the token in hand, and records what happened."""
+    import functools
+    import http.server
+
+    ws = viewer_url.split("?")[0].replace("http://", "ws://") + "ws"
+    (tmp_path / "evil.html").write_text(f"""<html><body><script>
+window.result = [];
+for (const name of ["plain", "again"]) {{
+  const ws = new WebSocket("{ws}");
+  ws.onopen = () => window.result.push(name + ":open");
+  ws.onmessage = () => window.result.push(name + ":message");
+  ws.onerror = () => window.result.push(name + ":error");
+  ws.onclose = () => window.result.push(name + ":close");
+}}
+fetch("{viewer_url}", {{mode: "cors"}}).then(r => r.text()).then(t => window.result.push("fetch:" + t.slice(0, 40)))
+  .catch(() => window.result.push("fetch:blocked"));
+</script></body></html>""")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd, f"http://127.0.0.1:{httpd.server_address[1]}/evil.html"
+
+
+def test_viewer_refuses_other_pages_and_clients_without_the_token(server, driver, tmp_path):
+    """Issue #16: a page of another origin gets no socket (even knowing the token), a browser without
+    the token gets no page, and a NaN resize from the real page leaves the view working."""
+    d = driver
+    main_tab = d.current_window_handle
+    httpd, evil = _evil_site(tmp_path, server)
+    try:
+        d.switch_to.new_window("tab")
+        d.get(evil)
+        result = _wait(lambda: (r := d.execute_script("return window.result")) and
+                       sum(x.endswith(":close") for x in r) == 2 and any(x.startswith("fetch:") for x in r) and r,
+                       30, "the other origin's sockets to close")
+        assert not any(x.endswith((":open", ":message")) for x in result), result
+        assert "fetch:blocked" in result, result  # no CORS: the page cannot read the viewer's answer
+        d.close()
+    finally:
+        httpd.shutdown()
+    d.switch_to.window(main_tab)
+
+    # without the token (a browser that never had the URL: no cookie) there is no page
+    base = server.split("?")[0]
+    d.switch_to.new_window("tab")
+    d.execute_cdp_cmd("Network.clearBrowserCookies", {})
+    d.get(base)
+    assert "access token" in d.find_element("tag name", "body").text
+    assert not d.find_elements("id", "view")
+    d.get(server)  # the printed URL works again, and sets the cookie a reload needs
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
+          "a frame after opening the printed URL")
+    d.refresh()
+    _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
+          "a frame after a reload (the URL no longer holds the token)")
+
+    # a NaN resize sent by the page itself: dropped, and the mouse still turns the camera
+    d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
+                     "['view', 'self', {w: NaN, h: NaN, p: NaN}])")
+    d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
+                     "['view', 'self', {w: 40000, h: 40000, p: 1}])")
+    _settled(d)
+    before = _camera(d)
+    view = d.find_element("id", "view")
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    ActionChains(d).move_to_element(view).click_and_hold().move_by_offset(50, 0).pause(0.2).release().perform()
+    _settled(d)
+    assert np.linalg.norm(np.subtract(_camera(d)["position"], before["position"])) > 1.0
+    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    assert w * h <= 160 * 160  # the frame cap holds whatever size the page asks for
+    d.close()
+    d.switch_to.window(main_tab)
+
+
 NOTEBOOK_CELLS = [
     "import asyncio, urllib.request\nimport warpvol as wv\nfrom warpvol.cli import sample_path\n"
     "v = wv.Viewer(sample_path(), device='cpu', max_size=48)",
     "await v.show()",
     # fetched from a thread: the kernel's event loop is the one serving the page
-    "r = await asyncio.to_thread(urllib.request.urlopen, v.app.ui.url)\nprint('status', r.status)",
+    "r = await asyncio.to_thread(urllib.request.urlopen, v.app.ui.url)\nprint('status', r.status)\n"
+    "import urllib.error\ntry:\n    await asyncio.to_thread(urllib.request.urlopen, v.app.ui.url.split('?')[0])\n"
+    "except urllib.error.HTTPError as e:\n    print('tokenless', e.code)",
     "v.update(blending='maximum')\nv.camera = wv.Camera.orbit(v.volume, azimuth=40)\n"
     "print('frame', v.settings.blending, v.screenshot(size=(40, 30)).shape)",
 ]
@@ -306,7 +394,8 @@ def test_viewer_in_a_notebook():
     html = [o["data"].get("text/html", "") for o in nb.cells[1].outputs if o.get("output_type") == "display_data"]
     assert any("<iframe" in h and "trame__template" in h for h in html), nb.cells[1].outputs
     text = "".join(o.get("text", "") for c in nb.cells[2:] for o in c.outputs if o.get("output_type") == "stream")
-    assert "status 200" in text and "frame maximum (30, 40, 3)" in text, text
+    assert "status 200" in text and "tokenless 403" in text and "frame maximum (30, 40, 3)" in text, text
+    assert any("secret=" in h for h in html)  # the iframe carries the token
 
 
 def test_missing_browser_skips_with_how_to_install_or_fails_in_ci(monkeypatch):

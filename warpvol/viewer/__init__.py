@@ -6,6 +6,7 @@ trame-color-opacity-editor and simplejpeg. See docs/viewer.md.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 from pathlib import Path
@@ -33,15 +34,25 @@ class Viewer:
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         max_size: Frame edge cap in pixels (``max_size**2`` pixels at most); None: no cap.
         still_format: Frames at rest as ``"jpeg"`` (quality 95, 4:4:4) or ``"png"`` (lossless).
+        allow_open: A folder whose scans the page's "open" box may load; None (the default): the
+            page opens no files.
+        allow_origins: Web-page origins, besides the viewer's own page, allowed to connect (a
+            reverse proxy's, e.g. ``"https://proxy.example:8443"``).
 
     ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
     re-renders every connected page. ``screenshot()`` returns the current full-quality frame.
+
+    Access: the server makes a random token, and :attr:`url` carries it; a page without it gets
+    nothing, nor does a page from another origin (docs/viewer.md, "Who can connect").
     """
 
     def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512),
-                 still_format: str = "jpeg"):
+                 still_format: str = "jpeg", allow_open=None, allow_origins=()):
+        from .access import Access  # noqa: PLC0415
         from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
         from .session import Session  # noqa: PLC0415
+
+        access = Access(allow_origins=tuple(allow_origins), allow_open=allow_open)  # checked before loading
 
         if not isinstance(volume, Volume):
             from ..io import load  # noqa: PLC0415
@@ -50,7 +61,7 @@ class Viewer:
         if still_format not in ("jpeg", "png"):
             raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
         self.session = Session(volume, tf, device=device, size=size, still_format=still_format)
-        self.app = ViewerApp(self.session, max_size=max_size)
+        self.app = ViewerApp(self.session, max_size=max_size, access=access)
         self.server = self.app.server
         self._thread = None
 
@@ -121,16 +132,17 @@ class Viewer:
     # -- serving ---------------------------------------------------------------------------------
     @property
     def url(self) -> str | None:
+        """The page's URL, with the access token; None until the server runs."""
         if not self.server.running:
             return None
-        return f"http://{self._host or '127.0.0.1'}:{self.server.port}/"
-
-    _host = None
+        return self.app.access.url(self.server.port)
 
     def serve(self, port: int = 0, host: str = "127.0.0.1", open_browser: bool = False, block: bool = True):
         """Serve the page on ``host:port`` (0: a free port). Blocks unless ``block=False``, in
-        which case the server runs in a background thread and this returns the URL."""
-        self._host = host
+        which case the server runs in a background thread and this returns the URL (with the
+        access token). ``host="0.0.0.0"`` listens on every interface: anyone who can reach the port
+        and has the URL can use the viewer (an ssh tunnel to 127.0.0.1 is safer, docs/viewer.md)."""
+        self.app.access = dataclasses.replace(self.app.access, host=host)  # the same token
         kwargs = dict(port=port, host=host, open_browser=open_browser, timeout=0, show_connection_info=False,
                       disable_logging=True)
         if block:

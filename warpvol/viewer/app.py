@@ -17,10 +17,11 @@ from trame.ui.vuetify3 import SinglePageWithDrawerLayout
 from trame.widgets import html, rca
 from trame.widgets import vuetify3 as v3
 from trame.widgets.color_opacity_editor import ColorOpacityEditor
-from trame_rca.utils import RcaViewAdapter
 
 from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
 from ..transfer import PRESETS
+from .access import Access, AccessDenied
+from .messages import CheckedViewAdapter
 from .session import FrameScheduler, Session, encode
 from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
 
@@ -47,28 +48,63 @@ class ViewerApp:
     Args:
         session: What to show.
         max_size: Cap on the frame's pixel count, as an edge length (``max_size**2`` pixels);
-            the image follows the widget's size below it. None: no cap.
+            the image follows the widget's size below it. None: no cap but
+            :data:`~warpvol.viewer.messages.MAX_EDGE` per edge.
+        access: Who may connect and what the page may open (:class:`~warpvol.viewer.access.Access`);
+            a fresh random token, loopback only and no file opening by default.
     """
 
-    def __init__(self, session: Session, max_size: int | None = None, server=None):
+    def __init__(self, session: Session, max_size: int | None = None, server=None, access: Access | None = None):
         self.session = session
+        self.access = access or Access()
         self.server = server or get_server(f"warpvol_viewer_{next(_ids)}", client_type="vue3")
         self.state, self.ctrl = self.server.state, self.server.controller
+        self._use_token()
         self._frame_times: list[float] = []
         self._syncing = False
         self.scheduler = FrameScheduler(session, on_frame=self._on_frame, on_error=self._on_error,
                                         on_samples=self._on_samples)
-        self.adapter = RcaViewAdapter(session, "view", scheduler=self.scheduler)
+        self.adapter = CheckedViewAdapter(session, "view", scheduler=self.scheduler)
         if max_size:
             self.adapter.max_pixel_count = int(max_size) ** 2
         self._init_state()
         self._bind()
         self.ui = self._layout()
+        self.ui.iframe_builder = self._iframe  # Jupyter's iframe carries the token too
+
+    # -- access ----------------------------------------------------------------------------------
+    def _use_token(self):
+        """Make trame start with this viewer's token, whatever ``sys.argv`` or ``TRAME_ARGS`` say.
+
+        trame reads its options from the command line of whoever imported it (a script's own
+        ``--port``, pytest's flags); the viewer's options are its own arguments, so trame gets none
+        of them, and its WebSocket secret is the viewer's token."""
+        cli = self.server.cli
+        parse = cli.parse_known_args
+
+        def parse_known_args(args=None, namespace=None):
+            ns, rest = parse([] if args is None else args, namespace)
+            ns.authKey, ns.authKeyFile = self.access.token, None
+            return ns, rest
+
+        cli.parse_known_args = parse_known_args
+        self.ctrl.on_server_bind.add(self._on_bind)
+
+    def _on_bind(self, wslink_server):
+        """First of every request's middlewares: the Host, Origin and token checks."""
+        wslink_server.app.middlewares.insert(0, self.access.middleware(lambda: self.server.port))
+
+    def _iframe(self, layout):
+        src = (f"{layout.iframe_base_url}:{self.server.port}/index.html?ui={layout.template_name}&reconnect=auto"
+               f"&{self.access.query()}")
+        return {"id": f"{self.server.name}_{layout._template_name}", "src": src, "style": layout.iframe_style,
+                **layout.iframe_attrs}
 
     # -- state ---------------------------------------------------------------------------------
     def _init_state(self):
         st = self.state
         st.update(dict(error="", info="", loading=False, load_path="", load_progress=0, fps=0.0, render_ms=0.0,
+                       allow_open=str(self.access.allow_open or ""),
                        encode_ms=0.0, transport_ms=0.0, tf_ms=0.0, samples=0.0, frame_size="", camera_json="",
                        frames=0, quality_mode=""))
         self._push_volume_state()
@@ -126,7 +162,7 @@ class ViewerApp:
 
     def _check_range(self, key, value):
         if key == "isovalue" and value is not None:
-            lo, hi = self.state.value_range
+            lo, hi = (float(x) for x in self.session.volume.value_range)  # not the page's copy
             v = float(value)
             if not lo <= v <= hi:
                 raise ValueError(f"isovalue must lie in the data range [{lo:g}, {hi:g}], got {v:g}")
@@ -186,14 +222,17 @@ class ViewerApp:
         return self.server.protocol.addAttachment(png)
 
     async def _load(self, path=None):
-        path = (path if isinstance(path, str) else self.state.load_path or "").strip()
-        if not path:
-            self._report("type a DICOM folder or volume file path on the server first")
+        path = path if isinstance(path, str) else self.state.load_path or ""
+        try:
+            full = self.access.resolve_open(path)  # off unless --allow-open; only inside that folder
+        except AccessDenied as exc:
+            self._report(str(exc))
             return
         from ..io import load  # noqa: PLC0415
 
+        shown = full.relative_to(self.access.allow_open)
         with self.state:
-            self.state.loading, self.state.error, self.state.info = True, "", f"loading {path} …"
+            self.state.loading, self.state.error, self.state.info = True, "", f"loading {shown} …"
             self.state.load_progress = 0
         loop = asyncio.get_running_loop()
 
@@ -201,16 +240,16 @@ class ViewerApp:
             loop.call_soon_threadsafe(self._set_progress, round(100 * done / max(total, 1)), f"{stage} {done}/{total}")
 
         try:
-            volume = await asyncio.to_thread(load, path, progress=progress)
+            volume = await asyncio.to_thread(load, full, progress=progress)
             await asyncio.to_thread(self.session.swap_volume, volume)
         except Exception as exc:  # noqa: BLE001  (any failure: message, keep the old volume)
             with self.state:
                 self.state.loading, self.state.info = False, ""
-                self._report(f"could not open {path}: {exc}")
+                self._report(self.access.page_message(full, exc))
             return
         with self.state:
             self.state.loading = False
-            self.state.info = f"loaded {path}"
+            self.state.info = f"loaded {shown}"
             self._push_volume_state()
         self.render()
 
@@ -282,11 +321,14 @@ class ViewerApp:
                 html.Span("background", classes="mr-2")
                 html.Input(type="color", v_model=("background",))
             v3.VDivider(classes="my-2")
-            v3.VTextField(label="open DICOM folder or file (path on the server)", v_model=("load_path",),
-                          density="compact", hide_details=True, id="load-path",
-                          __events=[("keydown_enter", "keydown.enter")], keydown_enter="trigger('load_path', [load_path])")
-            v3.VBtn("open", click="trigger('load_path', [load_path])", disabled=("loading",), block=True, classes="mt-1",
-                    id="load-btn")
+            # Only with --allow-open FOLDER: the server opens scans under that folder alone.
+            with html.Div(v_if="allow_open"):
+                v3.VTextField(label=("'open a scan under ' + allow_open",), v_model=("load_path",),
+                              density="compact", hide_details=True, id="load-path",
+                              __events=[("keydown_enter", "keydown.enter")],
+                              keydown_enter="trigger('load_path', [load_path])")
+                v3.VBtn("open", click="trigger('load_path', [load_path])", disabled=("loading",), block=True,
+                        classes="mt-1", id="load-btn")
             # Determinate while DICOM files are read (load reports each file), indeterminate otherwise.
             v3.VProgressLinear(v_show="loading", model_value=("load_progress",),
                                indeterminate=("!load_progress",), color="primary", classes="mt-1", id="progress")

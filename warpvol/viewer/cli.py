@@ -1,4 +1,5 @@
-"""``warpvol view [INPUT]``: serve the viewer on 127.0.0.1 and open a browser."""
+"""``warpvol view [INPUT]``: serve the viewer on 127.0.0.1 and open a browser (the URL carries
+the server's access token)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,13 @@ def add_subparser(subparsers) -> None:
     v.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
     v.add_argument("--port", type=int, default=0, help="port to serve on (default: a free one)")
     v.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 opens it to the network)")
+                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 opens it to the network, "
+                        "to anyone with the printed URL: prefer an ssh tunnel)")
+    v.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                   help="also let pages from ORIGIN (e.g. https://proxy.example:8443) connect, for a reverse "
+                        "proxy; may be repeated")
+    v.add_argument("--allow-open", metavar="FOLDER", default=None,
+                   help="let the page open scans under FOLDER (default: the page opens no files)")
     v.add_argument("--no-browser", action="store_true", help="print the URL but do not open a browser")
     v.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
     v.add_argument("--preset", choices=PRESETS, help="transfer-function preset (default: by modality)")
@@ -49,18 +56,28 @@ def run(args) -> int:
     from ..cli import load_from_args, sample_path  # noqa: PLC0415
     from . import Viewer  # noqa: PLC0415
 
+    from .access import Access  # noqa: PLC0415
+
+    try:  # access options are checked before the scan is read
+        Access(allow_origins=tuple(args.allow_origin), allow_open=args.allow_open)
+    except ValueError as exc:
+        print(f"warpvol: error: {exc}", file=sys.stderr)
+        return 2
     wp.config.log_level = wp.LOG_WARNING
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size,
-                    still_format="png" if args.lossless else "jpeg")
+                    still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
+                    allow_origins=args.allow_origin)
     if args.max_size is None:  # the device is only known once the renderer exists
         cpu = viewer.session.renderer.device.is_cpu
         viewer.app.adapter.max_pixel_count = (256 if cpu else 1024) ** 2
     if args.blending:
         viewer.update(blending=args.blending)
     port = args.port or free_port(args.host)
-    url = f"http://{args.host}:{port}/"
+    url = viewer.app.access.url(port, args.host)  # with the token: the page gets nothing without it
     info = f"({volume!r}, device {viewer.session.renderer.device}); Ctrl+C stops it"
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        info += f"; listening on {args.host}: anyone with this URL who can reach the port can use the viewer"
     # Printed once the server listens: scripts (and the browser test) wait for this line.
     viewer.server.controller.on_server_ready.add(lambda **_: print(f"warpvol viewer: {url}  {info}", flush=True))
     if not args.no_browser:

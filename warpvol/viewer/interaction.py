@@ -93,7 +93,8 @@ def dolly(camera: Camera, factor: float) -> Camera:
 
 def drag_dolly(camera: Camera, dy: float, height: int) -> Camera:
     """A right-drag of dy pixels (up zooms in), as ``vtkInteractorStyleTrackballCamera::Dolly``."""
-    return dolly(camera, 1.1 ** (MOTION_FACTOR * dy / (0.5 * height)))
+    e = MOTION_FACTOR * dy / (0.5 * height)
+    return dolly(camera, 1.1 ** max(-100.0, min(100.0, e)))  # a wild drag must not overflow 1.1 ** e
 
 
 def wheel(camera: Camera, spin: float) -> Camera:
@@ -130,11 +131,30 @@ class Trackball:
         size: (width, height) of the frame in pixels, which event positions refer to.
     """
 
+    #: How far the wheel and right-drag may zoom, as multiples of the start camera's distance (or
+    #: parallel scale): the eye never reaches the focal point, nor flies off to infinity.
+    ZOOM_RANGE = (1e-3, 1e3)
+
     def __init__(self, camera: Camera, size=(300, 300)):
-        self.camera = camera
         self.size = size
         self.motion = "none"
         self._last = (0.0, 0.0)
+        self.home(camera)
+
+    def home(self, camera: Camera) -> None:
+        """Start from ``camera``, which also sets how far zooming may go from here."""
+        self.camera = camera
+        ref = camera.effective_parallel_scale if camera.parallel_projection else camera.distance
+        self._zoom_limits = (ref * self.ZOOM_RANGE[0], ref * self.ZOOM_RANGE[1])
+
+    def _zoom(self, new: Camera) -> Camera:
+        """``new`` unless it zooms past the limits; then the camera at the nearest limit."""
+        lo, hi = self._zoom_limits
+        d = new.effective_parallel_scale if new.parallel_projection else new.distance
+        if lo <= d <= hi:
+            return new
+        current = self.camera.effective_parallel_scale if self.camera.parallel_projection else self.camera.distance
+        return dolly(self.camera, current / min(max(d, lo), hi))
 
     @property
     def active(self) -> bool:
@@ -161,13 +181,13 @@ class Trackball:
         elif self.motion == "pan":
             self.camera = pan(self.camera, dx, dy, h)
         elif self.motion == "dolly":
-            self.camera = drag_dolly(self.camera, dy, h)
+            self.camera = self._zoom(drag_dolly(self.camera, dy, h))
         else:
             self.camera = spin(self.camera, x0, y0, x, y, w, h)
         return True
 
     def scroll(self, spin_y: float) -> bool:
-        self.camera = wheel(self.camera, spin_y)
+        self.camera = self._zoom(wheel(self.camera, spin_y))
         return True
 
     def handle(self, event: dict) -> bool:

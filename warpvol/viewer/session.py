@@ -95,7 +95,7 @@ class Session:
     def camera(self, camera: Camera) -> None:
         if not isinstance(camera, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(camera).__name__}")
-        self.trackball.camera = camera
+        self.trackball.home(camera)  # zoom limits follow a camera set from code
         self.touch()
 
     @property
@@ -159,7 +159,7 @@ class Session:
             self.volume, self.renderer, self.tf = volume, renderer, renderer.tf
             self._pending_tf = None
             self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset")
-            self.trackball.camera = Camera.orbit(volume)
+            self.trackball.home(Camera.orbit(volume))
         self.touch()
 
     # -- frames ------------------------------------------------------------------------------
