@@ -33,7 +33,8 @@ except ImportError:  # run as a script: python bench/bench_viewer.py
 import warp as wp
 from trame_rca.utils import RcaViewAdapter
 
-from warpvol.viewer.session import FrameScheduler, Session
+from warpvol.viewer.scheduler import FrameScheduler
+from warpvol.viewer.session import Session
 from warpvol.viewer.state import nodes_to_tf, tf_to_nodes
 
 
@@ -113,11 +114,13 @@ def main(argv=None) -> int:
     tf = next(iter(tfs.values()))
     session = Session(volume, tf, device=args.device, size=(args.size, args.size))
     session.settings = session.settings.replace(interactive_scale=args.interactive_scale)
-    for interactive in (True, False):  # builds the kernels and skip maps outside the timing
-        session.frame(interactive)
+    for quality in ("interactive", "still"):  # builds the kernels and skip maps outside the timing
+        session.frame(quality)
+    while session.warm_up_pending():  # the viewer builds its other kernels when idle: not during the timing
+        session.warm_up_one()
     raw = asyncio.run(_measure(session, args.events, args.stills, args.edits))
     record = {"scene": args.scene, "size": args.size, "tf": tf.name,
-              "interactive_size": session.frame_settings(True)["width"],
+              "interactive_size": session.frame_settings("interactive")["width"],
               **{f"median_{k}": _median([v for v in vals if v is not None]) for k, vals in raw.items()},
               "frames": {k: len(v) for k, v in raw.items()}}
     print(json.dumps(record, indent=1))

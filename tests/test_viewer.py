@@ -215,7 +215,7 @@ def test_device_composite_matches_the_host_one(volume):
     from warpvol.viewer.session import Session
 
     s = Session(volume, device="cpu", size=(40, 30))
-    st = s.frame_settings(False)
+    st = s.frame_settings("still")
     st["background"] = (0.2, 0.4, 0.6)
     float_frame = s.renderer.render(s.camera, frames.to_settings(st).replace(dtype="float32"))
     ref = wv.to_uint8(wv.composite(float_frame, st["background"]))
@@ -244,14 +244,14 @@ def _decode(content):
 
 
 def test_session_frames_coarse_and_fine(session):
-    content, meta = session.frame(interactive=True)
+    content, meta = session.frame("interactive")
     assert meta["type"] == "image/jpeg" and (meta["w"], meta["h"]) == (24, 20)
     assert _decode(content).shape == (20, 24, 3)
-    content, meta = session.frame(interactive=False)
+    content, meta = session.frame("still")
     assert meta["type"] == "image/jpeg" and (meta["w"], meta["h"]) == (48, 40)
     assert np.abs(_decode(content) - session.screenshot()).mean() < 3  # quality 95
     session.still_format = "png"
-    content, meta = session.frame(interactive=False)
+    content, meta = session.frame("still")
     assert meta["type"] == "image/png" and (meta["w"], meta["h"]) == (48, 40)
     still = _decode(content)
     np.testing.assert_array_equal(still, session.screenshot().astype(np.float32))  # PNG is lossless
@@ -349,15 +349,15 @@ class _SlowSession:
     def interactive(self):
         return self.moving
 
-    def frame(self, interactive):
+    def frame(self, quality):
         v = self.version
         time.sleep(0.05)
-        self.rendered.append((v, interactive))
+        self.rendered.append((v, quality == "interactive"))
         return b"x", {"type": "image/jpeg"}
 
 
 def test_scheduler_drops_stale_frames_and_finishes_at_full_quality():
-    from warpvol.viewer.session import FrameScheduler
+    from warpvol.viewer.scheduler import FrameScheduler
 
     async def scenario():
         s = _SlowSession()
@@ -450,7 +450,7 @@ def test_load_progress_callback():
 
 
 def test_scheduler_does_not_redraw_an_unchanged_still():
-    from warpvol.viewer.session import FrameScheduler
+    from warpvol.viewer.scheduler import FrameScheduler
 
     async def scenario():
         s = _SlowSession()

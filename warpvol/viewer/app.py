@@ -10,7 +10,9 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
+import logging
 import time
+from pathlib import Path
 
 from trame.app import get_server
 from trame.ui.vuetify3 import SinglePageWithDrawerLayout
@@ -19,16 +21,19 @@ from trame.widgets import vuetify3 as v3
 from trame.widgets.color_opacity_editor import ColorOpacityEditor
 
 from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
+from ..march.registry import BLEND_MODES
 from ..transfer import PRESETS
 from .access import Access, AccessDenied
 from .messages import CheckedViewAdapter
-from .session import FrameScheduler, Session, encode
+from .scheduler import FrameScheduler
+from .session import Session, encode
 from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
 
 #: Controls that map 1:1 onto ViewSettings fields (state key == field name).
 SETTING_KEYS = ("preset", "cmap", "blending", "isovalue", "shade", "ambient", "diffuse", "specular",
                 "specular_power", "step_factor", "interpolation", "skip", "block_size")
 _ids = itertools.count()
+log = logging.getLogger("warpvol.viewer")
 
 
 def _histogram(volume, domain, bins: int = 128) -> list:
@@ -63,14 +68,24 @@ class ViewerApp:
         self._frame_times: list[float] = []
         self._syncing = False
         self.scheduler = FrameScheduler(session, on_frame=self._on_frame, on_error=self._on_error,
-                                        on_samples=self._on_samples)
+                                        on_samples=self._on_samples, on_compiling=self._on_compiling)
         self.adapter = CheckedViewAdapter(session, "view", scheduler=self.scheduler)
-        if max_size:
-            self.adapter.max_pixel_count = int(max_size) ** 2
+        self.max_size = max_size
         self._init_state()
         self._bind()
         self.ui = self._layout()
         self.ui.iframe_builder = self._iframe  # Jupyter's iframe carries the token too
+
+    @property
+    def max_size(self) -> int | None:
+        """Edge of the pixel cap of frames while moving and of the first still frame; the last
+        still frame and snapshots are at the widget's full resolution (device pixels)."""
+        m = self.session.max_pixels
+        return None if m is None else round(m ** 0.5)
+
+    @max_size.setter
+    def max_size(self, edge: int | None) -> None:
+        self.session.max_pixels = int(edge) ** 2 if edge else None
 
     # -- access ----------------------------------------------------------------------------------
     def _use_token(self):
@@ -91,8 +106,16 @@ class ViewerApp:
         self.ctrl.on_server_bind.add(self._on_bind)
 
     def _on_bind(self, wslink_server):
-        """First of every request's middlewares: the Host, Origin and token checks."""
+        """First of every request's middlewares: the Host, Origin and token checks; and an answer
+        to the page's session-manager request (without it, a 405 in the console on every load)."""
+        from aiohttp import web  # noqa: PLC0415
+
+        async def session_url(request):
+            scheme = "wss" if request.secure else "ws"
+            return web.json_response({"sessionURL": f"{scheme}://{request.host}/ws"})
+
         wslink_server.app.middlewares.insert(0, self.access.middleware(lambda: self.server.port))
+        wslink_server.app.router.add_post("/paraview/", session_url)
 
     def _iframe(self, layout):
         src = (f"{layout.iframe_base_url}:{self.server.port}/index.html?ui={layout.template_name}&reconnect=auto"
@@ -106,8 +129,18 @@ class ViewerApp:
         st.update(dict(error="", info="", loading=False, load_path="", load_progress=0, fps=0.0, render_ms=0.0,
                        allow_open=str(self.access.allow_open or ""),
                        encode_ms=0.0, transport_ms=0.0, tf_ms=0.0, samples=0.0, frame_size="", camera_json="",
-                       frames=0, quality_mode=""))
+                       frames=0, quality_mode="", compiling=""))
+        cpu = self.session.renderer.device.is_cpu
+        st.update(dict(
+            trame__title=self._title(),
+            lit_blendings=[b for b in BLENDINGS if BLEND_MODES[b].lit],
+            interpolation_hint="on the CPU both are float32 trilinear: the same picture" if cpu else
+            "texture: the GPU's filter (8-bit weights, fastest); exact: float32 trilinear"))
         self._push_volume_state()
+
+    def _title(self) -> str:
+        source = self.session.volume.metadata.get("source")
+        return f"warpvol — {Path(source).name}" if source else "warpvol"
 
     def _push_volume_state(self):
         """State that follows the volume and the transfer function."""
@@ -197,13 +230,22 @@ class ViewerApp:
             self.state.render_ms = round(t.get("render_ms", 0.0), 1)
             self.state.encode_ms = round(t.get("encode_ms", 0.0), 1)
             self.state.tf_ms = round(t.get("tf_ms") or 0.0, 2)
-            self.state.quality_mode = "interactive" if t.get("interactive") else "full quality"
-            w, h = self.session.frame_settings(bool(t.get("interactive")))["width"], \
-                self.session.frame_settings(bool(t.get("interactive")))["height"]
+            q = t.get("quality", "still")
+            # "full quality" only once the frame is at the widget's resolution
+            self.state.quality_mode = {"interactive": "interactive", "full": "full quality"}.get(
+                q, "full quality" if not self.session.refines() else "preview")
+            w, h = t.get("size", (0, 0))
             self.state.frame_size = f"{w}×{h}"
             self.state.frames = self.scheduler.frames_rendered
             self.state.camera_json = json.dumps(dict(position=[round(x, 3) for x in cam.position],
                                                      view_up=[round(x, 4) for x in cam.view_up]))
+
+    def _on_compiling(self, what: str):
+        """Before a frame that compiles kernels: the page says so and keeps its last frame."""
+        if what:
+            log.info("compiling the %s kernels (first use; Warp caches them for later runs) …", what)
+        self.state.compiling = what
+        self.state.flush()
 
     def _on_samples(self, n: float):
         self.state.samples = round(n, 1)
@@ -250,6 +292,7 @@ class ViewerApp:
         with self.state:
             self.state.loading = False
             self.state.info = f"loaded {shown}"
+            self.state.trame__title = self._title()
             self._push_volume_state()
         self.render()
 
@@ -260,7 +303,7 @@ class ViewerApp:
     # -- layout --------------------------------------------------------------------------------
     def _layout(self):
         with SinglePageWithDrawerLayout(self.server, full_height=True) as layout:
-            layout.title.set_text("warpvol")
+            layout.title.set_text(self._title())
             layout.footer.hide()  # the view takes the whole height below the app bar
             with layout.toolbar:
                 v3.VSpacer()
@@ -279,6 +322,11 @@ class ViewerApp:
                     v3.VAlert(v_if="error", text=("error",), type="error", closable=True, density="compact",
                               id="error", style="position: absolute; z-index: 10; left: 8px; right: 8px; top: 8px;",
                               click_close="error = ''")
+                    # A frame that compiles kernels first: the last frame stays, and the page says why.
+                    v3.VChip("compiling the {{ compiling }} kernels (first use; cached for later) …",
+                             v_if="compiling", id="compiling", color="primary", variant="elevated",
+                             prepend_icon="mdi-cog-sync",
+                             style="position: absolute; z-index: 11; right: 8px; bottom: 8px;")
                     with html.Div(tabindex="0", id="view", __events=["keydown"],
                                   keydown="($event.key === 'r' || $event.key === 'R') && trigger('reset_camera')",
                                   style="width: 100%; height: 100%; outline: none;"):
@@ -304,19 +352,24 @@ class ViewerApp:
             v3.VSelect(label="colour map", v_model=("cmap",), items=("cmaps", list(COLORMAPS)), density="compact")
             v3.VSelect(label="blending", v_model=("blending",), items=("blendings", list(BLENDINGS)),
                        density="compact", id="blending")
-            v3.VSlider(v_if="blending === 'isosurface'", label="isovalue",
+            v3.VSlider(v_if="blending === 'isosurface'", label=("'isovalue ' + Number(isovalue).toFixed(1)",),
                        v_model=("isovalue",), min=("value_range[0]",), max=("value_range[1]",), **slider)
-            v3.VSwitch(label="shading", v_model=("shade",), density="compact", hide_details=True)
+            lit = "lit_blendings.includes(blending)"  # shading means nothing to the projections
+            v3.VSwitch(label=(f"{lit} ? 'shading' : 'shading (not used by ' + blending + ')'",), v_model=("shade",),
+                       disabled=(f"!{lit}",), density="compact", hide_details=True, id="shade")
             for key in ("ambient", "diffuse", "specular", "specular_power"):
                 lo, hi = LIMITS[key]
-                v3.VSlider(label=key.replace("_", " "), v_model=(key,), min=lo, max=hi,
-                           step=1 if key == "specular_power" else 0.01, disabled=("!shade",), **slider)
-            v3.VSlider(label="step (voxels)", v_model=("step_factor",), min=LIMITS["step_factor"][0],
-                       max=LIMITS["step_factor"][1], step=0.05, **slider)
+                digits = 0 if key == "specular_power" else 2
+                v3.VSlider(label=(f"'{key.replace('_', ' ')} ' + Number({key}).toFixed({digits})",), v_model=(key,),
+                           min=lo, max=hi, step=1 if key == "specular_power" else 0.01,
+                           disabled=(f"!shade || !{lit}",), **slider)
+            v3.VSlider(label=("'step ' + Number(step_factor).toFixed(2) + ' voxels'",), v_model=("step_factor",),
+                       min=LIMITS["step_factor"][0], max=LIMITS["step_factor"][1], step=0.05, **slider)
             v3.VSelect(label="skip", v_model=("skip",), items=("skips", ["auto", *SKIPS]), density="compact")
-            v3.VSlider(label="block size", v_model=("block_size",), min=2, max=16, step=1, **slider)
+            v3.VSlider(label=("'block size ' + block_size",), v_model=("block_size",), min=2, max=16, step=1,
+                       **slider)
             v3.VSelect(label="interpolation", v_model=("interpolation",), items=("interps", list(INTERPOLATIONS)),
-                       density="compact")
+                       density="compact", hint=("interpolation_hint",), persistent_hint=True, id="interpolation")
             with html.Div(classes="d-flex align-center my-2"):
                 html.Span("background", classes="mr-2")
                 html.Input(type="color", v_model=("background",))

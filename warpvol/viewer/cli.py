@@ -27,12 +27,26 @@ def add_subparser(subparsers) -> None:
     v.add_argument("--preset", choices=PRESETS, help="transfer-function preset (default: by modality)")
     v.add_argument("--blending", choices=BLENDINGS, default=None)
     v.add_argument("--max-size", type=int, default=None,
-                   help="cap the frame at this many pixels squared (default: 1024 on a GPU, 256 on the CPU)")
+                   help="cap frames while moving (and the first still frame) at this many pixels squared "
+                        "(default: 1024 on a GPU, 256 on the CPU); frames at rest reach the widget's resolution")
     v.add_argument("--lossless", action="store_true",
                    help="send frames at rest as PNG (default: JPEG quality 95, which is faster at 1024²)")
     from ..cli import add_loader_arguments  # noqa: PLC0415  (the same loader options as render and info)
 
     add_loader_arguments(v)
+
+
+def _say_compiles() -> None:
+    """The viewer's "compiling …" notes on stderr, so a first-use pause is explained here too."""
+    import logging  # noqa: PLC0415
+
+    log = logging.getLogger("warpvol.viewer")
+    if not log.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("warpvol viewer: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -69,8 +83,8 @@ def run(args) -> int:
                     still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
                     allow_origins=args.allow_origin)
     if args.max_size is None:  # the device is only known once the renderer exists
-        cpu = viewer.session.renderer.device.is_cpu
-        viewer.app.adapter.max_pixel_count = (256 if cpu else 1024) ** 2
+        viewer.app.max_size = 256 if viewer.session.renderer.device.is_cpu else 1024
+    _say_compiles()
     if args.blending:
         viewer.update(blending=args.blending)
     port = args.port or free_port(args.host)

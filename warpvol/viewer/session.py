@@ -1,32 +1,43 @@
-"""The render loop: one volume on screen, frames rendered off the event loop, stale ones dropped.
+"""One volume on screen: the renderer, camera (a :class:`Trackball`), transfer function and
+:class:`ViewSettings`, rendered and encoded to frames.
 
-:class:`Session` owns the renderer, camera (through a :class:`Trackball`), transfer function
-and :class:`ViewSettings`, and is the "window" trame-rca drives (``img_cols_rows``,
-``process_resize_event``, ``process_interaction_event``). :class:`FrameScheduler` is the
-trame-rca scheduler: it renders in one worker thread so events keep arriving meanwhile,
-coalesces requests (a frame in flight is never followed by a queue, only by the newest state),
-renders coarse JPEG frames while the user moves and one full-quality lossless frame once
-things rest.
+:class:`Session` is the "window" trame-rca drives (``img_cols_rows``, ``process_resize_event``,
+``process_interaction_event``); :mod:`warpvol.viewer.scheduler` decides when it renders what.
+Frame qualities (:data:`QUALITIES`): ``"interactive"`` (while moving: smaller and a longer step),
+``"still"`` (full settings, at most ``max_pixels``) and ``"full"`` (the widget's size in device
+pixels; also every screenshot and snapshot).
 """
 
 from __future__ import annotations
 
-import asyncio
 import io
+import logging
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..camera import Camera
+from ..march import BLENDINGS
 from ..transfer import TransferFunction
 from . import frames
 from .interaction import Trackball
 from .state import ViewSettings, colormap_nodes, nodes_to_tf, render_settings, tf_to_nodes
 
+log = logging.getLogger("warpvol.viewer")
+
 #: Seconds without a change before the full-quality frame is drawn.
 SETTLE_S = 0.25
+#: Frame qualities, coarse to fine.
+QUALITIES = ("interactive", "still", "full")
+
+
+def fit(width: int, height: int, max_pixels: int | None) -> tuple[int, int]:
+    """(width, height) scaled down, aspect kept, to at most ``max_pixels`` pixels (None: as is)."""
+    if not max_pixels or width * height <= max_pixels:
+        return int(width), int(height)
+    k = (max_pixels / (width * height)) ** 0.5
+    return max(1, int(width * k)), max(1, int(height * k))
 
 
 def encode(rgb: np.ndarray, interactive: bool, jpeg_quality: int = 85, still_format: str = "jpeg") -> tuple[bytes, str]:
@@ -67,10 +78,12 @@ class Session:
         device: Warp device.
         size: Initial frame size (width, height); the page's widget size replaces it.
         still_format: ``"jpeg"`` (quality 95, 4:4:4; the default) or ``"png"`` (lossless) for frames at rest.
+        max_pixels: Pixel cap of interactive and first still frames (None: none); the last still
+            frame and screenshots are at the widget's full size.
     """
 
     def __init__(self, volume, tf=None, device=None, size=(512, 512), settings: ViewSettings | None = None,
-                 still_format: str = "jpeg"):
+                 still_format: str = "jpeg", max_pixels: int | None = None):
         preset = tf if isinstance(tf, str) else default_preset(volume)
         self.settings = settings or ViewSettings(preset=preset, isovalue=_mid(volume))
         self.device = device
@@ -80,11 +93,14 @@ class Session:
         self.tf = self.renderer.tf
         self.trackball = Trackball(Camera.orbit(volume), size)
         self.still_format = still_format
+        self.max_pixels = max_pixels
         self.last_change = 0.0
         self.version = 0  # bumped on every change: a still frame of an unchanged view is not redrawn
         self.timings: dict = {}
-        self._lock = threading.Lock()  # the renderer is swapped and used under it
+        self._lock = threading.RLock()  # the renderer is swapped and used under it (screenshot nests it)
         self._pending_tf: TransferFunction | None = None
+        self._built: set = set()  # RenderConfigs whose kernels are built in this process
+        self._warm: list | None = None  # (blending, shade) still to build ahead of use
 
     # -- what a script or the page sets --------------------------------------------------------
     @property
@@ -163,150 +179,123 @@ class Session:
         self.touch()
 
     # -- frames ------------------------------------------------------------------------------
-    def frame_settings(self, interactive: bool) -> dict:
+    def frame_size(self, quality: str = "full") -> tuple[int, int]:
+        """The size a frame of ``quality`` is rendered at (before ``interactive_scale``)."""
+        if quality not in QUALITIES:
+            raise ValueError(f"quality must be one of {', '.join(QUALITIES)}, got {quality!r}")
         w, h = self.size
-        return render_settings(self.settings, w, h, default_step=self.renderer.default_step(),
-                               tf_domain=self.tf.domain, interactive=interactive)
+        return (w, h) if quality == "full" else fit(w, h, self.max_pixels)
 
-    def render(self, interactive: bool = False) -> np.ndarray:
+    def refines(self) -> bool:
+        """Whether a still frame at the pixel cap is smaller than the full-resolution one."""
+        return self.frame_size("still") != self.frame_size("full")
+
+    def frame_settings(self, quality="full") -> dict:
+        w, h = self.frame_size(quality)
+        return render_settings(self.settings, w, h, default_step=self.renderer.default_step(),
+                               tf_domain=self.tf.domain, interactive=quality == "interactive")
+
+    def render(self, quality="full") -> np.ndarray:
         """(H, W, 3) uint8 of the current state; records ``timings["render_ms"]`` (and
         ``tf_ms`` when the transfer function changed: LUT upload + skip-map rebuild)."""
         with self._lock:
             camera = self.camera
-            s = self.frame_settings(interactive)  # block size included: the renderer keeps maps per size
+            s = self.frame_settings(quality)  # block size included: the renderer keeps maps per size
             tf, self._pending_tf = self._pending_tf, None
             if tf is not None:
                 frames.set_transfer_function(self.renderer, tf)
             t0 = time.perf_counter()
             rgb = frames.render_frame(self.renderer, camera, s)
             self.timings["render_ms"] = (time.perf_counter() - t0) * 1e3
+            self._built.add(self.renderer.config(frames.to_settings(s)))
             if tf is not None:
                 self.timings["tf_ms"] = frames.tf_update_ms(self.renderer)
         return rgb
 
-    def frame(self, interactive: bool) -> tuple[bytes, dict]:
+    def frame(self, quality="still") -> tuple[bytes, dict]:
         """Render and encode: (bytes, trame-rca meta)."""
-        rgb = self.render(interactive)
+        interactive = quality == "interactive"
+        rgb = self.render(quality)
         t0 = time.perf_counter()
         content, mime = encode(rgb, interactive, still_format=self.still_format)
         self.timings["encode_ms"] = (time.perf_counter() - t0) * 1e3
         self.timings["interactive"] = interactive
+        self.timings["quality"] = quality
         h, w = rgb.shape[:2]
+        self.timings["size"] = (w, h)
         meta = dict(type=mime, codec="", w=w, h=h, st=int(time.time() * 1000), key="key",
                     quality=85 if interactive else 100)
         return content, meta
 
+    # -- kernels: which are built, which to build ahead -----------------------------------------
+    def _config(self, quality, **changes):
+        s = self.settings.replace(**changes) if changes else self.settings
+        fs = render_settings(s, *self.frame_size(quality), default_step=self.renderer.default_step(),
+                             tf_domain=self.tf.domain, interactive=quality == "interactive")
+        return self.renderer.config(frames.to_settings(fs))
+
+    def needs_compile(self, quality) -> str:
+        """What a frame of ``quality`` would compile first (e.g. ``"isosurface, shaded"``), or ""."""
+        cfg = self._config(quality)
+        if cfg in self._built:
+            return ""
+        return f"{self.settings.blending}{', shaded' if self.settings.shade else ''}"
+
+    def warm_up_pending(self) -> bool:
+        """Whether common kernel variants are left to build ahead of use."""
+        if self._warm is None:  # the first time: what the menus offer, the current choice first
+            s = self.settings
+            combos = [(s.blending, s.shade)] + [(b, False) for b in BLENDINGS] + \
+                     [(b, True) for b in ("composite", "isosurface")]
+            self._warm = list(dict.fromkeys(combos))
+        return bool(self._warm)
+
+    def warm_up_one(self) -> None:
+        """Build one more kernel variant (on the render thread, between frames)."""
+        if not self.warm_up_pending():
+            return
+        blending, shade = self._warm.pop(0)
+        with self._lock:
+            try:
+                for quality in ("interactive", "still"):
+                    cfg = self._config(quality, blending=blending, shade=shade)
+                    if cfg not in self._built:
+                        t0 = time.perf_counter()
+                        self.renderer.prepare(cfg)
+                        self._built.add(cfg)
+                        log.debug("built the %s%s kernel in %.1f s", blending, ", shaded" if shade else "",
+                                 time.perf_counter() - t0)
+            except Exception as exc:  # noqa: BLE001  (ahead of use: the real frame will report it)
+                log.debug("could not build %s ahead of use: %s", blending, exc)
+
     def samples_per_ray(self) -> float:
         with self._lock:
-            return frames.mean_samples(self.renderer, self.camera, self.frame_settings(False))
+            return frames.mean_samples(self.renderer, self.camera, self.frame_settings("still"))
 
     def screenshot(self, size=None) -> np.ndarray:
-        """The full-quality frame, (H, W, 3) uint8; ``size=(w, h)`` overrides the widget size."""
+        """The full-quality frame at the widget's full resolution, (H, W, 3) uint8;
+        ``size=(w, h)`` overrides the widget size."""
         if size is None:
-            return self.render(False)
-        old = self.trackball.size
-        self.trackball.size = (int(size[0]), int(size[1]))
-        try:
-            return self.render(False)
-        finally:
-            self.trackball.size = old
+            return self.render("full")
+        with self._lock:  # the size is the view's: no frame of the page may see the override
+            old = self.trackball.size
+            self.trackball.size = (int(size[0]), int(size[1]))
+            try:
+                return self.render("full")
+            finally:
+                self.trackball.size = old
 
     # -- trame-rca's RemoteControlledAreaProtocol ---------------------------------------------
     @property
     def img_cols_rows(self):
-        rgb = self.render(False)
+        rgb = self.render("still")
         return rgb, rgb.shape[1], rgb.shape[0]
 
     def process_resize_event(self, width: int, height: int) -> None:
+        """The widget's size in device pixels (checked and capped by the adapter)."""
         self.trackball.size = (max(16, int(width)), max(16, int(height)))
         self.invalidate()
 
     def process_interaction_event(self, event: dict) -> None:
         if self.trackball.handle(event):
             self.touch()
-
-
-class FrameScheduler:
-    """trame-rca's scheduler protocol: renders on request, newest state only, coarse then fine.
-
-    ``on_frame(timings)`` and ``on_error(exc)`` run on the event loop after each frame / failure.
-    """
-
-    def __init__(self, session: Session, *, on_frame=None, on_error=None, on_samples=None, settle_s: float = SETTLE_S):
-        self._rca = session
-        self._push = None
-        self.on_frame, self.on_error, self.on_samples = on_frame, on_error, on_samples
-        self.settle_s = settle_s
-        self.target_fps = 60.0
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="warpvol-render")
-        self._event: asyncio.Event | None = None
-        self._task = None
-        self._still_timer = None
-        self._still_version = None  # Session.version of the last frame at rest that was pushed
-        self.frames_rendered = 0
-
-    @property
-    def rca(self) -> Session:
-        return self._rca
-
-    def set_push_callback(self, callback) -> None:
-        self._push = callback
-
-    def schedule_render(self) -> None:
-        loop = asyncio.get_event_loop()
-        if self._event is None:
-            self._event = asyncio.Event()
-        self._event.set()
-        if self._task is None or self._task.done():
-            self._task = loop.create_task(self._run())
-
-    async def _run(self):
-        loop = asyncio.get_running_loop()
-        while True:
-            await self._event.wait()
-            self._event.clear()  # requests made while this frame renders coalesce into one
-            interactive = self._rca.interactive()
-            version = getattr(self._rca, "version", None)
-            if not interactive and version is not None and version == self._still_version:
-                continue  # that exact view is already on screen at full quality
-            try:
-                content, meta = await loop.run_in_executor(self._executor, self._rca.frame, interactive)
-            except Exception as exc:  # noqa: BLE001  (a bad frame must not end the loop)
-                if self.on_error:
-                    self.on_error(exc)
-                continue
-            self.frames_rendered += 1
-            if not interactive:
-                self._still_version = version
-            if self._push:
-                self._push(content, meta)
-            if self.on_frame:
-                self.on_frame(dict(self._rca.timings))
-            if interactive:
-                self._arm_still(loop)
-            elif self.on_samples and not self._event.is_set():
-                try:
-                    n = await loop.run_in_executor(self._executor, self._rca.samples_per_ray)
-                    self.on_samples(n)
-                except Exception:  # noqa: BLE001, S110  (a readout, never worth an error)
-                    pass
-
-    def _arm_still(self, loop):
-        if self._still_timer is not None:
-            self._still_timer.cancel()
-        self._still_timer = loop.call_later(self.settle_s, self._maybe_still, loop)
-
-    def _maybe_still(self, loop):
-        self._still_timer = None
-        if self._rca.interactive():
-            self._arm_still(loop)
-        else:
-            self._event.set()
-
-    def reset(self) -> None:
-        """Nothing to reset for image frames."""
-
-    async def close(self):
-        if self._task is not None:
-            self._task.cancel()
-        self._executor.shutdown(wait=False)
