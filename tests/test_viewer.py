@@ -511,3 +511,106 @@ def test_block_size_and_interpolation_controls(session):
     assert np.abs(after.astype(int) - before).max() <= 1
     session.update(interpolation="exact")
     assert np.abs(session.screenshot().astype(int) - before).mean() < 2  # same picture, other sampler
+
+
+# -- issue #19: full-resolution stills, snapshots, kernels built ahead, page polish ------------------
+class _RefiningSession(_SlowSession):
+    """A session whose capped still frame is smaller than the widget, and whose first frame compiles."""
+
+    def __init__(self):
+        super().__init__()
+        self.moving = False
+        self.compiled = False
+        self.warm = ["maximum", "isosurface"]
+        self.warmed = []
+
+    def refines(self):
+        return True
+
+    def frame(self, quality):
+        self.rendered.append((self.version, quality))
+        time.sleep(0.02)
+        self.compiled = True
+        return b"x", {"type": "image/jpeg"}
+
+    def needs_compile(self, quality):
+        return "" if self.compiled else "composite"
+
+    def warm_up_pending(self):
+        return bool(self.warm)
+
+    def warm_up_one(self):
+        time.sleep(0.05)
+        self.warmed.append(self.warm.pop(0))
+
+
+def test_scheduler_refines_to_full_resolution_says_when_it_compiles_and_builds_ahead_when_idle():
+    from warpvol.viewer.scheduler import FrameScheduler
+
+    notes = []
+
+    async def scenario():
+        s = _RefiningSession()
+        sched = FrameScheduler(s, settle_s=0.05, on_compiling=notes.append)
+        sched.schedule_render()
+        await asyncio.sleep(0.5)
+        sched.schedule_render()  # the same view again: nothing new to draw
+        await asyncio.sleep(0.2)
+        s.version += 1
+        sched.schedule_render()
+        await asyncio.sleep(0.3)
+        await sched.close()
+        return s
+
+    s = asyncio.run(scenario())
+    assert s.rendered[:2] == [(0, "still"), (0, "full")]  # the capped still, then the widget's size
+    assert s.rendered[2:] == [(1, "still"), (1, "full")]  # no redraw of an unchanged view
+    assert notes[:2] == ["composite", ""]  # the page said it was compiling, then stopped saying it
+    assert s.warmed == ["maximum", "isosurface"]  # built while idle
+
+
+def test_snapshot_and_screenshot_are_full_resolution_while_stills_respect_the_cap(volume):
+    from PIL import Image
+
+    from warpvol.viewer.app import ViewerApp
+    from warpvol.viewer.session import Session
+
+    app = ViewerApp(Session(volume, device="cpu", size=(32, 32)), max_size=24)
+    app.session.process_resize_event(120, 90)  # the widget, in device pixels
+    assert app.session.frame_size("still") == (27, 20) and app.session.refines()
+    _, meta = app.session.frame("still")
+    assert (meta["w"], meta["h"]) == (27, 20)
+    _, meta = app.session.frame("full")
+    assert (meta["w"], meta["h"]) == (120, 90)
+    assert app.session.screenshot().shape == (90, 120, 3)
+    png = Image.open(io.BytesIO(encode_png(app)))
+    assert png.size == (120, 90)
+
+
+def encode_png(app):
+    from warpvol.viewer.session import encode
+
+    return encode(app.session.screenshot(), interactive=False, still_format="png")[0]
+
+
+def test_kernels_built_ahead_are_not_compiled_again(volume):
+    from warpvol.viewer.session import Session
+
+    s = Session(volume, device="cpu", size=(16, 16))
+    s.frame("still")
+    assert s.needs_compile("still") == ""
+    s.update(blending="maximum")
+    while s.warm_up_pending():
+        s.warm_up_one()
+    assert s.needs_compile("still") == "" and s.needs_compile("interactive") == ""
+    s.update(blending="isosurface", shade=True)
+    assert s.needs_compile("still") == ""
+
+
+def test_page_polish_state(app):
+    from warpvol.march.registry import BLEND_MODES
+
+    assert app.state.trame__title == "warpvol — ct_head_phantom_128px"
+    assert set(app.state.lit_blendings) == {b for b, m in BLEND_MODES.items() if m.lit}
+    assert "maximum" not in app.state.lit_blendings and "composite" in app.state.lit_blendings
+    assert "same picture" in app.state.interpolation_hint  # on the CPU both samplers are float32
