@@ -39,6 +39,8 @@ mkdir -p "$OUT/viewer" "$OUT/skip"
 # Viewer latencies through its own handlers (scripted drag, still frame, TF edit).
 timeout 100 python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
+# Compile stalls with an empty kernel cache: cold start, first use with and without the idle warm-up (#19).
+timeout 100 python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
 timeout $((end - 85 - SECONDS)) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"

@@ -57,7 +57,9 @@ def server(tmp_path_factory):
     scans = tmp_path_factory.mktemp("scans")  # the only folder the page may open scans from
     cmd = [sys.executable, "-m", "warpvol.cli", "view", "--no-browser", "--device", "cpu", "--port", str(port),
            "--max-size", "160", "--allow-open", str(scans)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # An empty kernel cache, as on a first-time user's machine: the page must say when it compiles.
+    env = dict(os.environ, WARP_CACHE_PATH=str(tmp_path_factory.mktemp("warp-cache")))
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     deadline = time.monotonic() + 120
     lines = []
     while time.monotonic() < deadline:
@@ -190,6 +192,28 @@ def test_viewer_in_browser(driver, downloads):
     first = _settled(d)
     assert first.std() > 1.0, "the first frame is blank"
     cam0 = _camera(d)
+    assert d.title == "warpvol — ct_head_phantom_128px"
+
+    # the still frame at rest reaches the widget's resolution, past the 160² cap of frames in motion
+    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    img = d.find_element("css selector", "#view img").rect
+    assert w * h > 160 * 160 and abs(w - img["width"]) <= 2 and abs(h - img["height"]) <= 2, (w, h, img)
+
+    # kernels not built yet (the cache was empty, and the idle warm-up builds no euclidean-skip
+    # variant): the page says it is compiling, keeps the last frame meanwhile, and the chip goes
+    # once the new frame is there
+    n0 = _frames(d)
+    d.execute_script("window.trame.state.update({skip: 'euclidean', blending: 'isosurface'})")
+    chip = _wait(lambda: d.find_element("id", "compiling").text, 60, "the compiling chip")
+    assert "compiling" in chip
+    shown, f1 = _view_pixels(d), _frames(d)
+    time.sleep(1.0)
+    if d.find_elements("id", "compiling"):  # still compiling: the page kept its last frame
+        assert _frames(d) == f1 and _changed(_view_pixels(d), shown) < 1.0
+    _wait(lambda: not d.find_elements("id", "compiling") and _frames(d) > n0, 180, "the chip to go and a frame")
+    assert _changed(_settled(d), first) > 1.0
+    d.execute_script("window.trame.state.update({blending: 'composite', skip: 'auto'})")
+    _settled(d)
 
     # drag across the view: the camera turns, the picture changes
     view = d.find_element("id", "view")
@@ -356,6 +380,12 @@ def test_viewer_refuses_other_pages_and_clients_without_the_token(server, driver
                      "['view', 'self', {w: NaN, h: NaN, p: NaN}])")
     d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
                      "['view', 'self', {w: 40000, h: 40000, p: 1}])")
+    _settled(d, 120)
+    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    assert 0 < w * h <= 1920 * 1200  # the CPU's cap on frames at rest, whatever size the page claims
+    r = d.find_element("css selector", "#view img").rect  # the real size again (the page sends it on resizes)
+    d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
+                     f"['view', 'self', {{w: {int(r['width'])}, h: {int(r['height'])}, p: 1}}])")
     _settled(d)
     before = _camera(d)
     view = d.find_element("id", "view")
@@ -364,8 +394,6 @@ def test_viewer_refuses_other_pages_and_clients_without_the_token(server, driver
     ActionChains(d).move_to_element(view).click_and_hold().move_by_offset(50, 0).pause(0.2).release().perform()
     _settled(d)
     assert np.linalg.norm(np.subtract(_camera(d)["position"], before["position"])) > 1.0
-    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
-    assert w * h <= 160 * 160  # the frame cap holds whatever size the page asks for
     d.close()
     d.switch_to.window(main_tab)
 

@@ -30,6 +30,9 @@ log = logging.getLogger("warpvol.viewer")
 SETTLE_S = 0.25
 #: Frame qualities, coarse to fine.
 QUALITIES = ("interactive", "still", "full")
+#: Pixel cap of "full" frames, whatever size a page claims its widget has: a 4K screen's worth on a
+#: GPU, 1920×1200 on the CPU (about 4 µs a pixel on two cores: 10 s for such a frame).
+FULL_PIXELS = {"cuda": 3840 * 2160, "cpu": 1920 * 1200}
 
 
 def fit(width: int, height: int, max_pixels: int | None) -> tuple[int, int]:
@@ -184,7 +187,8 @@ class Session:
         if quality not in QUALITIES:
             raise ValueError(f"quality must be one of {', '.join(QUALITIES)}, got {quality!r}")
         w, h = self.size
-        return (w, h) if quality == "full" else fit(w, h, self.max_pixels)
+        full = FULL_PIXELS["cpu" if self.renderer.device.is_cpu else "cuda"]
+        return fit(w, h, full if quality == "full" else min(self.max_pixels or full, full))
 
     def refines(self) -> bool:
         """Whether a still frame at the pixel cap is smaller than the full-resolution one."""
@@ -195,12 +199,15 @@ class Session:
         return render_settings(self.settings, w, h, default_step=self.renderer.default_step(),
                                tf_domain=self.tf.domain, interactive=quality == "interactive")
 
-    def render(self, quality="full") -> np.ndarray:
-        """(H, W, 3) uint8 of the current state; records ``timings["render_ms"]`` (and
-        ``tf_ms`` when the transfer function changed: LUT upload + skip-map rebuild)."""
+    def render(self, quality="full", size=None) -> np.ndarray:
+        """(H, W, 3) uint8 of the current state (``size=(w, h)``: exactly that size); records
+        ``timings["render_ms"]`` (and ``tf_ms`` when the transfer function changed: LUT upload +
+        skip-map rebuild)."""
         with self._lock:
             camera = self.camera
             s = self.frame_settings(quality)  # block size included: the renderer keeps maps per size
+            if size is not None:
+                s.update(width=int(size[0]), height=int(size[1]))
             tf, self._pending_tf = self._pending_tf, None
             if tf is not None:
                 frames.set_transfer_function(self.renderer, tf)
@@ -273,17 +280,9 @@ class Session:
             return frames.mean_samples(self.renderer, self.camera, self.frame_settings("still"))
 
     def screenshot(self, size=None) -> np.ndarray:
-        """The full-quality frame at the widget's full resolution, (H, W, 3) uint8;
-        ``size=(w, h)`` overrides the widget size."""
-        if size is None:
-            return self.render("full")
-        with self._lock:  # the size is the view's: no frame of the page may see the override
-            old = self.trackball.size
-            self.trackball.size = (int(size[0]), int(size[1]))
-            try:
-                return self.render("full")
-            finally:
-                self.trackball.size = old
+        """The full-quality frame at the widget's full resolution (within :data:`FULL_PIXELS`),
+        (H, W, 3) uint8; ``size=(w, h)`` renders exactly that size instead."""
+        return self.render("full", size)
 
     # -- trame-rca's RemoteControlledAreaProtocol ---------------------------------------------
     @property
