@@ -39,7 +39,7 @@ import numpy as np
 import warp as wp
 
 import warpvol as wv
-from warpvol.frame import rgba_view
+from warpvol.frame import pixel_type, rgba_view
 from warpvol.march.kernel import get_kernel
 from warpvol.march.params import RayParams, ray_params
 from warpvol.metrics import metrics
@@ -156,7 +156,9 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     """The captured-graph prototype of the module docstring (camera in, frame out, one replay)."""
     dev = wp.get_device(r.device)
     cfg = dataclasses.replace(s8.config(), batched=True)
-    step, sp, maps, vol, pixel = r._inputs(s8, cfg)
+    step = r._step(s8)
+    sp, maps, vol = r._inputs(s8, cfg, step)
+    pixel = pixel_type(cfg.output)
 
     def rays(cam):
         return ray_params(cam, s8.width, s8.height, r.geometry, step, s8.seed, s8.max_samples)

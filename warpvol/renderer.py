@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -99,6 +100,20 @@ class Renderer:
         stats, depth: Host copies from the last :meth:`render` with ``stats=True`` /
             ``depth=True`` (None otherwise).
         last_tf_update_ms: Time of the last skip-map rebuild after a transfer-function change.
+
+    Threads: one Renderer may be shared between threads. Each call holds the renderer's lock
+    (a ``threading.RLock``) while it refills the shared ray parameters, rebuilds skip maps and
+    launches, and :meth:`set_transfer_function` holds it while it swaps the lookup table, so
+    every frame is made from one camera and one transfer function, exactly as a
+    single-threaded call would make it. Frames are not rendered in parallel: calls on one
+    renderer take turns (on CUDA they queue on the device's stream anyway); the copy to the
+    host happens outside the lock, into arrays of the call's own. Uncontended, the lock costs
+    about 1 µs per :meth:`render` on a 2 GHz server core (two acquisitions of 0.4–0.5 µs),
+    against about 180 µs for the whole call at 4×4 pixels on the CPU (docs/robustness.md).
+    :attr:`stats` and :attr:`depth` belong to the last :meth:`render` of any thread; threads
+    that need a frame's counts should take them from :meth:`render_device`'s :class:`Frame`.
+    On CUDA, render from the device's default stream (Warp's current stream is per device,
+    not per thread).
     """
 
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None, **defaults):
@@ -110,6 +125,9 @@ class Renderer:
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
         self.settings = RenderSettings.from_kwargs(settings, **defaults)
+        # Held around everything that reads or refills the shared per-renderer state (ray
+        # parameters, recorded launches, LUT, skip maps, lazily made device copies).
+        self._lock = threading.RLock()
         self.volume = volume
         self.device = _device(device)
         self.geometry = VolumeGeometry(volume)
@@ -145,29 +163,37 @@ class Renderer:
     @property
     def texture(self) -> wp.Texture3D:
         """The volume as a trilinear ``wp.Texture3D`` in its native dtype (made on first use)."""
-        if self._texture is None:
-            self._texture = wp.Texture3D(
-                np.ascontiguousarray(self.volume.data), filter_mode=wp.TextureFilterMode.LINEAR,
-                address_mode=wp.TextureAddressMode.CLAMP, normalized_coords=False, device=self.device,
-            )
-        return self._texture
+        with self._lock:
+            if self._texture is None:
+                self._texture = wp.Texture3D(
+                    np.ascontiguousarray(self.volume.data), filter_mode=wp.TextureFilterMode.LINEAR,
+                    address_mode=wp.TextureAddressMode.CLAMP, normalized_coords=False, device=self.device,
+                )
+            return self._texture
 
     @property
     def values(self) -> wp.array3d:
         """The volume as float32 ``wp.array3d`` (z, y, x) on the device (made on first use)."""
-        if self._values is None:
-            data = np.ascontiguousarray(self.volume.data, dtype=np.float32)
-            self._values = wp.array(data, dtype=wp.float32, device=self.device, copy=True)
-        return self._values
+        with self._lock:
+            if self._values is None:
+                data = np.ascontiguousarray(self.volume.data, dtype=np.float32)
+                self._values = wp.array(data, dtype=wp.float32, device=self.device, copy=True)
+            return self._values
 
     def set_transfer_function(self, tf) -> None:
-        """Swap the transfer function: re-bakes the LUT; skip maps rebuild on the next frame."""
+        """Swap the transfer function: re-bakes the LUT; skip maps rebuild on the next frame.
+
+        Safe to call while other threads render: a frame uses either the old function or the
+        new one, never parts of both.
+        """
         tf = resolve_transfer_function(self.volume, tf)
         _check_float32_domain(tf)
-        self.tf = tf
-        self._lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
-        self._skip_keys.clear()
-        self._shade_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
+        lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
+        with self._lock:
+            self.tf = tf
+            self._lut = lut
+            self._skip_keys.clear()
+            self._shade_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
 
     def _maps(self, settings: RenderSettings, skip: str):
         """The typed skip-map struct for ``skip``, rebuilding the maps if what they depend on changed."""
@@ -212,7 +238,8 @@ class Renderer:
         """Build every kernel the given configurations (or settings) need before the first frame."""
         for cfg in configs:
             cfg = cfg.config() if isinstance(cfg, RenderSettings) else cfg
-            wp.load_module(get_kernel(cfg).module, device=self.device)
+            with self._lock:
+                wp.load_module(get_kernel(cfg).module, device=self.device)
 
     @staticmethod
     def kernel_variants() -> dict[str, tuple[str, ...]]:
@@ -235,12 +262,12 @@ class Renderer:
             )
         return step
 
-    def _inputs(self, s: RenderSettings, cfg):
-        """(step, shading struct, skip maps, volume, pixel type): what a launch takes besides rays and outputs."""
-        step = self._step(s)
+    def _inputs(self, s: RenderSettings, cfg, step: float):
+        """(shading struct, skip maps, volume): what a launch takes besides rays and outputs.
+
+        Reads and rebuilds shared state: call it with the lock held."""
         vol = self.texture if cfg.interpolation == "texture" else self.values
-        pixel = pixel_type(cfg.output)
-        return step, self._shade(s, step), self._maps(s, cfg.skip), vol, pixel
+        return self._shade(s, step), self._maps(s, cfg.skip), vol
 
     def _shade(self, settings: RenderSettings, step: float):
         s = settings
@@ -263,15 +290,19 @@ class Renderer:
 
         Returns:
             A :class:`Frame` holding the image (and stats / depth when asked) on the device.
+            Its arrays are its own (new for this call, or the ``out`` you passed): no later
+            call, in this thread or another, writes into them, so a frame stays valid while
+            other threads render. On CUDA the launch is asynchronous; :meth:`Frame.numpy`
+            waits for it. The renderer's lock is held from the ray set-up to the launch.
         """
         s = self.frame_settings(settings, **kwargs)
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
-        step, sp, maps, vol, dtype = self._inputs(s, cfg)
-        rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
+        step = self._step(s)  # refused before anything is allocated
         shape = (s.height, s.width)
+        dtype = pixel_type(cfg.output)
         if out is None:
             out = wp.empty(shape, dtype=dtype, device=self.device)
         elif out.shape != shape or out.dtype != dtype or out.device != self.device:
@@ -279,7 +310,10 @@ class Renderer:
                              f"{out.dtype.__name__} on {out.device}")
         stats = wp.empty((*shape, 3), dtype=wp.int32, device=self.device) if cfg.stats else None
         depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
-        self._launch_kernel(cfg, shape, [vol, rp, sp, maps, self._lut, out, stats, depth])
+        with self._lock:  # the rays are refilled in place and the recorded launch is shared
+            sp, maps, vol = self._inputs(s, cfg, step)
+            rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
+            self._launch_kernel(cfg, shape, [vol, rp, sp, maps, self._lut, out, stats, depth])
         return Frame(out, s, stats, depth)
 
     def _launch_kernel(self, cfg, shape, args) -> None:
@@ -321,8 +355,9 @@ class Renderer:
             ``depth=True`` the counts and hit distances land in :attr:`stats` / :attr:`depth`.
         """
         frame = self.render_device(camera, settings, **kwargs)
-        self.stats = frame.stats
-        self.depth = frame.depth
+        stats, depth = frame.stats, frame.depth  # host copies of this call's own arrays: no lock needed
+        with self._lock:  # the pair always comes from one frame
+            self.stats, self.depth = stats, depth
         return frame.numpy()
 
     def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
@@ -343,13 +378,15 @@ class Renderer:
         if s.stats or s.depth:
             raise ValueError("render_batch records no stats or depth; use render for those frames")
         cfg = dataclasses.replace(s.config(), batched=True)
-        step, sp, maps, vol, pixel = self._inputs(s, cfg)
-        rays = wp.array([ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams],
-                        dtype=RayParams, device=self.device)
+        step = self._step(s)
         shape = (len(cams), s.height, s.width)
-        out = wp.empty(shape, dtype=pixel, device=self.device)
-        wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, sp, maps, self._lut, out, None, None],
-                  device=self.device)
+        out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
+        with self._lock:  # skip maps, LUT and shading of one transfer function
+            sp, maps, vol = self._inputs(s, cfg, step)
+            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams]
+            rays = wp.array(rays, dtype=RayParams, device=self.device)
+            wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, sp, maps, self._lut, out, None, None],
+                      device=self.device)
         return Frame(out, s).numpy()
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
@@ -366,6 +403,10 @@ class Renderer:
             reuse_buffers: Yield views of the two pinned buffers instead of new arrays: faster
                 (no host copy), but a yielded image is only valid until the next one is asked
                 for; use (or copy) it first. Off by default, so no two frames share memory.
+
+        Each frame takes the renderer's lock as :meth:`render_device` does (not the whole
+        sequence, so other threads' frames and transfer-function changes may come between
+        two frames; a change applies from the next frame on). The buffers are this call's own.
         """
         s = self.frame_settings(settings, **kwargs)
         if s.stats or s.depth:
