@@ -565,7 +565,7 @@ def test_unknown_names_list_the_valid_ones():
 
 @pytest.mark.parametrize("step", [0, -1.0, float("nan"), float("inf"), "fine", True])
 def test_bad_step(step):
-    with pytest.raises(ValueError, match=re.escape("step must be a finite number in (0, 3.40282e+38], got ") +
+    with pytest.raises(ValueError, match=re.escape("step must be a finite number in (0, 3.4028235e+38], got ") +
                        re.escape(repr(step))):
         wv.render(random_volume(), TF, width=4, height=4, device="cpu", step=step)
 
@@ -594,11 +594,12 @@ def test_bad_transfer_functions():
 
 def test_transfer_function_beyond_float32_is_refused(device):
     vol = random_volume()
-    for points in ([(0.0, 0.0), (1e39, 1.0)], [(1e-38, 0.0), (3e-38, 1.0)]):
+    for points, why in (([(0.0, 0.0), (1e39, 1.0)], r"beyond float32's range of ±3\.4028235e\+38"),
+                        ([(1e-38, 0.0), (3e-38, 1.0)], r"too narrow for the float32 lookup.*at least 1\.2e-35")):
         tf = wv.TransferFunction([(v, (1, 1, 1)) for v, _ in points], points)  # fine in float64 ...
-        with pytest.raises(ValueError, match=r"does not fit the float32 lookup.*at least 1\.2e-35"):
+        with pytest.raises(ValueError, match=why):
             wv.Renderer(vol, tf, device=device)  # ... refused where float32 takes over
-        with pytest.raises(ValueError, match="does not fit the float32 lookup"):
+        with pytest.raises(ValueError, match=why):
             wv.occupancy_map(vol, tf, device=device)
 
 

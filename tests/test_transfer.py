@@ -174,7 +174,7 @@ def test_from_pyvista_bad_input():
     with pytest.raises(ValueError, match="from_pyvista needs clim or value_range"):
         wv.TransferFunction.from_pyvista("gray")
     for clim in ((3.0, 1.0), (0.0, float("nan")), (float("-inf"), 1.0)):
-        with pytest.raises(ValueError, match="clim must be finite with min <= max"):
+        with pytest.raises(ValueError, match=r"clim must be \(min, max\): two finite numbers with min <= max"):
             wv.TransferFunction.from_pyvista("gray", clim=clim)
     with pytest.raises(ValueError, match="n_colors must be >= 2, got 1"):
         wv.TransferFunction.from_pyvista("gray", clim=(0, 1), n_colors=1)

@@ -15,6 +15,38 @@ import numpy as np
 
 INT32_MAX = 2**31 - 1
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: float64 values below this in magnitude round to a finite float32: 3.4028235e38 (how NumPy
+#: prints float32's largest value, and what users type) is a little above FLOAT32_MAX but is
+#: float32's largest value once rounded, so it is accepted as that value.
+FLOAT32_ROUNDS_FINITE = 2.0**128 - 2.0**103
+
+
+def fits_float32(value: float) -> bool:
+    """True when ``value`` is finite and rounds to a finite float32."""
+    return math.isfinite(value) and abs(value) < FLOAT32_ROUNDS_FINITE
+
+
+def to_float32_range(value: float) -> float:
+    """``value`` (which :func:`fits_float32`) clamped to ±FLOAT32_MAX: what float32 rounds it to there."""
+    return max(-FLOAT32_MAX, min(FLOAT32_MAX, value))
+
+
+def check_strides(what: str, shape, itemsize: int, fix: str) -> None:
+    """Refuse an array whose byte strides do not fit int32, before it is allocated.
+
+    Warp keeps an array's strides in bytes as 32-bit ints: a (2, 11600, 11600) array of vec4
+    has a first stride of 2152960000 bytes, which wraps, and a kernel writing to its second
+    frame then writes somewhere else in memory (or crashes). Offsets themselves are 64-bit, so
+    the total size may exceed 2**31 bytes, and an axis of length 1 is never stepped along.
+    """
+    shape = tuple(int(n) for n in shape)
+    stride = int(itemsize)
+    for axis in range(len(shape) - 1, -1, -1):
+        if shape[axis] > 1 and stride > INT32_MAX:
+            dims = "x".join(map(str, shape))
+            raise ValueError(f"{what}: a {dims} array of {itemsize}-byte items steps {stride} bytes along axis {axis}, "
+                             f"over the {INT32_MAX} (2**31 - 1) that Warp's 32-bit array strides reach; {fix}")
+        stride *= shape[axis]
 
 
 def int32(name: str, value, lo: int = -(2**31), hi: int = INT32_MAX) -> int:
@@ -36,12 +68,20 @@ def float32(name: str, value, *, lo: float = -FLOAT32_MAX, hi: float = FLOAT32_M
         v = math.nan
     if isinstance(value, (bool, np.bool_, str)):
         v = math.nan
+    if fits_float32(v):
+        v = to_float32_range(v)
     lo, hi = max(lo, -FLOAT32_MAX), min(hi, FLOAT32_MAX)
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
     if not ok:
         bracket = "(" if lo_open else "["
-        raise ValueError(f"{name} must be a finite number in {bracket}{lo:g}, {hi:g}], got {value!r}")
+        raise ValueError(f"{name} must be a finite number in {bracket}{_bound(lo)}, {_bound(hi)}], got {value!r}")
     return v
+
+
+def _bound(x: float) -> str:
+    """A range end as users read it: float32's largest value as NumPy prints it (3.4028235e+38),
+    not as {:g} rounds it (3.40282e+38, which a value just above it seems to fit)."""
+    return f"{x:.8g}" if abs(x) == FLOAT32_MAX else f"{x:g}"
 
 
 def positive(name: str, value, hi: float = FLOAT32_MAX) -> float:

@@ -12,7 +12,7 @@ import warp as wp
 from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
-from .limits import INT32_MAX
+from .limits import INT32_MAX, check_strides
 from .march import get_kernel
 from .march.kernel import built_configs
 from .march.params import RayParams, VolumeGeometry, ray_params, shade_params
@@ -69,6 +69,8 @@ def _check_volume(volume: Volume, who: str) -> None:
         raise ValueError(
             f"volume {volume.dims} has {nz * ny * nx} voxels, over the 2**31 - 1 that 32-bit indexing reaches"
         )
+    # The float32 copy of the values (exact interpolation, skip maps) is the widest array made of it.
+    check_strides(f"volume {volume.dims}", volume.shape, 4, "crop or downsample it")
 
 
 def _device(device):
@@ -380,6 +382,9 @@ class Renderer:
         cfg = dataclasses.replace(s.config(), batched=True)
         step = self._step(s)
         shape = (len(cams), s.height, s.width)
+        check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.dtype} frames", shape, s.pixel_bytes,
+                      "one frame of a batch must stay under 2**31 bytes: use fewer pixels, dtype='uint8' (4 bytes a "
+                      "pixel), or render_many (one frame at a time)")
         out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
         with self._lock:  # skip maps, LUT and shading of one transfer function
             sp, maps, vol = self._inputs(s, cfg, step)

@@ -175,6 +175,11 @@ class RenderSettings:
         _set(self, "gradient_opacity", _optional_pair("gradient_opacity", self.gradient_opacity, ordered="<"))
         _set(self, "background", _background(self.background))
         self._check_isovalue()
+        # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
+        w, h, fix = self.width, self.height, "use a smaller width"
+        limits.check_strides(f"a {w}x{h} {self.dtype} frame", (h, w), self.pixel_bytes, fix)
+        if self.stats:
+            limits.check_strides(f"the stats of a {w}x{h} frame", (h, w, 3), 4, fix)
 
     def _check_isovalue(self):
         if self.isovalue is None:
@@ -182,12 +187,17 @@ class RenderSettings:
                 raise ValueError(f"blending='isosurface' needs isovalue= (one value or a list of up to "
                                  f"{MAX_ISOVALUES}, data units)")
             return
+        items = self.isovalue if isinstance(self.isovalue, (tuple, list, np.ndarray)) else (self.isovalue,)
         try:
-            vals = [float(v) for v in np.atleast_1d(np.asarray(self.isovalue, dtype=np.float64))]
+            # True would become 1.0: a flag passed where a value belongs is refused, not read as one.
+            if any(isinstance(v, (bool, np.bool_, str, bytes)) for v in np.ravel(np.asarray(items, dtype=object))):
+                raise TypeError
+            vals = [float(v) for v in np.atleast_1d(np.asarray(items, dtype=np.float64)).reshape(-1)]
         except (TypeError, ValueError):
             vals = []
         if not 1 <= len(vals) <= MAX_ISOVALUES:
-            raise ValueError(f"isovalue must be 1 to {MAX_ISOVALUES} finite numbers, got {self.isovalue!r}")
+            raise ValueError(f"isovalue must be 1 to {MAX_ISOVALUES} finite numbers in data units (not True/False), "
+                             f"got {self.isovalue!r}")
         _set(self, "isovalue", tuple(limits.float32("isovalue", v) for v in vals))
 
     # -- construction -----------------------------------------------------------------------
@@ -221,6 +231,11 @@ class RenderSettings:
         return replace(self, **kwargs)
 
     # -- derived ----------------------------------------------------------------------------
+    @property
+    def pixel_bytes(self) -> int:
+        """Bytes of one device pixel: 16 (float32 RGBA) or 4 (RGBA8 packed in a uint32)."""
+        return 4 if self.dtype == "uint8" else 16
+
     @property
     def mode(self):
         """The blend mode's registry entry (:class:`warpvol.march.registry.BlendMode`)."""

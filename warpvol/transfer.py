@@ -177,9 +177,15 @@ class TransferFunction:
             if value_range is None:
                 raise ValueError("from_pyvista needs clim or value_range")
             clim = value_range
-        lo, hi = float(clim[0]), float(clim[1])
-        if not (np.isfinite(lo) and np.isfinite(hi)) or hi < lo:
-            raise ValueError(f"clim must be finite with min <= max, got {clim!r}")
+        try:
+            values = np.asarray(clim, dtype=np.float64).reshape(-1)
+            if isinstance(clim, (str, bytes)) or any(isinstance(v, (bool, np.bool_)) for v in clim):
+                raise TypeError
+        except (TypeError, ValueError):
+            values = np.array([])
+        if values.shape != (2,) or not np.all(np.isfinite(values)) or values[1] < values[0]:
+            raise ValueError(f"clim must be (min, max): two finite numbers with min <= max, got {clim!r}")
+        lo, hi = float(values[0]), float(values[1])
         if hi == lo:
             hi = lo + 1.0
         n = int(n_colors)
@@ -229,14 +235,26 @@ class TransferFunction:
 
 
 def _check_float32_domain(tf: TransferFunction) -> tuple[float, float]:
-    """The LUT domain (lo, hi), checked for the float32 kernels: within float32's range and wide
-    enough that (LUT_SIZE - 1) / (hi - lo) stays finite (about 1.2e-35 data units)."""
+    """The LUT domain (lo, hi) as the float32 kernels hold it, or ValueError.
+
+    Both ends must round to finite float32 values (3.4028235e38, float32's largest value as
+    NumPy prints it, is accepted as that value) and span enough that (LUT_SIZE - 1) / (hi - lo)
+    stays finite in float32 (about 1.2e-35 data units).
+    """
+    from .limits import FLOAT32_MAX, fits_float32, to_float32_range  # noqa: PLC0415
+
     lo, hi = tf.domain
-    big = float(np.finfo(np.float32).max)
-    if not (abs(lo) <= big and abs(hi) <= big and (LUT_SIZE - 1) / (hi - lo) <= big):
+    if not (fits_float32(lo) and fits_float32(hi)):
         raise ValueError(
-            f"transfer function domain [{lo:g}, {hi:g}] does not fit the float32 lookup: it must lie within "
-            f"±{big:g} and span at least {(LUT_SIZE - 1) / big:.2g} data units"
+            f"transfer function control points span [{lo!r}, {hi!r}], beyond float32's range of "
+            f"±{FLOAT32_MAX:.8g} that the lookup table is indexed in; move the points (or rescale the data) "
+            "into that range"
+        )
+    lo, hi = to_float32_range(lo), to_float32_range(hi)
+    if not (LUT_SIZE - 1) / (hi - lo) <= FLOAT32_MAX:
+        raise ValueError(
+            f"transfer function control points span [{lo!r}, {hi!r}], {hi - lo!r} data units: too narrow for the "
+            f"float32 lookup, which needs at least {(LUT_SIZE - 1) / FLOAT32_MAX:.2g} data units; widen it"
         )
     return lo, hi
 

@@ -81,7 +81,9 @@ def ray_params(camera, width: int, height: int, geometry, step: float, seed: int
 
 def shade_params(settings, tf, lut_size: int, geometry, step: float, vscale: float) -> ShadeParams:
     """Fill a ShadeParams from validated :class:`~warpvol.RenderSettings` and a transfer function."""
-    lo, hi = tf.domain
+    from ..transfer import _check_float32_domain  # noqa: PLC0415
+
+    lo, hi = _check_float32_domain(tf)  # the domain as float32 holds it
     sp = ShadeParams()
     sp.grad_w = geometry.grad_w
     light = settings.lighting
