@@ -13,6 +13,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .limits import FLOAT32_MAX, fits_float32
+
 
 def _rotate(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
     """Rotate v about the unit axis by degrees (Rodrigues)."""
@@ -44,9 +46,17 @@ class Camera:
 
     def __post_init__(self):
         for name in ("position", "focal_point", "view_up"):
-            v = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1)
+            try:
+                v = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                v = np.array([np.nan])
             if v.shape != (3,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"Camera {name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            # World coordinates are float32 elsewhere (the volume's geometry): a point beyond
+            # float32's range is no place to look from, and its distances overflow.
+            if name != "view_up" and not all(fits_float32(float(x)) for x in v):
+                raise ValueError(f"Camera {name} must lie within ±{FLOAT32_MAX:.8g} mm on every axis (float32's "
+                                 f"range), got {getattr(self, name)!r}")
             object.__setattr__(self, name, tuple(float(x) for x in v))
         angle = float(self.view_angle)
         if not (0.0 < angle < 180.0):
@@ -77,17 +87,17 @@ class Camera:
         px, py, pz = self.position
         fx, fy, fz = self.focal_point
         dx, dy, dz = fx - px, fy - py, fz - pz
-        dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dn = math.hypot(dx, dy, dz)  # hypot: no overflow or underflow in the squares
         if not dn > 0:
             raise ValueError(f"Camera position equals focal_point {self.focal_point}: no view direction")
         dx, dy, dz = dx / dn, dy / dn, dz / dn
         ux, uy, uz = self.view_up
-        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        un = math.hypot(ux, uy, uz)
         if not (math.isfinite(un) and un > 0):
             raise ValueError(f"view_up must be a finite non-zero vector, got {list(self.view_up)}")
         ux, uy, uz = ux / un, uy / un, uz / un
         rx, ry, rz = dy * uz - dz * uy, dz * ux - dx * uz, dx * uy - dy * ux
-        rn = math.sqrt(rx * rx + ry * ry + rz * rz)
+        rn = math.hypot(rx, ry, rz)
         if rn < 1e-9:
             raise ValueError(f"view_up {self.view_up} is parallel to the view direction {[dx, dy, dz]}")
         rx, ry, rz = rx / rn, ry / rn, rz / rn
@@ -196,8 +206,8 @@ class Camera:
         ``elevation`` about the camera's right axis, and ``zoom`` > 1 narrows the view angle
         (parallel: the parallel scale), as ``pyvista.Camera.zoom`` does.
         """
-        if not (np.isfinite(zoom) and zoom > 0):
-            raise ValueError(f"zoom must be > 0, got {zoom!r}")
+        check_orbit(azimuth=azimuth, elevation=elevation, zoom=zoom, view_angle=view_angle,
+                    parallel_projection=parallel_projection)
         centre = np.asarray(volume.center, dtype=np.float64)
         radius = max(0.5 * volume.length, 1e-6)
         distance = radius / math.sin(math.radians(view_angle) / 2)
@@ -220,6 +230,36 @@ class Camera:
         if self.parallel_projection:
             return replace(self, parallel_scale=self.effective_parallel_scale / factor)
         return replace(self, view_angle=self.view_angle / factor)
+
+
+def _finite(name: str, value, unit: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, (bool, np.bool_, str)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number of {unit}, got {value!r}")
+    return v
+
+
+def check_orbit(*, azimuth=0.0, elevation=0.0, zoom=1.0, view_angle=30.0, parallel_projection=False) -> None:
+    """Check :meth:`Camera.orbit`'s angles and zoom (no volume needed: the CLI checks before loading).
+
+    ``azimuth`` and ``elevation`` must be finite degrees; ``view_angle`` in (0, 180); ``zoom``
+    finite and > 0, and with perspective above ``view_angle / 180``, since the zoomed view angle
+    ``view_angle / zoom`` must stay under 180°.
+    """
+    _finite("azimuth", azimuth, "degrees")
+    _finite("elevation", elevation, "degrees")
+    angle = _finite("view_angle", view_angle, "degrees")
+    if not 0.0 < angle < 180.0:
+        raise ValueError(f"view_angle must be in (0, 180) degrees, got {view_angle!r}")
+    z = _finite("zoom", zoom, "times") if not isinstance(zoom, (bool, np.bool_)) else math.nan
+    if not z > 0:
+        raise ValueError(f"zoom must be a finite number > 0, got {zoom!r}")
+    if not parallel_projection and not angle / z < 180.0:
+        raise ValueError(f"zoom must be > {angle / 180:.4g} with a {angle:g}° view angle (the zoomed view angle, "
+                         f"{angle:g}° / zoom, must stay under 180°), got {zoom!r}")
 
 
 def _check_size(width, height) -> tuple[int, int]:
