@@ -695,10 +695,10 @@ def test_volume_data_is_read_only_and_replaceable():
     bigger = vol.with_data(np.full((2, 3, 4), 7, np.int16))
     assert bigger.value_range == (7.0, 7.0) and vol.value_range == (0.0, 0.0)
     np.testing.assert_array_equal(bigger.spacing, vol.spacing)
-    vol.data = np.arange(24, dtype=np.float64).reshape(2, 3, 4)  # checked like the constructor's
+    vol = vol.with_data(np.arange(24, dtype=np.float64).reshape(2, 3, 4))  # checked like the constructor's
     assert vol.value_range == (0.0, 23.0) and vol.dtype == np.float32 and not vol.data.flags.writeable
     with pytest.raises(ValueError, match="3-D"):
-        vol.data = np.zeros((2, 2))
+        vol.with_data(np.zeros((2, 2)))
     frozen = np.frombuffer(bytes(8), np.uint8).reshape(2, 2, 2)
     assert Volume(frozen).data is frozen  # read-only input: no copy
     import copy

@@ -5,15 +5,16 @@ Geometry follows VTK's ``vtkImageData`` so that renders line up with PyVista: vo
 and the volume spans ``origin`` … ``origin + direction @ ((dims - 1) * spacing)``. Voxel values
 are point samples at those positions; between them the volume is trilinear.
 
-``Volume.data`` is read-only, so cached summaries (:attr:`Volume.value_range`) can never go
-stale: change the values with :meth:`Volume.with_data` (or ``dataclasses.replace``), or by
-assigning a new array to ``volume.data``, which is checked like the constructor's and clears
-the cache.
+A Volume is immutable: its arrays are read-only and its fields cannot be reassigned
+(``vol.data = new`` raises ``dataclasses.FrozenInstanceError``), also after pickling or
+copying, so cached summaries (:attr:`Volume.value_range`) and a :class:`~warpvol.Renderer`'s
+uploaded copy can never go stale. Make a changed volume with :meth:`Volume.with_data` or
+``dataclasses.replace``. Only :attr:`Volume.metadata` (a plain dict of notes) may be edited.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import FrozenInstanceError, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ def _vec3(name: str, value, *, positive: bool = False) -> np.ndarray:
         raise ValueError(f"{name} must be finite, got {value!r}")
     if positive and np.any(arr <= 0):
         raise ValueError(f"{name} must be > 0 on every axis, got {value!r}")
+    arr.flags.writeable = False
     return arr
 
 
@@ -40,6 +42,15 @@ def _frozen_data(data) -> np.ndarray:
     """
     if data is None or isinstance(data, (str, bytes)):
         raise TypeError(f"Volume data must be a 3-D numeric array (nz, ny, nx), got {type(data).__name__}")
+    if isinstance(data, np.ma.MaskedArray):
+        masked = int(np.count_nonzero(np.ma.getmaskarray(data)))
+        if masked:
+            raise ValueError(
+                f"Volume data is a masked array with {masked} masked voxel(s); a volume has no mask, so they would "
+                "be drawn with whatever values lie under the mask. Fill them first, e.g. data.filled(data.min()) "
+                "(transparent under most transfer functions)"
+            )
+        data = np.ma.getdata(data)  # nothing masked: the values are the data
     original = data
     data = np.asarray(data)
     if data.ndim != 3:
@@ -68,6 +79,34 @@ def _frozen_data(data) -> np.ndarray:
     return data
 
 
+#: World coordinates (mm) of a volume's box must stay within this: float32 (which the kernels'
+#: geometry is held in) reaches 3.4e38, and the cameras that frame the box sit a few box
+#: diagonals away, so the box itself gets a 16th of that, rounded down to a number one can read.
+WORLD_LIMIT_MM = 1e37
+
+
+def _check_world_geometry(vol) -> None:
+    """Refuse geometry whose world coordinates, or world → index scale, float32 cannot hold."""
+    from .limits import FLOAT32_MAX, fits_float32  # noqa: PLC0415
+
+    sp = ", ".join(f"{x:g}" for x in vol.spacing)
+    org = ", ".join(f"{x:g}" for x in vol.origin)
+    with np.errstate(over="ignore", invalid="ignore"):
+        reach = float(np.max(np.abs(vol.bounds + tuple(vol.origin))))
+        w2i = np.linalg.inv(vol.direction @ np.diag(vol.spacing))
+    if not reach <= WORLD_LIMIT_MM:
+        raise ValueError(
+            f"spacing ({sp}) mm and origin ({org}) mm put the volume's box {reach:.3g} mm from the world origin; "
+            f"world coordinates must stay within ±{WORLD_LIMIT_MM:g} mm (the renderer's geometry is float32); "
+            "check the spacing and origin (and their units)"
+        )
+    if not all(fits_float32(float(x)) for x in w2i.reshape(-1)):
+        raise ValueError(
+            f"spacing ({sp}) mm is too small: 1 / spacing overflows float32 (the spacing must be at least about "
+            f"{1 / FLOAT32_MAX:.2g} mm); check the spacing and its units"
+        )
+
+
 def _writable_somewhere(data: np.ndarray) -> bool:
     """True when ``data`` or any array it is a view of can be written to."""
     while isinstance(data, np.ndarray):
@@ -90,7 +129,8 @@ class Volume:
             (what the loaders hand over, so loading makes no extra copy). Writing into
             ``volume.data[...]`` raises NumPy's "assignment destination is read-only"; to change
             values, build a new array and use :meth:`with_data` (e.g.
-            ``vol.with_data(np.clip(vol.data, -1000, 2000))``) or assign it to ``volume.data``.
+            ``vol.with_data(np.clip(vol.data, -1000, 2000))``); assigning ``volume.data`` is
+            refused (a Volume is immutable).
         spacing: Voxel spacing (x, y, z) in mm.
         origin: World position (x, y, z) in mm of voxel (0, 0, 0).
         direction: 3×3 matrix whose columns are the world directions of the i, j, k index axes
@@ -109,31 +149,49 @@ class Volume:
     def __post_init__(self):
         object.__setattr__(self, "data", _frozen_data(self.data))
         object.__setattr__(self, "_range", None)
-        self.spacing = _vec3("spacing", self.spacing, positive=True)
-        self.origin = _vec3("origin", self.origin)
-        if self.direction is None:
-            self.direction = np.eye(3)
-        direction = np.asarray(self.direction, dtype=np.float64)
+        object.__setattr__(self, "spacing", _vec3("spacing", self.spacing, positive=True))
+        object.__setattr__(self, "origin", _vec3("origin", self.origin))
+        direction = np.eye(3) if self.direction is None else np.asarray(self.direction, dtype=np.float64)
         if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
             raise ValueError(f"direction must be a finite 3x3 matrix, got {self.direction!r}")
         if abs(np.linalg.det(direction)) < 1e-9:
             raise ValueError(f"direction must be invertible, got {direction.tolist()}")
-        self.direction = direction
-        self.metadata = dict(self.metadata)
+        direction = direction.copy()
+        direction.flags.writeable = False
+        object.__setattr__(self, "direction", direction)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+        _check_world_geometry(self)
+        object.__setattr__(self, "_frozen", True)
 
     def __setattr__(self, name, value):
-        # A new data array is checked and frozen like the constructor's, and the cached range reset.
-        if name == "data" and "_range" in self.__dict__:
-            object.__setattr__(self, "data", _frozen_data(value))
-            object.__setattr__(self, "_range", None)
-            return
+        # Frozen after __post_init__ (the generated __init__ assigns the fields before it).
+        if self.__dict__.get("_frozen"):
+            raise FrozenInstanceError(
+                f"cannot assign to Volume.{name}: a Volume is immutable (a Renderer keeps its uploaded copy); "
+                f"make a new one with vol.with_data(new_array) or dataclasses.replace(vol, {name}=...)"
+            )
         object.__setattr__(self, name, value)
 
+    def __delattr__(self, name):
+        raise FrozenInstanceError(f"cannot delete Volume.{name}: a Volume is immutable")
+
     def __setstate__(self, state):
-        # copy.deepcopy and unpickling hand over fresh, writable arrays: freeze them in place.
+        # copy.deepcopy and unpickling hand over fresh, writable arrays: freeze them, and
+        # recompute the cached range from the data itself rather than trust the pickled one.
+        state = dict(state)
         data = state.get("data")
-        if isinstance(data, np.ndarray) and data.flags.writeable and data.flags.owndata:
-            data.flags.writeable = False
+        if isinstance(data, np.ndarray) and data.flags.writeable:
+            if data.flags.owndata:
+                data.flags.writeable = False  # nobody else holds it: no copy needed
+            else:
+                state["data"] = _frozen_data(data)  # e.g. a view of a writable out-of-band buffer
+        for name in ("spacing", "origin", "direction"):
+            if isinstance(state.get(name), np.ndarray):
+                arr = np.array(state[name], dtype=np.float64)
+                arr.flags.writeable = False
+                state[name] = arr
+        state["_range"] = None
+        state["_frozen"] = True
         self.__dict__.update(state)
 
     def with_data(self, data) -> Volume:
@@ -208,9 +266,10 @@ class Volume:
             d = self.data
             if d.dtype.kind == "f":
                 finite = d[np.isfinite(d)]
-                self._range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+                rng = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
             else:
-                self._range = (float(d.min()), float(d.max()))
+                rng = (float(d.min()), float(d.max()))
+            object.__setattr__(self, "_range", rng)  # a cache of read-only data, not a change
         return self._range
 
     @property

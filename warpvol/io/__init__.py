@@ -183,5 +183,7 @@ def _named(exc: Exception, path: Path) -> Exception:
 
 def _with_modality(vol: Volume, modality: str | None) -> Volume:
     if modality is not None:
-        vol.modality = modality
+        # The volume was made just now and nobody else holds it: set the field in place rather
+        # than copy it with dataclasses.replace (a Volume is otherwise immutable).
+        object.__setattr__(vol, "modality", modality)
     return vol
