@@ -2,23 +2,33 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
 
 def _check_rgba(rgba) -> np.ndarray:
-    arr = np.asarray(rgba, dtype=np.float32)
+    """An (H, W, 4) premultiplied RGBA image as float32 in 0–1.
+
+    Float images are taken as they are; uint8 images (``render(..., dtype="uint8")``: RGBA8 on
+    the background, or premultiplied RGBA8 with ``background=None``) are divided by 255.
+    """
+    arr = np.asarray(rgba)
     if arr.ndim != 3 or arr.shape[2] != 4:
         raise ValueError(f"expected an (H, W, 4) RGBA image, got shape {arr.shape}")
-    return arr
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / np.float32(255.0)
+    if arr.dtype.kind != "f":
+        raise ValueError(f"expected float RGBA in 0..1 or uint8 RGBA in 0..255, got dtype {arr.dtype}")
+    return arr.astype(np.float32, copy=False)
 
 
 def composite(rgba, background=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Lay premultiplied RGBA over an opaque background colour.
 
     Args:
-        rgba: (H, W, 4) premultiplied RGBA in 0–1.
+        rgba: (H, W, 4) premultiplied RGBA: floats in 0–1, or uint8 in 0–255.
         background: RGB in 0–1, or a Matplotlib colour name (``"white"``).
 
     Returns:
@@ -41,7 +51,10 @@ def to_uint8(image) -> np.ndarray:
 def save_png(path, rgba, background=(0.0, 0.0, 0.0)) -> Path:
     """Write a premultiplied RGBA render as an RGB PNG on ``background``; returns the path.
 
-    ``background=None`` keeps the alpha channel (un-premultiplied for the PNG).
+    ``rgba`` is a float frame (0–1) or a uint8 frame (``dtype="uint8"``, 0–255; one made on a
+    background is opaque, so ``background`` does not change it). ``background=None`` keeps the
+    alpha channel (un-premultiplied for the PNG). The PNG is written to a hidden file beside
+    ``path`` and renamed when complete, so a failed write (a full disk) leaves no PNG behind.
     """
     from PIL import Image  # noqa: PLC0415
 
@@ -54,7 +67,13 @@ def save_png(path, rgba, background=(0.0, 0.0, 0.0)) -> Path:
     else:
         img = Image.fromarray(to_uint8(composite(arr, background)), mode="RGB")
     path.parent.mkdir(parents=True, exist_ok=True)
-    img.save(path)
+    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}.png")
+    try:
+        img.save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
