@@ -79,6 +79,9 @@ def read_header(path: Path) -> MetaHeader:
     element_type = need("ElementType")
     if element_type not in _ELEMENT_BYTES:
         raise ValueError(f"{path}: ElementType = {element_type!r} is not one of {', '.join(_ELEMENT_BYTES)}")
+    for key in ("ElementSpacing", "ElementSize"):
+        if key in fields:
+            _spacing_field(path, key, fields[key], ndims)
     channels = _int_field(path, "ElementNumberOfChannels", fields.get("ElementNumberOfChannels", "1"))
     if channels != 1:
         raise ValueError(f"{path}: ElementNumberOfChannels = {channels}; a volume needs scalar (1-channel) data")
@@ -161,6 +164,28 @@ def _header_fields(path: Path) -> tuple[dict[str, str], int]:
             if offset > _MAX_HEADER_BYTES:
                 break
     raise ValueError(f"{path} is not a complete MetaImage header: no ElementDataFile line; {_FIX}")
+
+
+def _spacing_field(path: Path, key: str, value: str, ndims: int) -> None:
+    """ElementSpacing / ElementSize: ``ndims`` finite numbers > 0.
+
+    A negative spacing is refused, as ITK (MetaIO's home) refuses it; VTK's reader would drop
+    the sign without a word, which mirrors the volume along that axis.
+    """
+    try:
+        numbers = [float(v) for v in value.split()]
+    except ValueError:
+        numbers = []
+    if len(numbers) != ndims or not all(math.isfinite(v) for v in numbers):
+        raise ValueError(f"{path}: {key} = {value!r} must be {ndims} finite numbers (NDims = {ndims}); {_FIX}")
+    if any(v == 0 for v in numbers):
+        raise ValueError(f"{path}: {key} = {value!r} must be > 0 on every axis (a zero spacing puts every slice in "
+                         f"one place); {_FIX}")
+    if any(v < 0 for v in numbers):
+        raise ValueError(
+            f"{path}: {key} = {value!r} must be > 0 on every axis: a negative spacing would mirror the volume "
+            "(VTK drops the sign, ITK refuses it). Make it positive and put the flip in TransformMatrix, or re-export"
+        )
 
 
 def _int_field(path: Path, key: str, value: str) -> int:
