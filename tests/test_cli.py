@@ -108,7 +108,7 @@ def test_render_writes_a_png(tmp_path, capsys):
     assert Image.open(out).size == (8, 8)
 
 
-def test_unexpected_errors_are_one_line_and_ctrl_c_is_not_swallowed(tmp_path, capsys, monkeypatch):
+def test_unexpected_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch):
     np.save(tmp_path / "a.npy", np.zeros((2, 2, 2), np.uint8))
 
     def boom(*args, **kwargs):
@@ -122,5 +122,5 @@ def test_unexpected_errors_are_one_line_and_ctrl_c_is_not_swallowed(tmp_path, ca
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "load_from_args", interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        cli.main(["info", str(tmp_path / "a.npy")])
+    code, out, err = run(capsys, "info", tmp_path / "a.npy")
+    assert code == 130 and err.strip() == "warpvol: interrupted" and out == ""

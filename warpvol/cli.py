@@ -3,7 +3,8 @@
 Every subcommand is a subparser of :func:`_parser` with ``func`` set to the function that runs
 it; subcommands that read a volume take the loader options of :func:`add_loader_arguments` and
 read it with :func:`load_from_args`. Errors print one line, ``warpvol: error: ...``, to stderr
-and exit with status 2 (no traceback).
+and exit with status 2 (no traceback); Ctrl-C prints ``warpvol: interrupted`` and exits with
+status 130, as a shell reports SIGINT.
 """
 
 from __future__ import annotations
@@ -131,27 +132,33 @@ def check_output(path) -> Path:
 
 def _render(args) -> int:
     output = check_output(args.output)  # before minutes of loading and rendering
+    from .camera import Camera, check_orbit  # noqa: PLC0415
+    from .settings import RenderSettings  # noqa: PLC0415
+
+    width, height = args.size
+    frame = dict(width=width, height=height, blending=args.blending, step=args.step, shade=args.shade,
+                 isovalue=args.isovalue, interpolation=args.interpolation)
+    if args.skip is not None:
+        frame["skip"] = args.skip
+    # Every setting, the colour and the camera angles are checked before the volume is read.
+    settings = RenderSettings.from_kwargs(background=args.background, **frame)
+    check_orbit(azimuth=args.azimuth, elevation=args.elevation, zoom=args.zoom)
 
     import warp as wp  # noqa: PLC0415
 
-    from .camera import Camera  # noqa: PLC0415
     from .image import save_png  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
     wp.config.log_level = wp.LOG_WARNING
     volume = load_from_args(args.input or sample_path(), args, progress=True)
-    kwargs = {} if args.skip is None else {"skip": args.skip}
-    renderer = Renderer(volume, args.preset, device=args.device, interpolation=args.interpolation, **kwargs)
+    renderer = Renderer(volume, args.preset, device=args.device, settings=settings)
     camera = Camera.orbit(volume, azimuth=args.azimuth, elevation=args.elevation, zoom=args.zoom)
-    width, height = args.size
-    frame = dict(width=width, height=height, blending=args.blending, step=args.step, shade=args.shade,
-                 isovalue=args.isovalue)
-    renderer.render(camera, **frame)  # first frame builds the kernel
+    renderer.render(camera)  # first frame builds the kernel
     wp.synchronize_device(renderer.device)
     t0 = time.perf_counter()
-    image = renderer.render(camera, **frame)
+    image = renderer.render(camera)
     ms = (time.perf_counter() - t0) * 1e3
-    path = save_png(output, image, background=args.background)
+    path = save_png(output, image, background=settings.background)
     print(f"{volume!r}")
     print(f"wrote {path.resolve()}")
     print(f"frame time: {ms:.2f} ms ({width}x{height}, {args.blending}, tf {renderer.tf.name}, "
@@ -171,14 +178,17 @@ def _one_line(exc: BaseException) -> str:
 
 
 def main(argv=None) -> int:
-    """Run the command line; returns the exit status (0 on success, 2 on any error)."""
+    """Run the command line; returns the exit status (0 on success, 2 on any error, 130 on Ctrl-C)."""
     try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:  # --help, --version and usage errors (already printed)
-        return exc.code if isinstance(exc.code, int) else 2
-    try:
+        try:
+            args = _parser().parse_args(argv)
+        except SystemExit as exc:  # --help, --version and usage errors (already printed)
+            return exc.code if isinstance(exc.code, int) else 2
         return args.func(args)
-    except Exception as exc:  # every failure is one line, never a traceback; Ctrl-C still interrupts
+    except KeyboardInterrupt:  # Ctrl-C: one line and the shell's status for SIGINT, no traceback
+        print("warpvol: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # every failure is one line, never a traceback
         print(f"warpvol: error: {_one_line(exc)}", file=sys.stderr)
         return 2
 

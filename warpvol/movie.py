@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MOVIE_FORMATS", "check_movie_path", "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
+__all__ = ["GIF_MAX_BYTES", "MAX_FRAMES", "MOVIE_FORMATS", "check_frames", "check_movie", "check_movie_path",
+           "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
 
 # Constant-quality encodes: crf 18 is about visually lossless for H.264; VP9's scale differs
 # (31 is its recommended value at 1080p) and needs -b:v 0 to be constant-quality at all.
@@ -33,34 +34,100 @@ def _valid_suffixes() -> str:
     return ", ".join(sorted(MOVIE_FORMATS))
 
 
+#: Frames in one orbit: 100000 is 55 minutes at 30 fps (the cameras are made before rendering).
+MAX_FRAMES = 100_000
+
+#: The longest side each format takes: x264's limit (16384), VP9's (65536), GIF's 16-bit size fields.
+_MAX_SIDE = {".mp4": 16384, ".mov": 16384, ".webm": 65536, ".gif": 65535}
+
+#: A GIF holds every frame in memory until it is written (Pillow's RGB images: 4 bytes a pixel).
+GIF_MAX_BYTES = 4 << 30
+
+#: GIF frame times are whole centiseconds in a 16-bit field: at most 655.35 s a frame.
+_GIF_MAX_CENTISECONDS = 65535
+
+
 def check_movie_path(path, width: int | None = None, height: int | None = None) -> Path:
-    """Refuse an output path before anything is rendered; returns it as a Path.
+    """Refuse an output path (and a frame size the format cannot take) before anything is rendered.
 
     Raises:
-        ValueError: The suffix is not one of :data:`MOVIE_FORMATS` (the message lists them), or
-            a video format is asked for with an odd width or height (yuv420p needs even ones).
+        ValueError: The suffix is not one of :data:`MOVIE_FORMATS` (the message lists them);
+            the path is a folder; a video format is asked for with an odd width or height
+            (yuv420p needs even ones); a side is longer than the encoder takes (16384 for
+            H.264, 65536 for VP9, 65535 for GIF), or the frame is larger than ffmpeg reads.
         FileNotFoundError: The folder the movie would go in does not exist.
+        PermissionError: That folder cannot be written to.
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in MOVIE_FORMATS:
         raise ValueError(f"cannot write a movie as {path.name!r}: unsupported suffix {path.suffix or '(none)'!r}; "
                          f"valid suffixes are {_valid_suffixes()}")
+    if path.is_dir():
+        example = str(path / ("orbit" + suffix))
+        raise ValueError(f"output {str(path)!r} is a folder; give a file name such as {example!r}")
     folder = path.parent
     if not folder.is_dir():
         raise FileNotFoundError(f"output folder {str(folder)!r} does not exist" if not folder.exists()
                                 else f"output folder {str(folder)!r} is not a folder")
-    if MOVIE_FORMATS[suffix] is not None and width is not None and height is not None:
-        if width % 2 or height % 2:
-            raise ValueError(f"{suffix} movies are yuv420p, which needs an even width and height, got "
-                             f"{width}x{height}; use e.g. {width + width % 2}x{height + height % 2}, or write a .gif")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise PermissionError(f"output folder {str(folder)!r} cannot be written to; choose another folder")
+    if width is not None and height is not None:
+        _check_frame_size(suffix, width, height)
     return path
 
 
-def _check_fps(fps) -> float:
+def _check_frame_size(suffix: str, width: int, height: int) -> None:
+    side = _MAX_SIDE[suffix]
+    if max(width, height) > side:
+        why = {".gif": "GIF stores sizes in 16 bits", ".webm": "VP9's limit"}.get(suffix, "x264's limit")
+        raise ValueError(f"{suffix} frames are at most {side} pixels a side ({why}), got {width}x{height}; "
+                         "use a smaller size")
+    if MOVIE_FORMATS[suffix] is None:
+        return
+    if width % 2 or height % 2:
+        raise ValueError(f"{suffix} movies are yuv420p, which needs an even width and height, got "
+                         f"{width}x{height}; use e.g. {width + width % 2}x{height + height % 2}, or write a .gif")
+    # ffmpeg refuses an input frame unless (8 w + 1024) (h + 128) < 2**31 (av_image_check_size).
+    if (8 * width + 1024) * (height + 128) >= 2**31 - 1:
+        raise ValueError(f"a {width}x{height} frame is larger than ffmpeg reads (about 2.6e8 pixels, "
+                         "(8 w + 1024) (h + 128) < 2**31); use a smaller size")
+
+
+def check_movie(path, width: int, height: int, frames: int, fps) -> Path:
+    """Everything :func:`write_orbit` needs to know about its output, checked before any work.
+
+    ``path`` and the frame size as :func:`check_movie_path`; ``frames`` an integer in
+    1..:data:`MAX_FRAMES`; ``fps`` a positive number (at least 100/65535 for a GIF, whose frame
+    time is at most 655.35 s); a GIF's frames must fit :data:`GIF_MAX_BYTES` of memory.
+    """
+    path = check_movie_path(path, width, height)
+    check_frames(frames)
+    fps = _check_fps(fps, path.suffix.lower())
+    if path.suffix.lower() == ".gif" and frames * width * height * 4 > GIF_MAX_BYTES:
+        need = frames * width * height * 4 / 2**30
+        raise ValueError(f"a GIF keeps every frame in memory until it is written: {frames} frames of {width}x{height} "
+                         f"need {need:.1f} GiB, over the {GIF_MAX_BYTES / 2**30:g} GiB allowed; write an .mp4 "
+                         "or use fewer or smaller frames")
+    return path
+
+
+def check_frames(frames) -> int:
+    """``frames`` as an int in 1..:data:`MAX_FRAMES`, or ValueError naming it and the range."""
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or not 1 <= frames <= MAX_FRAMES:
+        raise ValueError(f"frames must be a positive integer up to {MAX_FRAMES} (55 minutes at 30 fps), "
+                         f"got {frames!r}")
+    return int(frames)
+
+
+def _check_fps(fps, suffix: str | None = None) -> float:
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) \
             or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
+    if suffix == ".gif" and round(100.0 / fps) > _GIF_MAX_CENTISECONDS:
+        raise ValueError(f"fps must be at least {100.0 / (_GIF_MAX_CENTISECONDS + 0.5):.6f} for a GIF (a GIF frame "
+                         f"lasts at most {_GIF_MAX_CENTISECONDS / 100:g} s), got {fps!r}; write an .mp4 for slower "
+                         "movies")
     return float(fps)
 
 
@@ -85,34 +152,80 @@ def gif_frame_ms(fps: float) -> int:
 
 
 class _Writer:
-    """One open movie: ``append(rgb)`` per frame, then ``close()``."""
+    """One open movie: ``append(rgb)`` per frame, ``close()``, then ``verify()`` what was written."""
 
     def __init__(self, path: Path, suffix: str, fps: float):
-        codec = MOVIE_FORMATS[suffix]
-        if codec is None:
-            import imageio.v3 as iio  # noqa: PLC0415  (kept out of `import warpvol`)
-
-            self._file = iio.imopen(path, "w", plugin="pillow", extension=".gif")
-            # GIF stores whole centiseconds: round here rather than leave it to Pillow (which
-            # truncates); loop=0 repeats forever.
-            self._kwargs = {"duration": gif_frame_ms(fps), "loop": 0}
-            self._append = lambda rgb: self._file.write(rgb, **self._kwargs)
+        self._path = path
+        self._codec = MOVIE_FORMATS[suffix]
+        self._count = 0
+        if self._codec is None:
+            # Pillow itself (as imageio's plugin would call it): a failed save is then not
+            # retried by the plugin's __del__, which printed a second traceback.
+            self._frames = []
+            self._ms = gif_frame_ms(fps)  # GIF stores whole centiseconds: rounded here, not by Pillow
         else:
-            import imageio.v2 as iio2  # noqa: PLC0415
+            import imageio.v2 as iio2  # noqa: PLC0415  (kept out of `import warpvol`)
 
-            name, params = codec
+            name, params = self._codec
             # macro_block_size=1: imageio would otherwise rescale to multiples of 16;
             # quality=None: the crf in output_params decides the quality instead.
             self._file = iio2.get_writer(path, format="FFMPEG", mode="I", fps=fps, codec=name,
                                          pixelformat="yuv420p", quality=None, macro_block_size=1,
                                          output_params=list(params), ffmpeg_log_level="error")
-            self._append = self._file.append_data
+
+    @property
+    def encoder(self) -> str:
+        return "Pillow (GIF)" if self._codec is None else f"ffmpeg ({self._codec[0]})"
 
     def append(self, rgb: np.ndarray) -> None:
-        self._append(rgb)
+        if self._codec is None:
+            from PIL import Image  # noqa: PLC0415
+
+            self._frames.append(Image.fromarray(rgb))
+        else:
+            self._file.append_data(rgb)
+        self._count += 1
 
     def close(self) -> None:
-        self._file.close()
+        if self._codec is not None:
+            self._file.close()
+            return
+        frames, self._frames = self._frames, []
+        more = {"save_all": True, "append_images": frames[1:]} if len(frames) > 1 else {}
+        frames[0].save(self._path, format="GIF", duration=self._ms, loop=0, **more)  # loop=0: forever
+
+    def verify(self) -> None:
+        """Raise OSError unless the file holds the frames appended: imageio does not check
+        ffmpeg's exit status, so a refused size or a full disk left an empty or cut movie."""
+        size = self._path.stat().st_size if self._path.exists() else 0
+        got = self._frames_in_file() if size else 0
+        # Pillow stores identical consecutive frames as one longer frame, so a GIF may hold fewer.
+        ok = 1 <= got <= self._count if self._codec is None else got == self._count
+        if not ok:
+            held = "nothing" if not size else f"{size} bytes that hold {got} readable frame(s)"
+            raise OSError(f"{self.encoder} wrote {held} for {self._count} frames: the encoder refused the "
+                          "movie or the disk is full (the encoder's own messages, if any, are above)")
+
+    def _frames_in_file(self) -> int:
+        try:
+            if self._codec is None:
+                from PIL import Image  # noqa: PLC0415
+
+                with open(self._path, "rb") as fh:
+                    fh.seek(-1, os.SEEK_END)
+                    if fh.read(1) != b";":  # the GIF trailer: a cut file lacks it
+                        return 0
+                with Image.open(self._path) as im:
+                    n = int(getattr(im, "n_frames", 1)) if im.format == "GIF" else 0
+                    for i in range(n):  # every frame decodes (a cut one raises)
+                        im.seek(i)
+                        im.load()
+                    return n
+            import imageio_ffmpeg  # noqa: PLC0415
+
+            return int(imageio_ffmpeg.count_frames_and_secs(str(self._path))[0])
+        except Exception:  # noqa: BLE001  (an unreadable file holds no frames)
+            return 0
 
 
 def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, progress: bool = True) -> Path:
@@ -120,33 +233,35 @@ def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, prog
 
     Frames are taken one at a time and copied before the next is asked for, so an iterable that
     reuses one buffer (``render_many(..., reuse_buffers=True)``) is safe. The movie is written
-    to a hidden file beside ``path`` and moved into place when complete: a failure leaves no
-    half-written movie (and an existing file at ``path`` untouched).
+    to a hidden file beside ``path``, read back (it must hold every frame: ffmpeg's exit status
+    alone is not reported by imageio) and only then moved into place: a refused encode, a full
+    disk or an interruption leaves no movie (and an existing file at ``path`` untouched).
 
     Args:
         path: Output file; its suffix picks the format (see :data:`MOVIE_FORMATS`).
         frames: Iterable of (H, W, 3) or (H, W, 4) uint8 images, row 0 at the top, all one size.
             RGBA frames should be opaque or premultiplied: alpha is dropped, which shows a
             premultiplied frame on black.
-        fps: Frames per second (> 0). GIF frame times are whole centiseconds (30 fps gives
-            30 ms frames, 33 fps; see :func:`gif_frame_ms`), and many viewers slow down frames
-            shorter than 20 ms, so GIFs play at most ~50 fps. Pillow stores a run of identical
-            consecutive frames as one longer frame: a GIF plays for the same time but may hold
-            fewer frames than were written (an orbit's frames differ, so it holds them all).
+        fps: Frames per second (> 0; a GIF needs at least 100/65535). GIF frame times are whole
+            centiseconds (30 fps gives 30 ms frames, 33 fps; see :func:`gif_frame_ms`), and many
+            viewers slow down frames shorter than 20 ms, so GIFs play at most ~50 fps. Pillow
+            stores a run of identical consecutive frames as one longer frame: a GIF plays for
+            the same time but may hold fewer frames than were written (an orbit's frames
+            differ, so it holds them all).
         n_frames: Number of frames, for the progress bar only (``len(frames)`` when it has one).
         progress: Show a tqdm progress bar (on stderr).
 
     Raises:
-        ValueError: Unknown suffix, no frames, frames of the wrong type or of differing sizes,
-            or an odd width or height for a video format.
+        ValueError: Unknown suffix, a folder as ``path``, no frames, frames of the wrong type
+            or of differing sizes, a size the format cannot take, or a bad fps.
         FileNotFoundError: The output folder does not exist.
-        OSError: ffmpeg or Pillow failed to write.
+        OSError: ffmpeg or Pillow failed to write, or wrote a movie without all the frames.
     """
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     path = check_movie_path(path)
-    fps = _check_fps(fps)
     suffix = path.suffix.lower()
+    fps = _check_fps(fps, suffix)
     if n_frames is None and hasattr(frames, "__len__"):
         n_frames = len(frames)
     it = iter(frames)
@@ -166,20 +281,33 @@ def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, prog
         for frame in it:  # each frame is copied (by _rgb) before the next is asked for
             writer.append(_rgb(frame, shape))
             bar.update(1)
-        writer.close()
-        writer = None
+        done, writer = writer, None
+        try:
+            done.close()
+        except OSError as exc:
+            raise OSError(f"{done.encoder} could not finish the movie: {_first_line(exc)}") from exc
+        done.verify()
         os.replace(tmp, path)
-    except BaseException:  # KeyboardInterrupt too: never leave the partial file behind
+    except BaseException as exc:  # KeyboardInterrupt too: never leave the partial file behind
         if writer is not None:
             try:
                 writer.close()
-            except Exception:  # noqa: BLE001  (the first error is the one to report)
+            except BaseException:  # noqa: BLE001  (the first error is the one to report)
                 pass
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and writer is not None:  # ffmpeg stopped taking frames
+            raise OSError(f"{writer.encoder} stopped taking frames after {writer._count}: {_first_line(exc)} (the "
+                          "encoder refused the movie or the disk is full; its own messages, if any, are above)"
+                          ) from exc
         raise
     finally:
         bar.close()
     return path
+
+
+def _first_line(exc: BaseException) -> str:
+    """imageio's errors carry the whole ffmpeg command line and log; the first line says what failed."""
+    return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
 
 
 def orbit_cameras(volume, frames: int = 120, *, elevation: float = 15.0, zoom: float = 1.0, **kwargs):
@@ -190,8 +318,7 @@ def orbit_cameras(volume, frames: int = 120, *, elevation: float = 15.0, zoom: f
     """
     from .camera import Camera  # noqa: PLC0415
 
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
-        raise ValueError(f"frames must be a positive integer, got {frames!r}")
+    frames = check_frames(frames)
     return [Camera.orbit(volume, azimuth=float(a), elevation=elevation, zoom=zoom, **kwargs)
             for a in np.linspace(0.0, 360.0, int(frames), endpoint=False)]
 
@@ -229,7 +356,8 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
     from .settings import RenderSettings  # noqa: PLC0415
 
     path = check_movie_path(path)
-    fps = _check_fps(fps)
+    fps = _check_fps(fps, path.suffix.lower())
+    check_frames(frames)
     if setting_kwargs.get("dtype", "uint8") != "uint8":
         raise ValueError(f"movies are made of uint8 frames; dtype={setting_kwargs['dtype']!r} cannot be used")
     setting_kwargs["dtype"] = "uint8"
@@ -244,7 +372,7 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
         s = RenderSettings.from_kwargs(settings, **setting_kwargs)
         renderer = None
-    check_movie_path(path, s.width, s.height)
+    check_movie(path, s.width, s.height, frames, fps)
     cameras = orbit_cameras(renderer.volume if renderer else volume, frames, elevation=elevation, zoom=zoom)
     if renderer is None:
         renderer = Renderer(volume, tf, device=device, settings=s)

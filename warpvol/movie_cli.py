@@ -43,19 +43,23 @@ def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
     import warp as wp  # noqa: PLC0415
 
+    from .camera import check_orbit  # noqa: PLC0415
     from .cli import sample_path  # noqa: PLC0415  (cli imports this module)
     from .io import load  # noqa: PLC0415
-    from .movie import check_movie_path, write_orbit  # noqa: PLC0415
+    from .movie import check_movie, write_orbit  # noqa: PLC0415
+    from .settings import RenderSettings  # noqa: PLC0415
 
     width, height = args.size
-    # Refuse a bad output before the (possibly slow) load.
-    path = check_movie_path(args.output, width, height)
-    wp.config.log_level = wp.LOG_WARNING
-    volume = load(args.input or sample_path(), series=args.series, progress=not args.no_progress)
     settings = dict(width=width, height=height, blending=args.blending, isovalue=args.isovalue, shade=args.shade,
-                    background=args.background)
+                    background=args.background, dtype="uint8")
     if args.skip is not None:
         settings["skip"] = args.skip
+    # Refuse a bad output, frame count, fps, size or setting before the (possibly slow) load.
+    RenderSettings.from_kwargs(**settings)
+    path = check_movie(args.output, width, height, args.frames, args.fps)
+    check_orbit(zoom=args.zoom, elevation=args.elevation)
+    wp.config.log_level = wp.LOG_WARNING
+    volume = load(args.input or sample_path(), series=args.series, progress=not args.no_progress)
     t0 = time.perf_counter()
     try:
         write_orbit(volume, path, args.preset, frames=args.frames, fps=args.fps, elevation=args.elevation,
