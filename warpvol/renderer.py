@@ -110,8 +110,8 @@ class Renderer:
     single-threaded call would make it. Frames are not rendered in parallel: calls on one
     renderer take turns (on CUDA they queue on the device's stream anyway); the copy to the
     host happens outside the lock, into arrays of the call's own. Uncontended, the lock costs
-    about 1 µs per :meth:`render` on a 2 GHz server core (two acquisitions of 0.4–0.5 µs),
-    against about 180 µs for the whole call at 4×4 pixels on the CPU (docs/robustness.md).
+    1–2 µs per :meth:`render` on a 2 GHz server core (two acquisitions of 0.4–0.8 µs), against
+    at least 185 µs for the whole call at 4×4 pixels on the CPU (docs/robustness.md).
     :attr:`stats` and :attr:`depth` belong to the last :meth:`render` of any thread; threads
     that need a frame's counts should take them from :meth:`render_device`'s :class:`Frame`.
     On CUDA, render from the device's default stream (Warp's current stream is per device,
