@@ -24,7 +24,7 @@ import warp as wp
 
 import warpvol as wv
 from warpvol import movie
-from warpvol.cli import main
+from warpvol.cli import main, sample_path
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAMES = [np.full((16, 16, 3), 30 * k, np.uint8) for k in range(4)]
@@ -128,6 +128,11 @@ def test_warpvol_orbit_on_a_full_disk_exits_2_and_leaves_nothing(tmp_path, suffi
         resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
 
+    # Build the kernels here first: under the limit, compiling them into Warp's cache would fail too.
+    warm = tmp_path / "warm.gif"
+    movie.write_orbit(wv.load(sample_path(), progress=False), warm, frames=1, width=96, height=96, device="cpu",
+                      progress=False)
+    warm.unlink()
     out = tmp_path / f"o{suffix}"
     cmd = [sys.executable, "-m", "warpvol.cli", "orbit", "-o", str(out), "--frames", "6", "--size", "96", "96",
            "--device", "cpu", "--no-progress"]
