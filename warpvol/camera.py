@@ -254,8 +254,11 @@ def check_orbit(*, azimuth=0.0, elevation=0.0, zoom=1.0, view_angle=30.0, parall
     angle = _finite("view_angle", view_angle, "degrees")
     if not 0.0 < angle < 180.0:
         raise ValueError(f"view_angle must be in (0, 180) degrees, got {view_angle!r}")
-    z = _finite("zoom", zoom, "times") if not isinstance(zoom, (bool, np.bool_)) else math.nan
-    if not z > 0:
+    try:
+        z = math.nan if isinstance(zoom, (bool, np.bool_, str)) else float(zoom)
+    except (TypeError, ValueError):
+        z = math.nan
+    if not (math.isfinite(z) and z > 0):
         raise ValueError(f"zoom must be a finite number > 0, got {zoom!r}")
     if not parallel_projection and not angle / z < 180.0:
         raise ValueError(f"zoom must be > {angle / 180:.4g} with a {angle:g}° view angle (the zoomed view angle, "
