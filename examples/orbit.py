@@ -10,7 +10,6 @@ import numpy as np
 import warp as wp
 
 import warpvol as wv
-from warpvol.cli import sample_path
 
 
 def main():
@@ -26,7 +25,7 @@ def main():
     args = p.parse_args()
 
     wp.config.log_level = wp.LOG_WARNING
-    volume = wv.load(args.input or sample_path())
+    volume = wv.load(args.input or wv.sample_path())
     w, h = args.size
     # 8-bit frames on black: what a movie or a screen shows, a quarter of the float32 copy.
     renderer = wv.Renderer(volume, args.preset, device=args.device, skip=args.skip, width=w, height=h,

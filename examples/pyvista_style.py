@@ -8,7 +8,6 @@ import argparse
 import warp as wp
 
 import warpvol as wv
-from warpvol.cli import sample_path
 
 
 def main():
@@ -25,7 +24,7 @@ def main():
     args = p.parse_args()
 
     wp.config.log_level = wp.LOG_WARNING
-    volume = wv.load(args.input or sample_path())
+    volume = wv.load(args.input or wv.sample_path())
     image = wv.render(volume, cmap=args.cmap, clim=args.clim, opacity=args.opacity, blending=args.blending,
                       width=args.size[0], height=args.size[1], device=args.device)
     path = wv.save_png(args.output, image)

@@ -8,7 +8,6 @@ import argparse
 import warp as wp
 
 import warpvol as wv
-from warpvol.cli import sample_path
 
 
 def main():
@@ -23,7 +22,7 @@ def main():
     args = p.parse_args()
 
     wp.config.log_level = wp.LOG_WARNING
-    volume = wv.load(args.input or sample_path())
+    volume = wv.load(args.input or wv.sample_path())
     print(volume)
     camera = wv.Camera.orbit(volume, azimuth=30, elevation=15)
     image = wv.render(volume, args.preset, camera, width=args.size[0], height=args.size[1], shade=args.shade,

@@ -3,11 +3,9 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import requires_data
 from scipy import ndimage
 
 import warpvol as wv
-from warpvol.cli import sample_path
 
 W, H = 24, 20
 
@@ -154,9 +152,8 @@ def test_euclidean_skipping_is_lossless_on_an_analytic_scene(device, blending):
         assert r.stats.mean_steps < steps_none, "it did skip"
 
 
-@requires_data(sample_path())
 def test_euclidean_skipping_is_lossless_on_the_bundled_ct(device):
-    vol = wv.load(sample_path(), progress=False)
+    vol = wv.load(wv.sample_path(), progress=False)
     r = wv.Renderer(vol, "ct-bone", device=device, width=48, height=48)
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=10)
     base = r.render(cam, skip="none", stats=True)

@@ -524,11 +524,10 @@ def test_wrong_volume_types_and_shapes():
         wv.Volume("head.dcm")
     with pytest.raises(TypeError, match="numeric, got dtype complex128"):
         wv.Volume(np.zeros((2, 2, 2), complex))
-    with pytest.raises(TypeError, match="render needs a warpvol.Volume, got str"):
+    # a string is a path to load (an array is a volume: tests/test_inputs.py)
+    with pytest.raises(FileNotFoundError, match="head.dcm"):
         wv.render("head.dcm", width=4, height=4, device="cpu")
-    with pytest.raises(TypeError, match=r"got ndarray; wrap an array with warpvol\.Volume"):
-        wv.render(np.zeros((4, 4, 4)), width=4, height=4, device="cpu")
-    with pytest.raises(TypeError, match="Renderer needs a warpvol.Volume, got list"):
+    with pytest.raises(TypeError, match="Renderer takes a warpvol.Volume, .* got list"):
         wv.Renderer([[[0.0]]])
     vol = random_volume()
     with pytest.raises(TypeError, match="camera must be a warpvol.Camera, got str"):

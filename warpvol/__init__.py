@@ -5,6 +5,7 @@ from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .frame import Frame, FrameStats
+from .inputs import as_volume, sample_path
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .renderer import Renderer, render
@@ -48,6 +49,7 @@ __all__ = [
     "TransferFunction",
     "Volume",
     "anisotropic_distance_maps",
+    "as_volume",
     "chebyshev_distance_map",
     "compare",
     "composite",
@@ -57,6 +59,7 @@ __all__ = [
     "occupancy_map",
     "pyvista_render",
     "render",
+    "sample_path",
     "save_png",
     "show",
     "to_uint8",

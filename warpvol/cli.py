@@ -12,17 +12,12 @@ import argparse
 import os
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 from . import movie_cli
+from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS
 from .transfer import PRESETS
-
-
-def sample_path() -> Path:
-    """The bundled CT head phantom (128×128×28 DICOM series, BSD-2; see its LICENSE)."""
-    return Path(str(resources.files("warpvol") / "data" / "ct_head_phantom_128px"))
 
 
 class _Parser(argparse.ArgumentParser):

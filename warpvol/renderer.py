@@ -11,6 +11,7 @@ import warp as wp
 from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
+from .inputs import as_volume
 from .limits import INT32_MAX
 from .march import get_kernel
 from .march.kernel import built_configs
@@ -61,8 +62,7 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
 
 def _check_volume(volume: Volume, who: str) -> None:
     if not isinstance(volume, Volume):
-        hint = "; wrap an array with warpvol.Volume(data, spacing=...)" if isinstance(volume, np.ndarray) else ""
-        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}{hint}")
+        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}; warpvol.as_volume makes one")
     nz, ny, nx = volume.shape
     if nz * ny * nx > INT32_MAX:
         raise ValueError(
@@ -87,10 +87,14 @@ class Renderer:
     only the lookup table and the skip maps.
 
     Args:
-        volume: The :class:`Volume` to draw.
-        tf: A :class:`TransferFunction` or preset name; the modality's default when omitted.
+        volume: The :class:`Volume` to draw, or what :func:`~warpvol.as_volume` turns into one: a
+            path, a NumPy array indexed (z, y, x), a ``pyvista.ImageData``.
+        tf: A :class:`TransferFunction` or preset name; chosen from the data when omitted
+            (:meth:`TransferFunction.default_for`).
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         settings: The :class:`RenderSettings` frames use unless told otherwise.
+        spacing, origin: (x, y, z) mm of an array (PyVista's ``ImageData`` order); ``scale``,
+            ``translate``: the same in napari's (z, y, x) order. See :func:`~warpvol.as_volume`.
         **defaults: Setting fields to change in ``settings`` (e.g. ``skip="anisotropic"``,
             ``block_size=2``, ``interpolation="exact"``); see :class:`RenderSettings`.
 
@@ -101,7 +105,9 @@ class Renderer:
         last_tf_update_ms: Time of the last skip-map rebuild after a transfer-function change.
     """
 
-    def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None, **defaults):
+    def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
+                 spacing=None, origin=None, scale=None, translate=None, **defaults):
+        volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         _check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
             bad = int(np.count_nonzero(~np.isfinite(volume.data)))
@@ -377,13 +383,17 @@ class Renderer:
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None, cmap=None, clim=None,
            opacity=None, opacity_unit_distance: float | None = None, settings: RenderSettings | None = None,
-           **kwargs) -> np.ndarray:
+           spacing=None, origin=None, scale=None, translate=None, **kwargs) -> np.ndarray:
     """Render ``volume`` once and return a (height, width, 4) image (see :meth:`Renderer.render`).
 
+    ``volume`` is a :class:`Volume`, a path, a NumPy array indexed (z, y, x) or a
+    ``pyvista.ImageData`` (:func:`~warpvol.as_volume`), an array placed by ``spacing`` /
+    ``origin`` in (x, y, z) or napari's ``scale`` / ``translate`` in (z, y, x).
     ``tf`` is a :class:`TransferFunction` or preset name; alternatively give PyVista's ``cmap``,
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
     """
+    volume = as_volume(volume, "render", spacing=spacing, origin=origin, scale=scale, translate=translate)
     _check_volume(volume, "render")  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)
     s = RenderSettings.from_kwargs(settings, **kwargs)

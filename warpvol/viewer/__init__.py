@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import sys
 import threading
-from pathlib import Path
 
 from ..camera import Camera
+from ..inputs import as_volume
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .state import ViewSettings
@@ -28,25 +28,24 @@ class Viewer:
     """An interactive view of a volume, served by trame.
 
     Args:
-        volume: A :class:`Volume`, or a path that :func:`warpvol.load` reads.
-        tf: A :class:`TransferFunction` or preset name; the modality's preset when omitted.
+        volume: A :class:`Volume`, a path that :func:`warpvol.load` reads, a NumPy array indexed
+            (z, y, x) or a ``pyvista.ImageData`` (:func:`warpvol.as_volume`).
+        tf: A :class:`TransferFunction` or preset name; chosen from the data when omitted.
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         max_size: Frame edge cap in pixels (``max_size**2`` pixels at most); None: no cap.
         still_format: Frames at rest as ``"jpeg"`` (quality 95, 4:4:4) or ``"png"`` (lossless).
+        spacing, origin: (x, y, z) mm of an array; ``scale``, ``translate``: napari's, (z, y, x).
 
     ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
     re-renders every connected page. ``screenshot()`` returns the current full-quality frame.
     """
 
     def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512),
-                 still_format: str = "jpeg"):
+                 still_format: str = "jpeg", spacing=None, origin=None, scale=None, translate=None):
         from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
         from .session import Session  # noqa: PLC0415
 
-        if not isinstance(volume, Volume):
-            from ..io import load  # noqa: PLC0415
-
-            volume = load(Path(volume), progress=False)
+        volume = as_volume(volume, "Viewer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         if still_format not in ("jpeg", "png"):
             raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
         self.session = Session(volume, tf, device=device, size=size, still_format=still_format)
