@@ -13,7 +13,8 @@ sweep, the other scenes and the scaling. After each item its benchmark's JSON un
 rewritten (one file per benchmark, at most 8 files in all: the device returns no more), with the
 environment (commit, GPU name, driver, Warp / VTK / PyVista versions, every default) in its
 ``meta``, so a run cut short still returns what it measured; ``--deadline`` stops starting new
-items. An item that fails is logged with its error and the rest go on. Side-by-side PNGs are
+items. An item that fails is logged with its error and the rest go on; one whose data file is
+missing is logged with the file's name and listed in ``meta["missing_data"]``. Side-by-side PNGs are
 packed into ``images.tar``. A summary table of the headline numbers and checks is printed last.
 """
 
@@ -57,10 +58,14 @@ def environment(device) -> dict:
     return env
 
 
-def _guarded(name, fn, log, errors):
+def _guarded(name, fn, log, errors, missing):
     t0 = time.perf_counter()
     try:
         out = fn()
+    except scenes.MissingData as e:  # not a failure: this machine lacks the scan (a bare clone has none)
+        log(f"-- {name}: not run, {e}")
+        missing.append(dict(part=name, missing=str(e)))
+        return []
     except Exception:  # noqa: BLE001  (keep going: the other scenes still count)
         msg = traceback.format_exc()
         log(f"!! {name} failed after {time.perf_counter() - t0:.1f} s\n{msg}")
@@ -267,21 +272,24 @@ def main(argv=None) -> int:
     results: dict[str, list] = {}
     errors: list[dict] = []
     skipped = []
+    missing: list[dict] = []
     for name, fname, thunk in items:
         if args.only and not any(name.startswith(o) for o in args.only):
             continue
         if args.deadline is not None and time.perf_counter() - start > args.deadline:
             skipped.append(name)
             continue
-        recs = _guarded(name, thunk, log, errors)
+        recs = _guarded(name, thunk, log, errors, missing)
         results.setdefault(fname, []).extend(recs)
-        meta = dict(env, **settings, errors=[e for e in errors], not_run=skipped)
+        meta = dict(env, **settings, errors=[e for e in errors], not_run=skipped, missing_data=missing)
         common.write_json(out / fname, results[fname], meta=meta)
         if fname == "bench_pyvista.json":
             _pack_images(images, out / "images.tar")
     for fname, recs in results.items():  # the final meta: every error and skipped item
-        common.write_json(out / fname, recs, meta=dict(env, **settings, errors=errors, not_run=skipped))
-    log(f"done in {time.perf_counter() - start:.0f} s; failed: {[e['part'] for e in errors]}; not run: {skipped}")
+        common.write_json(out / fname, recs, meta=dict(env, **settings, errors=errors, not_run=skipped,
+                                                       missing_data=missing))
+    log(f"done in {time.perf_counter() - start:.0f} s; failed: {[e['part'] for e in errors]}; not run: {skipped}; "
+        f"data missing: {[m['part'] for m in missing]}")
     try:
         log("\n" + summary(results))
     except Exception:  # noqa: BLE001  (a missing field must not cost the results already written)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import gzip
+import os
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +32,14 @@ SCENES = ("phantom512", "body512", "embryo", "engine", "sample128", "synthetic10
 #: Where the benchmarks look for data by default: ``<repo>/.bench-data`` (git-ignored).
 DEFAULT_DATA = Path(__file__).resolve().parents[1] / ".bench-data"
 
-_DICOM = Path(__file__).resolve().parents[2] / "shared" / "data" / "dicom"
+#: The project's shared scans beside the repository; ``WARPVOL_TEST_DATA`` points elsewhere, as it
+#: does for the tests (a folder that does not exist: run as a bare clone would).
+SHARED_DATA = Path(os.environ.get("WARPVOL_TEST_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
+_DICOM = SHARED_DATA / "dicom"
 #: The DICOM series the ``.npz`` caches hold (``phantom512.npz``, ``body512.npz``).
 DICOM_SOURCES = {"phantom512": _DICOM / "ct_head_phantom_512px", "body512": _DICOM / "ct_body_jpeg2000"}
+#: The file each scene from the shared ``volumes`` folder reads (:func:`find_file`).
+SCENE_FILES = {"embryo": "embryo_256x256x256_uint8.npz", "engine": "engine_256x256x128_uint8.raw.gz"}
 
 
 def make_cache(src_dicom, dst_npz) -> Path:
@@ -120,13 +126,22 @@ def synthetic_volume(size: int = 1024, spacing: float = 0.25, chunk: int = 32) -
     return wv.Volume(out, spacing=(spacing, spacing, spacing), metadata={"source": f"synthetic blobs {n}^3"})
 
 
-def _find(data_dir, filename: str) -> Path:
+class MissingData(FileNotFoundError):
+    """A scene's data file is not here (a bare clone has none): the run names it and goes on."""
+
+
+def find_file(filename: str, data_dir=None) -> Path:
+    """``filename`` in ``data_dir``, else ``.bench-data``, else the shared ``volumes`` folder.
+
+    Raises:
+        MissingData: in none of them; the message names the file and every folder tried.
+    """
     candidates = [Path(data_dir) / filename] if data_dir is not None else []
-    candidates += [DEFAULT_DATA / filename, Path(__file__).resolve().parents[2] / "shared" / "data" / "volumes" / filename]
+    candidates += [DEFAULT_DATA / filename, SHARED_DATA / "volumes" / filename]
     for p in candidates:
         if p.exists():
             return p
-    raise FileNotFoundError(f"{filename} not found in {', '.join(str(c.parent) for c in candidates)}")
+    raise MissingData(f"{filename} not found in {', '.join(str(c.parent) for c in candidates)}")
 
 
 def load_scene(name: str, data_dir=None, *, size: int | None = None):
@@ -142,24 +157,22 @@ def load_scene(name: str, data_dir=None, *, size: int | None = None):
         path = Path(data_dir or DEFAULT_DATA) / f"{name}.npz"
         if not path.exists():
             if not DICOM_SOURCES[name].exists():
-                raise FileNotFoundError(f"{path} missing; build it with make_cache({DICOM_SOURCES[name]}, {path})")
+                raise MissingData(f"{path} missing; build it with make_cache({DICOM_SOURCES[name]}, {path})")
             make_cache(DICOM_SOURCES[name], path)
         z = np.load(path)
         vol = wv.Volume(z["volume"], spacing=z["spacing"], origin=z["origin"], direction=z["direction"],
                         modality="CT", metadata={"source": str(path)})
         return vol, _ct_tfs()
     if name == "embryo":
-        path = _find(data_dir, "embryo_256x256x256_uint8.npz")
+        path = find_file(SCENE_FILES["embryo"], data_dir)
         return wv.Volume(np.load(path)["volume"], metadata={"source": str(path)}), _embryo_tfs()
     if name == "engine":
-        path = _find(data_dir, "engine_256x256x128_uint8.raw.gz")
+        path = find_file(SCENE_FILES["engine"], data_dir)
         with gzip.open(path, "rb") as f:
             raw = np.frombuffer(f.read(), dtype=np.uint8)
         return wv.Volume(raw.reshape(128, 256, 256), metadata={"source": str(path)}), _engine_tfs()
     if name == "sample128":
-        from warpvol.cli import sample_path  # noqa: PLC0415
-
-        return wv.load(sample_path(), progress=False), _ct_tfs()
+        return wv.load(wv.sample_path(), progress=False), _ct_tfs()
     if name == "synthetic1024":
         n = 1024 if size is None else int(size)
         return synthetic_volume(n, spacing=0.25 * 1024 / n), _synthetic_tfs()

@@ -54,7 +54,7 @@ def stage(src: Path, dst: Path, log=print) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--src", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+    p.add_argument("--src", default=str(scenes.SHARED_DATA))
     p.add_argument("--dst", default=str(scenes.DEFAULT_DATA))
     args = p.parse_args(argv)
     stage(Path(args.src), Path(args.dst))

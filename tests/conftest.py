@@ -1,11 +1,14 @@
 """Shared test helpers: where the real scans live and how to skip when they are absent."""
 
+import os
 from pathlib import Path
 
 import pytest
 
 #: Real volumes for tests, beside the repository: ``<repo>/../shared/data`` (see its README.md).
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: ``WARPVOL_TEST_DATA`` points elsewhere; a folder that does not exist runs the suite as a bare clone
+#: would (every test needing a scan takes its skip path): ``.ci/run`` does that once.
+DATA = Path(os.environ.get("WARPVOL_TEST_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
 
 def requires_data(path: Path):

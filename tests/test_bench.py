@@ -21,6 +21,18 @@ from bench import bench_skip, report, run_gpu, scenes, timing  # noqa: E402
 TOLERATED_FAILURES: tuple[str, ...] = ()
 
 
+def _present(scene: str) -> bool:
+    try:
+        scenes.find_file(scenes.SCENE_FILES[scene])
+    except scenes.MissingData:
+        return False
+    return True
+
+
+#: The smoke run's scenes from the shared scans that this machine has (a bare clone has neither).
+PRESENT = {s for s in scenes.SCENE_FILES if _present(s)}
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
@@ -37,6 +49,10 @@ def _records(path):
     assert meta["pyvista"] and meta["vtk"]
     failed = [e["part"] for e in meta.get("errors", [])]
     assert all(p.startswith(TOLERATED_FAILURES) for p in failed), failed
+    # a scene whose file is absent is not run and not a failure; the record names the file
+    missing = {m["part"]: m["missing"] for m in meta["missing_data"]}
+    assert set(missing) == {f"skip {s}" for s in set(scenes.SCENE_FILES) - PRESENT}, missing
+    assert all(scenes.SCENE_FILES[part.split()[1]] in why for part, why in missing.items())
     return d["records"]
 
 
@@ -72,7 +88,7 @@ def test_frame_records_and_checks(run_dir):
 def test_skip_records_are_lossless_and_complete(run_dir):
     recs = _records(run_dir / "bench_skip.json")
     frames = [r for r in recs if r["kind"] == "frame"]
-    assert {r["scene"] for r in frames} == {"sample128", "embryo", "engine"}
+    assert {r["scene"] for r in frames} == {"sample128"} | PRESENT
     assert {r["skip"] for r in frames} == set(bench_skip.SKIP_MODES)
     for r in frames:
         assert r["kernel_ms"] > 0 and len(r["kernel_ms_all"]) == r["frames"]

@@ -14,12 +14,14 @@ from conftest import DATA, requires_data
 from pydicom.dataset import Dataset, FileDataset, FileMetaDataset
 from pydicom.uid import CTImageStorage, EnhancedCTImageStorage, ExplicitVRLittleEndian, generate_uid
 
+import warpvol as wv
 import warpvol.io as wio
 from warpvol.io import GeometryError, describe, load
 from warpvol.volume import Volume
 
 DICOM = DATA / "dicom"
-HEAD_128 = DICOM / "ct_head_phantom_128px"
+#: The shared data's ct_head_phantom_128px, byte for byte: the sample warpvol ships, so no skip.
+HEAD_128 = wv.sample_path()
 HEAD_512 = DICOM / "ct_head_phantom_512px"
 BODY_128 = DICOM / "ct_body_128px"
 BODY_J2K = DICOM / "ct_body_jpeg2000"
@@ -140,7 +142,6 @@ def test_head_512_geometry_values_and_skipped_files(head512):
     assert vol.metadata["num_files"] == 140
 
 
-@requires_data(HEAD_128)
 def test_head_128_matches_independent_reference():
     vol = load(HEAD_128)
     assert vol.shape == (28, 128, 128)
@@ -156,7 +157,6 @@ def test_head_128_matches_independent_reference():
     assert meta["num_files"] == 28 and meta["source"] == str(HEAD_128)
 
 
-@requires_data(HEAD_128)
 def test_slices_sorted_by_position_not_file_name(tmp_path):
     rng = np.random.default_rng(0)
     n = len(dicom_files(HEAD_128))
@@ -230,7 +230,6 @@ def test_resampling_reproduces_an_affine_field_under_tilt_and_uneven_gaps(tmp_pa
     np.testing.assert_allclose(vol.data[~filled], expected[~filled], atol=0.02)
 
 
-@requires_data(HEAD_128)
 def test_missing_slice_is_a_gap_unless_resampled(tmp_path):
     files = copy_series(HEAD_128, tmp_path / "gap")
     z, ref = reference_stack(HEAD_128)
@@ -287,30 +286,36 @@ def test_missing_jpeg2000_decoder_names_the_extra(monkeypatch, precheck):
 
 
 # -- DICOM edge cases -------------------------------------------------------------------------
-@requires_data(HEAD_128)
-@requires_data(BODY_128)
+def _second_series(folder, n=20):
+    """A generated 20-slice series of its own UID beside the head: 128×128 int16, 2 mm apart."""
+    rng = np.random.default_rng(3)
+    uid = generate_uid()
+    for k in range(n):
+        write_slice(folder / f"other_{k:02d}.dcm", rng.integers(-1000, 1000, (128, 128), dtype=np.int16),
+                    (0.0, 0.0, 2.0 * k), series_uid=uid)
+    return uid
+
+
 def test_two_series_need_series_argument(tmp_path):
     copy_series(HEAD_128, tmp_path)
-    copy_series(BODY_128, tmp_path)
+    other_uid = _second_series(tmp_path)
     head_uid = str(pydicom.dcmread(dicom_files(HEAD_128)[0], stop_before_pixels=True).SeriesInstanceUID)
-    body_uid = str(pydicom.dcmread(dicom_files(BODY_128)[0], stop_before_pixels=True).SeriesInstanceUID)
     with pytest.raises(ValueError) as err:
         load(tmp_path)
     message = str(err.value)
-    assert head_uid in message and body_uid in message and "series=" in message
+    assert head_uid in message and other_uid in message and "series=" in message
     assert "28 slices" in message and "20 slices" in message
     assert "STD BRAIN 5MM" in message
     assert load(tmp_path, series=head_uid).shape == (28, 128, 128)
-    assert load(tmp_path, series=body_uid).shape == (20, 128, 128)
+    assert load(tmp_path, series=other_uid).shape == (20, 128, 128)
     by_index = {load(tmp_path, series=i).metadata["SeriesInstanceUID"] for i in (0, 1)}
-    assert by_index == {head_uid, body_uid}
+    assert by_index == {head_uid, other_uid}
     with pytest.raises(ValueError, match=re.escape("1.2.3.999")):
         load(tmp_path, series="1.2.3.999")
     with pytest.raises(ValueError, match="out of range"):
         load(tmp_path, series=2)
 
 
-@requires_data(HEAD_128)
 def test_duplicate_position_names_both_files(tmp_path):
     files = copy_series(HEAD_128, tmp_path)
     shutil.copy(files[3], tmp_path / "copy_of_slice.dcm")
@@ -319,7 +324,6 @@ def test_duplicate_position_names_both_files(tmp_path):
     assert "copy_of_slice.dcm" in str(err.value) and files[3].name in str(err.value)
 
 
-@requires_data(HEAD_128)
 def test_missing_pixel_data_names_the_file(tmp_path):
     files = copy_series(HEAD_128, tmp_path)
     ds = pydicom.dcmread(tmp_path / files[5].name)
@@ -330,7 +334,6 @@ def test_missing_pixel_data_names_the_file(tmp_path):
     assert files[5].name in str(err.value)
 
 
-@requires_data(HEAD_128)
 @pytest.mark.parametrize("keep_bytes", [-1000, 200], ids=["in-pixel-data", "in-header"])
 def test_truncated_file_names_the_file(tmp_path, keep_bytes):
     files = copy_series(HEAD_128, tmp_path)
@@ -342,7 +345,6 @@ def test_truncated_file_names_the_file(tmp_path, keep_bytes):
     assert victim.name in str(err.value)
 
 
-@requires_data(HEAD_128)
 def test_slices_of_different_sizes(tmp_path):
     files = copy_series(HEAD_128, tmp_path)
     ds = pydicom.dcmread(tmp_path / files[2].name)
@@ -542,7 +544,6 @@ def test_nifti_qform_becomes_lps_direction(tmp_path):
 
 
 # -- describe ---------------------------------------------------------------------------------
-@requires_data(HEAD_128)
 def test_describe_lists_dims_dtype_and_series():
     vol = load(HEAD_128)
     text = describe(vol)
@@ -559,7 +560,6 @@ def test_describe_plain_volume():
 
 
 # -- loader errors point the right way (issue #12) ----------------------------------------------
-@requires_data(HEAD_128)
 @pytest.mark.filterwarnings("ignore:Invalid value for VR DS")
 def test_nan_image_position_names_the_tag_and_file(tmp_path):
     files = copy_series(HEAD_128, tmp_path)
@@ -573,7 +573,6 @@ def test_nan_image_position_names_the_tag_and_file(tmp_path):
     assert "spacing" not in message  # it used to blame the volume's z spacing
 
 
-@requires_data(HEAD_128)
 @pytest.mark.parametrize("content", [b"", bytes(60)], ids=["empty", "zero-preamble"])
 def test_damaged_slice_is_reported_before_geometry(tmp_path, content):
     files = copy_series(HEAD_128, tmp_path)
@@ -594,7 +593,6 @@ def test_non_dicom_named_dcm_is_damaged_but_other_files_are_skipped(tmp_path):
         load(tmp_path)
 
 
-@requires_data(HEAD_128)
 def test_wrong_rows_tag_is_reported_against_pixel_data_length(tmp_path):
     copy_series(HEAD_128, tmp_path)
     for f in tmp_path.iterdir():
