@@ -6,6 +6,7 @@ from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .frame import Frame, FrameStats
 from .inputs import as_volume, sample_path
+from .log import quiet_warp as _quiet_warp
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .renderer import Renderer, render
@@ -15,6 +16,8 @@ from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
 __version__ = "0.2.0"
+
+_quiet_warp()  # no Warp banner, no "Module … load … took … ms" lines unless asked for (warpvol/log.py)
 
 
 def __getattr__(name):

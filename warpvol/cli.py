@@ -106,6 +106,10 @@ def _parser() -> argparse.ArgumentParser:
 
     view_cli.add_subparser(sub)
     sub.choices["view"].set_defaults(func=view_cli.run)
+    for command in sub.choices.values():  # quiet by default; the details on request (warpvol/log.py)
+        command.add_argument("-v", "--verbose", action="store_true",
+                             help="log details to stderr: the transfer function chosen and why, the device, "
+                                  "Warp's start-up and kernel loads")
     return p
 
 
@@ -133,7 +137,6 @@ def _render(args) -> int:
     from .image import save_png  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
-    wp.config.log_level = wp.LOG_WARNING
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     kwargs = {} if args.skip is None else {"skip": args.skip}
     renderer = Renderer(volume, args.preset, device=args.device, interpolation=args.interpolation, **kwargs)
@@ -171,6 +174,10 @@ def main(argv=None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version and usage errors (already printed)
         return exc.code if isinstance(exc.code, int) else 2
+    if args.verbose:
+        from .log import verbose  # noqa: PLC0415
+
+        verbose()
     try:
         return args.func(args)
     except Exception as exc:  # every failure is one line, never a traceback; Ctrl-C still interrupts

@@ -41,8 +41,6 @@ def add_subparser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
-    import warp as wp  # noqa: PLC0415
-
     from .cli import sample_path  # noqa: PLC0415  (cli imports this module)
     from .io import load  # noqa: PLC0415
     from .movie import check_movie_path, write_orbit  # noqa: PLC0415
@@ -50,7 +48,6 @@ def run(args) -> int:
     width, height = args.size
     # Refuse a bad output before the (possibly slow) load.
     path = check_movie_path(args.output, width, height)
-    wp.config.log_level = wp.LOG_WARNING
     volume = load(args.input or sample_path(), series=args.series, progress=not args.no_progress)
     settings = dict(width=width, height=height, blending=args.blending, isovalue=args.isovalue, shade=args.shade,
                     background=args.background)

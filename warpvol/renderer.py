@@ -13,6 +13,7 @@ from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
 from .limits import INT32_MAX
+from .log import init_warp, logger
 from .march import get_kernel
 from .march.kernel import built_configs
 from .march.params import RayParams, VolumeGeometry, ray_params, shade_params
@@ -72,6 +73,7 @@ def _check_volume(volume: Volume, who: str) -> None:
 
 def _device(device):
     """``wp.get_device(device)``, with an error that names the device and lists the valid ones."""
+    init_warp()  # the runtime's start, without the CUDA-driver warning of a CPU-only machine
     try:
         return wp.get_device(device)
     except Exception as exc:  # Warp raises ValueError or RuntimeError depending on the name
@@ -133,6 +135,7 @@ class Renderer:
         self.last_tf_update_ms: float | None = None
         self.tf = None
         self.set_transfer_function(resolve_transfer_function(volume, tf))
+        logger.debug("Renderer on %s: %r, transfer function %r", self.device, volume, self.tf)
 
     # -- compatibility views of the default settings ------------------------------------------
     @property
@@ -201,6 +204,8 @@ class Renderer:
             wp.synchronize_device(self.device)
             self.last_tf_update_ms = (time.perf_counter() - t0) * 1e3
             self._skip_keys[B] = (key, needs)
+            logger.debug("skip maps (block %d, %s) built in %.1f ms", B, ", ".join(sorted(needs)) or "bounds",
+                         self.last_tf_update_ms)
         return maps.struct(skip)
 
     # -- configuration ------------------------------------------------------------------------

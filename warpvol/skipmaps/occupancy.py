@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from warpvol.limits import INT32_MAX
+from warpvol.log import init_warp
 from warpvol.march.registry import BLEND_MODES
 from warpvol.transfer import LUT_SIZE, TransferFunction, _check_float32_domain
 from warpvol.volume import Volume
@@ -208,6 +209,7 @@ def _opacity_prefix(tf: TransferFunction) -> np.ndarray:
 
 def _upload_values(volume, device) -> wp.array:
     """A Volume, array-like or wp.array as a float32 wp.array3d on ``device``."""
+    init_warp()
     if isinstance(volume, wp.array):
         device = volume.device if device is None else wp.get_device(device)
         _check_device_array("values", volume, wp.float32, 3)
