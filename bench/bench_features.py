@@ -38,7 +38,7 @@ VARIANTS = (
     ("composite no ERT", "ct-skin", dict(early_termination=None)),
     ("composite bone", "ct-bone", {}),
     ("composite bone shaded", "ct-bone", dict(shade=True)),
-    ("isosurface", "ct-bone", dict(blending="isosurface", isovalue=ISOVALUE)),
+    ("isosurface", "ct-bone", dict(blending="isosurface", isovalue=ISOVALUE, shade=False)),
     ("isosurface shaded", "ct-bone", dict(blending="isosurface", isovalue=ISOVALUE, shade=True)),
     ("maximum (MIP)", "ct-bone", dict(blending="maximum")),
     ("maximum exact", "ct-bone", dict(blending="maximum", interpolation="exact")),

@@ -243,7 +243,8 @@ def test_off_grid_control_points_differ_by_the_table_only(device, blending):
     """
     vol, _, cam = random_scene(4)
     iso = float(OFF_GRID.color_values[1])
-    kw = dict(width=W, height=H, blending=blending, isovalue=iso if blending == "isosurface" else None)
+    kw = dict(width=W, height=H, blending=blending, isovalue=iso if blending == "isosurface" else None,
+              shade=False)  # the table's colour itself, not lit
     got = wv.render(vol, OFF_GRID, cam, device=device, interpolation="exact", **kw)
     ref = render_reference(vol, OFF_GRID, cam, **kw)
     assert ref[..., 3].max() > 0.05

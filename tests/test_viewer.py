@@ -471,6 +471,8 @@ def test_view_bad_input_is_an_error_not_a_traceback(capsys):
 def test_isosurface_and_shading_controls_render(session):
     base = session.screenshot().astype(np.float32)
     session.update(blending="isosurface", isovalue=300.0)
+    assert session.settings.shade is True  # an isosurface starts shaded (issue #19)
+    session.update(shade=False)
     iso = session.screenshot().astype(np.float32)
     assert iso.std() > 1 and np.abs(iso - base).mean() > 1
     session.update(shade=True, specular=0.8, specular_power=40)

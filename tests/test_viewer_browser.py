@@ -225,9 +225,10 @@ def test_viewer_in_browser(driver, downloads):
 
     # a new opacity point, by double-clicking the editor's opacity canvas high up in the middle
     canvas = d.find_elements("css selector", "#tf-editor canvas.controls-canvas")[0]
+    n_opacity = len(d.execute_script("return window.trame.state.get('opacity_nodes')"))
     ActionChains(d).move_to_element_with_offset(canvas, -canvas.size["width"] // 6, -canvas.size["height"] // 3) \
         .double_click().perform()
-    _wait(lambda: len(d.execute_script("return window.trame.state.get('opacity_nodes')")) > 5, 30,
+    _wait(lambda: len(d.execute_script("return window.trame.state.get('opacity_nodes')")) > n_opacity, 30,
           "the new opacity point to reach the state")
     edited = _settled(d)
     assert _changed(reset, edited) > 1.0

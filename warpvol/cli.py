@@ -91,7 +91,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=float, default=None, help="sample step in mm (default: half the smallest spacing)")
     r.add_argument("--interpolation", choices=INTERPOLATIONS, default="texture")
     r.add_argument("--skip", choices=("auto",) + SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
-    r.add_argument("--shade", action="store_true", help="gradient shading")
+    r.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
+                   help="gradient shading (default: on for --blending isosurface only)")
     r.add_argument("--background", default="black", help="background colour (default: black)")
     add_loader_arguments(r)
 

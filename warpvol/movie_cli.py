@@ -6,6 +6,7 @@ ValueError / FileNotFoundError / RuntimeError for ``warpvol.cli.main`` to print 
 
 from __future__ import annotations
 
+import argparse
 import time
 
 from .march import BLENDINGS, SKIPS
@@ -33,7 +34,8 @@ def add_subparser(subparsers) -> None:
     o.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
     o.add_argument("--skip", choices=("auto",) + SKIPS, default=None,
                    help="empty-space skipping (default: the renderer's)")
-    o.add_argument("--shade", action="store_true", help="gradient shading")
+    o.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
+                   help="gradient shading (default: on for --blending isosurface only)")
     o.add_argument("--background", default="black", help="background colour (default: black)")
     o.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
     o.add_argument("--no-progress", action="store_true", help="no progress bars")

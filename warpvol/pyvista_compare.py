@@ -156,7 +156,7 @@ class PyVistaRenderer:
         prop.SetScalarOpacityUnitDistance(tf.opacity_unit_distance)
         prop.SetInterpolationTypeToLinear()
         prop.SetIndependentComponents(True)
-        prop.SetShade(bool(s.shade))
+        prop.SetShade(bool(s.resolved_shade))
         light = s.lighting  # VTK's material defaults equal warpvol's, but set all four explicitly
         prop.SetAmbient(float(light.ambient))
         prop.SetDiffuse(float(light.diffuse))

@@ -176,12 +176,12 @@ def _composite(ctx, s: RenderSettings):
         p = p0[live] + dstep[live] * i
         rgba = evaluate(tf, trilinear(data, p))
         a, rgb = _corrected(rgba[:, 3], expo), rgba[:, :3]
-        if s.shade or s.gradient_opacity is not None:
+        if s.resolved_shade or s.gradient_opacity is not None:
             g = _gradient_world(data, p, ctx["m"])
             if s.gradient_opacity is not None:
                 g0, g1 = s.gradient_opacity
                 a = a * np.clip((np.linalg.norm(g, axis=-1) - g0) / max(g1 - g0, 1e-20), 0.0, 1.0)
-            if s.shade:
+            if s.resolved_shade:
                 rgb = _blinn_phong(rgb, g, view[live], s.lighting)
         w = (1.0 - alpha[live]) * a
         acc[live] += rgb * w[:, None]
@@ -272,7 +272,7 @@ def _isosurface(ctx, s: RenderSettings):
                 pa = np.where(left[:, None], pa, pm)
                 fa = np.where(left, fa, fm)
             rgb = evaluate(tf, iso)[:, :3]
-            if s.shade:
+            if s.resolved_shade:
                 g = _gradient_world(data, 0.5 * (pa + pb), ctx["m"])
                 rgb = _blinn_phong(rgb, g, view[live][found], s.lighting)
             idx = np.flatnonzero(live)[found]

@@ -30,8 +30,8 @@ _TEXTURE_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dt
 
 
 def default_transfer_function(volume: Volume, **kwargs) -> TransferFunction:
-    """``ct-bone`` for CT, ``mr-default`` over the value range otherwise (an alias of
-    :meth:`TransferFunction.default_for`)."""
+    """``ct-bone`` for CT (by modality, or by HU-like values without one), ``mr-default`` over
+    the value range otherwise (an alias of :meth:`TransferFunction.default_for`)."""
     return TransferFunction.default_for(volume, **kwargs)
 
 

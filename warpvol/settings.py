@@ -105,7 +105,9 @@ class RenderSettings:
         skip: Empty-space skipping: ``"auto"`` (the blending's measured choice) or one of
             :data:`warpvol.SKIPS`.
         block_size: Edge of a skip block in voxels, 2..16.
-        shade: Gradient (Blinn-Phong) shading for ``composite`` and ``isosurface``.
+        shade: Gradient (Blinn-Phong) shading for ``composite`` and ``isosurface``; ``None`` (the
+            default): on for ``isosurface``, whose unshaded surface is a flat silhouette, off
+            otherwise (PyVista's default). :attr:`resolved_shade` is what a frame uses.
         lighting: The :class:`Lighting` used when ``shade`` is on.
         gradient_opacity: (g_lo, g_hi) in data units per mm: opacity scaled by a ramp of
             |gradient|, 0 below g_lo and 1 above g_hi (VTK's gradient opacity; composite only).
@@ -132,7 +134,7 @@ class RenderSettings:
     interpolation: str = "texture"
     skip: str = "auto"
     block_size: int = DEFAULT_BLOCK_SIZE
-    shade: bool = False
+    shade: bool | None = None
     lighting: Lighting = field(default_factory=Lighting)
     gradient_opacity: tuple | None = None
     isovalue: tuple | None = None
@@ -163,6 +165,8 @@ class RenderSettings:
         if not isinstance(self.lighting, Lighting):
             raise TypeError(f"lighting must be a warpvol.Lighting, got {type(self.lighting).__name__}")
         for name in ("shade", "jitter", "stats", "depth"):
+            if name == "shade" and self.shade is None:
+                continue
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
             _set(self, name, bool(getattr(self, name)))
@@ -227,6 +231,11 @@ class RenderSettings:
         return BLEND_MODES[self.blending]
 
     @property
+    def resolved_shade(self) -> bool:
+        """The concrete shading: ``shade``, or for ``None`` on for isosurface only."""
+        return self.blending == "isosurface" if self.shade is None else self.shade
+
+    @property
     def resolved_skip(self) -> str:
         """The concrete skip mode: ``"auto"`` resolved by the blend mode's measured choice."""
         return self.mode.auto_skip if self.skip == "auto" else self.skip
@@ -251,7 +260,7 @@ class RenderSettings:
             blending=self.blending,
             interpolation=self.interpolation,
             skip=self.resolved_skip,
-            shade=self.shade,
+            shade=self.resolved_shade,
             gradient_opacity=self.gradient_opacity is not None,
             jitter=self.jitter,
             early_termination=ert is not None and ert < 1.0,

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .log import logger
+
 #: Entries in the baked lookup table (1 HU per entry over −1024…3071).
 LUT_SIZE = 4096
 
@@ -140,15 +142,14 @@ class TransferFunction:
 
     @classmethod
     def default_for(cls, volume, **kwargs) -> TransferFunction:
-        """The default for ``volume``: ``ct-bone`` (HU) for CT, else ``mr-default`` over its value range.
+        """The default for ``volume``: :func:`default_preset` (``ct-bone`` in HU for CT, else
+        ``mr-default`` over the value range).
 
         Args:
-            volume: A :class:`warpvol.Volume` (only ``modality`` and ``value_range`` are read).
+            volume: A :class:`warpvol.Volume` (its ``modality``, ``value_range`` and values are read).
             **kwargs: Passed to the constructor (``opacity_unit_distance``).
         """
-        if (volume.modality or "").upper() == "CT":
-            return cls.preset("ct-bone", **kwargs)
-        return cls.preset("mr-default", value_range=volume.value_range, **kwargs)
+        return cls.preset(default_preset(volume), value_range=volume.value_range, **kwargs)
 
     @classmethod
     def from_pyvista(
@@ -220,12 +221,73 @@ class TransferFunction:
         lo, hi = self.domain
         return self.evaluate(np.linspace(lo, hi, int(size))).astype(np.float32)
 
+    def adjust_range(self, value_range: Sequence[float]) -> TransferFunction:
+        """The same function over ``value_range`` only, as VTK's ``AdjustRange``: control points
+        outside it are dropped and one is put at each end with the value the function has there
+        (the end value beyond the last point), so :attr:`domain` is ``value_range``.
+
+        The viewer's editor shows a preset this way over the data's range: a CT preset spans
+        -1024…3071 HU, a scan often far less. Inside ``value_range`` the two agree exactly.
+        """
+        lo, hi = (float(v) for v in value_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+            raise ValueError(f"value_range must be finite (lo, hi) with lo < hi, got {value_range!r}")
+        ends = self.evaluate([lo, hi])
+
+        def cut(values, payload, end_payload):
+            inside = [(float(v), p) for v, p in zip(values, payload) if lo < v < hi]
+            return [(lo, end_payload[0]), *inside, (hi, end_payload[1])]
+
+        color = cut(self.color_values, [tuple(c) for c in self.colors], [tuple(e[:3]) for e in ends])
+        opacity = cut(self.opacity_values, [float(a) for a in self.opacities], [float(e[3]) for e in ends])
+        return TransferFunction(color, opacity, opacity_unit_distance=self.opacity_unit_distance, name=self.name)
+
     def __repr__(self) -> str:
         lo, hi = self.domain
         return (
             f"TransferFunction({self.name!r}, domain=[{lo:.6g}, {hi:.6g}], "
             f"opacity_unit_distance={self.opacity_unit_distance:g} mm)"
         )
+
+
+def default_preset(volume) -> str:
+    """The preset a volume opens in: ``ct-bone`` for CT, else ``mr-default``.
+
+    CT is the ``Modality`` (DICOM, or ``Volume(modality=...)``) when there is one; a volume
+    without it (a ``.mha``, ``.nii``, ``.npy``, an array) counts as CT when its values look like
+    Hounsfield units (:func:`hounsfield_evidence`). Any other modality (MR, PT, US, ...; "OT"
+    counts as none) is believed over the values. The choice and its reason go to the "warpvol"
+    logger.
+    """
+    modality = (volume.modality or "").strip().upper()
+    if modality == "CT":
+        name, why = "ct-bone", "modality CT"
+    elif modality and modality not in ("OT", "UNKNOWN"):
+        name, why = "mr-default", f"modality {modality}"
+    else:
+        evidence = hounsfield_evidence(volume)
+        name, why = ("ct-bone", evidence) if evidence.startswith("HU-like") else ("mr-default", evidence)
+    logger.debug("default transfer function %s: %s", name, why)
+    return name
+
+
+def hounsfield_evidence(volume, max_samples: int = 1 << 21) -> str:
+    """Why ``volume``'s values do or do not look like CT in Hounsfield units (starts "HU-like"
+    when they do): at least 1 % of the voxels are air (-1200…-800 HU) and at least 1 % water or
+    soft tissue (-200…300 HU), and no value lies outside -32768…32767. A strided sample of at
+    most ``max_samples`` voxels is counted."""
+    lo, hi = volume.value_range
+    if lo > -800 or lo < -32768 or hi > 32767 or hi < -200:
+        return f"values {lo:g}…{hi:g} are not HU-like (no air at -1000, or beyond int16)"
+    data = volume.data
+    stride = max(1, int(np.ceil((data.size / max_samples) ** (1 / 3))))
+    v = data[::stride, ::stride, ::stride]
+    air = float(np.mean((v >= -1200) & (v <= -800)))
+    soft = float(np.mean((v >= -200) & (v <= 300)))
+    share = f"{100 * air:.0f} % air, {100 * soft:.0f} % water/soft tissue"
+    if air >= 0.01 and soft >= 0.01:
+        return f"HU-like values {lo:g}…{hi:g} ({share})"
+    return f"values {lo:g}…{hi:g} are not HU-like ({share})"
 
 
 def _check_float32_domain(tf: TransferFunction) -> tuple[float, float]:

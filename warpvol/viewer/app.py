@@ -41,6 +41,12 @@ def _histogram(volume, domain, bins: int = 128) -> list:
     return [[float(0.5 * (a + b)), float(c)] for a, b, c in zip(edges[:-1], edges[1:], h)]
 
 
+def _over_data(tf, volume):
+    """``tf`` as the editor shows it: over the data's value range (a CT preset spans -1024…3071)."""
+    lo, hi = volume.value_range
+    return tf.adjust_range((lo, hi)) if hi > lo else tf
+
+
 class ViewerApp:
     """A trame server showing one :class:`Session`.
 
@@ -77,13 +83,14 @@ class ViewerApp:
         """State that follows the volume and the transfer function."""
         s, vol = self.session.settings, self.session.volume
         lo, hi = (float(x) for x in vol.value_range)
-        color, opacity = tf_to_nodes(self.session.tf)
+        shown = _over_data(self.session.tf, vol)
+        color, opacity = tf_to_nodes(shown)
         self._syncing = True
         try:
             self.state.update({k: getattr(s, k) for k in SETTING_KEYS})
-            self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(self.session.tf.domain),
+            self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
-                                   volume_info=repr(vol), histogram=_histogram(vol, self.session.tf.domain)))
+                                   volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
         finally:
             self._syncing = False
 
@@ -119,7 +126,7 @@ class ViewerApp:
                 finally:
                     self._syncing = False
                 return
-            if key in ("preset", "cmap"):
+            if key in ("preset", "cmap", "blending"):  # blending: isosurface turns the shading switch on
                 self._push_volume_state()
             self.render()
         return on_change
@@ -132,7 +139,8 @@ class ViewerApp:
                 raise ValueError(f"isovalue must lie in the data range [{lo:g}, {hi:g}], got {v:g}")
 
     def _on_nodes(self, color_nodes, opacity_nodes, **_):
-        if self._syncing or [color_nodes, opacity_nodes] == list(tf_to_nodes(self.session.tf)):
+        if self._syncing or [color_nodes, opacity_nodes] == list(tf_to_nodes(_over_data(self.session.tf,
+                                                                                          self.session.volume))):
             return  # unchanged, e.g. the state we pushed after a preset change
         try:
             tf = nodes_to_tf(color_nodes, opacity_nodes, opacity_unit_distance=self.session.tf.opacity_unit_distance,

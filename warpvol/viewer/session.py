@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .. import transfer
 from ..camera import Camera
 from ..transfer import TransferFunction
 from . import frames
@@ -55,7 +56,7 @@ def _mid(volume) -> float:
 
 
 def default_preset(volume) -> str:
-    return "ct-bone" if (volume.modality or "").upper() == "CT" else "mr-default"
+    return transfer.default_preset(volume)  # one decision for the renderer and the viewer
 
 
 class Session:
@@ -126,8 +127,10 @@ class Session:
 
     def update(self, **changes) -> ViewSettings:
         """Validated settings change (ValueError on bad input, old settings kept); a new preset
-        also replaces the transfer function."""
+        also replaces the transfer function; switching to isosurface turns shading on."""
         new = self.settings.replace(**changes)
+        if new.blending == "isosurface" and self.settings.blending != "isosurface" and "shade" not in changes:
+            new = new.replace(shade=True)  # unshaded, an isosurface is a flat silhouette (as RenderSettings)
         if "preset" in changes and (new.preset != self.settings.preset or self.tf.name != new.preset):
             self.set_tf(TransferFunction.preset(new.preset, value_range=self.volume.value_range))
         if "cmap" in changes or "preset" in changes:
