@@ -110,11 +110,27 @@ def test_render_many_reuses_two_buffers_over_200_frames(device):
     assert len(r._launches) <= 4, "recorded launches stay bounded"
 
 
-def test_render_many_refuses_stats():
+def test_render_many_refuses_stats_when_called():
     vol, tf = scene()
     r = wv.Renderer(vol, tf, device="cpu")
     with pytest.raises(ValueError, match="render_many does not record stats"):
-        next(r.render_many([wv.Camera.orbit(vol)], stats=True))
+        r.render_many([wv.Camera.orbit(vol)], stats=True)  # at the call, not at the first frame
+    with pytest.raises(ValueError, match="width must be an integer"):
+        r.render_many([wv.Camera.orbit(vol)], width=0)
+
+
+def test_render_many_is_a_generator_as_documented():
+    """Issue #19: ``len(r.render_many(...))`` failed where the README suggested a list."""
+    import inspect
+
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device="cpu", width=8, height=8)
+    frames = r.render_many([wv.Camera.orbit(vol, azimuth=a) for a in (0, 90, 180)])
+    assert inspect.isgenerator(frames)
+    with pytest.raises(TypeError):
+        len(frames)
+    assert len(list(frames)) == 3 and list(frames) == []  # one pass
+    assert "returns a generator" in wv.Renderer.render_many.__doc__
 
 
 @pytest.mark.parametrize("seed", range(4))

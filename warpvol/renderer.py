@@ -365,11 +365,15 @@ class Renderer:
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):
-        """Render a sequence of cameras; yields host images (like :meth:`render`) in order.
+        """Render a sequence of cameras; returns a generator of host images (like :meth:`render`),
+        in order.
 
-        On a CUDA device the march of frame k + 1 overlaps the copy of frame k to pinned host
-        memory (two device buffers, two pinned buffers, a copy stream); on the CPU frames are
-        rendered one after another.
+        A generator, not a list: frames are made as they are asked for, so an orbit of any length
+        holds two frames at a time (``len()`` is not defined: ``len(cameras)`` is the count, and
+        ``list(r.render_many(cameras))`` keeps every frame). The settings are checked here, when
+        it is called, not at the first frame. On a CUDA device the march of frame k + 1 overlaps
+        the copy of frame k to pinned host memory (two device buffers, two pinned buffers, a copy
+        stream); on the CPU frames are rendered one after another.
 
         Args:
             cameras: An iterable of :class:`Camera`.
@@ -383,7 +387,7 @@ class Renderer:
             raise ValueError("render_many does not record stats or depth; use render for those frames")
         from .pipeline import overlapped_frames  # noqa: PLC0415
 
-        yield from overlapped_frames(self, cameras, s, reuse_buffers)
+        return overlapped_frames(self, cameras, s, reuse_buffers)
 
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None, cmap=None, clim=None,
