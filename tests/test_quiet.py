@@ -68,3 +68,26 @@ def test_the_logger_has_no_handler_printing_by_default():
 
     handlers = logging.getLogger("warpvol").handlers
     assert handlers and all(isinstance(h, logging.NullHandler) for h in handlers)
+
+
+def test_only_the_expected_warning_is_taken_from_warps_start_up(capfd, caplog):
+    import logging
+
+    import pytest
+
+    from warpvol import log
+
+    def start(fail=False):
+        os.write(2, b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution will not "
+                    b"be available.\nWarp CUDA error: something that matters\n")
+        if fail:
+            raise RuntimeError("init failed")
+
+    with caplog.at_level(logging.DEBUG, logger="warpvol"):
+        log._capture_stderr(start)
+        err = capfd.readouterr().err
+        assert err == "Warp CUDA error: something that matters\n"
+        assert any("Could not find or load the NVIDIA CUDA driver" in r.getMessage() for r in caplog.records)
+        with pytest.raises(RuntimeError, match="init failed"):
+            log._capture_stderr(lambda: start(fail=True))
+        assert capfd.readouterr().err == "Warp CUDA error: something that matters\n"  # not lost on failure

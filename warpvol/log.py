@@ -66,24 +66,22 @@ def init_warp() -> None:
         if _runtime_started():
             _started = True
             return
-        lines = _capture_stderr(wp.init)
-        _started = True
-    for line in lines:
-        if line.startswith(_EXPECTED):
-            logger.debug("Warp: %s", line)
-        elif line.strip():
-            print(line, file=sys.stderr)
+        try:
+            _capture_stderr(wp.init)
+        finally:
+            _started = True
 
 
-def _capture_stderr(fn) -> list[str]:
-    """Run ``fn`` with file descriptor 2 (where native code writes) sent to a temporary file;
-    return what was written there, line by line."""
+def _capture_stderr(fn) -> None:
+    """Run ``fn`` with file descriptor 2 (where native code writes) sent to a temporary file, then
+    pass on what was written there: the expected lines to the logger, the rest to stderr (also
+    when ``fn`` raises, so no error message of Warp's is lost)."""
     sys.stderr.flush()
     try:
         saved = os.dup(2)
     except OSError:  # no usable fd 2 (some embedded interpreters): run as is
         fn()
-        return []
+        return
     with tempfile.TemporaryFile(mode="w+b") as tmp:
         try:
             os.dup2(tmp.fileno(), 2)
@@ -92,8 +90,12 @@ def _capture_stderr(fn) -> list[str]:
             sys.stderr.flush()
             os.dup2(saved, 2)
             os.close(saved)
-        tmp.seek(0)
-        return tmp.read().decode("utf-8", "replace").splitlines()
+            tmp.seek(0)
+            for line in tmp.read().decode("utf-8", "replace").splitlines():
+                if line.startswith(_EXPECTED):
+                    logger.debug("Warp: %s", line)
+                elif line.strip():
+                    print(line, file=sys.stderr)
 
 
 def verbose(on: bool = True) -> None:
