@@ -71,6 +71,8 @@ def test_pyvista_image_data_in():
         wv.render(grid, spacing=(1, 1, 1))
     with pytest.raises(TypeError, match=r"got pyvista\.\S*PolyData, which is not a regular grid"):
         wv.render(pv.Sphere())
+    with pytest.raises(TypeError, match=r"got pyvista\.\S*MultiBlock, which is not a regular grid"):
+        wv.render(pv.MultiBlock([grid]))
 
 
 def test_a_path_is_loaded():

@@ -108,7 +108,10 @@ def as_volume(source, who: str = "warpvol", *, spacing=None, origin=None, scale=
 def _from_grid(source, who: str, geometry: dict, kwargs: dict) -> Volume:
     import pyvista as pv  # noqa: PLC0415
 
-    grid = pv.wrap(source) if not isinstance(source, pv.DataSet) else source
+    try:
+        grid = source if isinstance(source, pv.DataSet) else pv.wrap(source)
+    except Exception:  # noqa: BLE001  (pyvista raises assorted types for what it cannot wrap)
+        grid = None
     if not isinstance(grid, pv.ImageData):
         raise TypeError(f"{who} takes {ACCEPTED}; got {_type_name(source)}, which is not a regular grid: "
                         "resample it onto a pyvista.ImageData first (e.g. ImageData.sample)")
