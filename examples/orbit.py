@@ -7,7 +7,6 @@ import argparse
 import time
 
 import numpy as np
-import warp as wp
 
 import warpvol as wv
 
@@ -24,7 +23,6 @@ def main():
     p.add_argument("--headless", action="store_true", help="only write the PNG, show no window")
     args = p.parse_args()
 
-    wp.config.log_level = wp.LOG_WARNING
     volume = wv.load(args.input or wv.sample_path())
     w, h = args.size
     # 8-bit frames on black: what a movie or a screen shows, a quarter of the float32 copy.

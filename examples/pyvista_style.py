@@ -5,8 +5,6 @@
 
 import argparse
 
-import warp as wp
-
 import warpvol as wv
 
 
@@ -23,7 +21,6 @@ def main():
     p.add_argument("--headless", action="store_true", help="only write the PNG, show no window")
     args = p.parse_args()
 
-    wp.config.log_level = wp.LOG_WARNING
     volume = wv.load(args.input or wv.sample_path())
     image = wv.render(volume, cmap=args.cmap, clim=args.clim, opacity=args.opacity, blending=args.blending,
                       width=args.size[0], height=args.size[1], device=args.device)

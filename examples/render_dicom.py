@@ -5,8 +5,6 @@
 
 import argparse
 
-import warp as wp
-
 import warpvol as wv
 
 
@@ -21,7 +19,6 @@ def main():
     p.add_argument("--headless", action="store_true", help="only write the PNG, show no window")
     args = p.parse_args()
 
-    wp.config.log_level = wp.LOG_WARNING
     volume = wv.load(args.input or wv.sample_path())
     print(volume)
     camera = wv.Camera.orbit(volume, azimuth=30, elevation=15)
