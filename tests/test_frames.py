@@ -3,11 +3,9 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import requires_data
 from scipy import ndimage
 
 import warpvol as wv
-from warpvol.cli import sample_path
 
 W, H = 24, 20
 
@@ -112,11 +110,27 @@ def test_render_many_reuses_two_buffers_over_200_frames(device):
     assert len(r._launches) <= 4, "recorded launches stay bounded"
 
 
-def test_render_many_refuses_stats():
+def test_render_many_refuses_stats_when_called():
     vol, tf = scene()
     r = wv.Renderer(vol, tf, device="cpu")
     with pytest.raises(ValueError, match="render_many does not record stats"):
-        next(r.render_many([wv.Camera.orbit(vol)], stats=True))
+        r.render_many([wv.Camera.orbit(vol)], stats=True)  # at the call, not at the first frame
+    with pytest.raises(ValueError, match="width must be an integer"):
+        r.render_many([wv.Camera.orbit(vol)], width=0)
+
+
+def test_render_many_is_a_generator_as_documented():
+    """Issue #19: ``len(r.render_many(...))`` failed where the README suggested a list."""
+    import inspect
+
+    vol, tf = scene()
+    r = wv.Renderer(vol, tf, device="cpu", width=8, height=8)
+    frames = r.render_many([wv.Camera.orbit(vol, azimuth=a) for a in (0, 90, 180)])
+    assert inspect.isgenerator(frames)
+    with pytest.raises(TypeError):
+        len(frames)
+    assert len(list(frames)) == 3 and list(frames) == []  # one pass
+    assert "returns a generator" in wv.Renderer.render_many.__doc__
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -154,9 +168,8 @@ def test_euclidean_skipping_is_lossless_on_an_analytic_scene(device, blending):
         assert r.stats.mean_steps < steps_none, "it did skip"
 
 
-@requires_data(sample_path())
 def test_euclidean_skipping_is_lossless_on_the_bundled_ct(device):
-    vol = wv.load(sample_path(), progress=False)
+    vol = wv.load(wv.sample_path(), progress=False)
     r = wv.Renderer(vol, "ct-bone", device=device, width=48, height=48)
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=10)
     base = r.render(cam, skip="none", stats=True)

@@ -13,17 +13,12 @@ import argparse
 import os
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 from . import movie_cli
+from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS
 from .transfer import PRESETS
-
-
-def sample_path() -> Path:
-    """The bundled CT head phantom (128×128×28 DICOM series, BSD-2; see its LICENSE)."""
-    return Path(str(resources.files("warpvol") / "data" / "ct_head_phantom_128px"))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -97,7 +92,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=float, default=None, help="sample step in mm (default: half the smallest spacing)")
     r.add_argument("--interpolation", choices=INTERPOLATIONS, default="texture")
     r.add_argument("--skip", choices=("auto",) + SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
-    r.add_argument("--shade", action="store_true", help="gradient shading")
+    r.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
+                   help="gradient shading (default: on for --blending isosurface only)")
     r.add_argument("--background", default="black", help="background colour (default: black)")
     add_loader_arguments(r)
 
@@ -112,6 +108,10 @@ def _parser() -> argparse.ArgumentParser:
 
     view_cli.add_subparser(sub)
     sub.choices["view"].set_defaults(func=view_cli.run)
+    for command in sub.choices.values():  # quiet by default; the details on request (warpvol/log.py)
+        command.add_argument("-v", "--verbose", action="store_true",
+                             help="log details to stderr: the transfer function chosen and why, the device, "
+                                  "Warp's start-up and kernel loads")
     return p
 
 
@@ -149,7 +149,6 @@ def _render(args) -> int:
     from .image import save_png  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
-    wp.config.log_level = wp.LOG_WARNING
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     renderer = Renderer(volume, args.preset, device=args.device, settings=settings)
     camera = Camera.orbit(volume, azimuth=args.azimuth, elevation=args.elevation, zoom=args.zoom)
@@ -184,6 +183,10 @@ def main(argv=None) -> int:
             args = _parser().parse_args(argv)
         except SystemExit as exc:  # --help, --version and usage errors (already printed)
             return exc.code if isinstance(exc.code, int) else 2
+        if args.verbose:
+            from .log import verbose  # noqa: PLC0415
+
+            verbose()
         return args.func(args)
     except KeyboardInterrupt:  # Ctrl-C: one line and the shell's status for SIGINT, no traceback
         print("warpvol: interrupted", file=sys.stderr)

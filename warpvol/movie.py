@@ -334,7 +334,8 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
     anything is rendered.
 
     Args:
-        volume: A :class:`Volume`, or a :class:`Renderer` to reuse (its transfer function,
+        volume: A :class:`Volume` (or what :func:`as_volume` takes: a path, a (z, y, x) array, a
+            ``pyvista.ImageData``), or a :class:`Renderer` to reuse (its transfer function,
             device and default settings; ``tf`` and ``device`` must then be left out).
         path: Output file: ``.mp4`` / ``.mov`` (H.264), ``.webm`` (VP9) or ``.gif``.
         tf: Transfer function or preset name; the modality's default when omitted.
@@ -352,6 +353,7 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
             frames / fps / settings.
         FileNotFoundError: The output folder does not exist.
     """
+    from .inputs import as_volume  # noqa: PLC0415
     from .renderer import Renderer, _check_volume  # noqa: PLC0415
     from .settings import RenderSettings  # noqa: PLC0415
 
@@ -367,6 +369,7 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
         renderer = volume
         s = renderer.frame_settings(settings, **setting_kwargs)
     else:
+        volume = as_volume(volume, "write_orbit")  # a path, an array or a grid, as render takes them
         _check_volume(volume, "write_orbit")  # before the cameras need its bounds
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")

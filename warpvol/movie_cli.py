@@ -6,6 +6,7 @@ ValueError / FileNotFoundError / RuntimeError for ``warpvol.cli.main`` to print 
 
 from __future__ import annotations
 
+import argparse
 import time
 
 from .march import BLENDINGS, SKIPS
@@ -33,7 +34,8 @@ def add_subparser(subparsers) -> None:
     o.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
     o.add_argument("--skip", choices=("auto",) + SKIPS, default=None,
                    help="empty-space skipping (default: the renderer's)")
-    o.add_argument("--shade", action="store_true", help="gradient shading")
+    o.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
+                   help="gradient shading (default: on for --blending isosurface only)")
     o.add_argument("--background", default="black", help="background colour (default: black)")
     o.add_argument("--series", default=None, help="SeriesInstanceUID (or index) when a folder holds several")
     o.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -41,8 +43,6 @@ def add_subparser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
-    import warp as wp  # noqa: PLC0415
-
     from .camera import check_orbit  # noqa: PLC0415
     from .cli import sample_path  # noqa: PLC0415  (cli imports this module)
     from .io import load  # noqa: PLC0415
@@ -58,7 +58,6 @@ def run(args) -> int:
     RenderSettings.from_kwargs(**settings)
     path = check_movie(args.output, width, height, args.frames, args.fps)
     check_orbit(zoom=args.zoom, elevation=args.elevation)
-    wp.config.log_level = wp.LOG_WARNING
     volume = load(args.input or sample_path(), series=args.series, progress=not args.no_progress)
     t0 = time.perf_counter()
     try:

@@ -12,7 +12,9 @@ import warp as wp
 from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
+from .inputs import as_volume
 from .limits import INT32_MAX, check_strides
+from .log import init_warp, logger
 from .march import get_kernel
 from .march.kernel import built_configs
 from .march.params import RayParams, VolumeGeometry, ray_params, shade_params
@@ -29,8 +31,8 @@ _TEXTURE_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dt
 
 
 def default_transfer_function(volume: Volume, **kwargs) -> TransferFunction:
-    """``ct-bone`` for CT, ``mr-default`` over the value range otherwise (an alias of
-    :meth:`TransferFunction.default_for`)."""
+    """``ct-bone`` for CT (by modality, or by HU-like values without one), ``mr-default`` over
+    the value range otherwise (an alias of :meth:`TransferFunction.default_for`)."""
     return TransferFunction.default_for(volume, **kwargs)
 
 
@@ -62,8 +64,7 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
 
 def _check_volume(volume: Volume, who: str) -> None:
     if not isinstance(volume, Volume):
-        hint = "; wrap an array with warpvol.Volume(data, spacing=...)" if isinstance(volume, np.ndarray) else ""
-        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}{hint}")
+        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}; warpvol.as_volume makes one")
     nz, ny, nx = volume.shape
     if nz * ny * nx > INT32_MAX:
         raise ValueError(
@@ -75,6 +76,7 @@ def _check_volume(volume: Volume, who: str) -> None:
 
 def _device(device):
     """``wp.get_device(device)``, with an error that names the device and lists the valid ones."""
+    init_warp()  # the runtime's start, without the CUDA-driver warning of a CPU-only machine
     try:
         return wp.get_device(device)
     except Exception as exc:  # Warp raises ValueError or RuntimeError depending on the name
@@ -90,10 +92,14 @@ class Renderer:
     only the lookup table and the skip maps.
 
     Args:
-        volume: The :class:`Volume` to draw.
-        tf: A :class:`TransferFunction` or preset name; the modality's default when omitted.
+        volume: The :class:`Volume` to draw, or what :func:`~warpvol.as_volume` turns into one: a
+            path, a NumPy array indexed (z, y, x), a ``pyvista.ImageData``.
+        tf: A :class:`TransferFunction` or preset name; chosen from the data when omitted
+            (:meth:`TransferFunction.default_for`).
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         settings: The :class:`RenderSettings` frames use unless told otherwise.
+        spacing, origin: (x, y, z) mm of an array (PyVista's ``ImageData`` order); ``scale``,
+            ``translate``: the same in napari's (z, y, x) order. See :func:`~warpvol.as_volume`.
         **defaults: Setting fields to change in ``settings`` (e.g. ``skip="anisotropic"``,
             ``block_size=2``, ``interpolation="exact"``); see :class:`RenderSettings`.
 
@@ -118,7 +124,9 @@ class Renderer:
     not per thread).
     """
 
-    def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None, **defaults):
+    def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
+                 spacing=None, origin=None, scale=None, translate=None, **defaults):
+        volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         _check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
             bad = int(np.count_nonzero(~np.isfinite(volume.data)))
@@ -147,6 +155,7 @@ class Renderer:
         self.last_tf_update_ms: float | None = None
         self.tf = None
         self.set_transfer_function(resolve_transfer_function(volume, tf))
+        logger.debug("Renderer on %s: %r, transfer function %r", self.device, volume, self.tf)
 
     # -- compatibility views of the default settings ------------------------------------------
     @property
@@ -223,6 +232,8 @@ class Renderer:
             wp.synchronize_device(self.device)
             self.last_tf_update_ms = (time.perf_counter() - t0) * 1e3
             self._skip_keys[B] = (key, needs)
+            logger.debug("skip maps (block %d, %s) built in %.1f ms", B, ", ".join(sorted(needs)) or "bounds",
+                         self.last_tf_update_ms)
         return maps.struct(skip)
 
     # -- configuration ------------------------------------------------------------------------
@@ -396,11 +407,15 @@ class Renderer:
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):
-        """Render a sequence of cameras; yields host images (like :meth:`render`) in order.
+        """Render a sequence of cameras; returns a generator of host images (like :meth:`render`),
+        in order.
 
-        On a CUDA device the march of frame k + 1 overlaps the copy of frame k to pinned host
-        memory (two device buffers, two pinned buffers, a copy stream); on the CPU frames are
-        rendered one after another.
+        A generator, not a list: frames are made as they are asked for, so an orbit of any length
+        holds two frames at a time (``len()`` is not defined: ``len(cameras)`` is the count, and
+        ``list(r.render_many(cameras))`` keeps every frame). The settings are checked here, when
+        it is called, not at the first frame. On a CUDA device the march of frame k + 1 overlaps
+        the copy of frame k to pinned host memory (two device buffers, two pinned buffers, a copy
+        stream); on the CPU frames are rendered one after another.
 
         Args:
             cameras: An iterable of :class:`Camera`.
@@ -418,18 +433,22 @@ class Renderer:
             raise ValueError("render_many does not record stats or depth; use render for those frames")
         from .pipeline import overlapped_frames  # noqa: PLC0415
 
-        yield from overlapped_frames(self, cameras, s, reuse_buffers)
+        return overlapped_frames(self, cameras, s, reuse_buffers)
 
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None, cmap=None, clim=None,
            opacity=None, opacity_unit_distance: float | None = None, settings: RenderSettings | None = None,
-           **kwargs) -> np.ndarray:
+           spacing=None, origin=None, scale=None, translate=None, **kwargs) -> np.ndarray:
     """Render ``volume`` once and return a (height, width, 4) image (see :meth:`Renderer.render`).
 
+    ``volume`` is a :class:`Volume`, a path, a NumPy array indexed (z, y, x) or a
+    ``pyvista.ImageData`` (:func:`~warpvol.as_volume`), an array placed by ``spacing`` /
+    ``origin`` in (x, y, z) or napari's ``scale`` / ``translate`` in (z, y, x).
     ``tf`` is a :class:`TransferFunction` or preset name; alternatively give PyVista's ``cmap``,
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
     """
+    volume = as_volume(volume, "render", spacing=spacing, origin=origin, scale=scale, translate=translate)
     _check_volume(volume, "render")  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)
     s = RenderSettings.from_kwargs(settings, **kwargs)

@@ -65,8 +65,6 @@ def run(args) -> int:
         print(f"warpvol view needs the viewer extra ({', '.join(missing)} missing): pip install 'warpvol[viewer]'",
               file=sys.stderr)
         return 2
-    import warp as wp  # noqa: PLC0415
-
     from ..cli import load_from_args, sample_path  # noqa: PLC0415
     from . import Viewer  # noqa: PLC0415
 
@@ -77,7 +75,6 @@ def run(args) -> int:
     except ValueError as exc:
         print(f"warpvol: error: {exc}", file=sys.stderr)
         return 2
-    wp.config.log_level = wp.LOG_WARNING
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size,
                     still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
