@@ -187,8 +187,8 @@ def test_write_orbit_refuses_bad_arguments_before_rendering(tmp_path, volume):
         write_orbit(volume, tmp_path / "o.gif", frames=N, dtype="float32")
     with pytest.raises(ValueError, match="frames must be a positive integer"):
         write_orbit(volume, tmp_path / "o.gif", frames=0, device="cpu")
-    with pytest.raises(TypeError, match="warpvol.Volume"):
-        write_orbit(np.zeros((4, 4, 4)), tmp_path / "o.gif", frames=N)
+    with pytest.raises(TypeError, match="write_orbit takes a warpvol.Volume, a path .* got object"):
+        write_orbit(object(), tmp_path / "o.gif", frames=N)
     with pytest.raises(TypeError, match="unknown render setting"):
         write_orbit(volume, tmp_path / "o.gif", frames=N, widht=W)
     assert list(tmp_path.iterdir()) == []
@@ -196,3 +196,13 @@ def test_write_orbit_refuses_bad_arguments_before_rendering(tmp_path, volume):
 
 def test_gif_frame_times_are_whole_centiseconds():
     assert [gif_frame_ms(f) for f in (30, 25, 24, 10, 1000)] == [30, 40, 40, 100, 10]
+
+
+def test_write_orbit_takes_an_array_as_render_does(tmp_path):
+    from PIL import Image
+
+    data = np.zeros((8, 10, 12), np.float32)
+    data[2:6, 3:7, 4:8] = 1.0
+    path = write_orbit(data, tmp_path / "a.gif", frames=3, width=16, height=16, device="cpu", progress=False)
+    with Image.open(path) as im:
+        assert im.n_frames == 3 and im.size == (16, 16)
