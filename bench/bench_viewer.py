@@ -120,7 +120,7 @@ def main(argv=None) -> int:
         session.warm_up_one()
     raw = asyncio.run(_measure(session, args.events, args.stills, args.edits))
     record = {"scene": args.scene, "size": args.size, "tf": tf.name,
-              "interactive_size": session.frame_settings("interactive")["width"],
+              "interactive_size": session.frame_settings("interactive").width,
               **{f"median_{k}": _median([v for v in vals if v is not None]) for k, vals in raw.items()},
               "frames": {k: len(v) for k, v in raw.items()}}
     print(json.dumps(record, indent=1))

@@ -14,7 +14,7 @@ import pytest
 import warpvol as wv
 from warpvol.cli import sample_path
 from warpvol.viewer import interaction as ia
-from warpvol.viewer.state import ViewSettings, nodes_to_tf, parse_color, render_settings, tf_to_nodes
+from warpvol.viewer.state import ViewSettings, frame_settings, nodes_to_tf, parse_color, tf_to_nodes
 
 vtk = pytest.importorskip("vtkmodules.vtkRenderingCore")
 
@@ -171,18 +171,54 @@ def test_trackball_refuses_malformed_events(event):
 
 
 # -- settings -------------------------------------------------------------------------------------
-def test_render_settings_mapping():
-    s = ViewSettings(shade=True, ambient=0.3, background=(0.1, 0.2, 0.3), step_factor=1.0)
-    full = render_settings(s, 320, 200, default_step=0.25, tf_domain=(-1000, 3000))
-    assert full["width"] == 320 and full["height"] == 200
-    assert full["step"] == pytest.approx(0.5)  # one voxel = twice the default half-voxel step
-    assert full["lighting"] == dict(ambient=0.3, diffuse=0.7, specular=0.2, specular_power=10.0)
-    assert full["isovalue"] is None and full["dtype"] == "uint8" and full["background"] == (0.1, 0.2, 0.3)
-    coarse = render_settings(s, 320, 200, default_step=0.25, tf_domain=(-1000, 3000), interactive=True)
-    assert (coarse["width"], coarse["height"]) == (160, 100) and coarse["step"] == pytest.approx(1.0)
-    iso = render_settings(s.replace(blending="isosurface"), 8, 8, default_step=1, tf_domain=(-1000, 3000))
-    assert iso["isovalue"] == pytest.approx(1000.0)
-    assert render_settings(ViewSettings(), 8, 8, default_step=0.4, tf_domain=(0, 1))["step"] == pytest.approx(0.4)
+def test_frame_settings_are_the_render_settings_at_the_frame_size():
+    s = ViewSettings().replace(shade=True, ambient=0.3, background=(0.1, 0.2, 0.3), blending="isosurface",
+                               isovalue=1000.0)
+    full = frame_settings(s, 320, 200, step=0.5)
+    assert isinstance(full, wv.RenderSettings) and (full.width, full.height) == (320, 200)
+    assert full.step == pytest.approx(0.5) and full.dtype == "uint8" and full.background == (0.1, 0.2, 0.3)
+    assert full.lighting == wv.Lighting(ambient=0.3) and full.resolved_shade and full.isovalue == (1000.0,)
+    coarse = frame_settings(s, 320, 200, step=0.5, interactive=True)
+    assert (coarse.width, coarse.height) == (160, 100) and coarse.step == pytest.approx(1.0)
+
+
+def test_view_settings_keep_no_defaults_of_their_own():
+    """Issue #18: the viewer's settings are the library's RenderSettings (its defaults, its checks)."""
+    v = ViewSettings()
+    assert v.render == wv.RenderSettings(dtype="uint8")
+    lighting = wv.Lighting()
+    assert (v.ambient, v.diffuse, v.specular, v.specular_power) == (lighting.ambient, lighting.diffuse,
+                                                                     lighting.specular, lighting.specular_power)
+    r = wv.RenderSettings()
+    assert (v.blending, v.interpolation, v.skip, v.block_size, v.background) == (
+        r.blending, r.interpolation, r.skip, r.block_size, r.background)
+
+
+def test_every_page_control_reaches_the_frame(session):
+    """Each control the page sends changes the RenderSettings of the next frame (none dropped)."""
+    from warpvol.viewer.app import SETTING_KEYS
+
+    changes = dict(blending="isosurface", isovalue=123.0, shade=False, ambient=0.35, diffuse=0.45, specular=0.55,
+                   specular_power=33.0, step_factor=1.5, interpolation="exact", skip="block", block_size=8,
+                   background="#336699", cmap="gray", preset="ct-skin")
+    assert set(changes) >= set(SETTING_KEYS), set(SETTING_KEYS) - set(changes)
+    for key, value in changes.items():
+        session.update(**{key: value})
+    f = session.frame_settings("still")
+    assert (f.blending, f.isovalue, f.resolved_shade, f.interpolation, f.skip, f.block_size) == (
+        "isosurface", (123.0,), False, "exact", "block", 8)
+    assert f.lighting == wv.Lighting(ambient=0.35, diffuse=0.45, specular=0.55, specular_power=33.0)
+    assert f.step == pytest.approx(1.5 * min(session.volume.spacing)) and session.control("step_factor") == 1.5
+    assert f.background == pytest.approx((0x33 / 255, 0x66 / 255, 0x99 / 255))
+    assert session.settings.cmap == "gray" and session.tf.name == "ct-skin"
+
+
+def test_viewer_takes_the_librarys_render_settings(volume):
+    pytest.importorskip("trame")
+    v = wv.Viewer(volume, device="cpu", settings=wv.RenderSettings(blending="maximum", step=0.7))
+    assert v.settings.render.blending == "maximum" and v.session.frame_settings("still").step == pytest.approx(0.7)
+    v.settings = wv.RenderSettings(blending="minimum")
+    assert v.settings.blending == "minimum" and v.session.frame_settings("still").dtype == "uint8"
 
 
 @pytest.mark.parametrize("change", [dict(blending="bogus"), dict(ambient=2.0), dict(ambient="x"), dict(block_size=3.5),
@@ -215,10 +251,9 @@ def test_device_composite_matches_the_host_one(volume):
     from warpvol.viewer.session import Session
 
     s = Session(volume, device="cpu", size=(40, 30))
-    st = s.frame_settings("still")
-    st["background"] = (0.2, 0.4, 0.6)
-    float_frame = s.renderer.render(s.camera, frames.to_settings(st).replace(dtype="float32"))
-    ref = wv.to_uint8(wv.composite(float_frame, st["background"]))
+    st = s.frame_settings("still").replace(background=(0.2, 0.4, 0.6))
+    float_frame = s.renderer.render(s.camera, st.replace(dtype="float32"))
+    ref = wv.to_uint8(wv.composite(float_frame, st.background))
     got = frames.render_frame(s.renderer, s.camera, st)
     assert got.dtype == np.uint8 and got.shape == (30, 40, 3)
     assert np.abs(got.astype(int) - ref).max() <= 1  # rounding half up vs NumPy's half to even

@@ -40,9 +40,14 @@ class Viewer:
         allow_origins: Web-page origins, besides the viewer's own page, allowed to connect (a
             reverse proxy's, e.g. ``"https://proxy.example:8443"``).
         spacing, origin: (x, y, z) mm of an array; ``scale``, ``translate``: napari's, (z, y, x).
+        settings: The :class:`~warpvol.RenderSettings` to start from (blending, step, skip,
+            shading, lighting, isovalue, background...); the library's defaults when omitted.
+            Frames are 8-bit and their size follows the page.
 
     ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
-    re-renders every connected page. ``screenshot()`` returns the current full-quality frame.
+    re-renders every connected page (``settings`` is a :class:`ViewSettings`: its ``render``
+    is a RenderSettings; assign a ViewSettings or a RenderSettings). ``screenshot()`` returns the
+    current full-quality frame.
 
     Access: the server makes a random token, and :attr:`url` carries it; a page without it gets
     nothing, nor does a page from another origin (docs/viewer.md, "Who can connect").
@@ -50,7 +55,7 @@ class Viewer:
 
     def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512),
                  still_format: str = "jpeg", allow_open=None, allow_origins=(), spacing=None, origin=None, scale=None,
-                 translate=None):
+                 translate=None, settings=None):
         from .access import Access  # noqa: PLC0415
         from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
         from .session import Session  # noqa: PLC0415
@@ -59,7 +64,7 @@ class Viewer:
         volume = as_volume(volume, "Viewer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         if still_format not in ("jpeg", "png"):
             raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
-        self.session = Session(volume, tf, device=device, size=size, still_format=still_format)
+        self.session = Session(volume, tf, device=device, size=size, still_format=still_format, render=settings)
         self.app = ViewerApp(self.session, max_size=max_size, access=access)
         self.server = self.app.server
         self._thread = None
@@ -91,8 +96,14 @@ class Viewer:
         return self.session.settings
 
     @settings.setter
-    def settings(self, settings: ViewSettings) -> None:
-        self.update(**settings.to_dict())
+    def settings(self, settings) -> None:
+        from ..settings import RenderSettings  # noqa: PLC0415
+
+        if isinstance(settings, RenderSettings):
+            settings = self.session.settings.replace(render=settings.replace(dtype="uint8"))
+        if not isinstance(settings, ViewSettings):
+            raise TypeError(f"settings must be a ViewSettings or a RenderSettings, got {type(settings).__name__}")
+        self.update(**settings.fields())
 
     @property
     def volume(self) -> Volume:

@@ -29,7 +29,7 @@ from .scheduler import FrameScheduler
 from .session import Session, encode
 from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
 
-#: Controls that map 1:1 onto ViewSettings fields (state key == field name).
+#: The controls (state key == name): Session.control reads each, Session.update sets it.
 SETTING_KEYS = ("preset", "cmap", "blending", "isovalue", "shade", "ambient", "diffuse", "specular",
                 "specular_power", "step_factor", "interpolation", "skip", "block_size")
 _ids = itertools.count()
@@ -156,7 +156,7 @@ class ViewerApp:
         color, opacity = tf_to_nodes(shown)
         self._syncing = True
         try:
-            self.state.update({k: getattr(s, k) for k in SETTING_KEYS})
+            self.state.update({k: self.session.control(k) for k in SETTING_KEYS})
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
                                    volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
@@ -181,7 +181,7 @@ class ViewerApp:
             if self._syncing:
                 return
             value = kwargs[key]
-            current = getattr(self.session.settings, key)
+            current = self.session.control(key)
             if value == (to_hex(current) if key == "background" else current):
                 return  # our own echo (e.g. after a preset change): nothing to do
             try:

@@ -10,28 +10,21 @@ from __future__ import annotations
 import numpy as np
 
 from ..renderer import Renderer
-from ..settings import Lighting, RenderSettings
-
-
-def to_settings(settings: dict) -> RenderSettings:
-    """The :class:`RenderSettings` for ``settings`` as from ``state.render_settings`` (validated)."""
-    kw = dict(settings)
-    kw["lighting"] = Lighting(**kw["lighting"])
-    return RenderSettings(**kw)
+from ..settings import RenderSettings
 
 
 def make_renderer(volume, tf, device=None, block_size: int = 4) -> Renderer:
     return Renderer(volume, tf, device=device, block_size=block_size)
 
 
-def render_frame(renderer: Renderer, camera, settings: dict) -> np.ndarray:
-    """(H, W, 3) uint8 RGB on ``settings["background"]``."""
-    return np.ascontiguousarray(renderer.render(camera, to_settings(settings))[..., :3])
+def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.ndarray:
+    """(H, W, 3) uint8 RGB on ``settings.background``."""
+    return np.ascontiguousarray(renderer.render(camera, settings)[..., :3])
 
 
-def mean_samples(renderer: Renderer, camera, settings: dict) -> float:
+def mean_samples(renderer: Renderer, camera, settings: RenderSettings) -> float:
     """Mean volume samples per ray for this frame (renders it once more, with counters on)."""
-    return renderer.render_device(camera, to_settings(settings).replace(stats=True)).stats.mean_samples
+    return renderer.render_device(camera, settings.replace(stats=True)).stats.mean_samples
 
 
 def set_transfer_function(renderer: Renderer, tf) -> None:

@@ -20,10 +20,11 @@ import numpy as np
 from .. import transfer
 from ..camera import Camera
 from ..march import BLENDINGS
+from ..settings import RenderSettings
 from ..transfer import TransferFunction
 from . import frames
 from .interaction import Trackball
-from .state import ViewSettings, colormap_nodes, nodes_to_tf, render_settings, tf_to_nodes
+from .state import ViewSettings, colormap_nodes, frame_settings, in_range, nodes_to_tf, tf_to_nodes
 
 log = logging.getLogger("warpvol.viewer")
 
@@ -87,9 +88,15 @@ class Session:
     """
 
     def __init__(self, volume, tf=None, device=None, size=(512, 512), settings: ViewSettings | None = None,
-                 still_format: str = "jpeg", max_pixels: int | None = None):
+                 still_format: str = "jpeg", max_pixels: int | None = None, render: RenderSettings | None = None):
         preset = tf if isinstance(tf, str) else default_preset(volume)
-        self.settings = settings or ViewSettings(preset=preset, isovalue=_mid(volume))
+        if settings is None:  # the library's settings (or the caller's), an isovalue to start from
+            base = RenderSettings() if render is None else render
+            if not isinstance(base, RenderSettings):
+                raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(base).__name__}")
+            iso = base.isovalue or (_mid(volume),)
+            settings = ViewSettings(render=base.replace(dtype="uint8", isovalue=iso), preset=preset)
+        self.settings = settings
         self.device = device
         self.volume = volume
         self.renderer = frames.make_renderer(volume, tf if tf is not None else preset, device,
@@ -144,12 +151,23 @@ class Session:
         self._pending_tf = tf
         self.touch()
 
+    def control(self, name: str):
+        """The value a page control shows: a ViewSettings field or control, or ``step_factor``
+        (the step in units of the smallest voxel spacing)."""
+        if name == "step_factor":
+            # rounded: the mm step is float32, and the page's slider moves in 0.05 voxels
+            return round(self.settings.render.step_for(self.volume.spacing) / float(min(self.volume.spacing)), 6)
+        return getattr(self.settings, name)
+
     def update(self, **changes) -> ViewSettings:
         """Validated settings change (ValueError on bad input, old settings kept); a new preset
         also replaces the transfer function; switching to isosurface turns shading on."""
+        if "step_factor" in changes:  # the page's step is in voxels: RenderSettings' is in mm
+            changes["step"] = in_range("step_factor", changes.pop("step_factor")) * float(min(self.volume.spacing))
         new = self.settings.replace(**changes)
         if new.blending == "isosurface" and self.settings.blending != "isosurface" and "shade" not in changes:
-            new = new.replace(shade=True)  # unshaded, an isosurface is a flat silhouette (as RenderSettings)
+            # shading back to "auto": on for the isosurface (a flat silhouette otherwise), off again after
+            new = new.replace(render=new.render.replace(shade=None))
         if "preset" in changes and (new.preset != self.settings.preset or self.tf.name != new.preset):
             self.set_tf(TransferFunction.preset(new.preset, value_range=self.volume.value_range))
         if "cmap" in changes or "preset" in changes:
@@ -180,7 +198,8 @@ class Session:
         with self._lock:
             self.volume, self.renderer, self.tf = volume, renderer, renderer.tf
             self._pending_tf = None
-            self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset")
+            # the step follows the new voxels (None: half the smallest spacing), as a new Renderer's would
+            self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset", step=None)
             self.trackball.home(Camera.orbit(volume))
         self.touch()
 
@@ -197,10 +216,11 @@ class Session:
         """Whether a still frame at the pixel cap is smaller than the full-resolution one."""
         return self.frame_size("still") != self.frame_size("full")
 
-    def frame_settings(self, quality="full") -> dict:
+    def frame_settings(self, quality="full") -> RenderSettings:
+        """The :class:`RenderSettings` of a frame of ``quality`` (size, step, 8-bit output)."""
         w, h = self.frame_size(quality)
-        return render_settings(self.settings, w, h, default_step=self.renderer.default_step(),
-                               tf_domain=self.tf.domain, interactive=quality == "interactive")
+        return frame_settings(self.settings, w, h, self.settings.render.step_for(self.volume.spacing),
+                              interactive=quality == "interactive")
 
     def render(self, quality="full", size=None) -> np.ndarray:
         """(H, W, 3) uint8 of the current state (``size=(w, h)``: exactly that size); records
@@ -210,14 +230,14 @@ class Session:
             camera = self.camera
             s = self.frame_settings(quality)  # block size included: the renderer keeps maps per size
             if size is not None:
-                s.update(width=int(size[0]), height=int(size[1]))
+                s = s.replace(width=int(size[0]), height=int(size[1]))
             tf, self._pending_tf = self._pending_tf, None
             if tf is not None:
                 frames.set_transfer_function(self.renderer, tf)
             t0 = time.perf_counter()
             rgb = frames.render_frame(self.renderer, camera, s)
             self.timings["render_ms"] = (time.perf_counter() - t0) * 1e3
-            self._built.add(self.renderer.config(frames.to_settings(s)))
+            self._built.add(self.renderer.config(s))
             if tf is not None:
                 self.timings["tf_ms"] = frames.tf_update_ms(self.renderer)
         return rgb
@@ -240,9 +260,9 @@ class Session:
     # -- kernels: which are built, which to build ahead -----------------------------------------
     def _config(self, quality, **changes):
         s = self.settings.replace(**changes) if changes else self.settings
-        fs = render_settings(s, *self.frame_size(quality), default_step=self.renderer.default_step(),
-                             tf_domain=self.tf.domain, interactive=quality == "interactive")
-        return self.renderer.config(frames.to_settings(fs))
+        fs = frame_settings(s, *self.frame_size(quality), s.render.step_for(self.volume.spacing),
+                            interactive=quality == "interactive")
+        return self.renderer.config(fs)
 
     def needs_compile(self, quality) -> str:
         """What a frame of ``quality`` would compile first (e.g. ``"isosurface, shaded"``), or ""."""

@@ -1,27 +1,30 @@
-"""Viewer settings: what the page's controls set, validated, and mapped onto render settings.
+"""Viewer settings: what the page's controls set, validated, and the frames' render settings.
 
-:class:`ViewSettings` holds one field per control. The render-facing fields carry the names of
-``warpvol.RenderSettings`` (blending, step, interpolation, skip, block_size, shade, lighting,
-isovalue, background), so :func:`render_settings` is a 1:1 mapping. Every value that arrives
-from the browser goes through :meth:`ViewSettings.replace`, which raises ``ValueError`` with a
-message fit for the page; the server never trusts the client.
+:class:`ViewSettings` wraps the library's :class:`~warpvol.RenderSettings` (blending, step,
+interpolation, skip, block size, shading and lighting, isovalue, background: its fields, its
+defaults and its checks) and adds what only a viewer has: the preset and colour-map menus and how
+coarse frames are while the user moves. Controls are read by name (``settings.ambient``,
+``settings.blending``); :meth:`ViewSettings.replace` routes each change to its place. Every value
+from the browser goes through it, and a refusal is a ``ValueError`` with a message for the page:
+the server never trusts the client.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from .. import limits
-from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
+from ..settings import RenderSettings
 from ..transfer import PRESETS, TransferFunction
 
 #: Colour maps offered in the editor's menu ("preset": the preset's own colours).
 COLORMAPS = ("preset", "gray", "bone", "viridis", "magma", "inferno", "plasma", "coolwarm", "hot", "jet")
 
-#: (lo, hi) of each numeric control; the slider spans it and the server refuses values outside.
+#: (lo, hi) of each slider: the page cannot ask for more than its control offers, and the server
+#: refuses values outside (a subset of what RenderSettings accepts).
 LIMITS = {
     "ambient": (0.0, 1.0),
     "diffuse": (0.0, 1.0),
@@ -32,82 +35,101 @@ LIMITS = {
     "interactive_scale": (0.1, 1.0),
     "interactive_step_factor": (1.0, 8.0),
 }
-CHOICES = {
-    "blending": BLENDINGS,
-    "interpolation": INTERPOLATIONS,
-    "skip": ("auto",) + SKIPS,
-    "preset": PRESETS,
-    "cmap": COLORMAPS,
-}
+#: Controls that are RenderSettings fields (or its flat lighting names), read and set through it.
+RENDER_CONTROLS = ("blending", "interpolation", "skip", "block_size", "shade", "isovalue", "background",
+                   "ambient", "diffuse", "specular", "specular_power", "step")
+_LIGHT = ("ambient", "diffuse", "specular", "specular_power")
+
+
+def _frame_defaults() -> RenderSettings:
+    return RenderSettings(dtype="uint8")  # what a page shows: 8-bit frames written by the kernel
 
 
 @dataclass(frozen=True)
 class ViewSettings:
-    """Everything the controls set. ``step_factor`` is the step in units of the smallest voxel
-    spacing (0.5: the renderer's default); ``isovalue`` is in data units (None: the middle of the
-    transfer function's domain); ``background`` is RGB in 0–1. While the mouse moves or a slider
-    is dragged, frames render at ``interactive_scale`` of the size and ``interactive_step_factor``
-    times the step."""
+    """What the controls set: the frames' :class:`RenderSettings` and the viewer's own choices.
 
-    preset: str = "ct-bone"
+    Attributes:
+        render: The render settings of every frame (its width, height and step are set per
+            frame: the widget's size, coarser while moving).
+        preset: The transfer-function preset shown in the menu (None: none chosen yet).
+        cmap: The colour map of the editor's colour points (``"preset"``: the preset's own).
+        interactive_scale: Frame size while moving, as a fraction of the still frame's.
+        interactive_step_factor: Step while moving, as a multiple of the still frame's.
+    """
+
+    render: RenderSettings = field(default_factory=_frame_defaults)
+    preset: str | None = None
     cmap: str = "preset"
-    blending: str = "composite"
-    isovalue: float | None = None
-    shade: bool = False
-    ambient: float = 0.1
-    diffuse: float = 0.7
-    specular: float = 0.2
-    specular_power: float = 10.0
-    step_factor: float = 0.5
-    interpolation: str = "texture"
-    skip: str = "auto"
-    block_size: int = 4
-    background: tuple = (0.0, 0.0, 0.0)
     interactive_scale: float = 0.5
     interactive_step_factor: float = 2.0
 
     def __post_init__(self):
-        for f in fields(self):
-            object.__setattr__(self, f.name, check(f.name, getattr(self, f.name)))
+        if not isinstance(self.render, RenderSettings):
+            raise ValueError(f"render must be a warpvol.RenderSettings, got {type(self.render).__name__}")
+        if self.preset is not None and self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(PRESETS)}; got {self.preset!r}")
+        if self.cmap not in COLORMAPS:
+            raise ValueError(f"cmap must be one of {', '.join(COLORMAPS)}; got {self.cmap!r}")
+        for name in ("interactive_scale", "interactive_step_factor"):
+            object.__setattr__(self, name, in_range(name, getattr(self, name)))
+
+    def __getattr__(self, name):
+        """A control's value, read from the render settings (``settings.ambient``...)."""
+        if name.startswith("__") or name not in RENDER_CONTROLS:
+            raise AttributeError(name)
+        r = self.render
+        if name in _LIGHT:
+            return getattr(r.lighting, name)
+        if name == "shade":
+            return r.resolved_shade
+        if name == "isovalue":
+            return None if r.isovalue is None else r.isovalue[0]
+        return getattr(r, name)
 
     def replace(self, **changes) -> ViewSettings:
-        """A validated copy; unknown names raise ValueError."""
-        unknown = set(changes) - {f.name for f in fields(self)}
+        """A validated copy; ValueError (with a message for the page) on a bad or unknown name."""
+        own = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - own - set(RENDER_CONTROLS))
         if unknown:
-            raise ValueError(f"unknown viewer setting(s) {sorted(unknown)}")
+            raise ValueError(f"unknown viewer setting(s) {unknown}")
+        render = {k: check(k, changes.pop(k)) for k in list(changes) if k in RENDER_CONTROLS}
+        if render:
+            try:
+                changes["render"] = changes.get("render", self.render).replace(**render)
+            except TypeError as exc:  # RenderSettings says TypeError for a wrong kind of value
+                raise ValueError(str(exc)) from exc
         return replace(self, **changes)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def fields(self) -> dict:
+        """The fields, not expanded (``render`` stays a RenderSettings)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def check(name: str, value):
-    """``value`` converted for setting ``name``, or ValueError saying what is allowed."""
-    if name in CHOICES:
-        if value not in CHOICES[name]:
-            raise ValueError(f"{name} must be one of {', '.join(CHOICES[name])}; got {value!r}")
-        return value
-    if name == "shade":
-        if not isinstance(value, (bool, np.bool_)):
-            raise ValueError(f"shade must be true or false, got {value!r}")
-        return bool(value)
-    if name == "background":
-        return parse_color(value)
-    if name == "isovalue":
-        return None if value is None else _number(name, value)
+def in_range(name: str, value) -> float:
     lo, hi = LIMITS[name]
-    v = _number(name, value)
+    v = limits.float32(name, value)
     if not lo <= v <= hi:
         raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}], got {v:g}")
-    if name == "block_size":
-        if v != int(v):
-            raise ValueError(f"block_size must be an integer, got {value!r}")
-        return int(v)
     return v
 
 
-def _number(name, value) -> float:
-    return limits.float32(name, value)  # the value ends up in a kernel argument
+def check(name: str, value):
+    """A control's value as the page sent it, converted for RenderSettings (which checks the rest)."""
+    if name in LIMITS:  # sliders: their own range first
+        v = in_range(name, value)
+        if name == "block_size":
+            if v != int(v):
+                raise ValueError(f"block_size must be an integer, got {value!r}")
+            return int(v)
+        return v
+    if name == "shade" and not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"shade must be true or false, got {value!r}")
+    if name == "background":
+        return parse_color(value)
+    if name == "isovalue":
+        return None if value is None else limits.float32(name, value)
+    return value
 
 
 def parse_color(value) -> tuple:
@@ -133,26 +155,15 @@ def to_hex(rgb) -> str:
     return "#" + "".join(f"{round(255 * c):02x}" for c in rgb)
 
 
-def render_settings(s: ViewSettings, width: int, height: int, *, default_step: float, tf_domain,
-                    interactive: bool = False) -> dict:
-    """The frame's render settings, named as ``warpvol.RenderSettings`` fields.
-
-    Interactive frames are ``interactive_scale`` smaller (at least 16 px) with a
-    ``interactive_step_factor`` larger step: coarse while moving, full quality at rest.
-    """
-    step = s.step_factor * 2.0 * default_step  # default_step is half the smallest spacing
+def frame_settings(s: ViewSettings, width: int, height: int, step: float, interactive: bool = False) -> RenderSettings:
+    """The :class:`RenderSettings` of one frame: ``s.render`` at this size and ``step`` (mm);
+    interactive frames are ``interactive_scale`` smaller (at least 16 px) with an
+    ``interactive_step_factor`` longer step: coarse while moving, full quality at rest."""
     if interactive:
         width = max(16, round(width * s.interactive_scale))
         height = max(16, round(height * s.interactive_scale))
         step *= s.interactive_step_factor
-    iso = s.isovalue if s.isovalue is not None else 0.5 * (tf_domain[0] + tf_domain[1])
-    return dict(
-        width=int(width), height=int(height), blending=s.blending, step=step,
-        interpolation=s.interpolation, skip=s.skip, block_size=s.block_size, shade=s.shade,
-        lighting=dict(ambient=s.ambient, diffuse=s.diffuse, specular=s.specular, specular_power=s.specular_power),
-        isovalue=iso if s.blending == "isosurface" else None,
-        background=s.background, dtype="uint8",
-    )
+    return s.render.replace(width=int(width), height=int(height), step=step, dtype="uint8")
 
 
 # -- transfer function <-> the colour/opacity editor's nodes ------------------------------------
