@@ -27,25 +27,27 @@ for deb in .whl/small/gl/*.deb /root/parts/small/gl/*.deb; do dpkg -x "$deb" /; 
 ldconfig
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1
+# cap SECONDS: at most $1 seconds, and never past END (each part gets what is left, a short call still ends)
+cap() { local left=$((end - SECONDS - 5)); [ "$left" -lt "$1" ] && echo $((left > 1 ? left : 1)) || echo "$1"; }
 python3 -c "import warp, trame; print('warp', warp.__version__)"
 python3 -c "import vtk, pyvista; print('vtk', vtk.vtkVersion.GetVTKVersion())" || echo "no vtk: PyVista is not compared"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
 # The card's floors (issue #17): texture-sample rate of coherent rays, uint8 1024² read-back.
 mkdir -p "$OUT/floor"
-timeout 60 python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
+timeout $(cap 60) python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
-timeout 150 python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
+timeout $(cap 150) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
 mkdir -p "$OUT/viewer" "$OUT/skip"
 # Viewer latencies through its own handlers (scripted drag, still frame, TF edit).
-timeout 100 python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
+timeout $(cap 100) python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
 # Compile stalls with an empty kernel cache: cold start, first use with and without the idle warm-up (#19).
-timeout 100 python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
+timeout $(cap 100) python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
-timeout $((end - 85 - SECONDS)) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
+timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
-timeout $((end - SECONDS)) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
+timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
     tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
 tail -5 "$OUT/pytest_cuda.txt"
 ls -R "$OUT"
