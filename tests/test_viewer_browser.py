@@ -147,6 +147,11 @@ def _settled(d, timeout=60.0):
     return _view_pixels(d)
 
 
+def _frame_size(d) -> tuple[int, int]:
+    """(w, h) of the last frame pushed, as the readout shows it (from the state, not the text)."""
+    return tuple(int(v) for v in d.execute_script("return window.trame.state.get('frame_size')").split("×"))
+
+
 def _url(d, handle) -> str:
     here = d.current_window_handle
     d.switch_to.window(handle)
@@ -195,7 +200,7 @@ def test_viewer_in_browser(driver, downloads):
     assert d.title == "warpvol — ct_head_phantom_128px"
 
     # the still frame at rest reaches the widget's resolution, past the 160² cap of frames in motion
-    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    w, h = _frame_size(d)
     img = d.find_element("css selector", "#view img").rect
     assert w * h > 160 * 160 and abs(w - img["width"]) <= 2 and abs(h - img["height"]) <= 2, (w, h, img)
 
@@ -304,7 +309,7 @@ def test_viewer_in_browser(driver, downloads):
     d.find_element("id", "snapshot").click()
     png = _wait(lambda: next(iter(downloads.glob("*.png")), None), 30, "the snapshot download")
     time.sleep(0.5)
-    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    w, h = _frame_size(d)
     snap = Image.open(png)
     assert snap.format == "PNG" and snap.size == (w, h) and np.asarray(snap).std() > 1.0
 
@@ -382,7 +387,7 @@ def test_viewer_refuses_other_pages_and_clients_without_the_token(server, driver
     d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
                      "['view', 'self', {w: 40000, h: 40000, p: 1}])")
     _settled(d, 120)
-    w, h = (int(v) for v in d.find_element("id", "readout").text.split()[-3].split("×"))
+    w, h = _frame_size(d)
     assert 0 < w * h <= 1920 * 1200  # the CPU's cap on frames at rest, whatever size the page claims
     r = d.find_element("css selector", "#view img").rect  # the real size again (the page sends it on resizes)
     d.execute_script("window.trame.client.getConnection().getSession().call('trame.rca.size', "
