@@ -21,8 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 try:
     from . import common, scenes
 except ImportError:  # run as a script: python bench/bench_viewer.py
@@ -36,10 +34,7 @@ from trame_rca.utils import RcaViewAdapter
 from warpvol.viewer.scheduler import FrameScheduler
 from warpvol.viewer.session import Session
 from warpvol.viewer.state import nodes_to_tf, tf_to_nodes
-
-
-def _median(xs):
-    return float(np.median(xs)) if xs else None
+from warpvol.metrics import median as _median  # the one median (it drops None, as this did by hand)
 
 
 async def _measure(session: Session, events: int, stills: int, edits: int) -> dict:

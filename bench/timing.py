@@ -20,12 +20,12 @@ Nothing here asserts or interprets timings; the report does that.
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import warp as wp
 
 import warpvol as wv
+from warpvol.metrics import median  # noqa: F401  (the benchmarks' name for it)
 
 #: Elevation (degrees) of every benchmark orbit.
 ELEVATION = 15.0
@@ -35,14 +35,9 @@ AZIMUTH0 = 30.0
 
 def orbit(volume: wv.Volume, frames: int, *, elevation: float = ELEVATION, zoom: float = 1.0,
           parallel_projection: bool = False) -> list[wv.Camera]:
-    """``frames`` cameras from ``Camera.orbit`` with azimuths AZIMUTH0 + 360°·k/frames."""
-    return [wv.Camera.orbit(volume, azimuth=AZIMUTH0 + 360.0 * k / frames, elevation=elevation, zoom=zoom,
-                            parallel_projection=parallel_projection) for k in range(int(frames))]
-
-
-def median(xs) -> float | None:
-    xs = [x for x in xs if x is not None]
-    return float(statistics.median(xs)) if xs else None
+    """:func:`warpvol.orbit_cameras` from AZIMUTH0 at the benchmarks' elevation."""
+    return wv.orbit_cameras(volume, int(frames), azimuth=AZIMUTH0, elevation=elevation, zoom=zoom,
+                            parallel_projection=parallel_projection)
 
 
 def gpu_activity_ms(fn, flag=wp.TIMING_KERNEL) -> float:

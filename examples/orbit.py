@@ -30,7 +30,7 @@ def main():
     w, h = args.size
     # 8-bit frames on black: what a movie or a screen shows, a quarter of the float32 copy.
     renderer = wv.Renderer(volume, args.preset, device=args.device, skip=args.skip, width=w, height=h,
-                           dtype="uint8", background=(0, 0, 0))
+                           pixel="uint8", background=(0, 0, 0))
     cameras = [wv.Camera.orbit(volume, azimuth=a, elevation=15) for a in np.linspace(0, 360, args.frames,
                                                                                        endpoint=False)]
     renderer.render(cameras[0])  # builds the kernel and the skip maps

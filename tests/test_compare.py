@@ -21,7 +21,6 @@ from warpvol.pyvista_compare import (
     PyVistaRenderer,
     apply_camera,
     compare,
-    orbit_cameras,
     pyvista_render,
 )
 
@@ -94,21 +93,25 @@ def test_metrics_dict():
     assert m["psnr"] == math.inf and m["ssim"] == pytest.approx(1.0) and m["max_abs"] == 0.0
 
 
-def test_orbit_cameras():
+def test_orbit_cameras_turn_once_about_the_volume():
+    """The one orbit helper: Camera.orbit at evenly spaced azimuths, the last one short of 360°."""
     vol = wv.Volume(np.zeros((4, 5, 6), np.float32), spacing=(1.0, 1.2, 0.8))
-    cam = wv.Camera.orbit(vol, azimuth=10, elevation=25, zoom=1.3)
-    cams = orbit_cameras(cam, 8)
+    cams = wv.orbit_cameras(vol, 8, azimuth=10, elevation=25, zoom=1.3)
     assert len(cams) == 8
-    assert np.allclose(cams[0].position, cam.position)
-    focal = np.asarray(cam.focal_point)
-    _, _, up = cam.basis()
+    for k, c in enumerate(cams):
+        assert c == wv.Camera.orbit(vol, azimuth=10 + 45 * k, elevation=25, zoom=1.3)
+    focal = np.asarray(vol.center)
     offsets = [np.asarray(c.position) - focal for c in cams]
     for c, o in zip(cams, offsets):
-        assert np.linalg.norm(o) == pytest.approx(cam.distance)
-        assert np.dot(o, up) == pytest.approx(np.dot(offsets[0], up))  # turned about the up axis
-        assert c.view_angle == cam.view_angle and c.focal_point == cam.focal_point
-    cosines = [np.dot(offsets[k], offsets[k + 1]) for k in range(7)]
-    assert np.allclose(cosines, cosines[0])  # equal 45° steps
+        assert np.linalg.norm(o) == pytest.approx(cams[0].distance)
+        assert o[2] == pytest.approx(offsets[0][2])  # turned about the volume's up axis (+z)
+        assert c.view_angle == cams[0].view_angle and np.allclose(c.focal_point, focal)
+    cosines = [np.dot(offsets[k], offsets[(k + 1) % 8]) for k in range(8)]
+    assert np.allclose(cosines, cosines[0])  # equal 45° steps, and the last one back to the first
+    assert wv.movie.orbit_cameras is wv.orbit_cameras
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError, match="frames must be a positive integer"):
+            wv.orbit_cameras(vol, bad)
 
 
 # ------------------------------------------------------------------------------------------
@@ -243,7 +246,7 @@ def test_pyvista_renderer_applies_every_setting(pv):
         assert r.plotter.scalar_bars is None or len(r.plotter.scalar_bars) == 0
         img = r.render(wv.Camera.orbit(vol))
         assert img.shape == (24, 32, 3) and img.dtype == np.float32
-        ms = r.time(orbit_cameras(wv.Camera.orbit(vol), 3))
+        ms = r.time(wv.orbit_cameras(vol, 3))
         assert len(ms) == 3 and all(t > 0 for t in ms)
 
 

@@ -35,7 +35,7 @@ def test_uint8_equals_the_composited_float_frame_within_one_lsb(device, blending
     cam = wv.Camera.orbit(vol, azimuth=40, elevation=20)
     ref = r.render(cam)
     assert ref[..., 3].max() > 0.1, "the scene must show something"
-    got = r.render(cam, dtype="uint8", background=background)
+    got = r.render(cam, pixel="uint8", background=background)
     assert got.shape == (H, W, 4) and got.dtype == np.uint8
     if background is None:
         expected = wv.to_uint8(ref)  # premultiplied RGBA8
@@ -89,7 +89,7 @@ def test_render_replays_its_launch_when_only_the_camera_changes(device, skip, mo
 def test_render_many_equals_single_renders(device):
     vol, tf = scene()
     for dtype in ("float32", "uint8"):
-        r = wv.Renderer(vol, tf, device=device, width=W, height=H, dtype=dtype)
+        r = wv.Renderer(vol, tf, device=device, width=W, height=H, pixel=dtype)
         cams = [wv.Camera.orbit(vol, azimuth=a, elevation=10) for a in range(0, 360, 45)]
         singles = [r.render(c) for c in cams]
         many = list(r.render_many(cams))
@@ -101,7 +101,7 @@ def test_render_many_equals_single_renders(device):
 
 def test_render_many_reuses_two_buffers_over_200_frames(device):
     vol, tf = scene()
-    r = wv.Renderer(vol, tf, device=device, width=8, height=8, dtype="uint8")
+    r = wv.Renderer(vol, tf, device=device, width=8, height=8, pixel="uint8")
     cams = [wv.Camera.orbit(vol, azimuth=1.8 * k) for k in range(200)]
     bases = set()
     n = 0
@@ -172,7 +172,7 @@ def test_render_batch_equals_single_renders(device):
     vol, tf = scene()
     r = wv.Renderer(vol, tf, device=device, width=W, height=H)
     cams = [wv.Camera.orbit(vol, azimuth=a, elevation=-10, parallel_projection=a > 100) for a in (0, 70, 140, 210)]
-    for kw in ({}, {"dtype": "uint8", "background": (0.1, 0.2, 0.3)}, {"jitter": True, "seed": 5},
+    for kw in ({}, {"pixel": "uint8", "background": (0.1, 0.2, 0.3)}, {"jitter": True, "seed": 5},
                {"blending": "isosurface", "isovalue": 0.5, "shade": True}):
         batch = r.render_batch(cams, **kw)
         assert batch.shape == (len(cams), H, W, 4)

@@ -27,7 +27,7 @@ def volume():
 @pytest.fixture(scope="module")
 def expected(volume):
     """The N orbit frames as rendered, (N, H, W, 3) uint8 on black."""
-    r = wv.Renderer(volume, device="cpu", width=W, height=H, dtype="uint8")
+    r = wv.Renderer(volume, device="cpu", width=W, height=H, pixel="uint8")
     return np.stack([r.render(c)[..., :3] for c in orbit_cameras(volume, N, elevation=15.0)])
 
 
@@ -184,7 +184,7 @@ def test_write_movie_refuses_bad_frames(tmp_path):
 
 def test_write_orbit_refuses_bad_arguments_before_rendering(tmp_path, volume):
     with pytest.raises(ValueError, match="uint8"):
-        write_orbit(volume, tmp_path / "o.gif", frames=N, dtype="float32")
+        write_orbit(volume, tmp_path / "o.gif", frames=N, pixel="float32")
     with pytest.raises(ValueError, match="frames must be a positive integer"):
         write_orbit(volume, tmp_path / "o.gif", frames=0, device="cpu")
     with pytest.raises(TypeError, match="warpvol.Volume"):

@@ -207,7 +207,7 @@ def test_sizes_beyond_warps_32_bit_strides_are_refused_before_allocating(monkeyp
         wv.Renderer(flat, wv.TransferFunction.preset("gray-ramp"), device="cpu")
     # What Warp can address stays allowed: big frames one at a time, a batch of one.
     wv.RenderSettings(width=11600, height=11600)
-    wv.RenderSettings(width=140_000_000, height=2, dtype="uint8")
+    wv.RenderSettings(width=140_000_000, height=2, pixel="uint8")
 
 
 # -- 8-bit frames -------------------------------------------------------------------------
@@ -220,7 +220,7 @@ def test_save_png_takes_float_and_uint8_frames(tmp_path):
     cam = wv.Camera.orbit(vol, azimuth=30)
     bg = (0.2, 0.4, 0.6)
     f = r.render(cam)
-    u = r.render(cam, dtype="uint8", background=bg)
+    u = r.render(cam, pixel="uint8", background=bg)
     assert 0 < f[..., 3].mean() < 1 and len(np.unique(u)) > 20
     wv.save_png(tmp_path / "f.png", f, background=bg)
     wv.save_png(tmp_path / "u.png", u, background=bg)

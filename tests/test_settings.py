@@ -14,7 +14,7 @@ def test_defaults_live_in_one_place_and_are_pyvistas():
     assert (s.lighting.ambient, s.lighting.diffuse, s.lighting.specular, s.lighting.specular_power) == (
         0.1, 0.7, 0.2, 10.0)
     assert s.early_termination == DEFAULT_ERT and s.skip == "auto" and s.block_size == 4
-    assert s.dtype == "float32" and s.step is None
+    assert s.pixel == "float32" and s.step is None
     assert s.step_for((0.5, 0.8, 2.0)) == 0.25, "default step: half the smallest spacing"
     r = wv.Renderer(wv.Volume(np.zeros((3, 3, 3), np.float32)), "gray-ramp", device="cpu")
     assert r.settings == s
@@ -60,7 +60,7 @@ def test_auto_skip_comes_from_the_blend_mode_registry():
     ("isovalue", 1e39, "isovalue must be a finite number"),
     ("background", (0, 0, 2), "background must be"),
     ("background", "no-such-colour", "not a colour name"),
-    ("dtype", "float16", "unknown dtype 'float16'; valid values are float32, uint8"),
+    ("pixel", "float16", "unknown pixel 'float16'; valid values are float32, uint8"),
     ("skip", "octree", "unknown skip 'octree'; valid values are auto, none, block, chebyshev, anisotropic"),
     ("shade", "yes", "shade must be True or False"),
     ("ambient", -0.1, "ambient must be a finite number in"),
@@ -95,8 +95,8 @@ def test_opacity_unit_distance_is_applied_not_dropped():
 
 def test_renderer_keyword_defaults_become_its_settings():
     vol = wv.Volume(np.zeros((3, 3, 3), np.float32))
-    r = wv.Renderer(vol, "gray-ramp", device="cpu", skip="anisotropic", block_size=2, width=16, dtype="uint8")
-    assert (r.skip, r.block_size, r.settings.width, r.settings.dtype) == ("anisotropic", 2, 16, "uint8")
+    r = wv.Renderer(vol, "gray-ramp", device="cpu", skip="anisotropic", block_size=2, width=16, pixel="uint8")
+    assert (r.skip, r.block_size, r.settings.width, r.settings.pixel) == ("anisotropic", 2, 16, "uint8")
     img = r.render()
     assert img.shape == (512, 16, 4) and img.dtype == np.uint8
     with pytest.raises(TypeError, match="settings must be a warpvol.RenderSettings"):

@@ -69,7 +69,7 @@ def test_threads_rendering_different_cameras_get_their_own_frames(fast_switching
     cams = [[wv.Camera.orbit(vol, azimuth=37 * t + 11 * k, elevation=5 * k) for k in range(6)] for t in range(4)]
     alone = wv.Renderer(vol, tf, device="cpu", width=W, height=H)
     ref = [[alone.render(c) for c in row] for row in cams]
-    ref8 = [alone.render_batch(row, dtype="uint8") for row in cams]
+    ref8 = [alone.render_batch(row, pixel="uint8") for row in cams]
     shared = wv.Renderer(vol, tf, device="cpu", width=W, height=H)
     got = {}
 
@@ -82,7 +82,7 @@ def test_threads_rendering_different_cameras_get_their_own_frames(fast_switching
         got["many"] = [list(shared.render_many(cams[2])) for _ in range(8)]
 
     def batch():
-        got["batch"] = [shared.render_batch(cams[3], dtype="uint8") for _ in range(8)]
+        got["batch"] = [shared.render_batch(cams[3], pixel="uint8") for _ in range(8)]
 
     run_threads([single(0), single(1), many, batch])
     wrong = 0

@@ -1,14 +1,16 @@
 """warpvol: GPU volume ray casting in NVIDIA Warp, with distance-map empty-space skipping."""
 
-from .camera import Camera
+from . import modes  # first: registers every blend and skip mode  # noqa: I001
+from .camera import Camera, orbit_cameras
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, describe, load
 from .frame import Frame, FrameStats
-from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
+from .march import RenderConfig
+from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .renderer import Renderer, render
-from .settings import DTYPES, Lighting, RenderSettings
+from .settings import PIXELS, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
@@ -23,15 +25,20 @@ def __getattr__(name):
         from .viewer import Viewer  # noqa: PLC0415
 
         return Viewer
+    if name == "DTYPES":  # the name before 0.3
+        import warnings  # noqa: PLC0415
+
+        warnings.warn("warpvol.DTYPES is now warpvol.PIXELS; DTYPES goes in 0.4", DeprecationWarning, stacklevel=2)
+        return PIXELS
     raise AttributeError(f"module 'warpvol' has no attribute {name!r}")
 
 
 __all__ = [
     "BLENDINGS",
-    "DTYPES",
     "INTERPOLATIONS",
     "LUT_SIZE",
     "MOVIE_FORMATS",
+    "PIXELS",
     "PRESETS",
     "SKIPS",
     "SUPPORTED_FORMATS",
@@ -55,6 +62,7 @@ __all__ = [
     "euclidean_distance_map",
     "load",
     "occupancy_map",
+    "orbit_cameras",
     "pyvista_render",
     "render",
     "save_png",

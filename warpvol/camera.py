@@ -77,6 +77,11 @@ class Camera:
         """Distance from position to focal point in mm."""
         return float(np.linalg.norm(np.subtract(self.focal_point, self.position)))
 
+    @property
+    def direction(self) -> tuple[float, float, float]:
+        """Unit view direction, position → focal point (``pyvista.Camera.direction``)."""
+        return tuple(float(x) for x in self._basis[0])
+
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(forward, right, up) unit vectors in world space, float64 (copies: the camera is frozen)."""
         return tuple(v.copy() for v in self._basis)
@@ -230,6 +235,23 @@ class Camera:
         if self.parallel_projection:
             return replace(self, parallel_scale=self.effective_parallel_scale / factor)
         return replace(self, view_angle=self.view_angle / factor)
+
+
+def orbit_cameras(volume, frames: int, *, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0,
+                  view_angle: float = 30.0, parallel_projection: bool = False) -> list[Camera]:
+    """``frames`` cameras evenly spaced over one turn about ``volume``'s up axis.
+
+    Camera ``k`` is ``Camera.orbit(volume, azimuth + 360° k / frames, elevation, zoom, ...)``: the
+    first is the ``azimuth`` view and the last stops one step short of a full turn, so a movie of
+    them loops without a repeated frame. The one orbit helper of warpvol (movies, the PyVista
+    comparison's timing frames and the benchmarks use it).
+    """
+    if isinstance(frames, (bool, np.bool_)) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise ValueError(f"frames must be a positive integer, got {frames!r}")
+    check_orbit(azimuth=azimuth, elevation=elevation, zoom=zoom, view_angle=view_angle,
+                parallel_projection=parallel_projection)
+    return [Camera.orbit(volume, azimuth=float(azimuth) + 360.0 * k / int(frames), elevation=elevation, zoom=zoom,
+                         view_angle=view_angle, parallel_projection=parallel_projection) for k in range(int(frames))]
 
 
 def _finite(name: str, value, unit: str) -> float:

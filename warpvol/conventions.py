@@ -24,6 +24,8 @@ DEFAULT_MAX_SAMPLES = 1 << 20
 
 #: Default edge of a skip block in voxels (measured on an H100, see docs/benchmarks.md).
 DEFAULT_BLOCK_SIZE = 4
+#: Block edges the skip maps accept, voxels.
+MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
 
 #: Central differences smaller than this fraction of the samples' magnitude count as zero
 #: (2**-19, about 16 float32 ulps: the rounding noise of interpolating a constant).

@@ -41,8 +41,8 @@ class Frame:
     """What :meth:`warpvol.Renderer.render_device` returns: device arrays, nothing on the host.
 
     Attributes:
-        image: (H, W) ``wp.vec4`` premultiplied RGBA (``dtype="float32"``) or (H, W) ``uint32``
-            packed RGBA8, R in the low byte (``dtype="uint8"``), on the renderer's device.
+        image: (H, W) ``wp.vec4`` premultiplied RGBA (``pixel="float32"``) or (H, W) ``uint32``
+            packed RGBA8, R in the low byte (``pixel="uint8"``), on the renderer's device.
         settings: The :class:`~warpvol.RenderSettings` it was made with.
         stats_array: (H, W, 3) int32 samples / lookups / steps per ray, or None.
         depth_array: (H, W) float32 isosurface hit distance in mm (inf: no hit), or None.
@@ -76,10 +76,10 @@ class Frame:
         return None if self.depth_array is None else _own(self.depth_array)
 
 
-def pixel_type(dtype: str):
-    """The device pixel of a frame of ``dtype`` (a ``RenderSettings.dtype``): ``wp.uint32``
-    holding RGBA8 (R in the low byte) for ``"uint8"``, ``wp.vec4`` for ``"float32"``."""
-    return wp.uint32 if dtype == "uint8" else wp.vec4
+def pixel_type(pixel: str):
+    """The Warp type of a device pixel (a ``RenderSettings.pixel``): ``wp.uint32`` holding RGBA8
+    (R in the low byte) for ``"uint8"``, ``wp.vec4`` for ``"float32"``."""
+    return wp.uint32 if pixel == "uint8" else wp.vec4
 
 
 def rgba_view(host: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ import numpy as np
 def _check_rgba(rgba) -> np.ndarray:
     """An (H, W, 4) premultiplied RGBA image as float32 in 0–1.
 
-    Float images are taken as they are; uint8 images (``render(..., dtype="uint8")``: RGBA8 on
+    Float images are taken as they are; uint8 images (``render(..., pixel="uint8")``: RGBA8 on
     the background, or premultiplied RGBA8 with ``background=None``) are divided by 255.
     """
     arr = np.asarray(rgba)
@@ -51,7 +51,7 @@ def to_uint8(image) -> np.ndarray:
 def save_png(path, rgba, background=(0.0, 0.0, 0.0)) -> Path:
     """Write a premultiplied RGBA render as an RGB PNG on ``background``; returns the path.
 
-    ``rgba`` is a float frame (0–1) or a uint8 frame (``dtype="uint8"``, 0–255; one made on a
+    ``rgba`` is a float frame (0–1) or a uint8 frame (``pixel="uint8"``, 0–255; one made on a
     background is opaque, so ``background`` does not change it). ``background=None`` keeps the
     alpha channel (un-premultiplied for the PNG). The PNG is written to a hidden file beside
     ``path`` and renamed when complete, so a failed write (a full disk) leaves no PNG behind.

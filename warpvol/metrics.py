@@ -1,6 +1,8 @@
-"""Image metrics for comparing renders: PSNR, SSIM, mean and max absolute difference.
+"""Image metrics for comparing renders: PSNR, SSIM, mean and max absolute difference; and the
+median that timings are reported as.
 
-Every function takes two (H, W, C) or (H, W) float images in 0–1 of the same shape; pure NumPy.
+Every image function takes two (H, W, C) or (H, W) float images in 0–1 of the same shape; pure
+NumPy.
 """
 
 from __future__ import annotations
@@ -9,7 +11,16 @@ import math
 
 import numpy as np
 
-__all__ = ["max_abs", "mean_abs", "metrics", "psnr", "ssim"]
+__all__ = ["max_abs", "mean_abs", "median", "metrics", "psnr", "ssim"]
+
+
+def median(values) -> float | None:
+    """The median of the numbers in ``values`` that are not None; None when there are none.
+
+    What every timing in warpvol (:func:`warpvol.compare`, the benchmarks) is reported as.
+    """
+    xs = [float(x) for x in values if x is not None]
+    return float(np.median(xs)) if xs else None
 
 
 def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .camera import orbit_cameras  # re-exported: movies are where users meet it
+
 __all__ = ["GIF_MAX_BYTES", "MAX_FRAMES", "MOVIE_FORMATS", "check_frames", "check_movie", "check_movie_path",
            "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
 
@@ -310,19 +312,6 @@ def _first_line(exc: BaseException) -> str:
     return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
 
 
-def orbit_cameras(volume, frames: int = 120, *, elevation: float = 15.0, zoom: float = 1.0, **kwargs):
-    """``frames`` cameras evenly spaced over one turn about the volume's up axis.
-
-    The last camera stops one step short of 360°, so the movie loops without a repeated frame.
-    Other keyword arguments go to :meth:`Camera.orbit` (``view_angle``, ``parallel_projection``).
-    """
-    from .camera import Camera  # noqa: PLC0415
-
-    frames = check_frames(frames)
-    return [Camera.orbit(volume, azimuth=float(a), elevation=elevation, zoom=zoom, **kwargs)
-            for a in np.linspace(0.0, 360.0, int(frames), endpoint=False)]
-
-
 def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, elevation: float = 15.0,
                 zoom: float = 1.0, device=None, progress: bool = True, settings=None, **setting_kwargs) -> Path:
     """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
@@ -345,35 +334,37 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
         progress: Show a tqdm progress bar.
         settings, **setting_kwargs: :class:`RenderSettings` and fields to change (``width``,
-            ``height``, ``blending``, ``background``, ``skip``, ...). ``dtype`` is ``"uint8"``.
+            ``height``, ``blending``, ``background``, ``skip``, ...). ``pixel`` is ``"uint8"``.
 
     Raises:
         ValueError: Unknown suffix (the valid ones are listed), odd size for a video, bad
             frames / fps / settings.
         FileNotFoundError: The output folder does not exist.
     """
-    from .renderer import Renderer, _check_volume  # noqa: PLC0415
+    from .renderer import Renderer, check_volume  # noqa: PLC0415
     from .settings import RenderSettings  # noqa: PLC0415
 
     path = check_movie_path(path)
     fps = _check_fps(fps, path.suffix.lower())
     check_frames(frames)
-    if setting_kwargs.get("dtype", "uint8") != "uint8":
-        raise ValueError(f"movies are made of uint8 frames; dtype={setting_kwargs['dtype']!r} cannot be used")
-    setting_kwargs["dtype"] = "uint8"
+    for name in ("pixel", "dtype"):  # dtype: pixel's name before 0.3
+        if setting_kwargs.get(name, "uint8") != "uint8":
+            raise ValueError(f"movies are made of uint8 frames; {name}={setting_kwargs[name]!r} cannot be used")
+    setting_kwargs.pop("dtype", None)
+    setting_kwargs["pixel"] = "uint8"
     if isinstance(volume, Renderer):
         if tf is not None or device is not None:
             raise ValueError("give tf and device to the Renderer itself, not to write_orbit")
         renderer = volume
         s = renderer.frame_settings(settings, **setting_kwargs)
     else:
-        _check_volume(volume, "write_orbit")  # before the cameras need its bounds
+        check_volume(volume, "write_orbit")  # before the cameras need its bounds
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
         s = RenderSettings.from_kwargs(settings, **setting_kwargs)
         renderer = None
     check_movie(path, s.width, s.height, frames, fps)
-    cameras = orbit_cameras(renderer.volume if renderer else volume, frames, elevation=elevation, zoom=zoom)
+    cameras = orbit_cameras(renderer.volume if renderer else volume, int(frames), elevation=elevation, zoom=zoom)
     if renderer is None:
         renderer = Renderer(volume, tf, device=device, settings=s)
     # write_movie copies each frame before asking for the next, which is what makes the

@@ -51,7 +51,7 @@ def run(args) -> int:
 
     width, height = args.size
     settings = dict(width=width, height=height, blending=args.blending, isovalue=args.isovalue, shade=args.shade,
-                    background=args.background, dtype="uint8")
+                    background=args.background, pixel="uint8")
     if args.skip is not None:
         settings["skip"] = args.skip
     # Refuse a bad output, frame count, fps, size or setting before the (possibly slow) load.

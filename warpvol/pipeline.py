@@ -16,7 +16,7 @@ def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     """Yield host images for ``cameras``; see :meth:`warpvol.Renderer.render_many`."""
     device = renderer.device
     shape = (settings.height, settings.width)
-    dtype = pixel_type(settings.dtype)
+    dtype = pixel_type(settings.pixel)
     outs = [wp.empty(shape, dtype=dtype, device=device) for _ in range(2)]
     if not device.is_cuda:
         # On the CPU the device arrays are host memory already: nothing to overlap.

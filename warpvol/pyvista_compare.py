@@ -14,47 +14,42 @@ The detailed benchmark timing (CUDA events, host/launch/copy breakdown) is in ``
 
 from __future__ import annotations
 
-import statistics
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera, _rotate
+from .camera import Camera, orbit_cameras
 from .image import composite, to_uint8
-from .metrics import metrics
+from .metrics import median, metrics
+from .modes.registry import BLEND_MODES
 from .renderer import Renderer, resolve_transfer_function
 from .settings import RenderSettings
 from .transfer import TransferFunction
 from .volume import Volume
 
 __all__ = [
-    "PYVISTA_BLENDINGS",
     "ComparisonResult",
     "PyVistaRenderer",
     "apply_camera",
     "compare",
-    "orbit_cameras",
+    "pyvista_blendings",
     "pyvista_render",
 ]
 
-#: Blendings the harness can ask VTK for; only composite / maximum / minimum mean the same in both.
-PYVISTA_BLENDINGS = ("composite", "maximum", "minimum", "average", "additive", "isosurface")
+
+def pyvista_blendings(same_only: bool = False) -> tuple[str, ...]:
+    """Registered blendings the harness can ask VTK for (a ``BlendMode.pyvista``); with
+    ``same_only``, those whose VTK counterpart means the same (``BlendMode.pyvista_same``)."""
+    return tuple(name for name, m in BLEND_MODES.items()
+                 if m.pyvista is not None and (m.pyvista_same or not same_only))
 
 
-def orbit_cameras(camera: Camera, n: int) -> list[Camera]:
-    """``n`` cameras turned about ``camera``'s focal point by 360°·k/n around its (orthogonal) up axis.
-
-    The first is ``camera`` itself; distance, view angle, projection and parallel scale are kept.
-    """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    _, _, up = camera.basis()
-    focal = np.asarray(camera.focal_point)
-    offset = np.asarray(camera.position) - focal
-    return [replace(camera, position=tuple(focal + _rotate(offset, up, 360.0 * k / n)), view_up=tuple(up))
-            for k in range(int(n))]
+def __getattr__(name):
+    if name == "PYVISTA_BLENDINGS":  # a constant before 0.3; new modes register their own mapping
+        return pyvista_blendings()
+    raise AttributeError(f"module 'warpvol.pyvista_compare' has no attribute {name!r}")
 
 
 def _import_pyvista():
@@ -89,7 +84,7 @@ class PyVistaRenderer:
         volume: The :class:`~warpvol.Volume`.
         tf: :class:`~warpvol.TransferFunction` or preset name (resolved as the Renderer does).
         settings: The :class:`~warpvol.RenderSettings` to match; the defaults when omitted. Used:
-            ``width``, ``height``, ``blending`` (one of :data:`PYVISTA_BLENDINGS`), ``step``
+            ``width``, ``height``, ``blending`` (one of :func:`pyvista_blendings`), ``step``
             (warpvol's default when None), ``shade``, ``lighting``, ``isovalue``, ``background``
             (black when None).
         **kwargs: Setting fields (and the flat lighting names ``ambient``, ``diffuse``,
@@ -102,8 +97,10 @@ class PyVistaRenderer:
     def __init__(self, volume: Volume, tf=None, settings: RenderSettings | None = None, **kwargs):
         pv = _import_pyvista()
         s = RenderSettings.from_kwargs(settings, **kwargs)
-        if s.blending not in PYVISTA_BLENDINGS:
-            raise ValueError(f"unknown blending {s.blending!r}; valid values are {', '.join(PYVISTA_BLENDINGS)}")
+        vtk_blend = s.mode.pyvista
+        if vtk_blend is None:
+            raise ValueError(f"blending {s.blending!r} has no VTK counterpart; PyVista draws "
+                             f"{', '.join(pyvista_blendings())}")
         self.settings = s
         self.volume = volume
         self.tf = resolve_transfer_function(volume, tf)
@@ -115,12 +112,12 @@ class PyVistaRenderer:
         self.plotter.disable_anti_aliasing()
         self.plotter.set_background(s.background if s.background is not None else (0.0, 0.0, 0.0))
         self.plotter.add_light(pv.Light(light_type="headlight"))
-        vtk_blend = "composite" if s.blending == "isosurface" else s.blending
-        self.actor = self.plotter.add_volume(volume.to_pyvista(), mapper="gpu", blending=vtk_blend,
+        self.actor = self.plotter.add_volume(volume.to_pyvista(), mapper="gpu",
+                                             blending="composite" if vtk_blend == "isosurface" else vtk_blend,
                                              show_scalar_bar=False, reset_camera=False, render=False)
         mapper = self.actor.mapper
         self.mapper = mapper
-        if s.blending == "isosurface":
+        if vtk_blend == "isosurface":
             mapper.SetBlendModeToIsoSurface()
         mapper.SetAutoAdjustSampleDistances(False)
         if hasattr(mapper, "SetInteractiveAdjustSampleDistances"):
@@ -162,7 +159,7 @@ class PyVistaRenderer:
         prop.SetDiffuse(float(light.diffuse))
         prop.SetSpecular(float(light.specular))
         prop.SetSpecularPower(float(light.specular_power))
-        if s.blending == "isosurface":
+        if s.mode.pyvista == "isosurface":
             iso = prop.GetIsoSurfaceValues()
             for i, v in enumerate(np.atleast_1d(fmap(np.asarray(s.isovalue)))):
                 iso.SetValue(i, float(v))
@@ -218,12 +215,12 @@ def pyvista_render(volume: Volume, tf, camera: Camera, settings: RenderSettings 
 
     Arguments as :class:`PyVistaRenderer`. Returns (H, W, 3) float32 RGB in 0–1, or, with
     ``time_frames`` > 0, ``(image, ms)`` where ``ms`` lists the per-frame times (render + read-back)
-    over :func:`orbit_cameras` ``(camera, time_frames)`` after one warm-up frame.
+    over :func:`warpvol.orbit_cameras` ``(volume, time_frames)`` after one warm-up frame.
     """
     with PyVistaRenderer(volume, tf, settings, **kwargs) as r:
         image = r.render(camera)
         if time_frames and time_frames > 0:
-            return image, r.time(orbit_cameras(camera, int(time_frames)))
+            return image, r.time(orbit_cameras(volume, int(time_frames)))
         return image
 
 
@@ -283,10 +280,6 @@ class ComparisonResult:
         return ", ".join(parts)
 
 
-def _median(xs) -> float | None:
-    return float(statistics.median(xs)) if xs else None
-
-
 def _frame_times(renderer: Renderer, cameras, s: RenderSettings) -> tuple[list, list]:
     """Host-clock ms per camera of ``render`` (with the copy) and of ``render_device`` + sync.
 
@@ -320,12 +313,12 @@ def compare(volume: Volume, tf=None, camera: Camera | None = None, settings: Ren
         tf: :class:`~warpvol.TransferFunction` or preset name; the modality's default when omitted.
         camera: A :class:`~warpvol.Camera`; ``Camera.orbit(volume)`` when omitted. The images and
             metrics are for this camera.
-        settings: :class:`~warpvol.RenderSettings` for both renderers (``blending`` composite,
-            maximum or minimum: the others render but differ by definition). When omitted, the
-            defaults with ``skip="none"``.
+        settings: :class:`~warpvol.RenderSettings` for both renderers (a blending of
+            ``pyvista_blendings(same_only=True)``: the others render but differ by definition).
+            When omitted, the defaults with ``skip="none"``.
         device: Warp device for warpvol.
-        frames: Timing frames: median over :func:`orbit_cameras` ``(camera, frames)`` after one
-            warm-up frame; 0 skips timing.
+        frames: Timing frames: median over :func:`warpvol.orbit_cameras` ``(volume, frames)``
+            after one warm-up frame; 0 skips timing.
         **kwargs: Setting fields applied to ``settings`` (``width``, ``height``, ``step``,
             ``interpolation``, ``skip``, ``shade``, ``ambient``, ..., ``isovalue``).
     """
@@ -336,11 +329,11 @@ def compare(volume: Volume, tf=None, camera: Camera | None = None, settings: Ren
     if settings is None:
         kwargs.setdefault("skip", "none")  # the plain march is what PyVista does
     s = RenderSettings.from_kwargs(settings, **kwargs)
-    s = s.replace(step=s.step_for(volume.spacing), dtype="float32", stats=False, depth=False)
+    s = s.replace(step=s.step_for(volume.spacing), pixel="float32", stats=False, depth=False)
     renderer = Renderer(volume, tf, device=device, settings=s)
     warp_img = composite(renderer.render(camera))
 
-    cams = orbit_cameras(camera, frames) if frames and frames > 0 else []
+    cams = orbit_cameras(volume, frames) if frames and frames > 0 else []
     full, kernel = _frame_times(renderer, cams, s) if cams else ([], [])
     with PyVistaRenderer(volume, tf, s) as pvr:
         pv_img = pvr.render(camera)
@@ -351,9 +344,9 @@ def compare(volume: Volume, tf=None, camera: Camera | None = None, settings: Ren
         warpvol_image=warp_img.astype(np.float32),
         pyvista_image=pv_img,
         metrics=metrics(warp_img, pv_img),
-        warpvol_ms=_median(full),
-        warpvol_kernel_ms=_median(kernel),
-        pyvista_ms=_median(pv_ms),
+        warpvol_ms=median(full),
+        warpvol_kernel_ms=median(kernel),
+        pyvista_ms=median(pv_ms),
         warpvol_ms_all=full,
         warpvol_kernel_ms_all=kernel,
         pyvista_ms_all=pv_ms,

@@ -1,7 +1,10 @@
 """A plain NumPy float64 ray caster: the ground truth the tests hold the Warp kernels to.
 
 Independent of the renderer: it imports nothing from :mod:`warpvol.renderer`,
-:mod:`warpvol.march` or :mod:`warpvol.skipmaps`. It follows the conventions of
+:mod:`warpvol.march` or :mod:`warpvol.skipmaps`, and of the modes only the registry. Each blend
+mode's own part, ``BlendMode.reference`` (beside the mode's kernel code in its file, in NumPy
+only), is handed a :class:`RayMarch`: this module's rays, samples, exact transfer function,
+gradients and lighting. It follows the conventions of
 :mod:`warpvol.conventions` (box of the voxel centres, lattice anchored at the eye, opacity
 correction, central-difference gradients) with its own code and none of the speed-ups:
 
@@ -20,11 +23,12 @@ import numpy as np
 
 from .camera import Camera
 from .conventions import GRADIENT_NOISE, index_box
+from .modes.registry import BLEND_MODES
 from .settings import RenderSettings
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["clip_rays", "evaluate", "ray_samples", "render_reference", "trilinear"]
+__all__ = ["RayMarch", "clip_rays", "evaluate", "ray_samples", "render_reference", "trilinear"]
 
 
 def evaluate(tf: TransferFunction, values) -> np.ndarray:
@@ -160,130 +164,65 @@ def _blinn_phong(rgb, grad, view, lighting):
     return np.clip(np.where(flat[..., None], rgb * (L.ambient + L.diffuse), lit), 0.0, 1.0)
 
 
-def _composite(ctx, s: RenderSettings):
-    """Front-to-back compositing, with shading, gradient opacity and early termination."""
-    data, tf, p0, dstep, n, view = ctx["data"], ctx["tf"], ctx["p0"], ctx["dstep"], ctx["n"], ctx["view"]
-    expo = ctx["step"] / tf.opacity_unit_distance
-    ert = s.early_termination
-    ert = 2.0 if ert is None or ert >= 1.0 else ert
-    acc = np.zeros(n.shape + (3,))
-    alpha = np.zeros(n.shape)
-    done = np.zeros(n.shape, dtype=bool)
-    for i in range(int(n.max(initial=0))):
-        live = (i < n) & ~done
-        if not live.any():
-            break
-        p = p0[live] + dstep[live] * i
-        rgba = evaluate(tf, trilinear(data, p))
-        a, rgb = _corrected(rgba[:, 3], expo), rgba[:, :3]
-        if s.shade or s.gradient_opacity is not None:
-            g = _gradient_world(data, p, ctx["m"])
-            if s.gradient_opacity is not None:
-                g0, g1 = s.gradient_opacity
-                a = a * np.clip((np.linalg.norm(g, axis=-1) - g0) / max(g1 - g0, 1e-20), 0.0, 1.0)
-            if s.shade:
-                rgb = _blinn_phong(rgb, g, view[live], s.lighting)
-        w = (1.0 - alpha[live]) * a
-        acc[live] += rgb * w[:, None]
-        alpha[live] += w
-        done[live] = alpha[live] >= ert
-    return np.concatenate([acc, alpha[..., None]], axis=-1)
+class RayMarch:
+    """One scene's rays in float64: what a blend mode's ``reference(ray, settings)`` works with.
 
+    Attributes:
+        shape: (H, W) of the image.
+        n: (H, W) int64 lattice samples per ray (0 where the ray misses).
+        steps: The most samples any ray has.
+        dstep: (H, W, 3) index-space step vector per ray.
+        view: (H, W, 3) unit world vector towards the eye.
+        step: The step in mm.
+        window: The projections' (lo, hi) value window (the table's domain when unset), as the
+            kernels hold it in float32.
+        tf: The :class:`TransferFunction` (evaluated exactly, not through a table).
+        data: The volume's (z, y, x) array.
+    """
 
-def _projection(ctx, s: RenderSettings):
-    """Maximum, minimum and average projections through the table, and additive opacity."""
-    data, tf, p0, dstep, n = ctx["data"], ctx["tf"], ctx["p0"], ctx["dstep"], ctx["n"]
-    win_lo, win_hi = ctx["window"]
-    expo = ctx["step"] / tf.opacity_unit_distance
-    b = s.blending
-    acc = np.full(n.shape, {"maximum": -np.inf, "minimum": np.inf}.get(b, 0.0))
-    count = np.zeros(n.shape)
-    for i in range(int(n.max(initial=0))):
-        live = i < n
-        v = trilinear(data, p0[live] + dstep[live] * i)
-        if b == "maximum":
-            acc[live] = np.maximum(acc[live], v)
-        elif b == "minimum":
-            acc[live] = np.minimum(acc[live], v)
-        elif b == "average":  # only the values inside the window count
-            inside = (v >= win_lo) & (v <= win_hi)
-            acc[live] += np.where(inside, v, 0.0)
-            count[live] += inside
-        else:  # additive: corrected opacity weighted by the value's place in the window
-            a = _corrected(evaluate(tf, v)[:, 3], expo)
-            acc[live] += a * np.clip((v - win_lo) / max(win_hi - win_lo, 2e-38), 0.0, 1.0)
-    out = np.zeros(n.shape + (4,))
-    if b == "additive":
-        sat = np.clip(acc, 0.0, 1.0) * (n > 0)
-        out[..., :3] = sat[..., None]
-        out[..., 3] = n > 0
+    def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None):
+        self.step = s.step_for(volume.spacing)
+        self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter)
+        self.shape = self.n.shape
+        self.steps = int(self.n.max(initial=0))
+        self.data = np.ascontiguousarray(volume.data)
+        self.tf = tf
+        self.lighting = s.lighting
+        self._m = volume.world_to_index[:3, :3]
+        # The kernels hold the window in float32: a voxel at a float32-rounded edge stays inside it.
+        self.window = tuple(float(np.float32(w)) for w in (tf.domain if s.window is None else s.window))
+
+    def positions(self, i: int, live) -> np.ndarray:
+        """(k, 3) index positions of sample ``i`` of the rays where ``live`` (H, W) is True."""
+        return self.p0[live] + self.dstep[live] * i
+
+    def value(self, p) -> np.ndarray:
+        """Exact trilinear values at index positions ``p`` (..., 3)."""
+        return trilinear(self.data, p)
+
+    def rgba(self, values) -> np.ndarray:
+        """The transfer function's RGBA at ``values`` (control points, exactly)."""
+        return evaluate(self.tf, values)
+
+    def corrected(self, alpha) -> np.ndarray:
+        """Opacity over one step: ``1 - (1 - alpha) ** (step / opacity_unit_distance)``."""
+        return _corrected(alpha, self.step / self.tf.opacity_unit_distance)
+
+    def gradient(self, p) -> np.ndarray:
+        """World-space gradient per mm at index positions ``p`` (central differences)."""
+        return _gradient_world(self.data, p, self._m)
+
+    def shade(self, rgb, grad, view) -> np.ndarray:
+        """Two-sided Blinn-Phong of ``rgb`` with the settings' lighting."""
+        return _blinn_phong(rgb, grad, view, self.lighting)
+
+    def mapped(self, values, valid) -> np.ndarray:
+        """(H, W, 4) premultiplied RGBA of the table at ``values`` where ``valid``, 0 elsewhere."""
+        rgba = evaluate(self.tf, np.where(valid, values, self.window[0]))
+        a = np.clip(rgba[..., 3], 0.0, 1.0) * valid
+        out = np.zeros(self.shape + (4,))
+        out[..., :3], out[..., 3] = rgba[..., :3] * a[..., None], a
         return out
-    if b == "maximum":
-        vm, mapped = np.maximum(acc, win_lo), n > 0
-    elif b == "minimum":
-        vm, mapped = np.minimum(acc, win_hi), n > 0
-    else:
-        mapped = count > 0
-        vm = np.where(mapped, acc / np.maximum(count, 1), 0.0)
-    rgba = evaluate(tf, np.where(mapped, vm, win_lo))
-    a = np.clip(rgba[..., 3], 0.0, 1.0) * mapped
-    out[..., :3], out[..., 3] = rgba[..., :3] * a[..., None], a
-    return out
-
-
-def _first_crossing(prev, v, isos):
-    """(fraction in (0, 1] of the first isovalue crossing between samples, its isovalue)."""
-    best_f = np.full(v.shape, 2.0)
-    best_iso = np.zeros(v.shape)
-    for iso in isos:
-        cross = ~np.isnan(prev) & ((prev - iso) * (v - iso) <= 0) & (prev != v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(cross, (iso - prev) / (v - prev), 2.0)
-        better = f < best_f
-        best_f = np.where(better, f, best_f)
-        best_iso = np.where(better, iso, best_iso)
-    return best_f, best_iso
-
-
-def _isosurface(ctx, s: RenderSettings):
-    """First crossing of any isovalue, refined by 20 bisections, coloured by the table at it."""
-    data, tf, p0, dstep, n, view = ctx["data"], ctx["tf"], ctx["p0"], ctx["dstep"], ctx["n"], ctx["view"]
-    isos = np.asarray(s.isovalue, dtype=np.float64)
-    prev = np.full(n.shape, np.nan)
-    done = np.zeros(n.shape, dtype=bool)
-    out = np.zeros(n.shape + (4,))
-    for i in range(int(n.max(initial=0))):
-        live = (i < n) & ~done
-        if not live.any():
-            break
-        p = p0[live] + dstep[live] * i
-        v = trilinear(data, p)
-        best_f, best_iso = _first_crossing(prev[live], v, isos)
-        found = best_f <= 1.0
-        if found.any():
-            iso = best_iso[found]
-            pa, pb = p[found] - dstep[live][found], p[found]
-            fa = prev[live][found] - iso
-            for _ in range(20):
-                pm = 0.5 * (pa + pb)
-                fm = trilinear(data, pm) - iso
-                left = (fa * fm) <= 0
-                pb = np.where(left[:, None], pm, pb)
-                pa = np.where(left[:, None], pa, pm)
-                fa = np.where(left, fa, fm)
-            rgb = evaluate(tf, iso)[:, :3]
-            if s.shade:
-                g = _gradient_world(data, 0.5 * (pa + pb), ctx["m"])
-                rgb = _blinn_phong(rgb, g, view[live][found], s.lighting)
-            idx = np.flatnonzero(live)[found]
-            out.reshape(-1, 4)[idx] = np.concatenate([rgb, np.ones((idx.size, 1))], axis=-1)
-            done.reshape(-1)[idx] = True
-        prev[live] = v
-    return out
-
-
-_MARCH = {"composite": _composite, "maximum": _projection, "minimum": _projection, "average": _projection,
-          "additive": _projection, "isosurface": _isosurface}
 
 
 def render_reference(volume: Volume, tf: TransferFunction | None = None, camera: Camera | None = None,
@@ -304,7 +243,7 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
             settings ask for ``jitter``. A bool is taken as the ``jitter`` setting.
 
     Settings that only change how the kernels reach the image or encode it (``interpolation``,
-    ``skip``, ``block_size``, ``dtype``, ``background``, ``stats``, ``depth``,
+    ``skip``, ``block_size``, ``pixel``, ``background``, ``stats``, ``depth``,
     ``max_samples``) are ignored: the result is always the exact float64 image. Every ray visits
     every lattice sample in NumPy, so give a small ``width`` and ``height`` (the settings' default
     is 512 × 512).
@@ -325,12 +264,4 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
     elif isinstance(tf, str):
         tf = TransferFunction.preset(tf, value_range=volume.value_range)
     camera = Camera.orbit(volume) if camera is None else camera
-    step = s.step_for(volume.spacing)
-    p0, dstep, n, view = ray_samples(volume, camera, s.width, s.height, step, jitter)
-    # The kernels hold the window in float32: a voxel at a float32-rounded edge stays inside it.
-    window = tuple(float(np.float32(w)) for w in (tf.domain if s.window is None else s.window))
-    ctx = dict(data=np.ascontiguousarray(volume.data), tf=tf, p0=p0, dstep=dstep, n=n, view=view, step=step,
-               window=window, m=volume.world_to_index[:3, :3])
-    if s.blending not in _MARCH:  # a blend mode registered for the kernels but not written here
-        raise NotImplementedError(f"the reference has no {s.blending!r} blending; it has {', '.join(_MARCH)}")
-    return _MARCH[s.blending](ctx, s)
+    return BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter), s)

@@ -15,13 +15,14 @@ from .frame import Frame, FrameStats, pixel_type
 from .limits import INT32_MAX, check_strides
 from .march import get_kernel
 from .march.kernel import built_configs
-from .march.params import RayParams, VolumeGeometry, ray_params, shade_params
-from .march.registry import SKIP_MODES
+from .march.params import RayParams, VolumeGeometry, property_params, ray_params
+from .modes.registry import SKIP_MODES
 from .settings import RenderSettings
-from .transfer import LUT_SIZE, TransferFunction, _check_float32_domain
+from .transfer import LUT_SIZE, TransferFunction, check_float32_domain
 from .volume import Volume
 
-__all__ = ["FrameStats", "Renderer", "default_transfer_function", "render", "resolve_transfer_function"]
+__all__ = ["FrameStats", "Renderer", "check_volume", "default_transfer_function", "render",
+           "resolve_transfer_function"]
 
 # Texture reads of normalised integer types come back in [0, 1] or [-1, 1].
 _TEXTURE_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.int16): 32767.0,
@@ -60,7 +61,8 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
     return default_transfer_function(volume, **unit)
 
 
-def _check_volume(volume: Volume, who: str) -> None:
+def check_volume(volume: Volume, who: str) -> None:
+    """TypeError unless ``volume`` is a :class:`Volume`; ValueError when 32-bit indexing cannot reach it."""
     if not isinstance(volume, Volume):
         hint = "; wrap an array with warpvol.Volume(data, spacing=...)" if isinstance(volume, np.ndarray) else ""
         raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}{hint}")
@@ -71,6 +73,9 @@ def _check_volume(volume: Volume, who: str) -> None:
         )
     # The float32 copy of the values (exact interpolation, skip maps) is the widest array made of it.
     check_strides(f"volume {volume.dims}", volume.shape, 4, "crop or downsample it")
+
+
+_check_volume = check_volume  # the name before 0.3
 
 
 def _device(device):
@@ -119,7 +124,7 @@ class Renderer:
     """
 
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None, **defaults):
-        _check_volume(volume, "Renderer")
+        check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
             bad = int(np.count_nonzero(~np.isfinite(volume.data)))
             raise ValueError(f"volume holds {bad} NaN or infinite voxels; replace them first, e.g. "
@@ -137,8 +142,8 @@ class Renderer:
         self._texture = None
         self._values = None
         self._skipmaps = {}  # block size → SkipMaps
-        self._skip_keys = {}  # block size → what its maps were last built for
-        self._shade_cache = (None, None)
+        self._skip_keys = {}  # block size → (settings.skipping, map names) its maps were last built for
+        self._property_cache = (None, None)  # ((step, settings.appearance), PropertyParams)
         self._launches = {}  # recorded launches, by what they were recorded for
         self._rp = None  # the last frame's RayParams, refilled with the next camera
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
@@ -189,16 +194,20 @@ class Renderer:
         new one, never parts of both.
         """
         tf = resolve_transfer_function(self.volume, tf)
-        _check_float32_domain(tf)
+        check_float32_domain(tf)
         lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
         with self._lock:
             self.tf = tf
             self._lut = lut
             self._skip_keys.clear()
-            self._shade_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
+            self._property_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
 
     def _maps(self, settings: RenderSettings, skip: str):
-        """The typed skip-map struct for ``skip``, rebuilding the maps if what they depend on changed."""
+        """The typed skip-map struct for ``skip``, rebuilding the maps if what they depend on changed.
+
+        What they depend on is ``settings.skipping`` (block edge, occupancy rule and what it reads)
+        and the transfer function; the maps already built for it are kept, so switching between
+        skip modes builds only the map the new one lacks."""
         from .skipmaps import SkipMaps  # noqa: PLC0415
 
         mode = SKIP_MODES[skip]
@@ -206,20 +215,19 @@ class Renderer:
             if skip not in self._no_maps:
                 self._no_maps[skip] = mode.maps()
             return self._no_maps[skip]
-        B = settings.block_size
+        key = settings.skipping
+        B = key.block_size
         if B not in self._skipmaps:
             # Block min/max need the values once; a texture-only renderer does not keep them.
             src = self._values if self._values is not None else self.volume
             self._skipmaps[B] = SkipMaps(src, B, device=self.device)
         maps = self._skipmaps[B]
-        window = settings.window if settings.blending == "average" else None
-        key = (settings.blending, settings.isovalue, window)
-        built = self._skip_keys.get(B)
-        if built is None or built[0] != key or not mode.needs <= built[1]:
-            needs = mode.needs | (built[1] if built is not None and built[0] == key else frozenset())
+        built_key, built = self._skip_keys.get(B, (None, frozenset()))
+        if built_key != key or not mode.needs <= built:
+            needs = mode.needs | (built if built_key == key else frozenset())
             wp.synchronize_device(self.device)
             t0 = time.perf_counter()
-            maps.update(self.tf, settings.blending, isovalue=settings.isovalue, window=window, needs=needs)
+            maps.update(self.tf, rule=key.occupancy, isovalue=key.isovalue, window=key.window, needs=needs)
             wp.synchronize_device(self.device)
             self.last_tf_update_ms = (time.perf_counter() - t0) * 1e3
             self._skip_keys[B] = (key, needs)
@@ -265,18 +273,19 @@ class Renderer:
         return step
 
     def _inputs(self, s: RenderSettings, cfg, step: float):
-        """(shading struct, skip maps, volume): what a launch takes besides rays and outputs.
+        """(property struct, skip maps, volume): what a launch takes besides rays and outputs.
 
         Reads and rebuilds shared state: call it with the lock held."""
         vol = self.texture if cfg.interpolation == "texture" else self.values
-        return self._shade(s, step), self._maps(s, cfg.skip), vol
+        return self._property(s, step), self._maps(s, cfg.skip), vol
 
-    def _shade(self, settings: RenderSettings, step: float):
-        s = settings
-        key = (step, s.lighting, s.early_termination, s.window, s.gradient_opacity, s.isovalue, s.background)
-        if self._shade_cache[0] != key:
-            self._shade_cache = (key, shade_params(s, self.tf, LUT_SIZE, self.geometry, step, self._vscale))
-        return self._shade_cache[1]
+    def _property(self, settings: RenderSettings, step: float):
+        # property_params reads only the appearance: (step, appearance) is its whole key.
+        key = (step, settings.appearance)
+        if self._property_cache[0] != key:
+            pp = property_params(settings.appearance, self.tf, LUT_SIZE, self.geometry, step, self._vscale)
+            self._property_cache = (key, pp)
+        return self._property_cache[1]
 
     # -- rendering ----------------------------------------------------------------------------
     def render_device(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
@@ -313,9 +322,9 @@ class Renderer:
         stats = wp.empty((*shape, 3), dtype=wp.int32, device=self.device) if cfg.stats else None
         depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
-            sp, maps, vol = self._inputs(s, cfg, step)
+            pp, maps, vol = self._inputs(s, cfg, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
-            self._launch_kernel(cfg, shape, [vol, rp, sp, maps, self._lut, out, stats, depth])
+            self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
         return Frame(out, s, stats, depth)
 
     def _launch_kernel(self, cfg, shape, args) -> None:
@@ -348,11 +357,11 @@ class Renderer:
             **kwargs: Setting fields to change for this frame: ``width``, ``height``,
                 ``blending``, ``step``, ``skip``, ``shade`` (with ``ambient``, ``diffuse``,
                 ``specular``, ``specular_power``, ``light_direction``), ``isovalue``,
-                ``dtype``, ``background``, ``stats``, ``depth``, ... (see :class:`RenderSettings`).
+                ``pixel``, ``background``, ``stats``, ``depth``, ... (see :class:`RenderSettings`).
 
         Returns:
-            A new (height, width, 4) array: float32 premultiplied RGBA (``dtype="float32"``, the
-            default: for analysis) or uint8 RGBA on the background (``dtype="uint8"``: for
+            A new (height, width, 4) array: float32 premultiplied RGBA (``pixel="float32"``, the
+            default: for analysis) or uint8 RGBA on the background (``pixel="uint8"``: for
             display and movies). Row 0 is the top of the image. With ``stats=True`` /
             ``depth=True`` the counts and hit distances land in :attr:`stats` / :attr:`depth`.
         """
@@ -382,15 +391,15 @@ class Renderer:
         cfg = dataclasses.replace(s.config(), batched=True)
         step = self._step(s)
         shape = (len(cams), s.height, s.width)
-        check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.dtype} frames", shape, s.pixel_bytes,
-                      "one frame of a batch must stay under 2**31 bytes: use fewer pixels, dtype='uint8' (4 bytes a "
+        check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
+                      "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
                       "pixel), or render_many (one frame at a time)")
         out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
         with self._lock:  # skip maps, LUT and shading of one transfer function
-            sp, maps, vol = self._inputs(s, cfg, step)
+            pp, maps, vol = self._inputs(s, cfg, step)
             rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams]
             rays = wp.array(rays, dtype=RayParams, device=self.device)
-            wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, sp, maps, self._lut, out, None, None],
+            wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, pp, maps, self._lut, out, None, None],
                       device=self.device)
         return Frame(out, s).numpy()
 
@@ -430,7 +439,7 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
     """
-    _check_volume(volume, "render")  # before the default transfer function scans the values
+    check_volume(volume, "render")  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)
     s = RenderSettings.from_kwargs(settings, **kwargs)
     return Renderer(volume, tf, device=device, settings=s).render(camera)

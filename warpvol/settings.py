@@ -13,20 +13,21 @@ before anything reaches a kernel. Defaults live here and nowhere else.
 from __future__ import annotations
 
 import math
+import os
+import sys
+import warnings
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from . import limits
-from .conventions import DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_ISOVALUES, default_step
-from .march.config import OUTPUTS, check_choice
-from .march.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
+from .conventions import (DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_BLOCK_SIZE, MAX_ISOVALUES,
+                          MIN_BLOCK_SIZE, default_step)
+from .march.config import PIXELS, check_choice
+from .modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
-#: Output types of a frame: float32 premultiplied RGBA (analysis) or 8-bit RGBA (display, movies).
-DTYPES = OUTPUTS
+__all__ = ["PIXELS", "Appearance", "Lighting", "Output", "RenderSettings", "Skipping"]
 
-#: Block edges the skip maps accept, voxels.
-MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
 
 _LIGHTING_NAMES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
                    "specular_power": "specular_power", "light_direction": "direction"}
@@ -114,7 +115,7 @@ class RenderSettings:
         seed: Seed of the jitter, 0..2**31-1.
         early_termination: Stop composite rays at this opacity in (0, 1]; ``None`` or 1 disables.
         window: (lo, hi) data range for the projections; the transfer-function domain if None.
-        dtype: ``"float32"``: (H, W, 4) premultiplied RGBA float32, for analysis and error
+        pixel: ``"float32"``: (H, W, 4) premultiplied RGBA float32, for analysis and error
             measurement. ``"uint8"``: (H, W, 4) 8-bit RGBA written by the kernel itself,
             composited on ``background`` (alpha 255), or premultiplied RGBA8 when
             ``background`` is None: for display, movies and anything sent over a wire (a
@@ -123,6 +124,12 @@ class RenderSettings:
         stats: Count samples, skip-map lookups and march steps per ray.
         depth: For ``isosurface``: the hit distance per pixel (mm along the ray).
         max_samples: Refuse steps that would need more samples per ray than this.
+
+    ``dtype=`` is the name ``pixel`` had before 0.3 (it also named the raw-file, volume and Warp
+    types): still taken, with a DeprecationWarning, until 0.4.
+
+    The derived sub-objects :attr:`appearance`, :attr:`skipping` and :attr:`output` are frozen
+    too: each holds exactly what one consumer reads, so it is that consumer's cache key.
     """
 
     width: int = 512
@@ -140,7 +147,7 @@ class RenderSettings:
     seed: int = 0
     early_termination: float | None = DEFAULT_ERT
     window: tuple | None = None
-    dtype: str = "float32"
+    pixel: str = "float32"
     background: tuple | None = (0.0, 0.0, 0.0)
     stats: bool = False
     depth: bool = False
@@ -156,7 +163,7 @@ class RenderSettings:
         check_choice("blending", self.blending, tuple(BLEND_MODES))
         check_choice("interpolation", self.interpolation, INTERPOLATIONS)
         check_choice("skip", self.skip, ("auto",) + tuple(SKIP_MODES))
-        check_choice("dtype", self.dtype, DTYPES)
+        check_choice("pixel", self.pixel, PIXELS)
         if self.step is not None:
             _set(self, "step", limits.positive("step", self.step))
         _set(self, "block_size", limits.int32("block_size", self.block_size, lo=MIN_BLOCK_SIZE, hi=MAX_BLOCK_SIZE))
@@ -177,14 +184,14 @@ class RenderSettings:
         self._check_isovalue()
         # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
         w, h, fix = self.width, self.height, "use a smaller width"
-        limits.check_strides(f"a {w}x{h} {self.dtype} frame", (h, w), self.pixel_bytes, fix)
+        limits.check_strides(f"a {w}x{h} {self.pixel} frame", (h, w), self.pixel_bytes, fix)
         if self.stats:
             limits.check_strides(f"the stats of a {w}x{h} frame", (h, w, 3), 4, fix)
 
     def _check_isovalue(self):
         if self.isovalue is None:
-            if self.blending == "isosurface":
-                raise ValueError(f"blending='isosurface' needs isovalue= (one value or a list of up to "
+            if self.mode.needs_isovalue:
+                raise ValueError(f"blending={self.blending!r} needs isovalue= (one value or a list of up to "
                                  f"{MAX_ISOVALUES}, data units)")
             return
         items = self.isovalue if isinstance(self.isovalue, (tuple, list, np.ndarray)) else (self.isovalue,)
@@ -215,6 +222,7 @@ class RenderSettings:
         """
         if not kwargs:
             return self
+        _deprecated_dtype(kwargs)
         light = {_LIGHTING_NAMES[k]: kwargs.pop(k) for k in list(kwargs) if k in _LIGHTING_NAMES}
         valid = {f.name for f in fields(self)}
         unknown = sorted(set(kwargs) - valid)
@@ -234,7 +242,44 @@ class RenderSettings:
     @property
     def pixel_bytes(self) -> int:
         """Bytes of one device pixel: 16 (float32 RGBA) or 4 (RGBA8 packed in a uint32)."""
-        return 4 if self.dtype == "uint8" else 16
+        return 4 if self.pixel == "uint8" else 16
+
+    @property
+    def dtype(self) -> str:
+        """Deprecated name of :attr:`pixel` (until 0.4)."""
+        warnings.warn("RenderSettings.dtype is now RenderSettings.pixel; dtype goes in 0.4", DeprecationWarning,
+                      stacklevel=2)
+        return self.pixel
+
+    def _derived(self, name, make):
+        value = self.__dict__.get(name)
+        if value is None:  # made once per settings object: these are on every frame's path
+            value = make()
+            object.__setattr__(self, name, value)
+        return value
+
+    @property
+    def appearance(self) -> Appearance:
+        """What the kernel's property struct is made of (besides the step and transfer function)."""
+        return self._derived("_appearance", lambda: Appearance(
+            self.lighting, self.early_termination, self.window, self.gradient_opacity, self.isovalue,
+            self.background))
+
+    @property
+    def skipping(self) -> Skipping:
+        """What the skip maps are built from: block edge, occupancy rule and the fields it reads."""
+        def make():
+            rule = self.mode.occupancy
+            uses = set(rule.uses)
+            return Skipping(self.block_size, rule, self.window if "window" in uses else None,
+                            self.isovalue if "isovalue" in uses else None)
+
+        return self._derived("_skipping", make)
+
+    @property
+    def output(self) -> Output:
+        """The frame's size and pixel type."""
+        return self._derived("_output", lambda: Output(self.width, self.height, self.pixel))
 
     @property
     def mode(self):
@@ -252,11 +297,7 @@ class RenderSettings:
 
     def config(self):
         """The :class:`~warpvol.march.RenderConfig` (which kernel) these settings need."""
-        cfg = self.__dict__.get("_config")
-        if cfg is None:  # made once per settings object: this is on every frame's path
-            cfg = self._make_config()
-            object.__setattr__(self, "_config", cfg)
-        return cfg
+        return self._derived("_config", self._make_config)
 
     def _make_config(self):
         from .march.config import RenderConfig  # noqa: PLC0415
@@ -272,5 +313,80 @@ class RenderSettings:
             early_termination=ert is not None and ert < 1.0,
             stats=self.stats,
             depth=self.depth,
-            output=self.dtype,
+            output=self.pixel,
         )
+
+
+def _user_stacklevel() -> int:
+    """The ``stacklevel`` that points a warning at the first caller outside warpvol."""
+    package = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(1), 1  # the frame calling warnings.warn
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _deprecated_dtype(kwargs: dict) -> None:
+    """``dtype=`` (the name before 0.3) becomes ``pixel=``, with a DeprecationWarning."""
+    if "dtype" not in kwargs:
+        return
+    value = kwargs.pop("dtype")
+    warnings.warn("the render setting dtype= is now pixel= (dtype also names raw-file and volume types); "
+                  "dtype= goes in 0.4", DeprecationWarning, stacklevel=_user_stacklevel())
+    if "pixel" in kwargs and kwargs["pixel"] != value:
+        raise ValueError(f"give pixel= only (dtype={value!r} is its old name), not both")
+    kwargs["pixel"] = value
+
+
+_dataclass_init = RenderSettings.__init__
+
+
+def _init(self, *args, **kwargs):
+    _deprecated_dtype(kwargs)
+    _dataclass_init(self, *args, **kwargs)
+
+
+RenderSettings.__init__ = _init  # RenderSettings(dtype=...) keeps working for one release
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """The settings the kernel's :class:`~warpvol.march.params.PropertyParams` are made of.
+
+    :func:`warpvol.march.params.property_params` reads nothing else of the settings, so with the
+    step (and the renderer's transfer function) this is a complete cache key for that struct.
+    """
+
+    lighting: Lighting
+    early_termination: float | None
+    window: tuple | None
+    gradient_opacity: tuple | None
+    isovalue: tuple | None
+    background: tuple | None
+
+
+@dataclass(frozen=True)
+class Skipping:
+    """What the skip maps of one block edge are built from (with the transfer function).
+
+    ``occupancy`` is the blending's :class:`~warpvol.skipmaps.OccupancyRule`; ``window`` and
+    ``isovalue`` are set only when the rule reads them, so blendings that share a rule share maps.
+    """
+
+    block_size: int
+    occupancy: object
+    window: tuple | None
+    isovalue: tuple | None
+
+
+@dataclass(frozen=True)
+class Output:
+    """A frame's size and pixel type (``"float32"`` or ``"uint8"``)."""
+
+    width: int
+    height: int
+    pixel: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.height, self.width)

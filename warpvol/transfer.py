@@ -234,7 +234,7 @@ class TransferFunction:
         )
 
 
-def _check_float32_domain(tf: TransferFunction) -> tuple[float, float]:
+def check_float32_domain(tf: TransferFunction) -> tuple[float, float]:
     """The LUT domain (lo, hi) as the float32 kernels hold it, or ValueError.
 
     Both ends must round to finite float32 values (3.4028235e38, float32's largest value as
@@ -257,6 +257,9 @@ def _check_float32_domain(tf: TransferFunction) -> tuple[float, float]:
             f"float32 lookup, which needs at least {(LUT_SIZE - 1) / FLOAT32_MAX:.2g} data units; widen it"
         )
     return lo, hi
+
+
+_check_float32_domain = check_float32_domain  # the name before 0.3, for code written against it
 
 
 def _cmap_colors(cmap, n: int) -> np.ndarray:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from .registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
+from ..modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
-#: Output types the kernel can write.
-OUTPUTS = ("float32", "uint8")
+#: Pixel types the kernel can write: float32 premultiplied RGBA, or RGBA8 packed in a uint32.
+PIXELS = ("float32", "uint8")
+OUTPUTS = PIXELS  # the name before 0.3
 
 
 def check_choice(name: str, value, valid) -> str:
@@ -56,7 +57,7 @@ class RenderConfig:
         check_choice("blending", self.blending, tuple(BLEND_MODES))
         check_choice("interpolation", self.interpolation, INTERPOLATIONS)
         check_choice("skip", self.skip, tuple(SKIP_MODES))
-        check_choice("output", self.output, OUTPUTS)
+        check_choice("output", self.output, PIXELS)
         # Features a blend mode cannot use are switched off, so one scene never builds two
         # kernels that differ only in dead code.
         mode = BLEND_MODES[self.blending]
@@ -75,23 +76,23 @@ class RenderConfig:
         return self.shade or self.gradient_opacity
 
     def left_out(self) -> tuple[str, ...]:
-        """Names of the code paths this configuration's kernel does not contain."""
+        """Names of the code paths this configuration's kernel does not contain.
+
+        Every other registered blend and skip mode is one (its ``code_path``), besides the
+        features switched off here.
+        """
         out = []
         if not self.samples_gradient:
             out.append("gradients")
         if not self.shade:
             out.append("lighting")
-        if self.blending != "composite":
-            out.append("compositing")
-        if self.blending != "isosurface":
-            out.append("isosurface refinement")
+        out += [m.code_path for name, m in BLEND_MODES.items() if name != self.blending]
         if not self.batched:
             out.append("camera batches")
         out.append("exact trilinear" if self.interpolation == "texture" else "texture sampling")
-        if self.skip == "none":
+        if SKIP_MODES[self.skip].build is None:
             out.append("skip maps")
-        elif self.skip != "anisotropic":
-            out.append("octant maps")
+        out += [m.code_path for name, m in SKIP_MODES.items() if name != self.skip and m.build is not None]
         for flag, name in (("jitter", "jitter"), ("early_termination", "early ray termination"),
                            ("stats", "statistics"), ("depth", "depth")):
             if not getattr(self, flag):

@@ -1,8 +1,8 @@
 """The march kernel skeleton: one Warp kernel per :class:`~warpvol.march.config.RenderConfig`.
 
 The skeleton sets up the ray, walks the sample lattice and writes the pixel; what a sample does
-comes from the blend mode's functions, how empty space is jumped from the skip mode's
-(:mod:`warpvol.march.registry`). Everything a configuration does not use is left out through
+comes from the blend mode's functions, how empty space is jumped from the skip mode's (both
+from the registry, :mod:`warpvol.modes`). Everything a configuration does not use is left out through
 ``wp.static``. Kernels are cached by configuration: asking twice builds nothing.
 """
 
@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import warp as wp
 
 from ..frame import pixel_type
+from ..modes.registry import SKIP_MODES
 from .config import RenderConfig
-from .params import RayParams, ShadeParams
+from .params import PropertyParams, RayParams
 from .rays import ray_setup
-from .registry import SKIP_MODES
 from .sampling import central_difference, index_to_world_gradient, texture_value, trilinear
-from .skip import block_exit_steps, block_index
+from .skipping import block_exit_steps, block_index
 
 
 @dataclass(frozen=True)
@@ -39,39 +39,39 @@ def _sampling(cfg: RenderConfig):
         VolT = wp.array3d(dtype=wp.float32)
 
         @wp.func
-        def value(vol: VolT, p: wp.vec3, sp: ShadeParams) -> float:
+        def value(vol: VolT, p: wp.vec3, pp: PropertyParams) -> float:
             return trilinear(vol, p)
     else:
         VolT = wp.Texture3D
 
         @wp.func
-        def value(vol: VolT, p: wp.vec3, sp: ShadeParams) -> float:
-            return texture_value(vol, p, sp.vscale)
+        def value(vol: VolT, p: wp.vec3, pp: PropertyParams) -> float:
+            return texture_value(vol, p, pp.vscale)
 
     @wp.func
-    def gradient(vol: VolT, p: wp.vec3, sp: ShadeParams) -> wp.vec3:
+    def gradient(vol: VolT, p: wp.vec3, pp: PropertyParams) -> wp.vec3:
         # Central differences one voxel apart, index space, then to world units (per mm).
         ex = wp.vec3(1.0, 0.0, 0.0)
         ey = wp.vec3(0.0, 1.0, 0.0)
         ez = wp.vec3(0.0, 0.0, 1.0)
         gi = wp.vec3(
-            central_difference(value(vol, p + ex, sp), value(vol, p - ex, sp)),
-            central_difference(value(vol, p + ey, sp), value(vol, p - ey, sp)),
-            central_difference(value(vol, p + ez, sp), value(vol, p - ez, sp)),
+            central_difference(value(vol, p + ex, pp), value(vol, p - ex, pp)),
+            central_difference(value(vol, p + ey, pp), value(vol, p - ey, pp)),
+            central_difference(value(vol, p + ez, pp), value(vol, p - ez, pp)),
         )
-        return index_to_world_gradient(gi, sp)
+        return index_to_world_gradient(gi, pp)
 
     return Parts(cfg, VolT, value, gradient)
 
 
 @wp.func
-def encode_rgba8(rgba: wp.vec4, sp: ShadeParams) -> wp.uint32:
+def encode_rgba8(rgba: wp.vec4, pp: PropertyParams) -> wp.uint32:
     """Premultiplied RGBA → RGBA8 packed little-endian (R in the low byte), on the background."""
     c = rgba
-    if sp.has_background != 0:
+    if pp.has_background != 0:
         k = 1.0 - rgba[3]
-        c = wp.vec4(rgba[0] + k * sp.background[0], rgba[1] + k * sp.background[1],
-                    rgba[2] + k * sp.background[2], 1.0)
+        c = wp.vec4(rgba[0] + k * pp.background[0], rgba[1] + k * pp.background[1],
+                    rgba[2] + k * pp.background[2], 1.0)
     r = wp.uint32(wp.clamp(c[0], 0.0, 1.0) * 255.0 + 0.5)
     g = wp.uint32(wp.clamp(c[1], 0.0, 1.0) * 255.0 + 0.5)
     b = wp.uint32(wp.clamp(c[2], 0.0, 1.0) * 255.0 + 0.5)
@@ -111,7 +111,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     RaysT = wp.array(dtype=RayParams) if batched else RayParams
 
     @wp.kernel(enable_backward=False, module="unique")
-    def march(vol: VolT, rays: RaysT, sp: ShadeParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
+    def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
               stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32)):
         if wp.static(batched):
             k, r, c = wp.tid()
@@ -149,24 +149,24 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                         take = int(1)
                         if wp.static(blend.inspects_empty):
                             last = wp.min(i + jump, n) - 1
-                            st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, sp)
+                            st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, pp)
                             take = 1 - st.refuse
                         if take != 0:
                             i = i + jump
                             continue
-            v = value(vol, p, sp)
+            v = value(vol, p, pp)
             if wp.static(stats_on):
                 n_samples += 1
-            st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, sp, lut)
+            st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)
             if wp.static(blend.early_termination or blend.inspects_empty):
                 if st.done != 0:
                     break
             i += 1
-        rgba = wp.static(bf.finish)(st, n, sp, lut)
+        rgba = wp.static(bf.finish)(st, n, pp, lut)
         if wp.static(uint8 and batched):
-            out[k, r, c] = encode_rgba8(rgba, sp)
+            out[k, r, c] = encode_rgba8(rgba, pp)
         elif wp.static(uint8):
-            out[r, c] = encode_rgba8(rgba, sp)
+            out[r, c] = encode_rgba8(rgba, pp)
         elif wp.static(batched):
             out[k, r, c] = rgba
         else:

@@ -32,8 +32,15 @@ class RayParams:
 
 
 @wp.struct
-class ShadeParams:
-    """Lighting (world space), transfer-function and output constants."""
+class PropertyParams:
+    """How samples become colour: VTK's volume property and what goes with it, float32.
+
+    The transfer function's table position (``lut_lo``, ``lut_scale``) and opacity correction,
+    lighting, gradient opacity, isovalues, the projections' value window and early termination
+    (all from :class:`warpvol.settings.Appearance`), plus the volume's own gradient map and
+    texture scale and the background uint8 frames are composited on. One struct per
+    (appearance, step, transfer function); the camera lives in :class:`RayParams`.
+    """
 
     grad_w: wp.mat33  # index-space gradient → world-space gradient (w2i transposed)
     light: wp.vec3  # unit vector towards the light; ignored when headlight
@@ -57,6 +64,10 @@ class ShadeParams:
     has_background: int  # 0: premultiplied RGBA8
 
 
+#: The name before 0.3 (it holds far more than shading); removed in 0.4.
+ShadeParams = PropertyParams
+
+
 def ray_params(camera, width: int, height: int, geometry, step: float, seed: int, max_samples: int,
                rp: RayParams | None = None) -> RayParams:
     """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box).
@@ -74,40 +85,45 @@ def ray_params(camera, width: int, height: int, geometry, step: float, seed: int
         object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples))
     eye, du, dv, corner, parallel = camera.kernel_params(width, height)
     rp.eye, rp.du, rp.dv, rp.corner = eye, du, dv, corner
-    rp.forward = camera._basis[0]
+    rp.forward = wp.vec3d(*camera.direction)
     rp.parallel = int(parallel)
     return rp
 
 
-def shade_params(settings, tf, lut_size: int, geometry, step: float, vscale: float) -> ShadeParams:
-    """Fill a ShadeParams from validated :class:`~warpvol.RenderSettings` and a transfer function."""
-    from ..transfer import _check_float32_domain  # noqa: PLC0415
+def property_params(appearance, tf, lut_size: int, geometry, step: float, vscale: float) -> PropertyParams:
+    """Fill a PropertyParams from a :class:`~warpvol.settings.Appearance` and a transfer function.
 
-    lo, hi = _check_float32_domain(tf)  # the domain as float32 holds it
-    sp = ShadeParams()
-    sp.grad_w = geometry.grad_w
-    light = settings.lighting
-    sp.headlight = int(light.direction is None)
-    sp.light = wp.vec3(0.0, 0.0, 1.0) if light.direction is None else wp.vec3(*light.direction)
-    sp.ambient, sp.diffuse, sp.specular = light.ambient, light.diffuse, light.specular
-    sp.specular_power = light.specular_power
-    sp.lut_lo = float(lo)
-    sp.lut_scale = float((lut_size - 1) / (hi - lo))
+    It reads nothing of the settings but ``appearance``, so ``(appearance, step)`` is a complete
+    cache key for one renderer's transfer function.
+    """
+    from ..transfer import check_float32_domain  # noqa: PLC0415
+
+    a = appearance
+    lo, hi = check_float32_domain(tf)  # the domain as float32 holds it
+    pp = PropertyParams()
+    pp.grad_w = geometry.grad_w
+    light = a.lighting
+    pp.headlight = int(light.direction is None)
+    pp.light = wp.vec3(0.0, 0.0, 1.0) if light.direction is None else wp.vec3(*light.direction)
+    pp.ambient, pp.diffuse, pp.specular = light.ambient, light.diffuse, light.specular
+    pp.specular_power = light.specular_power
+    pp.lut_lo = float(lo)
+    pp.lut_scale = float((lut_size - 1) / (hi - lo))
     # Capped so that float32 never sees inf (inf * 0 would be NaN); 1e30 already makes any
     # representable alpha > 0 opaque.
-    sp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
-    ert = settings.early_termination
-    sp.ert = float(ert) if ert is not None else 2.0
-    sp.win_lo, sp.win_hi = (lo, hi) if settings.window is None else settings.window
-    sp.grad_lo, sp.grad_hi = (0.0, 1.0) if settings.gradient_opacity is None else settings.gradient_opacity
-    iso = settings.isovalue or ()
-    sp.isovalues = wp.vec4(*(list(iso) + [0.0] * (MAX_ISOVALUES - len(iso))))
-    sp.n_iso = len(iso)
-    sp.vscale = float(vscale)
-    bg = settings.background
-    sp.has_background = int(bg is not None)
-    sp.background = wp.vec3(*(bg if bg is not None else (0.0, 0.0, 0.0)))
-    return sp
+    pp.opacity_exponent = float(min(step / tf.opacity_unit_distance, 1.0e30))
+    ert = a.early_termination
+    pp.ert = float(ert) if ert is not None else 2.0
+    pp.win_lo, pp.win_hi = (lo, hi) if a.window is None else a.window
+    pp.grad_lo, pp.grad_hi = (0.0, 1.0) if a.gradient_opacity is None else a.gradient_opacity
+    iso = a.isovalue or ()
+    pp.isovalues = wp.vec4(*(list(iso) + [0.0] * (MAX_ISOVALUES - len(iso))))
+    pp.n_iso = len(iso)
+    pp.vscale = float(vscale)
+    bg = a.background
+    pp.has_background = int(bg is not None)
+    pp.background = wp.vec3(*(bg if bg is not None else (0.0, 0.0, 0.0)))
+    return pp
 
 
 class VolumeGeometry:

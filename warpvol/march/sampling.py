@@ -8,7 +8,7 @@ from __future__ import annotations
 import warp as wp
 
 from ..conventions import GRADIENT_NOISE as _GRADIENT_NOISE
-from .params import ShadeParams
+from .params import PropertyParams
 
 GRADIENT_NOISE = wp.constant(_GRADIENT_NOISE)
 
@@ -117,12 +117,12 @@ def central_difference(a: float, b: float) -> float:
 
 
 @wp.func
-def index_to_world_gradient(gi: wp.vec3, sp: ShadeParams) -> wp.vec3:
-    """sp.grad_w * gi, scaled so that no component overflows float32 (direction kept)."""
+def index_to_world_gradient(gi: wp.vec3, pp: PropertyParams) -> wp.vec3:
+    """pp.grad_w * gi, scaled so that no component overflows float32 (direction kept)."""
     m = wp.max(wp.abs(gi[0]), wp.max(wp.abs(gi[1]), wp.abs(gi[2])))
     if m == 0.0:
         return wp.vec3(0.0)
-    gw = sp.grad_w * (gi / m)
+    gw = pp.grad_w * (gi / m)
     s = wp.max(wp.abs(gw[0]), wp.max(wp.abs(gw[1]), wp.abs(gw[2])))
     if s == 0.0:
         return wp.vec3(0.0)
@@ -135,7 +135,7 @@ def clamp01(c: wp.vec3) -> wp.vec3:
 
 
 @wp.func
-def blinn_phong(rgb: wp.vec3, grad_world: wp.vec3, view: wp.vec3, sp: ShadeParams) -> wp.vec3:
+def blinn_phong(rgb: wp.vec3, grad_world: wp.vec3, view: wp.vec3, pp: PropertyParams) -> wp.vec3:
     """VTK-style two-sided Blinn-Phong; colour unchanged where the gradient vanishes.
 
     The lit colour is clamped to [0, 1] per sample (coefficients may sum to more than 1), and
@@ -151,15 +151,15 @@ def blinn_phong(rgb: wp.vec3, grad_world: wp.vec3, view: wp.vec3, sp: ShadeParam
         g = lg * m
         n = gs / lg
     if g < 1.0e-12:
-        return clamp01(rgb * (sp.ambient + sp.diffuse))
-    light = sp.light
-    if sp.headlight != 0:
+        return clamp01(rgb * (pp.ambient + pp.diffuse))
+    light = pp.light
+    if pp.headlight != 0:
         light = view
     h = wp.normalize(light + view)
     ndl = wp.abs(wp.dot(n, light))
     ndh = wp.abs(wp.dot(n, h))
-    spec = sp.specular * wp.pow(ndh, sp.specular_power)
-    return clamp01(rgb * (sp.ambient + sp.diffuse * ndl) + wp.vec3(spec, spec, spec))
+    spec = pp.specular * wp.pow(ndh, pp.specular_power)
+    return clamp01(rgb * (pp.ambient + pp.diffuse * ndl) + wp.vec3(spec, spec, spec))
 
 
 @wp.func
@@ -169,15 +169,23 @@ def brackets(fa: float, fb: float) -> bool:
 
 
 @wp.func
-def nearest_crossing(a: float, b: float, sp: ShadeParams) -> int:
+def nearest_crossing(a: float, b: float, pp: PropertyParams) -> int:
     """Index of the isovalue crossed first between samples a and b, or -1."""
     best = float(2.0)
     found = int(-1)
-    for q in range(sp.n_iso):
-        iso = sp.isovalues[q]
+    for q in range(pp.n_iso):
+        iso = pp.isovalues[q]
         if a != b and brackets(a - iso, b - iso):
             f = (0.5 * iso - 0.5 * a) / (0.5 * b - 0.5 * a)
             if f < best:
                 best = f
                 found = q
     return found
+
+
+@wp.func
+def mapped_rgba(v: float, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
+    """One value through the table as premultiplied RGBA (the projections' pixel)."""
+    rgba = lut_rgba(lut, v, pp.lut_lo, pp.lut_scale)
+    a = wp.clamp(rgba[3], 0.0, 1.0)
+    return wp.vec4(rgba[0] * a, rgba[1] * a, rgba[2] * a, a)

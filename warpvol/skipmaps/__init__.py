@@ -35,43 +35,52 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from warpvol.march.skip import BlockMaps, OctantMaps
+from warpvol.modes.registry import MAP_BUILDERS, SKIP_MODES
 from warpvol.transfer import TransferFunction
 
 from .distance import anisotropic_distance_device, chebyshev_distance_device, euclidean_distance_device
 from .occupancy import (
-    BLENDING_MODES,
     DISTANCE_CAP,
     ISO,
+    ISO_RULE,
     MAX_BLOCK_SIZE,
     MAXIMUM,
+    MAXIMUM_RULE,
     MIN_BLOCK_SIZE,
     MINIMUM,
+    MINIMUM_RULE,
     OCCUPANCY_RULES,
     OPACITY,
+    OPACITY_RULE,
     WINDOW,
-    _check_block_size,
-    _isovalues,
-    _mask_to_device,
-    _upload_values,
+    WINDOW_RULE,
+    OccupancyRule,
     block_minmax,
+    check_block_size,
+    isovalue_vec4,
+    mask_to_device,
     occupancy_from_minmax,
     occupancy_mode,
+    occupancy_rule,
+    upload_values,
 )
 
 __all__ = [
-    "BLENDING_MODES", "DISTANCE_CAP", "ISO", "MAXIMUM", "MAX_BLOCK_SIZE", "MINIMUM", "MIN_BLOCK_SIZE",
-    "OCCUPANCY_RULES", "OPACITY", "WINDOW", "SkipMaps", "anisotropic_distance_device", "anisotropic_distance_maps",
-    "block_minmax", "chebyshev_distance_device", "chebyshev_distance_map", "euclidean_distance_device",
-    "euclidean_distance_map", "occupancy_from_minmax", "occupancy_map", "occupancy_mode",
+    "DISTANCE_CAP", "ISO", "ISO_RULE", "MAXIMUM", "MAXIMUM_RULE", "MAX_BLOCK_SIZE", "MINIMUM", "MINIMUM_RULE",
+    "MIN_BLOCK_SIZE", "OCCUPANCY_RULES", "OPACITY", "OPACITY_RULE", "WINDOW", "WINDOW_RULE", "OccupancyRule",
+    "SkipMaps", "anisotropic_distance_device", "anisotropic_distance_maps", "block_minmax",
+    "chebyshev_distance_device", "chebyshev_distance_map", "euclidean_distance_device", "euclidean_distance_map",
+    "occupancy_from_minmax", "occupancy_map", "occupancy_mode", "occupancy_rule",
 ]
 
 
 class SkipMaps:
     """Skip maps of one volume, rebuilt on the device when the transfer function changes.
 
-    The block min/max are computed once; :meth:`update` derives occupancy and distances from
-    them without touching the volume again (only the LUT's 4097-entry prefix is uploaded).
+    The block min/max are computed once; :meth:`update` derives occupancy and the asked-for maps
+    from them without touching the volume again (only the LUT's 4097-entry prefix is uploaded).
+    Which maps exist is up to the registered skip modes: each names a
+    :class:`~warpvol.modes.registry.MapBuilder`, and modes naming the same builder share its map.
 
     Args:
         values: The volume: a :class:`~warpvol.volume.Volume`, a (nz, ny, nx) array, or a
@@ -85,55 +94,67 @@ class SkipMaps:
         device: The Warp device everything lives on.
         bmin, bmax: float32 wp.array3d (bz, by, bx), data units.
         occupied: uint8 wp.array3d (bz, by, bx), 1 = occupied; None before :meth:`update`.
-        distance: uint8 wp.array3d (bz, by, bx), Chebyshev distance in blocks; None before.
-        aniso: uint8 wp.array4d (8, bz, by, bx), per-octant distances (see
-            :func:`anisotropic_distance_device`); None unless asked for.
-        euclidean: uint8 wp.array3d (bz, by, bx), Euclidean distances rounded down (see
-            :func:`euclidean_distance_device`); None unless asked for.
+        built: The maps of the last :meth:`update`, by builder name (``"occupied"`` included).
+        distance, aniso, euclidean, ...: ``built.get(name)`` for every registered builder
+            name: the Chebyshev map (bz, by, bx), the per-octant maps (8, bz, by, bx) (see
+            :func:`anisotropic_distance_device`), the Euclidean map; None unless built.
     """
 
     def __init__(self, values, block_size: int = 4, device=None):
-        self.block_size = _check_block_size(block_size)
-        self.bmin, self.bmax = block_minmax(_upload_values(values, device), self.block_size)
+        self.block_size = check_block_size(block_size)
+        self.bmin, self.bmax = block_minmax(upload_values(values, device), self.block_size)
         self.shape = tuple(int(n) for n in self.bmin.shape)
         self.device = self.bmin.device
-        self.occupied = self.distance = self.aniso = self.euclidean = None
+        self.occupied = None
+        self.built = {}
         self._structs = {}
 
+    def __getattr__(self, name):
+        # Only reached for names that are not attributes: the registered maps' names.
+        if name in MAP_BUILDERS:
+            return self.__dict__.get("built", {}).get(name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def update(self, tf: TransferFunction | None, blending: str = "composite", isovalue=None,
-               anisotropic: bool = False, *, window=None, needs=frozenset({"distance"})):
-        """Recompute occupancy and the asked-for distance maps for a transfer function and blending.
+               anisotropic: bool = False, *, window=None, needs=frozenset({"distance"}), rule=None):
+        """Recompute occupancy and the asked-for maps for a transfer function and blending.
 
         Args:
-            tf: The transfer function (may be None for ``"isosurface"``).
-            blending: A name accepted by :func:`occupancy_mode`.
-            isovalue: For ``"isosurface"``: a float or up to 4 floats, data units.
-            anisotropic: Also build the per-octant maps in :attr:`aniso` (same as adding
-                ``"aniso"`` to ``needs``).
-            window: For ``"average"``: the (lo, hi) data range averaged; ``tf.domain`` if None.
-            needs: Which maps to build besides occupancy: a subset of ``{"distance", "aniso",
-                "euclidean"}`` (a skip mode's ``needs``).
+            tf: The transfer function (may be None for the ``"iso"`` rule).
+            blending: A registered blending; its occupancy rule decides (unless ``rule``).
+            isovalue: For the ``"iso"`` rule: a float or up to 4 floats, data units.
+            anisotropic: Also build the per-octant maps (same as adding ``"aniso"`` to ``needs``).
+            window: For the ``"window"`` rule: the (lo, hi) data range; ``tf.domain`` if None.
+            needs: The maps to build besides occupancy: map-builder names (a skip mode's
+                ``needs``) or :class:`~warpvol.modes.registry.MapBuilder` objects.
+            rule: An :class:`OccupancyRule` to use instead of the blending's.
 
         Returns:
             self.
         """
-        mode = occupancy_mode(blending)
-        needs = frozenset(needs) | ({"aniso"} if anisotropic else frozenset())
-        self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, mode, isovalue, window)
-        self.distance = chebyshev_distance_device(self.occupied) if "distance" in needs else None
-        self.aniso = anisotropic_distance_device(self.occupied) if "aniso" in needs else None
-        self.euclidean = euclidean_distance_device(self.occupied) if "euclidean" in needs else None
+        rule = occupancy_rule(blending) if rule is None else rule
+        builders = {}
+        for b in set(needs) | ({"aniso"} if anisotropic else set()):
+            if isinstance(b, str):
+                if b not in MAP_BUILDERS:
+                    raise ValueError(f"unknown skip map {b!r}; the registered maps are {', '.join(MAP_BUILDERS)}")
+                b = MAP_BUILDERS[b]
+            builders[b.name] = b
+        self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, rule, isovalue, window)
+        self.built = {"occupied": self.occupied}
+        for name in sorted(set(builders) - {"occupied"}):
+            self.built[name] = builders[name].build(self.occupied)
         self._structs = {}
         return self
 
     def struct(self, skip: str):
-        """The kernel argument for skip mode ``skip`` (a :mod:`warpvol.march.skip` maps struct)."""
+        """The kernel argument for skip mode ``skip``: its ``maps`` struct, holding its map."""
         if skip not in self._structs:
-            arr = {"block": self.occupied, "chebyshev": self.distance, "anisotropic": self.aniso,
-                   "euclidean": self.euclidean}[skip]
+            mode = SKIP_MODES[skip]
+            arr = self.built.get(mode.map_builder.name) if mode.map_builder is not None else None
             if arr is None:
                 raise RuntimeError(f"skip maps for {skip!r} were not built; call update(..., needs=...) first")
-            st = OctantMaps() if skip == "anisotropic" else BlockMaps()
+            st = mode.maps()
             st.map = arr
             st.block_size = self.block_size
             bz, by, bx = self.shape
@@ -152,8 +173,7 @@ def occupancy_map(
         volume: A :class:`~warpvol.volume.Volume` (or a (nz, ny, nx) array); uploaded as float32.
         tf: The :class:`~warpvol.transfer.TransferFunction` (may be None for ``"isosurface"``).
         block_size: Block edge B in voxels, 2..16.
-        blending: ``"composite"``, ``"additive"``, ``"maximum"``, ``"minimum"``, ``"average"``
-            or ``"isosurface"``.
+        blending: A registered blending (:data:`warpvol.BLENDINGS`); its occupancy rule decides.
         isovalue: Required for ``"isosurface"``: a float or a list of up to 4 floats.
         device: Warp device (Warp's default when None).
 
@@ -163,12 +183,12 @@ def occupancy_map(
     Raises:
         ValueError: Unknown blending (valid names listed), bad block size or isovalue.
     """
-    mode = occupancy_mode(blending)
-    B = _check_block_size(block_size)
-    if mode == ISO:
-        _isovalues(isovalue)
-    bmin, bmax = block_minmax(_upload_values(volume, device), B)
-    return occupancy_from_minmax(bmin, bmax, tf, mode, isovalue).numpy().astype(bool)
+    rule = occupancy_rule(blending)
+    B = check_block_size(block_size)
+    if rule.code == ISO:
+        isovalue_vec4(isovalue)
+    bmin, bmax = block_minmax(upload_values(volume, device), B)
+    return occupancy_from_minmax(bmin, bmax, tf, rule, isovalue).numpy().astype(bool)
 
 
 def chebyshev_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
@@ -182,7 +202,7 @@ def chebyshev_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
         uint8 ndarray (bz, by, bx): 0 where occupied, distance saturated at 255 elsewhere (255
         everywhere when nothing is occupied).
     """
-    return chebyshev_distance_device(_mask_to_device(occupied, device)).numpy()
+    return chebyshev_distance_device(mask_to_device(occupied, device)).numpy()
 
 
 def anisotropic_distance_maps(occupied: np.ndarray, device=None) -> np.ndarray:
@@ -197,7 +217,7 @@ def anisotropic_distance_maps(occupied: np.ndarray, device=None) -> np.ndarray:
         bit 1 = y < 0, bit 2 = z < 0 (``o = 0`` is +x, +y, +z); see
         :func:`anisotropic_distance_device`.
     """
-    return anisotropic_distance_device(_mask_to_device(occupied, device)).numpy()
+    return anisotropic_distance_device(mask_to_device(occupied, device)).numpy()
 
 
 def euclidean_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
@@ -212,4 +232,4 @@ def euclidean_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
         indices) to the nearest occupied block elsewhere, saturated at 255 (255 everywhere
         when nothing is occupied): ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``.
     """
-    return euclidean_distance_device(_mask_to_device(occupied, device)).numpy()
+    return euclidean_distance_device(mask_to_device(occupied, device)).numpy()

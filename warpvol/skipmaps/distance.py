@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .occupancy import DISTANCE_CAP, _check_device_array
+from .occupancy import DISTANCE_CAP, check_device_array
 
 # -- kernels: distance maps -----------------------------------------------------------------
 # The distance kernels work on (m, bz, by, bx) stacks: m = 1 with symmetric = 1 for the
@@ -184,7 +184,7 @@ def chebyshev_distance_device(occ: wp.array) -> wp.array:
         chessboard distance in blocks to the nearest occupied one, saturated at 255 (255 also
         when nothing is occupied).
     """
-    _check_device_array("occ", occ, wp.uint8, 3)
+    check_device_array("occ", occ, wp.uint8, 3)
     out = wp.empty(occ.shape, dtype=wp.uint8, device=occ.device)
     _distance_stack(occ, 1, 1, out.reshape((1, *occ.shape)))
     return out
@@ -204,7 +204,7 @@ def anisotropic_distance_device(occ: wp.array) -> wp.array:
         else +1); 0 where b is occupied, 255 when saturated or none. So every block
         ``b + s ⊙ d`` with ``0 <= d_a < D`` is empty.
     """
-    _check_device_array("occ", occ, wp.uint8, 3)
+    check_device_array("occ", occ, wp.uint8, 3)
     out = wp.empty((8, *occ.shape), dtype=wp.uint8, device=occ.device)
     _distance_stack(occ, 8, 0, out)
     return out
@@ -221,7 +221,7 @@ def euclidean_distance_device(occ: wp.array) -> wp.array:
         ``floor(|b - c|)`` for the nearest occupied block ``c`` (block indices, L2), saturated
         at 255 (255 also when nothing is occupied). Rounding down keeps every jump it allows safe.
     """
-    _check_device_array("occ", occ, wp.uint8, 3)
+    check_device_array("occ", occ, wp.uint8, 3)
     f = wp.empty(occ.shape, dtype=wp.int32, device=occ.device)
     g = wp.empty(occ.shape, dtype=wp.int32, device=occ.device)
     out = wp.empty(occ.shape, dtype=wp.uint8, device=occ.device)

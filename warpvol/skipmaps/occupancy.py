@@ -5,41 +5,63 @@ See :mod:`warpvol.skipmaps` for the block layout and what each map means.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import warp as wp
 
+from warpvol.conventions import MAX_BLOCK_SIZE, MAX_ISOVALUES, MIN_BLOCK_SIZE
 from warpvol.limits import INT32_MAX
-from warpvol.march.registry import BLEND_MODES
-from warpvol.transfer import LUT_SIZE, TransferFunction, _check_float32_domain
+from warpvol.modes.registry import BLEND_MODES
+from warpvol.transfer import LUT_SIZE, TransferFunction, check_float32_domain
 from warpvol.volume import Volume
 
-#: Occupancy modes (the ``mode`` argument of :func:`occupancy_from_minmax`).
-#: OPACITY: occupied iff some LUT entry the block's values can touch has alpha > 0
-#: ("composite" and "additive" blending).
+#: Occupancy codes (the switch of the occupancy kernel; ``OccupancyRule.code``).
+#: OPACITY: occupied iff some LUT entry the block's values can touch has alpha > 0.
 OPACITY = wp.constant(0)
-#: MAXIMUM: occupied iff max >= window low (``tf.domain[0]``); "maximum" (MIP).
+#: MAXIMUM: occupied iff max >= window low (``tf.domain[0]``).
 MAXIMUM = wp.constant(1)
-#: MINIMUM: occupied iff min <= window high (``tf.domain[1]``); "minimum".
+#: MINIMUM: occupied iff min <= window high (``tf.domain[1]``).
 MINIMUM = wp.constant(2)
-#: WINDOW: occupied iff the block range meets [lo, hi]; "average" (averages samples in the window).
+#: WINDOW: occupied iff the block range meets [lo, hi] (``window``, else ``tf.domain``).
 WINDOW = wp.constant(3)
-#: ISO: occupied iff min <= iso <= max for some isovalue (up to 4); "isosurface".
+#: ISO: occupied iff min <= iso <= max for some isovalue (up to 4).
 ISO = wp.constant(4)
 
-#: Occupancy rule name (a blend mode's ``occupancy``, see :mod:`warpvol.march.registry`) → mode.
-OCCUPANCY_RULES = {"opacity": OPACITY, "maximum": MAXIMUM, "minimum": MINIMUM, "window": WINDOW, "iso": ISO}
 
-#: Blending name → occupancy mode, from the blend-mode registry.
-BLENDING_MODES = {name: OCCUPANCY_RULES[mode.occupancy] for name, mode in BLEND_MODES.items()}
+@dataclass(frozen=True)
+class OccupancyRule:
+    """Which blocks may change a blend mode's pixels: a blend mode's ``occupancy``.
 
-#: Block sizes accepted (voxels per block edge).
-MIN_BLOCK_SIZE, MAX_BLOCK_SIZE = 2, 16
+    Attributes:
+        name: The rule's name.
+        code: The occupancy kernel's switch for it (:data:`OPACITY`, :data:`MAXIMUM`, ...).
+        uses: The render-settings fields besides the transfer function that the rule reads
+            (``"window"``, ``"isovalue"``): with the rule they make the skip maps' cache key
+            (:attr:`warpvol.RenderSettings.skipping`).
+    """
+
+    name: str
+    code: int
+    uses: tuple = ()
+
+
+#: The rules, by name. OPACITY suits modes that add nothing where the table's alpha is 0
+#: (composite, additive, attenuation); the others the projections and isosurfaces.
+OCCUPANCY_RULES = {r.name: r for r in (
+    OccupancyRule("opacity", int(OPACITY)),
+    OccupancyRule("maximum", int(MAXIMUM)),
+    OccupancyRule("minimum", int(MINIMUM)),
+    OccupancyRule("window", int(WINDOW), uses=("window",)),
+    OccupancyRule("iso", int(ISO), uses=("isovalue",)),
+)}
+OPACITY_RULE, MAXIMUM_RULE, MINIMUM_RULE, WINDOW_RULE, ISO_RULE = OCCUPANCY_RULES.values()
+_CODES = {r.code for r in OCCUPANCY_RULES.values()}
+
 
 #: Saturation value of the distance maps (blocks).
 DISTANCE_CAP = wp.constant(255)
 
-#: Maximum number of isovalues for ISO mode.
-MAX_ISOVALUES = 4
 
 
 
@@ -152,7 +174,7 @@ def _occupancy_kernel(
 
 
 # -- host-side validation -------------------------------------------------------------------
-def _check_block_size(block_size) -> int:
+def check_block_size(block_size) -> int:
     if (
         isinstance(block_size, (bool, np.bool_))
         or not isinstance(block_size, (int, np.integer))
@@ -162,7 +184,7 @@ def _check_block_size(block_size) -> int:
     return int(block_size)
 
 
-def _check_device_array(name: str, arr, dtype, ndim: int) -> None:
+def check_device_array(name: str, arr, dtype, ndim: int) -> None:
     if not isinstance(arr, wp.array) or arr.dtype != dtype or arr.ndim != ndim:
         got = f"{type(arr).__name__}" if not isinstance(arr, wp.array) else f"{arr.ndim}-D {arr.dtype.__name__}"
         raise TypeError(f"{name} must be a {ndim}-D wp.array of {dtype.__name__}, got {got}")
@@ -170,23 +192,23 @@ def _check_device_array(name: str, arr, dtype, ndim: int) -> None:
         raise ValueError(f"{name} must have at least one element on every axis, got shape {arr.shape}")
 
 
-def occupancy_mode(blending: str) -> int:
-    """The occupancy mode for a blending name.
-
-    Args:
-        blending: One of ``"composite"``, ``"additive"`` (→ :data:`OPACITY`), ``"maximum"``
-            (→ :data:`MAXIMUM`), ``"minimum"`` (→ :data:`MINIMUM`), ``"average"``
-            (→ :data:`WINDOW`), ``"isosurface"`` (→ :data:`ISO`).
+def occupancy_rule(blending: str) -> OccupancyRule:
+    """The :class:`OccupancyRule` of a registered blending (its ``BlendMode.occupancy``).
 
     Raises:
-        ValueError: Unknown blending; the message lists the valid names.
+        ValueError: Unknown blending; the message lists the registered ones.
     """
-    if not isinstance(blending, str) or blending not in BLENDING_MODES:
-        raise ValueError(f"unknown blending {blending!r}; valid blendings are {', '.join(BLENDING_MODES)}")
-    return BLENDING_MODES[blending]
+    if not isinstance(blending, str) or blending not in BLEND_MODES:
+        raise ValueError(f"unknown blending {blending!r}; valid blendings are {', '.join(BLEND_MODES)}")
+    return BLEND_MODES[blending].occupancy
 
 
-def _isovalues(isovalue) -> tuple[wp.vec4, int]:
+def occupancy_mode(blending: str) -> int:
+    """The occupancy code (:data:`OPACITY`, :data:`MAXIMUM`, ...) of a registered blending."""
+    return occupancy_rule(blending).code
+
+
+def isovalue_vec4(isovalue) -> tuple[wp.vec4, int]:
     """Normalise a float or a list of 1..4 floats to (vec4, count)."""
     if isovalue is None:
         raise ValueError("isosurface blending needs an isovalue (a float or a list of up to 4 floats)")
@@ -206,11 +228,11 @@ def _opacity_prefix(tf: TransferFunction) -> np.ndarray:
     return np.concatenate(([0], np.cumsum(nonzero))).astype(np.int32)
 
 
-def _upload_values(volume, device) -> wp.array:
+def upload_values(volume, device) -> wp.array:
     """A Volume, array-like or wp.array as a float32 wp.array3d on ``device``."""
     if isinstance(volume, wp.array):
         device = volume.device if device is None else wp.get_device(device)
-        _check_device_array("values", volume, wp.float32, 3)
+        check_device_array("values", volume, wp.float32, 3)
         return volume if volume.device == device else volume.to(device)
     data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
     if data.ndim != 3 or min(data.shape) < 1:
@@ -221,7 +243,7 @@ def _upload_values(volume, device) -> wp.array:
     return wp.array(np.ascontiguousarray(data, dtype=np.float32), dtype=wp.float32, device=wp.get_device(device))
 
 
-def _mask_to_device(occupied, device) -> wp.array:
+def mask_to_device(occupied, device) -> wp.array:
     mask = np.asarray(occupied)
     if mask.ndim != 3 or min(mask.shape) < 1:
         raise ValueError(f"occupied must be a 3-D (bz, by, bx) mask with no empty axis, got shape {mask.shape}")
@@ -248,8 +270,8 @@ def block_minmax(values: wp.array, block_size: int) -> tuple[wp.array, wp.array]
         ValueError: Bad block_size (the value is named).
         TypeError: values is not a 3-D float32 wp.array.
     """
-    B = _check_block_size(block_size)
-    _check_device_array("values", values, wp.float32, 3)
+    B = check_block_size(block_size)
+    check_device_array("values", values, wp.float32, 3)
     shape = tuple(-(-int(n) // B) for n in values.shape)
     bmin = wp.empty(shape, dtype=wp.float32, device=values.device)
     bmax = wp.empty(shape, dtype=wp.float32, device=values.device)
@@ -271,8 +293,8 @@ def occupancy_from_minmax(
         bmin, bmax: float32 wp.array3d (bz, by, bx) from :func:`block_minmax`, data units.
         tf: The transfer function; its LUT (OPACITY) or its domain (lo, hi) (MAXIMUM,
             MINIMUM, WINDOW) decides. May be None for ISO.
-        mode: One of :data:`OPACITY`, :data:`MAXIMUM`, :data:`MINIMUM`, :data:`WINDOW`,
-            :data:`ISO` (see :func:`occupancy_mode`).
+        mode: An :class:`OccupancyRule`, or its code: :data:`OPACITY`, :data:`MAXIMUM`,
+            :data:`MINIMUM`, :data:`WINDOW`, :data:`ISO` (see :func:`occupancy_rule`).
         isovalue: ISO only: a float or a list of up to 4 floats, data units.
         window: WINDOW only: the (lo, hi) data range averaged; ``tf.domain`` when None.
 
@@ -285,22 +307,24 @@ def occupancy_from_minmax(
         ValueError: Unknown mode, missing or bad isovalue, mismatched shapes.
         TypeError: Wrong array types, or no TransferFunction where the mode needs one.
     """
-    _check_device_array("bmin", bmin, wp.float32, 3)
-    _check_device_array("bmax", bmax, wp.float32, 3)
+    check_device_array("bmin", bmin, wp.float32, 3)
+    check_device_array("bmax", bmax, wp.float32, 3)
     if bmin.shape != bmax.shape or bmin.device != bmax.device:
         raise ValueError(
             f"bmin and bmax must match, got {bmin.shape} on {bmin.device} and {bmax.shape} on {bmax.device}"
         )
-    if mode not in BLENDING_MODES.values():
-        raise ValueError(f"unknown occupancy mode {mode!r}; valid modes are {sorted(set(BLENDING_MODES.values()))}")
+    if isinstance(mode, OccupancyRule):
+        mode = mode.code
+    if isinstance(mode, bool) or mode not in _CODES:
+        raise ValueError(f"unknown occupancy mode {mode!r}; valid modes are {sorted(_CODES)} or an OccupancyRule")
     device = bmin.device
-    isos, n_iso = _isovalues(isovalue) if mode == ISO else (wp.vec4(), 0)
+    isos, n_iso = isovalue_vec4(isovalue) if mode == ISO else (wp.vec4(), 0)
     lo, hi, scale = 0.0, 0.0, 0.0
     prefix = np.zeros(1, dtype=np.int32)
     if mode != ISO:
         if not isinstance(tf, TransferFunction):
             raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
-        lo, hi = _check_float32_domain(tf)
+        lo, hi = check_float32_domain(tf)
         scale = (LUT_SIZE - 1) / (hi - lo)
         if mode == WINDOW and window is not None:
             lo, hi = float(window[0]), float(window[1])

@@ -136,9 +136,9 @@ class Session:
     def set_tf(self, tf: TransferFunction) -> None:
         if not isinstance(tf, TransferFunction):
             raise TypeError(f"tf must be a warpvol.TransferFunction, got {type(tf).__name__}")
-        from ..transfer import _check_float32_domain  # noqa: PLC0415
+        from ..transfer import check_float32_domain  # noqa: PLC0415
 
-        _check_float32_domain(tf)  # refuse here, on the caller's thread, not in the render loop
+        check_float32_domain(tf)  # refuse here, on the caller's thread, not in the render loop
         self.tf = tf
         self._pending_tf = tf
         self.touch()
