@@ -117,9 +117,9 @@ def checks(r, cams, s8, s32, n: int = 5) -> list[dict]:
 def _frames(r, cams, s8, s32, base, log) -> list[dict]:
     out = []
     for s in (s8, s32):
-        rec = dict(base, kind="frame", path="render", dtype=s.dtype, **measure(r, cams, s))
+        rec = dict(base, kind="frame", path="render", dtype=s.pixel, **measure(r, cams, s))
         out.append(rec)
-        log(f"render {s.dtype:7s} {rec['frame_ms']:8.3f} ms/frame  gpu {rec['gpu_ms'] or float('nan'):7.3f}  "
+        log(f"render {s.pixel:7s} {rec['frame_ms']:8.3f} ms/frame  gpu {rec['gpu_ms'] or float('nan'):7.3f}  "
             f"host {rec['host_ms']:.3f} launch {rec['launch_ms']:.3f} copy {rec['copy_ms']:.3f}  "
             f"samples/ray {rec['mean_samples']:.1f}")
     return out
@@ -221,8 +221,8 @@ def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "c
     vol, tfs = scenes.load_scene(scene, data_dir)
     cams = common.orbit(vol, frames)
     r = wv.Renderer(vol, tfs[tf_name], device=device)
-    s32 = r.settings.replace(width=size[0], height=size[1], step=r.default_step(), dtype="float32")
-    s8 = s32.replace(dtype="uint8")
+    s32 = r.settings.replace(width=size[0], height=size[1], step=r.default_step(), pixel="float32")
+    s8 = s32.replace(pixel="uint8")
     base = dict(scene=scene, dims=list(vol.dims), tf=tf_name, width=size[0], height=size[1], step_mm=s32.step,
                 skip=s32.skip, resolved_skip=s32.resolved_skip, block_size=s32.block_size, frames=len(cams))
     records = []

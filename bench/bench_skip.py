@@ -34,9 +34,9 @@ from warpvol.skipmaps import SkipMaps
 from . import common, scenes
 from .timing import measure
 
-SKIP_MODES = ("none", "block", "chebyshev", "anisotropic", "euclidean")
-#: Modes whose maps take a rebuild beyond occupancy.
-REBUILT = ("block", "chebyshev", "anisotropic", "euclidean")
+SKIP_MODES = tuple(REGISTRY)  # every registered skip mode
+#: Modes that have maps to rebuild after a transfer-function change.
+REBUILT = tuple(name for name, m in REGISTRY.items() if m.needs)
 BLOCK_SIZES = (2, 4, 8)
 SCENE_NAMES = ("phantom512", "embryo", "engine")
 

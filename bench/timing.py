@@ -160,7 +160,7 @@ def host_work(renderer: wv.Renderer, camera: wv.Camera, settings: wv.RenderSetti
 
 def ray_stats(renderer: wv.Renderer, camera: wv.Camera, settings: wv.RenderSettings) -> dict:
     """Mean samples / lookups / steps per ray of one separate ``stats=True`` frame."""
-    st = renderer.render_device(camera, settings.replace(stats=True, dtype="float32")).stats
+    st = renderer.render_device(camera, settings.replace(stats=True, pixel="float32")).stats
     return dict(mean_samples=st.mean_samples, mean_lookups=st.mean_lookups, mean_steps=st.mean_steps)
 
 

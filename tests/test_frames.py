@@ -28,13 +28,16 @@ def scene(seed=3):
 @pytest.mark.parametrize("background", [(0.0, 0.0, 0.0), (0.2, 0.5, 1.0), None])
 def test_uint8_equals_the_composited_float_frame_within_one_lsb(device, blending, background):
     vol, tf = scene()
-    if blending == "minimum":  # the low values must be the visible ones
-        tf = wv.TransferFunction([(0, (1, 0.4, 0)), (1.2, (0.1, 0.5, 1))], [(0, 0.9), (1.2, 0.0)])
-    r = wv.Renderer(vol, tf, device=device, width=W, height=H, blending=blending,
-                    isovalue=0.5 if blending == "isosurface" else None)
+    low = wv.TransferFunction([(0, (1, 0.4, 0)), (1.2, (0.1, 0.5, 1))], [(0, 0.9), (1.2, 0.0)])
     cam = wv.Camera.orbit(vol, azimuth=40, elevation=20)
-    ref = r.render(cam)
-    assert ref[..., 3].max() > 0.1, "the scene must show something"
+    for tf in (tf, low):  # the mirrored ramp for blendings that see low values (minimum)
+        r = wv.Renderer(vol, tf, device=device, width=W, height=H, blending=blending,
+                        isovalue=0.5 if wv.march.BLEND_MODES[blending].needs_isovalue else None)
+        ref = r.render(cam)
+        if ref[..., 3].max() > 0.1 and ref[..., :3].max() > 0.1:
+            break
+    else:
+        raise AssertionError(f"{blending}: the scene must show something")
     got = r.render(cam, pixel="uint8", background=background)
     assert got.shape == (H, W, 4) and got.dtype == np.uint8
     if background is None:
@@ -140,10 +143,13 @@ def test_euclidean_map_saturates_far_away_and_when_empty(device):
         wv.euclidean_distance_map(np.full((2, 2, 2), 3), device=device)
 
 
-@pytest.mark.parametrize("blending", ["composite", "additive", "isosurface"])
+@pytest.mark.parametrize("blending", [b for b, m in wv.march.BLEND_MODES.items() if m.auto_skip != "none"
+                                      or m.occupancy.name == "opacity"])
 def test_euclidean_skipping_is_lossless_on_an_analytic_scene(device, blending):
+    """Every blending that skips empty space by default, or could (the opacity rule's): the
+    projections of the other rules leave nothing to skip in this scene."""
     vol, tf = scene(7)
-    iso = {"isovalue": (0.4, 0.7)} if blending == "isosurface" else {}
+    iso = {"isovalue": (0.4, 0.7)} if wv.march.BLEND_MODES[blending].needs_isovalue else {}
     r = wv.Renderer(vol, tf, device=device, interpolation="exact", width=W, height=H, blending=blending, **iso)
     for cam in (wv.Camera.orbit(vol, azimuth=33, elevation=21),
                 wv.Camera.orbit(vol, azimuth=120, parallel_projection=True)):
@@ -161,7 +167,7 @@ def test_euclidean_skipping_is_lossless_on_the_bundled_ct(device):
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=10)
     base = r.render(cam, skip="none", stats=True)
     none_steps = r.stats.mean_steps
-    for mode in ("chebyshev", "euclidean", "anisotropic"):
+    for mode in (name for name, m in wv.march.SKIP_MODES.items() if m.build is not None):
         img = r.render(cam, skip=mode, stats=True)
         assert np.abs(img - base).max() <= 1e-5, mode
         assert r.stats.mean_steps < none_steps, mode

@@ -48,14 +48,30 @@ def random_scene(seed, *, shape=None, dtype=np.float32, low_opaque=False):
     return vol, tf, cam
 
 
+def mode_settings(blending, vol):
+    """Settings a registered blending needs on a random scene: an isovalue mid-range if it asks."""
+    lo, hi = vol.value_range
+    return dict(blending=blending, isovalue=0.5 * (lo + hi) if wv.march.BLEND_MODES[blending].needs_isovalue else None)
+
+
+def visible_scene(seed, blending, **kw):
+    """random_scene, with the opacity ramp mirrored when the blending shows nothing of the first
+    (the minimum projection sees low values): an empty image would prove nothing."""
+    for low_opaque in (False, True):
+        vol, tf, cam = random_scene(seed, low_opaque=low_opaque, **kw)
+        ref = render_reference(vol, tf, cam, width=W, height=H, **mode_settings(blending, vol))
+        if ref[..., 3].max() > 0.05 and ref[..., :3].max() > 0.05:
+            return vol, tf, cam, ref
+    raise AssertionError(f"{blending}: no visible random scene {seed}")
+
+
 @pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("blending", ["composite", "maximum", "minimum", "average", "additive"])
+@pytest.mark.parametrize("blending", wv.BLENDINGS)
 def test_exact_matches_reference(device, seed, blending):
-    vol, tf, cam = random_scene(seed, low_opaque=blending == "minimum")
-    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="exact", blending=blending)
-    ref = render_reference(vol, tf, cam, width=W, height=H, blending=blending)
+    vol, tf, cam, ref = visible_scene(seed, blending)
+    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="exact",
+                    **mode_settings(blending, vol))
     assert got.shape == (H, W, 4) and got.dtype == np.float32
-    assert ref[..., 3].max() > 0.05, "scene must not be empty, or the comparison proves nothing"
     assert np.abs(got - ref).max() <= 1e-4
 
 

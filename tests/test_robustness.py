@@ -425,8 +425,8 @@ F32_MAX = float(np.finfo(np.float32).max)
 EXTREMES = {"int16": (np.int16, -32768, 32767), "uint16": (np.uint16, 0, 65535),
             "float32": (np.float32, -1e38, 1e38), "float32_max": (np.float32, -F32_MAX, F32_MAX),
             "float32_tiny": (np.float32, 1e-30, 2e-30)}
-BLENDS = [("composite", {}), ("composite", {"shade": True}), ("maximum", {}), ("minimum", {}), ("average", {}),
-          ("additive", {}), ("isosurface", {"shade": True})]
+#: Every registered blending, and each lit one shaded too.
+BLENDS = [(b, {}) for b in wv.BLENDINGS] + [(b, {"shade": True}) for b, m in wv.march.BLEND_MODES.items() if m.lit]
 
 
 @pytest.mark.parametrize("dtype", list(EXTREMES))
@@ -445,7 +445,7 @@ def test_extreme_values(device, dtype):
     r = wv.Renderer(vol, tf, device=device, interpolation="exact", block_size=4)
     for blending, extra in BLENDS:
         kw = dict(blending=blending, **extra)
-        if blending == "isosurface":
+        if wv.march.BLEND_MODES[blending].needs_isovalue:
             kw["isovalue"] = mid
         img = render_every_skip(r, cam, **kw)
         ref = render_reference(vol, tf, cam, width=W, height=H, **kw)
@@ -692,7 +692,7 @@ def options(draw, lohi):
     if kw.get("shade"):
         kw.update(ambient=draw(st.sampled_from([0.0, 0.1, 1.0])), diffuse=draw(st.sampled_from([0.0, 0.7, 1.0])),
                   specular=draw(st.sampled_from([0.0, 0.2, 1.5])), specular_power=draw(st.sampled_from([1.0, 10.0])))
-    if blending == "isosurface":
+    if wv.march.BLEND_MODES[blending].needs_isovalue:
         lo, hi = lohi
         kw["isovalue"] = lo + (hi - lo) * draw(st.floats(0.0, 1.0))
     kw["step_factor"] = draw(st.sampled_from([0.25, 0.5, 2.0]))

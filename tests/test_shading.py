@@ -86,13 +86,15 @@ def test_shaded_composite_is_lit_and_matches_reference(device):
     assert np.abs(got - flat).max() > 0.05, "shading must change the image"
 
 
-@pytest.mark.parametrize("blending", ["composite", "isosurface"])
+@pytest.mark.parametrize("blending", [b for b, m in wv.march.BLEND_MODES.items() if m.lit])
 def test_zero_gradient_shading_is_finite(device, blending):
+    mode = wv.march.BLEND_MODES[blending]
     for data in (np.zeros((8, 8, 8), np.float32), np.full((8, 9, 10), 7.0, np.float32)):
         vol = wv.Volume(data)
         tf = wv.TransferFunction([(0, (1, 1, 1)), (10, (1, 1, 1))], [(0, 0.5), (10, 0.5)])
         img = wv.render(vol, tf, width=16, height=16, device=device, shade=True, blending=blending,
-                        isovalue=3.0, gradient_opacity=(0.0, 1.0) if blending == "composite" else None)
+                        isovalue=3.0 if mode.needs_isovalue else None,
+                        gradient_opacity=(0.0, 1.0) if mode.gradient_opacity else None)
         assert np.isfinite(img).all() and img.min() >= 0 and img.max() <= 1
 
 

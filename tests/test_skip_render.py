@@ -4,12 +4,24 @@ import numpy as np
 import pytest
 
 import warpvol as wv
+from warpvol.modes.registry import BLEND_MODES, SKIP_MODES
 
-MODES = ("block", "chebyshev", "anisotropic")
+#: Every registered skip mode that skips (all but "none").
+MODES = tuple(name for name, m in SKIP_MODES.items() if m.build is not None)
 
 
-def sparse_scene(seed, shape=(21, 26, 31)):
-    """Random blobs in an empty volume, and a transfer function with a zero-opacity stretch."""
+def mode_kwargs(blending):
+    """What a blending needs besides the scene: isovalues where it asks for them."""
+    return {"isovalue": [0.5, 0.8], "shade": True} if BLEND_MODES[blending].needs_isovalue else {}
+
+
+def sparse_scene(seed, shape=(21, 26, 31), inverted=False):
+    """Random blobs in an empty volume, and a transfer function with a zero-opacity stretch.
+
+    The table's domain starts above the background noise, so projections skip the empty blocks
+    too. ``inverted``: the same scene as holes in a dense volume, with the mirrored transfer
+    function (opaque at low values), for blendings that see low values (the minimum projection).
+    """
     rng = np.random.default_rng(seed)
     z, y, x = np.indices(shape)
     data = np.zeros(shape, np.float32)
@@ -18,10 +30,11 @@ def sparse_scene(seed, shape=(21, 26, 31)):
         r = rng.uniform(2, 5)
         data += np.exp(-(((z - c[0]) ** 2 + (y - c[1]) ** 2 + (x - c[2]) ** 2) / (2 * r * r))).astype(np.float32)
     data += rng.uniform(0, 0.05, shape).astype(np.float32)  # noise below the opacity threshold
-    vol = wv.Volume(data, spacing=rng.uniform(0.6, 1.4, 3), origin=rng.uniform(-3, 3, 3))
+    vol = wv.Volume(1.0 - data if inverted else data, spacing=rng.uniform(0.6, 1.4, 3), origin=rng.uniform(-3, 3, 3))
     t = float(rng.uniform(0.15, 0.4))
-    tf = wv.TransferFunction([(0, (1, 0.5, 0)), (1, (0.2, 0.4, 1))], [(0, 0), (t, 0), (1, 0.8)])
-    return vol, tf
+    if inverted:
+        return vol, wv.TransferFunction([(0, (0.2, 0.4, 1)), (0.9, (1, 0.5, 0))], [(0, 0.8), (1 - t, 0), (0.9, 0)])
+    return vol, wv.TransferFunction([(0.1, (1, 0.5, 0)), (1, (0.2, 0.4, 1))], [(0.1, 0), (t, 0), (1, 0.8)])
 
 
 def cameras(vol):
@@ -41,31 +54,40 @@ def cameras(vol):
     }
 
 
+def steps_and_images(r, cam, blending, skips):
+    out = {}
+    for skip in skips:
+        img = r.render(cam, width=20, height=16, blending=blending, skip=skip, stats=True)
+        out[skip] = (r.stats.mean_steps, img)
+    return out
+
+
 @pytest.mark.parametrize("seed", range(3))
-@pytest.mark.parametrize("blending", ["composite", "maximum", "minimum", "additive"])
+@pytest.mark.parametrize("blending", wv.BLENDINGS)
 def test_skipping_is_lossless(device, seed, blending):
-    vol, tf = sparse_scene(seed)
-    r = wv.Renderer(vol, tf, device=device, interpolation="exact", block_size=[2, 4, 5][seed])
-    for name, cam in cameras(vol).items():
-        base = r.render(cam, width=20, height=16, blending=blending, skip="none")
+    """Every skip mode, every blending, five cameras: the image of the plain march, to 1e-5.
+
+    Of the scene and its inverse, the test takes the first on which the blending shows something
+    and its occupancy rule leaves blocks to skip, so no blending passes by skipping nothing."""
+    iso = BLEND_MODES[blending].needs_isovalue
+    for inverted in (False, True):
+        vol, tf = sparse_scene(seed + 5 * iso, inverted=inverted)
+        r = wv.Renderer(vol, tf, device=device, interpolation="exact", block_size=[2, 4, 5][seed],
+                        **mode_kwargs(blending))
+        cams = cameras(vol)
+        first = steps_and_images(r, cams["orbit"], blending, ("none", "block"))
+        if first["none"][1].max() > 0.05 and first["block"][0] < first["none"][0]:
+            break
+    else:
+        raise AssertionError(f"{blending}: neither scene shows something with blocks to skip")
+    for name, cam in cams.items():
+        runs = steps_and_images(r, cam, blending, ("none",) + MODES)
+        base = runs["none"][1]
         assert np.isfinite(base).all()
         for mode in MODES:
-            img = r.render(cam, width=20, height=16, blending=blending, skip=mode)
-            err = np.abs(img - base).max()
+            err = np.abs(runs[mode][1] - base).max()
             assert err <= 1e-5, f"{blending} {name} skip={mode}: max abs {err}"
-    assert base[..., 3].max() > 0 or blending == "minimum"
-
-
-@pytest.mark.parametrize("seed", range(2))
-def test_isosurface_skipping_is_lossless(device, seed):
-    vol, tf = sparse_scene(seed + 5)
-    r = wv.Renderer(vol, tf, device=device, interpolation="exact", block_size=4)
-    for name, cam in cameras(vol).items():
-        base = r.render(cam, width=20, height=16, blending="isosurface", isovalue=[0.5, 0.8], shade=True)
-        for mode in MODES:
-            img = r.render(cam, width=20, height=16, blending="isosurface", isovalue=[0.5, 0.8], shade=True,
-                           skip=mode)
-            assert np.abs(img - base).max() <= 1e-5, f"{name} skip={mode}"
+            assert runs[mode][0] <= runs["none"][0]
 
 
 def test_skipping_takes_fewer_samples_on_the_bundled_ct(device):
@@ -111,8 +133,8 @@ def test_auto_skip_picks_per_blending_and_stays_lossless(device):
     assert r.skip == "auto" and r.block_size == 4
     assert r.config(blending="composite").skip == "chebyshev"
     assert r.config(blending="isosurface", isovalue=0.5).skip == "chebyshev"
-    for b in ("maximum", "minimum", "average", "additive"):
-        assert r.config(blending=b).skip == "none"
+    for b, mode in BLEND_MODES.items():
+        assert r.config(blending=b, isovalue=0.5 if mode.needs_isovalue else None).skip == mode.auto_skip
     assert r.config(blending="maximum", skip="block").skip == "block"
     cam = cameras(vol)["orbit"]
     auto = r.render(cam, width=20, height=16, stats=True)

@@ -6,8 +6,13 @@ import warp as wp
 from scipy.ndimage import distance_transform_cdt, gaussian_filter
 
 from warpvol import skipmaps
-from warpvol.transfer import LUT_SIZE, TransferFunction
+from warpvol.modes.registry import BLEND_MODES
+from warpvol.transfer import LUT_SIZE, TransferFunction, check_float32_domain
 from warpvol.volume import Volume
+
+#: Registered blendings by occupancy rule.
+OPACITY_BLENDINGS = [b for b, m in BLEND_MODES.items() if m.occupancy is skipmaps.OPACITY_RULE]
+RANGE_BLENDINGS = [b for b, m in BLEND_MODES.items() if m.occupancy is not skipmaps.OPACITY_RULE]
 
 wp.config.log_level = wp.LOG_WARNING
 wp.init()
@@ -78,6 +83,24 @@ def lut_alpha_reachable(tf, vmin, vmax, margin=0):
     i_lo = np.clip(np.floor(x(vmin)).astype(int) - margin, 0, n - 1)
     i_hi = np.clip(np.ceil(x(vmax)).astype(int) + margin, 0, n - 1)
     return prefix[i_hi + 1] - prefix[i_lo] > 0
+
+
+def documented_opacity_occupancy(tf, bmin, bmax):
+    """The opacity rule as documented, in NumPy float32: a block is occupied iff an entry of the
+    table from one below ``floor(x(min))`` to one above ``ceil(x(max))`` has alpha > 0, where
+    ``x(v) = (v - lo) * scale`` is the renderer's table position in float32 (same operations,
+    same rounding). The one entry each side is the safety margin."""
+    lo, hi = (np.float32(v) for v in check_float32_domain(tf))
+    n = LUT_SIZE
+    scale = np.float32((n - 1) / (float(hi) - float(lo)))
+
+    def x(v):
+        return np.clip((np.asarray(v, np.float32) - lo) * scale, np.float32(0), np.float32(n - 1))
+
+    prefix = np.concatenate(([0], np.cumsum(tf.lut()[:, 3] > 0)))
+    i_lo = np.clip(np.floor(x(bmin)).astype(np.int64) - 1, 0, n - 1)
+    i_hi = np.clip(np.ceil(x(bmax)).astype(np.int64) + 1, 0, n - 1)
+    return (prefix[i_hi + 1] - prefix[i_lo] > 0) & (np.asarray(bmin) <= np.asarray(bmax))
 
 
 def smooth_volume(rng, shape, sigma=2.0, scale=1000.0):
@@ -197,13 +220,37 @@ def test_opacity_occupancy_is_conservative(device, B, seed):
     tf = random_tf(rng, rng.uniform(0, 400), rng.uniform(600, 1000))
     cmin, cmax = cell_ranges(v)
     need = cells_to_blocks(lut_alpha_reachable(tf, cmin, cmax), B)
-    for blending in ("composite", "additive"):
+    bmin, bmax = brute_minmax(v, B)
+    for blending in OPACITY_BLENDINGS:
         occ = skipmaps.occupancy_map(Volume(v), tf, B, blending, device=device)
         assert occ.dtype == np.bool_ and occ.shape == need.shape
         assert not (need & ~occ).any()
+        # Exactly the documented rule: no more margin than one table entry, and no less.
+        np.testing.assert_array_equal(occ, documented_opacity_occupancy(tf, bmin, bmax))
     # Not trivially all-occupied: blocks whose apron range is clearly transparent are skipped.
-    bmin, bmax = brute_minmax(v, B)
     np.testing.assert_array_equal(occ[~lut_alpha_reachable(tf, bmin, bmax, margin=2)], False)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_opacity_occupancy_keeps_one_lut_entry_of_margin(device):
+    """Blocks of one value each, at and around the last transparent entry of a sharp step.
+
+    Over the domain 0..4095 the table has one entry per data unit (x(v) = v exactly): entry 2000
+    is the last with alpha 0, entry 2001 has 0.5. With one entry of margin a block of values up to
+    v is occupied iff ceil(v) + 1 >= 2001, i.e. v > 1999; a margin one entry smaller would leave
+    the blocks at 1999.5 and 2000 empty, one larger would occupy the block at 1999. The mirrored
+    step checks the lower side: floor(v) - 1 <= 2000, i.e. v < 2002.
+    """
+    values = np.array([1998.0, 1999.0, 1999.5, 2000.0, 2000.5, 2001.0, 2001.5, 2002.0, 2003.0], np.float32)
+    grid = wp.array(values.reshape(1, 1, -1), dtype=wp.float32, device=device)
+    step_up = TransferFunction([(0, (1, 1, 1)), (4095, (1, 1, 1))], [(0, 0.0), (2000, 0.0), (2001, 0.5), (4095, 0.5)])
+    step_down = TransferFunction([(0, (1, 1, 1)), (4095, (1, 1, 1))], [(0, 0.5), (2000, 0.5), (2001, 0.0), (4095, 0.0)])
+    for tf, expected in ((step_up, values > 1999), (step_down, values < 2002)):
+        lut = tf.lut()[:, 3]
+        assert lut[2000] == 0 and lut[2001] == 0.5 or lut[2000] == 0.5 and lut[2001] == 0, "steps on the grid"
+        occ = skipmaps.occupancy_from_minmax(grid, grid, tf, skipmaps.OPACITY_RULE).numpy()[0, 0].astype(bool)
+        np.testing.assert_array_equal(occ, expected)
+        np.testing.assert_array_equal(occ, documented_opacity_occupancy(tf, values, values))
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -218,15 +265,27 @@ def test_opacity_occupancy_threshold_skips_blocks(device):
     assert 0 < occ.mean() < 0.9
 
 
+#: What each range rule keeps (the rule, from block or cell min a and max b) and the data quantiles
+#: of a window that leaves some blocks outside. A new rule needs its line here.
+RANGE_RULES = {
+    "maximum": ((0.7, 0.9), lambda a, b, lo, hi, isos, m: b >= lo - m),
+    "minimum": ((0.1, 0.3), lambda a, b, lo, hi, isos, m: a <= hi + m),
+    "window": ((0.4, 0.6), lambda a, b, lo, hi, isos, m: (b >= lo - m) & (a <= hi + m)),
+    "iso": ((0.05, 0.95), lambda a, b, lo, hi, isos, m: np.any([(a <= i + m) & (i - m <= b) for i in isos], axis=0)),
+}
+
+
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("blending", ["maximum", "minimum", "average", "isosurface"])
+@pytest.mark.parametrize("blending", RANGE_BLENDINGS)
 @pytest.mark.parametrize("seed", range(3))
 def test_window_and_iso_occupancy_is_conservative(device, blending, seed):
     rng = np.random.default_rng(100 + seed)
     v = smooth_volume(rng, SHAPES[seed % 2])
     B = int(rng.choice([2, 3, 4]))
+    name = BLEND_MODES[blending].occupancy.name
+    assert name in RANGE_RULES, f"occupancy rule {name!r} of {blending!r} has no expectation in this test"
     # Windows and isovalues from the data's quantiles, so that some blocks fall outside.
-    q = {"maximum": (0.7, 0.9), "minimum": (0.1, 0.3), "average": (0.4, 0.6), "isosurface": (0.05, 0.95)}[blending]
+    q, keeps = RANGE_RULES[name]
     lo, hi = np.quantile(v, q)
     tf = threshold_tf(lo, (lo + hi) / 2, hi)
     isos = list(np.quantile(v, rng.uniform(0.3, 0.7, int(rng.integers(1, 5)))))
@@ -235,13 +294,7 @@ def test_window_and_iso_occupancy_is_conservative(device, blending, seed):
     eps = 1e-3
 
     def rule(a, b, margin):
-        if blending == "maximum":
-            return b >= lo - margin
-        if blending == "minimum":
-            return a <= hi + margin
-        if blending == "average":
-            return (b >= lo - margin) & (a <= hi + margin)
-        return np.any([(a <= iso + margin) & (iso - margin <= b) for iso in isos], axis=0)
+        return keeps(a, b, lo, hi, isos, margin)
 
     occ = skipmaps.occupancy_map(Volume(v), tf, B, blending, isovalue=isos, device=device)
     need = cells_to_blocks(rule(cmin, cmax, 0.0), B)
@@ -255,7 +308,7 @@ def test_occupancy_edge_cases(device):
     v = np.full((8, 8, 8), 500.0, np.float32)
     v[:5] = np.nan  # blocks 0 and 1 along z (apron reaches voxel 4) are all NaN with B = 2
     tf = TransferFunction([(0, (0, 0, 0)), (1000, (1, 1, 1))], [(0, 0.0), (1000, 1.0)])  # alpha > 0 above 0
-    for blending in ("composite", "maximum", "minimum", "average"):
+    for blending in (b for b, m in BLEND_MODES.items() if m.occupancy is not skipmaps.ISO_RULE):
         occ = skipmaps.occupancy_map(v, tf, 2, blending, device=device)
         assert not occ[:2].any() and occ[2:].all()
     occ = skipmaps.occupancy_map(v, None, 2, "isosurface", isovalue=500.0, device=device)
@@ -296,7 +349,7 @@ def test_occupancy_map_rejects_unknown_blending():
     tf = threshold_tf(0.0, 0.5, 1.0)
     with pytest.raises(ValueError) as err:
         skipmaps.occupancy_map(np.zeros((4, 4, 4)), tf, 4, "mip", device="cpu")
-    for name in ("composite", "additive", "maximum", "minimum", "average", "isosurface", "'mip'"):
+    for name in (*BLEND_MODES, "'mip'"):
         assert name in str(err.value)
 
 

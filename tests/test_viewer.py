@@ -498,7 +498,7 @@ def test_isosurface_and_shading_controls_render(session):
     assert np.abs(session.screenshot() - shaded).mean() > 1
     session.update(skip="none")
     plain = session.screenshot()
-    for skip in ("block", "chebyshev", "anisotropic", "euclidean"):  # the skip menu never changes the picture
+    for skip in (s for s, m in wv.march.SKIP_MODES.items() if m.build):  # the skip menu never changes the picture
         session.update(skip=skip)
         assert np.abs(session.screenshot().astype(int) - plain).max() <= 1, skip
 
