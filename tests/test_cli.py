@@ -124,3 +124,104 @@ def test_unexpected_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch
     monkeypatch.setattr(cli, "load_from_args", interrupt)
     code, out, err = run(capsys, "info", tmp_path / "a.npy")
     assert code == 130 and err.strip() == "warpvol: interrupted" and out == ""
+
+
+class RecordingRenderer:
+    """Stands in for warpvol.Renderer in `warpvol render`: records what reaches it."""
+
+    seen: dict = {}
+
+    def __init__(self, volume, tf=None, *, device=None, settings=None, **defaults):
+        import warp as wp
+
+        settings = warpvol.RenderSettings.from_kwargs(settings, **defaults)
+        RecordingRenderer.seen.update(volume=volume, tf=tf, device=device, settings=settings)
+        self.settings, self.device = settings, wp.get_device("cpu")
+        self.tf = warpvol.TransferFunction.default_for(volume)
+
+    def render(self, camera=None, settings=None, **kwargs):
+        RecordingRenderer.seen["camera"] = camera
+        s = self.settings.replace(**kwargs) if settings is None else settings
+        return np.zeros((s.height, s.width, 4), np.float32)
+
+
+#: Every option of `warpvol render`, its arguments, and where its value must land: a settings
+#: field, the camera, the transfer function, the device, the loader or the output file.
+RENDER_FLAGS = {
+    "--preset": (["ct-bone"], "tf", "ct-bone"),
+    "--blending": (["maximum"], "settings.blending", "maximum"),
+    "--isovalue": (["1", "2", "--blending", "isosurface"], "settings.isovalue,blending", ((1.0, 2.0), "isosurface")),
+    "--azimuth": (["30"], "camera", None),
+    "--elevation": (["10"], "camera", None),
+    "--zoom": (["1.5"], "camera", None),
+    "--size": (["40", "30"], "settings.width,height", (40, 30)),
+    "--device": (["cpu"], "device", "cpu"),
+    "--step": (["0.7"], "settings.step", 0.7),
+    "--interpolation": (["exact"], "settings.interpolation", "exact"),
+    "--skip": (["block"], "settings.skip", "block"),
+    "--shade": ([], "settings.shade", True),
+    "--background": (["white"], "settings.background", (1.0, 1.0, 1.0)),
+    "--series": (["3"], "loader.series", 3),
+    "--resample": (["0.5"], "loader.resample", 0.5),
+    "--shape": (["2", "3", "4"], "loader.shape", [2, 3, 4]),
+    "--dtype": (["int16"], "loader.dtype", "int16"),
+    "--spacing": (["1", "2", "3"], "loader.spacing", [1.0, 2.0, 3.0]),
+    "--origin": (["4", "5", "6"], "loader.origin", [4.0, 5.0, 6.0]),
+    "--output": (["FILE"], "output", None),
+}
+
+
+@pytest.fixture
+def recorded_render(tmp_path, monkeypatch, capsys):
+    """Run `warpvol render` with a recording renderer and loader; returns what each received."""
+    import warpvol.io
+    import warpvol.renderer
+
+    volume = warpvol.Volume(np.zeros((4, 5, 6), np.float32), spacing=(1.0, 1.5, 2.0))
+    monkeypatch.setattr(warpvol.renderer, "Renderer", RecordingRenderer)
+    loaded = {}
+    monkeypatch.setattr(warpvol.io, "load", lambda path, **kw: loaded.update(path=path, **kw) or volume)
+
+    def run_render(*argv):
+        RecordingRenderer.seen.clear()
+        loaded.clear()
+        argv = [str(tmp_path / "out.png") if a == "FILE" else a for a in argv]
+        code, out, err = run(capsys, "render", tmp_path / "in.npy", *argv)
+        assert code == 0, err
+        return dict(RecordingRenderer.seen, loader=dict(loaded), volume=volume)
+
+    return run_render
+
+
+def test_every_render_flag_reaches_the_settings_camera_or_loader(recorded_render, tmp_path):
+    """Each option of `warpvol render`, given alone, changes exactly what it names, and the table
+    above lists every option the parser has (a new flag needs its line; a dropped one fails)."""
+    parser = cli._parser()._subparsers._group_actions[0].choices["render"]
+    options = {a.option_strings[-1] for a in parser._actions if a.option_strings and a.dest != "help"}
+    assert options == set(RENDER_FLAGS), options ^ set(RENDER_FLAGS)
+
+    plain = recorded_render()
+    assert plain["settings"] == warpvol.RenderSettings(), "no flags: the library's own defaults"
+    assert plain["camera"] == warpvol.Camera.orbit(plain["volume"])
+    assert plain["tf"] is None and plain["device"] is None
+    assert plain["loader"] == {"path": str(tmp_path / "in.npy"), "series": None, "resample": False,
+                               "progress": True}
+    for flag, (args, where, value) in RENDER_FLAGS.items():
+        got = recorded_render(flag, *args)
+        if where.startswith("settings."):
+            names = where.removeprefix("settings.").split(",")
+            actual = tuple(getattr(got["settings"], n) for n in names)
+            assert actual == (value if len(names) > 1 else (value,)), flag
+            # Nothing else moved (an isovalue needs the isosurface blending: both are named).
+            assert got["settings"] == plain["settings"].replace(**dict(zip(names, actual))), flag
+        elif where == "camera":
+            angles = {"azimuth": 0.0, "elevation": 0.0, "zoom": 1.0, flag[2:]: float(args[0])}
+            assert got["camera"] == warpvol.Camera.orbit(got["volume"], **angles), flag
+            assert got["settings"] == plain["settings"], flag
+        elif where.startswith("loader."):
+            assert got["loader"][where.removeprefix("loader.")] == value, flag
+            assert got["settings"] == plain["settings"], flag
+        elif where == "output":
+            assert (tmp_path / "out.png").exists()
+        else:
+            assert got[where] == value, flag

@@ -75,13 +75,67 @@ def test_exact_matches_reference(device, seed, blending):
     assert np.abs(got - ref).max() <= 1e-4
 
 
+def cell_ranges_along_rays(vol, cam, step):
+    """Per pixel and lattice sample: the value range (max - min) of the 8 voxels trilinear
+    interpolation reads there, (n_max, H, W), 0 beyond a ray's last sample; from the reference's rays."""
+    from warpvol.reference import ray_samples
+
+    p0, dstep, n, _ = ray_samples(vol, cam, W, H, step)
+    data = vol.data.astype(np.float64)
+    size = np.array(vol.dims)  # (nx, ny, nz)
+    out = np.zeros((int(n.max()), H, W))
+    for i in range(out.shape[0]):
+        p = np.clip(p0 + dstep * i, 0, size - 1)
+        lo = np.minimum(np.floor(p).astype(int), np.maximum(size - 2, 0))
+        hi = np.minimum(lo + 1, size - 1)
+        corners = [data[z[..., 2], y[..., 1], x[..., 0]] for x in (lo, hi) for y in (lo, hi) for z in (lo, hi)]
+        out[i] = np.where(i < n, np.ptp(corners, axis=0), 0.0)
+    return out
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_texture_matches_reference(device, seed):
-    vol, tf, cam = random_scene(seed + 10, dtype=np.uint8)
-    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="texture")
-    ref = render_reference(vol, tf, cam, width=W, height=H)
+    """Texture sampling of a uint8 volume, every pixel within a bound from the sampler's precision.
+
+    Trilinear filtering with weights off by at most eta per axis moves a sample by at most
+    3 eta R, R the range of the 8 voxels read: eta = 2^-8 on CUDA (the texture unit's weights
+    have 8 fractional bits), 2^-20 on the CPU (Warp's sampler weighs in float32). Compositing is
+    affine in each sample's colour and corrected opacity with slopes in [-1, 1] (see
+    test_off_grid_composite_differs_by_the_table_only), so a pixel errs by at most
+    sum_k (d s_a + s_rgb) 3 eta R_k, with s_a, s_rgb the transfer function's steepest opacity and
+    colour slopes and d the corrected opacity's slope; 1e-4 more for what the exact path differs
+    by (float32 rounding, as test_exact_matches_reference). Early termination is off: where a ray
+    stops is not continuous in its samples.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    geometry, _, cam = random_scene(seed + 10, shape=(12, 13, 14))
+    # Smooth data and gentle slopes, so the bound says something on CUDA too (white noise has R
+    # near 255 everywhere; an opacity near 1 makes d large).
+    smooth = gaussian_filter(np.random.default_rng(seed).random(geometry.shape), 2.0)
+    smooth = (smooth - smooth.min()) / np.ptp(smooth) * 255
+    vol = wv.Volume(smooth.astype(np.uint8), spacing=geometry.spacing, origin=geometry.origin,
+                    direction=geometry.direction)
+    tf = on_lut_grid(wv.TransferFunction([(0, (1, 0, 0)), (128, (0, 1, 0)), (255, (0, 0, 1))],
+                                         [(0, 0.0), (60, 0.0), (200, 0.6), (255, 0.6)]))
+    got = wv.render(vol, tf, cam, width=W, height=H, device=device, interpolation="texture", early_termination=None)
+    ref = render_reference(vol, tf, cam, width=W, height=H, early_termination=None)
     assert ref[..., 3].max() > 0.05
-    assert np.abs(got - ref).mean() <= 1 / 255
+    step = 0.5 * float(np.min(vol.spacing))
+    eta = 2.0**-8 if device.startswith("cuda") else 2.0**-20
+    expo = step / tf.opacity_unit_distance
+    d = expo * (1.0 - tf.opacities.max()) ** min(expo - 1.0, 0.0)
+    s_a = np.abs(np.diff(tf.opacities) / np.diff(tf.opacity_values)).max()
+    s_rgb = np.abs(np.diff(tf.colors, axis=0) / np.diff(tf.color_values)[:, None]).max()
+    bound = (d * s_a + s_rgb) * 3 * eta * cell_ranges_along_rays(vol, cam, step).sum(axis=0) + 1e-4
+    err = np.abs(got.astype(np.float64) - ref).max(axis=-1)
+    worst = np.unravel_index(np.argmax(err / bound), err.shape)
+    assert np.all(err <= bound), (err[worst], bound[worst], worst)
+    # The bound means something: under 1e-3 on the CPU; on CUDA it is a worst case (every weight
+    # off by 2^-8 the same way, 0.2 at the worst pixel here) that still fails a sampler half a
+    # voxel off (an error of R / 2 per sample against 3 R / 256).
+    if not device.startswith("cuda"):
+        assert bound.max() < 1e-3
 
 
 def test_shaded_and_jittered_match_reference(device):
@@ -116,12 +170,17 @@ def test_parallel_mip_down_z_is_max_projection(device):
     c = vol.center
     cam = wv.Camera(position=(c[0], c[1], c[2] + 100), focal_point=tuple(c), view_up=(0, 1, 0),
                     parallel_projection=True, parallel_scale=8.0)
-    img = wv.render(vol, tf, cam, width=16, height=16, device=device, blending="maximum",
-                    step=0.25, interpolation="exact")
     expected = data.max(axis=0)[::-1, :]
-    # 1 mm pixels centred on the volume put every ray through a column of voxel centres, and
-    # the 0.25 mm lattice (anchored at the eye, 100 mm above) lands on every voxel centre.
-    assert np.abs(img[..., 3] - expected).max() <= 0.01 * expected.max()
+    for interpolation in wv.INTERPOLATIONS:
+        img = wv.render(vol, tf, cam, width=16, height=16, device=device, blending="maximum",
+                        step=0.25, interpolation=interpolation)
+        # 1 mm pixels centred on the volume put every ray through a column of voxel centres, and
+        # the 0.25 mm lattice (anchored at the eye, 100 mm above) lands on every voxel centre:
+        # each pixel's maximum is a voxel's value exactly (interpolation weights 0 or 1, also
+        # with 8-bit texture weights), and the linear ramp maps it to itself up to float32
+        # rounding in the table lookup (a few ulps). White colour: rgb = alpha (premultiplied).
+        assert np.abs(img[..., 3] - expected).max() <= 1e-6, interpolation
+        assert np.abs(img[..., :3] - expected[..., None]).max() <= 1e-6, interpolation
 
 
 def test_camera_rays_follow_pyvista_convention():
