@@ -21,6 +21,7 @@ from warpvol.pyvista_compare import (
     PyVistaRenderer,
     apply_camera,
     compare,
+    pyvista_blendings,
     pyvista_render,
 )
 
@@ -203,6 +204,52 @@ def test_maximum_agrees_with_pyvista(pv, parallel):
     assert a.mean() > 0.05 and b.mean() > 0.05
     assert mean_abs(a, b) <= 0.004
     assert max_abs(a, b) <= 0.06
+
+
+#: VTK's blend-mode constants by the name PyVista uses (``BlendMode.pyvista``).
+VTK_BLEND = {"composite": "COMPOSITE_BLEND", "maximum": "MAXIMUM_INTENSITY_BLEND", "minimum": "MINIMUM_INTENSITY_BLEND",
+             "average": "AVERAGE_INTENSITY_BLEND", "additive": "ADDITIVE_BLEND", "isosurface": "ISOSURFACE_BLEND"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blending", pyvista_blendings())
+def test_pyvista_gets_the_blend_mode_the_registry_names(pv, blending):
+    import vtk
+
+    mode = wv.march.BLEND_MODES[blending]
+    iso = {"isovalue": 0.5} if mode.needs_isovalue else {}
+    with PyVistaRenderer(smooth_scene(8), SCENE_TF, width=8, height=8, blending=blending, **iso) as r:
+        assert r.mapper.GetBlendMode() == getattr(vtk.vtkVolumeMapper, VTK_BLEND[mode.pyvista])
+
+
+def test_blendings_without_a_vtk_counterpart_are_refused_by_name():
+    missing = [b for b, m in wv.march.BLEND_MODES.items() if m.pyvista is None]
+    assert "attenuation" in missing
+    for blending in missing:
+        with pytest.raises(ValueError, match=f"blending '{blending}' has no VTK counterpart"):
+            PyVistaRenderer(smooth_scene(4), SCENE_TF, blending=blending)
+    assert set(pyvista_blendings(same_only=True)) <= set(pyvista_blendings())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blending", pyvista_blendings(same_only=True))
+def test_every_blending_that_means_the_same_agrees_with_pyvista(pv, blending):
+    """Each blending whose VTK counterpart means the same (``BlendMode.pyvista_same``): mean |Δ|
+    ≤ 0.015, three times the worst measured on llvmpipe (minimum 0.0051, composite 0.0022,
+    maximum 0.0010; silhouette pixels differ, see the per-mode tests). The scene's transfer
+    function, or its mirror for a blending that sees low values."""
+    vol = smooth_scene()
+    cam = wv.Camera.orbit(vol, azimuth=30, elevation=20, zoom=1.5)
+    lo, hi = SCENE_TF.domain
+    mirrored = wv.TransferFunction([(lo, (1, 1, 1)), (hi, (0.3, 0.5, 1))], [(lo, 0.9), (hi, 0.0)])
+    for tf in (SCENE_TF, mirrored):
+        r = wv.Renderer(vol, tf, device="cpu", interpolation="exact")
+        a = composite(r.render(cam, width=64, height=64, step=0.5, blending=blending))
+        if a.mean() > 0.05:
+            break
+    b = pyvista_render(vol, tf, cam, width=64, height=64, step=0.5, blending=blending)
+    assert a.mean() > 0.05 and b.mean() > 0.05
+    assert mean_abs(a, b) <= 0.015
 
 
 @pytest.mark.slow

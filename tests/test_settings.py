@@ -101,3 +101,78 @@ def test_renderer_keyword_defaults_become_its_settings():
     assert img.shape == (512, 16, 4) and img.dtype == np.uint8
     with pytest.raises(TypeError, match="settings must be a warpvol.RenderSettings"):
         r.render(settings={"width": 4})
+
+
+def test_the_sub_objects_hold_what_their_consumer_reads_and_are_its_cache_key():
+    """appearance keys the kernel's property struct, skipping the skip maps: a field outside
+    one leaves it equal (the cache hits), a field inside changes it (the cache misses)."""
+    s = wv.RenderSettings()
+    for change in (dict(width=8), dict(jitter=True), dict(blending="maximum"), dict(skip="block"), dict(step=0.3)):
+        assert s.replace(**change).appearance == s.appearance, change
+    for change in (dict(ambient=0.3), dict(window=(0.0, 1.0)), dict(early_termination=0.5), dict(background=None),
+                   dict(gradient_opacity=(0.0, 1.0)), dict(isovalue=1.0)):
+        assert s.replace(**change).appearance != s.appearance, change
+    for f in dataclasses.fields(s.appearance):  # nothing in it that is not a setting, unchanged
+        assert getattr(s.appearance, f.name) == getattr(s, f.name)
+    # Blendings sharing an occupancy rule share maps; a field the rule does not read stays out.
+    opacity = [b for b, m in wv.march.BLEND_MODES.items() if m.occupancy.name == "opacity"]
+    assert len({s.replace(blending=b).skipping for b in opacity}) == 1 and len(opacity) > 1
+    assert s.replace(window=(0.0, 1.0), isovalue=2.0).skipping == s.skipping
+    avg = s.replace(blending="average")
+    assert avg.replace(window=(0.0, 1.0)).skipping != avg.skipping
+    assert s.replace(block_size=8).skipping != s.skipping
+    assert s.output == wv.settings.Output(512, 512, "float32") and s.output.shape == (512, 512)
+
+
+def test_the_renderer_rebuilds_only_on_a_cache_key_change(monkeypatch):
+    import warpvol.renderer
+    from warpvol.skipmaps import SkipMaps
+
+    calls = {"property": 0, "maps": 0}
+    fill, update = warpvol.renderer.property_params, SkipMaps.update
+
+    def counted_fill(*a, **k):
+        calls["property"] += 1
+        return fill(*a, **k)
+
+    def counted_update(self, *a, **k):
+        calls["maps"] += 1
+        return update(self, *a, **k)
+
+    monkeypatch.setattr(warpvol.renderer, "property_params", counted_fill)
+    monkeypatch.setattr(SkipMaps, "update", counted_update)
+    vol = wv.Volume(np.linspace(0, 1, 6**3, dtype=np.float32).reshape(6, 6, 6))
+    r = wv.Renderer(vol, "gray-ramp", device="cpu", width=8, height=8, skip="chebyshev")
+    expected = {"property": 0, "maps": 0}
+    for kw, rebuilt in [({}, ("property", "maps")), (dict(width=6), ()), (dict(blending="additive"), ()),
+                        (dict(window=(0.2, 0.9)), ("property",)), (dict(blending="average"), ("property", "maps")),
+                        (dict(blending="average", window=(0.2, 0.9)), ("property", "maps")),
+                        (dict(blending="average", window=(0.2, 0.9), ambient=0.5), ("property",)),
+                        (dict(blending="average", window=(0.2, 0.9), ambient=0.5, step=0.3), ("property",))]:
+        r.render(**kw)
+        for k in rebuilt:
+            expected[k] += 1
+        assert calls == expected, kw
+
+
+def test_dtype_is_a_deprecated_alias_of_pixel():
+    with pytest.warns(DeprecationWarning, match="dtype= is now pixel=") as w:
+        s = wv.RenderSettings(dtype="uint8")
+    assert w[0].filename == __file__, "the warning points at the caller"
+    assert s == wv.RenderSettings(pixel="uint8")
+    with pytest.warns(DeprecationWarning):
+        assert wv.RenderSettings().replace(dtype="uint8") == s
+    with pytest.warns(DeprecationWarning, match="RenderSettings.dtype is now RenderSettings.pixel"):
+        assert s.dtype == "uint8"
+    vol = wv.Volume(np.zeros((3, 3, 3), np.float32))
+    with pytest.warns(DeprecationWarning):
+        assert wv.render(vol, "gray-ramp", width=4, height=4, device="cpu", dtype="uint8").dtype == np.uint8
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="not both"):
+        wv.RenderSettings(pixel="float32", dtype="uint8")
+    with pytest.warns(DeprecationWarning, match="warpvol.PIXELS"):
+        assert wv.DTYPES == wv.PIXELS == ("float32", "uint8")
+    assert wv.march.ShadeParams is wv.march.PropertyParams
+    import warpvol.march.registry
+    import warpvol.modes.registry
+
+    assert warpvol.march.registry.BLEND_MODES is warpvol.modes.registry.BLEND_MODES
