@@ -81,3 +81,21 @@ def test_attenuation_has_no_pyvista_counterpart():
     from warpvol.pyvista_compare import pyvista_blendings
 
     assert "attenuation" in wv.BLENDINGS and "attenuation" not in pyvista_blendings()
+
+
+def test_the_worked_example_in_the_docs_is_the_mode_file():
+    """docs/architecture.md shows attenuation.py as the worked example of a mode: every code line
+    it shows is in the file, in order (the docs may leave out the docstring and comments)."""
+    import re
+    from pathlib import Path
+
+    import warpvol.modes.attenuation as mode_file
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "architecture.md").read_text()
+    example = re.search(r"### Worked example.*?```python\n(.*?)```", doc, re.S).group(1)
+    source = [line.split("#")[0].rstrip() for line in Path(mode_file.__file__).read_text().splitlines()]
+    at = 0
+    for line in (ln.split("#")[0].rstrip() for ln in example.splitlines()):
+        if line.strip():
+            assert line in source[at:], f"docs line not in attenuation.py (in order): {line!r}"
+            at = source.index(line, at) + 1

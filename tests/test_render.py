@@ -243,7 +243,8 @@ def test_one_renderer_follows_every_per_frame_argument(device):
 
 
 def test_reference_imports_no_renderer_or_kernel_code():
-    """The reference is independent: it may share :mod:`warpvol.conventions`, never the kernels."""
+    """The reference is independent: it may share :mod:`warpvol.conventions`, never the kernels.
+    Of the modes it reads only the registry, for each mode's NumPy part (which test_modes checks)."""
     import ast
     from pathlib import Path
 
@@ -260,6 +261,7 @@ def test_reference_imports_no_renderer_or_kernel_code():
             names |= {f"{base}.{a.name}".replace("..", ".") for a in node.names}
     names = {n.removeprefix("warpvol.") for n in names}
     banned = [n for n in names if n.split(".")[0] in ("renderer", "march", "skipmaps")
+              or (n.startswith("modes") and not n.startswith("modes.registry"))  # the plain-Python registry only
               or (n.startswith("warp") and not n.startswith("warpvol"))]  # nor Warp itself
     assert not banned, banned
     assert "conventions" in names and "settings.RenderSettings" in names
