@@ -131,10 +131,14 @@ def chebyshev_twin():
     from warpvol.modes.chebyshev import CHEBYSHEV_MAP
     from warpvol.modes.registry import register_skip
 
+    from warpvol.march import kernel
+
     base = SKIP_MODES["chebyshev"]
     mode = register_skip(SkipMode("chebyshev-twin", base.build, base.maps, CHEBYSHEV_MAP))
     yield mode
     del SKIP_MODES[mode.name]
+    for cfg in [c for c in kernel.built_configs() if c.skip == mode.name]:  # no kernel of a mode that is gone
+        del kernel._KERNELS[cfg]
 
 
 def test_a_new_skip_mode_reusing_a_map_renders_and_shares_the_map(device, chebyshev_twin):
