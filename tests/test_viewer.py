@@ -177,7 +177,7 @@ def test_render_settings_mapping():
     assert full["width"] == 320 and full["height"] == 200
     assert full["step"] == pytest.approx(0.5)  # one voxel = twice the default half-voxel step
     assert full["lighting"] == dict(ambient=0.3, diffuse=0.7, specular=0.2, specular_power=10.0)
-    assert full["isovalue"] is None and full["dtype"] == "uint8" and full["background"] == (0.1, 0.2, 0.3)
+    assert full["isovalue"] is None and full["pixel"] == "uint8" and full["background"] == (0.1, 0.2, 0.3)
     coarse = render_settings(s, 320, 200, default_step=0.25, tf_domain=(-1000, 3000), interactive=True)
     assert (coarse["width"], coarse["height"]) == (160, 100) and coarse["step"] == pytest.approx(1.0)
     iso = render_settings(s.replace(blending="isosurface"), 8, 8, default_step=1, tf_domain=(-1000, 3000))
@@ -217,7 +217,7 @@ def test_device_composite_matches_the_host_one(volume):
     s = Session(volume, device="cpu", size=(40, 30))
     st = s.frame_settings("still")
     st["background"] = (0.2, 0.4, 0.6)
-    float_frame = s.renderer.render(s.camera, frames.to_settings(st).replace(dtype="float32"))
+    float_frame = s.renderer.render(s.camera, frames.to_settings(st).replace(pixel="float32"))
     ref = wv.to_uint8(wv.composite(float_frame, st["background"]))
     got = frames.render_frame(s.renderer, s.camera, st)
     assert got.dtype == np.uint8 and got.shape == (30, 40, 3)

@@ -12,6 +12,7 @@ before anything reaches a kernel. Defaults live here and nowhere else.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -341,6 +342,7 @@ def _deprecated_dtype(kwargs: dict) -> None:
 _dataclass_init = RenderSettings.__init__
 
 
+@functools.wraps(_dataclass_init)  # inspect.signature(RenderSettings) stays the fields'
 def _init(self, *args, **kwargs):
     _deprecated_dtype(kwargs)
     _dataclass_init(self, *args, **kwargs)

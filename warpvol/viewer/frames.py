@@ -1,6 +1,6 @@
 """The viewer's only contact with the renderer: build one, swap its transfer function, draw a frame.
 
-A frame is ``renderer.render(camera, RenderSettings(..., dtype="uint8"))``: the march kernel
+A frame is ``renderer.render(camera, RenderSettings(..., pixel="uint8"))``: the march kernel
 composites on the background and writes 8 bits itself, so the host copies 4 bytes a pixel and
 does no per-pixel work.
 """

@@ -151,7 +151,7 @@ def render_settings(s: ViewSettings, width: int, height: int, *, default_step: f
         interpolation=s.interpolation, skip=s.skip, block_size=s.block_size, shade=s.shade,
         lighting=dict(ambient=s.ambient, diffuse=s.diffuse, specular=s.specular, specular_power=s.specular_power),
         isovalue=iso if s.blending == "isosurface" else None,
-        background=s.background, dtype="uint8",
+        background=s.background, pixel="uint8",
     )
 
 
