@@ -99,8 +99,9 @@ class RenderSettings:
 
     Args:
         width, height: Image size in pixels (``width * height`` < 2**31).
-        blending: One of :data:`warpvol.BLENDINGS`: ``composite``, ``maximum``, ``minimum``,
-            ``average``, ``additive`` or ``isosurface``.
+        blending: A registered blend mode (:data:`warpvol.BLENDINGS`, one file each in
+            :mod:`warpvol.modes`): ``composite``, ``maximum``, ``minimum``, ``average``,
+            ``additive``, ``isosurface``, ``attenuation``.
         step: Sample spacing along each ray in mm; ``None`` is half the smallest voxel spacing.
         interpolation: ``"texture"`` (hardware trilinear on CUDA) or ``"exact"`` (float32
             software trilinear).
