@@ -15,8 +15,8 @@ from .frame import pixel_type, rgba_view
 def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):
     """Yield host images for ``cameras``; see :meth:`warpvol.Renderer.render_many`."""
     device = renderer.device
-    shape = (settings.height, settings.width)
-    dtype = pixel_type(settings.pixel)
+    shape = settings.output.shape
+    dtype = pixel_type(settings.output.pixel)
     outs = [wp.empty(shape, dtype=dtype, device=device) for _ in range(2)]
     if not device.is_cuda:
         # On the CPU the device arrays are host memory already: nothing to overlap.

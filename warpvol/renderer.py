@@ -312,7 +312,7 @@ class Renderer:
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
         step = self._step(s)  # refused before anything is allocated
-        shape = (s.height, s.width)
+        shape = s.output.shape
         dtype = pixel_type(cfg.output)
         if out is None:
             out = wp.empty(shape, dtype=dtype, device=self.device)
