@@ -21,7 +21,7 @@ from warpvol.pyvista_compare import (
     PyVistaRenderer,
     apply_camera,
     compare,
-    orbit_cameras,
+    pyvista_blendings,
     pyvista_render,
 )
 
@@ -94,21 +94,25 @@ def test_metrics_dict():
     assert m["psnr"] == math.inf and m["ssim"] == pytest.approx(1.0) and m["max_abs"] == 0.0
 
 
-def test_orbit_cameras():
+def test_orbit_cameras_turn_once_about_the_volume():
+    """The one orbit helper: Camera.orbit at evenly spaced azimuths, the last one short of 360°."""
     vol = wv.Volume(np.zeros((4, 5, 6), np.float32), spacing=(1.0, 1.2, 0.8))
-    cam = wv.Camera.orbit(vol, azimuth=10, elevation=25, zoom=1.3)
-    cams = orbit_cameras(cam, 8)
+    cams = wv.orbit_cameras(vol, 8, azimuth=10, elevation=25, zoom=1.3)
     assert len(cams) == 8
-    assert np.allclose(cams[0].position, cam.position)
-    focal = np.asarray(cam.focal_point)
-    _, _, up = cam.basis()
+    for k, c in enumerate(cams):
+        assert c == wv.Camera.orbit(vol, azimuth=10 + 45 * k, elevation=25, zoom=1.3)
+    focal = np.asarray(vol.center)
     offsets = [np.asarray(c.position) - focal for c in cams]
     for c, o in zip(cams, offsets):
-        assert np.linalg.norm(o) == pytest.approx(cam.distance)
-        assert np.dot(o, up) == pytest.approx(np.dot(offsets[0], up))  # turned about the up axis
-        assert c.view_angle == cam.view_angle and c.focal_point == cam.focal_point
-    cosines = [np.dot(offsets[k], offsets[k + 1]) for k in range(7)]
-    assert np.allclose(cosines, cosines[0])  # equal 45° steps
+        assert np.linalg.norm(o) == pytest.approx(cams[0].distance)
+        assert o[2] == pytest.approx(offsets[0][2])  # turned about the volume's up axis (+z)
+        assert c.view_angle == cams[0].view_angle and np.allclose(c.focal_point, focal)
+    cosines = [np.dot(offsets[k], offsets[(k + 1) % 8]) for k in range(8)]
+    assert np.allclose(cosines, cosines[0])  # equal 45° steps, and the last one back to the first
+    assert wv.movie.orbit_cameras is wv.orbit_cameras
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError, match="frames must be a positive integer"):
+            wv.orbit_cameras(vol, bad)
 
 
 # ------------------------------------------------------------------------------------------
@@ -202,6 +206,52 @@ def test_maximum_agrees_with_pyvista(pv, parallel):
     assert max_abs(a, b) <= 0.06
 
 
+#: VTK's blend-mode constants by the name PyVista uses (``BlendMode.pyvista``).
+VTK_BLEND = {"composite": "COMPOSITE_BLEND", "maximum": "MAXIMUM_INTENSITY_BLEND", "minimum": "MINIMUM_INTENSITY_BLEND",
+             "average": "AVERAGE_INTENSITY_BLEND", "additive": "ADDITIVE_BLEND", "isosurface": "ISOSURFACE_BLEND"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blending", pyvista_blendings())
+def test_pyvista_gets_the_blend_mode_the_registry_names(pv, blending):
+    import vtk
+
+    mode = wv.march.BLEND_MODES[blending]
+    iso = {"isovalue": 0.5} if mode.needs_isovalue else {}
+    with PyVistaRenderer(smooth_scene(8), SCENE_TF, width=8, height=8, blending=blending, **iso) as r:
+        assert r.mapper.GetBlendMode() == getattr(vtk.vtkVolumeMapper, VTK_BLEND[mode.pyvista])
+
+
+def test_blendings_without_a_vtk_counterpart_are_refused_by_name():
+    missing = [b for b, m in wv.march.BLEND_MODES.items() if m.pyvista is None]
+    assert "attenuation" in missing
+    for blending in missing:
+        with pytest.raises(ValueError, match=f"blending '{blending}' has no VTK counterpart"):
+            PyVistaRenderer(smooth_scene(4), SCENE_TF, blending=blending)
+    assert set(pyvista_blendings(same_only=True)) <= set(pyvista_blendings())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blending", pyvista_blendings(same_only=True))
+def test_every_blending_that_means_the_same_agrees_with_pyvista(pv, blending):
+    """Each blending whose VTK counterpart means the same (``BlendMode.pyvista_same``): mean |Δ|
+    ≤ 0.015, three times the worst measured on llvmpipe (minimum 0.0051, composite 0.0022,
+    maximum 0.0010; silhouette pixels differ, see the per-mode tests). The scene's transfer
+    function, or its mirror for a blending that sees low values."""
+    vol = smooth_scene()
+    cam = wv.Camera.orbit(vol, azimuth=30, elevation=20, zoom=1.5)
+    lo, hi = SCENE_TF.domain
+    mirrored = wv.TransferFunction([(lo, (1, 1, 1)), (hi, (0.3, 0.5, 1))], [(lo, 0.9), (hi, 0.0)])
+    for tf in (SCENE_TF, mirrored):
+        r = wv.Renderer(vol, tf, device="cpu", interpolation="exact")
+        a = composite(r.render(cam, width=64, height=64, step=0.5, blending=blending))
+        if a.mean() > 0.05:
+            break
+    b = pyvista_render(vol, tf, cam, width=64, height=64, step=0.5, blending=blending)
+    assert a.mean() > 0.05 and b.mean() > 0.05
+    assert mean_abs(a, b) <= 0.015
+
+
 @pytest.mark.slow
 def test_shaded_diffuse_agrees_and_specular_is_documented(pv):
     """Shading: with ``specular=0`` the headlight diffuse + ambient terms agree (measured mean |Δ|
@@ -243,7 +293,7 @@ def test_pyvista_renderer_applies_every_setting(pv):
         assert r.plotter.scalar_bars is None or len(r.plotter.scalar_bars) == 0
         img = r.render(wv.Camera.orbit(vol))
         assert img.shape == (24, 32, 3) and img.dtype == np.float32
-        ms = r.time(orbit_cameras(wv.Camera.orbit(vol), 3))
+        ms = r.time(wv.orbit_cameras(vol, 3))
         assert len(ms) == 3 and all(t > 0 for t in ms)
 
 

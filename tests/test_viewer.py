@@ -176,7 +176,7 @@ def test_frame_settings_are_the_render_settings_at_the_frame_size():
                                isovalue=1000.0)
     full = frame_settings(s, 320, 200, step=0.5)
     assert isinstance(full, wv.RenderSettings) and (full.width, full.height) == (320, 200)
-    assert full.step == pytest.approx(0.5) and full.dtype == "uint8" and full.background == (0.1, 0.2, 0.3)
+    assert full.step == pytest.approx(0.5) and full.pixel == "uint8" and full.background == (0.1, 0.2, 0.3)
     assert full.lighting == wv.Lighting(ambient=0.3) and full.resolved_shade and full.isovalue == (1000.0,)
     coarse = frame_settings(s, 320, 200, step=0.5, interactive=True)
     assert (coarse.width, coarse.height) == (160, 100) and coarse.step == pytest.approx(1.0)
@@ -185,7 +185,7 @@ def test_frame_settings_are_the_render_settings_at_the_frame_size():
 def test_view_settings_keep_no_defaults_of_their_own():
     """Issue #18: the viewer's settings are the library's RenderSettings (its defaults, its checks)."""
     v = ViewSettings()
-    assert v.render == wv.RenderSettings(dtype="uint8")
+    assert v.render == wv.RenderSettings(pixel="uint8")
     lighting = wv.Lighting()
     assert (v.ambient, v.diffuse, v.specular, v.specular_power) == (lighting.ambient, lighting.diffuse,
                                                                      lighting.specular, lighting.specular_power)
@@ -218,7 +218,7 @@ def test_viewer_takes_the_librarys_render_settings(volume):
     v = wv.Viewer(volume, device="cpu", settings=wv.RenderSettings(blending="maximum", step=0.7))
     assert v.settings.render.blending == "maximum" and v.session.frame_settings("still").step == pytest.approx(0.7)
     v.settings = wv.RenderSettings(blending="minimum")
-    assert v.settings.blending == "minimum" and v.session.frame_settings("still").dtype == "uint8"
+    assert v.settings.blending == "minimum" and v.session.frame_settings("still").pixel == "uint8"
 
 
 @pytest.mark.parametrize("change", [dict(blending="bogus"), dict(ambient=2.0), dict(ambient="x"), dict(block_size=3.5),
@@ -252,7 +252,7 @@ def test_device_composite_matches_the_host_one(volume):
 
     s = Session(volume, device="cpu", size=(40, 30))
     st = s.frame_settings("still").replace(background=(0.2, 0.4, 0.6))
-    float_frame = s.renderer.render(s.camera, st.replace(dtype="float32"))
+    float_frame = s.renderer.render(s.camera, st.replace(pixel="float32"))
     ref = wv.to_uint8(wv.composite(float_frame, st.background))
     got = frames.render_frame(s.renderer, s.camera, st)
     assert got.dtype == np.uint8 and got.shape == (30, 40, 3)
@@ -535,7 +535,7 @@ def test_isosurface_and_shading_controls_render(session):
     assert np.abs(session.screenshot() - shaded).mean() > 1
     session.update(skip="none")
     plain = session.screenshot()
-    for skip in ("block", "chebyshev", "anisotropic", "euclidean"):  # the skip menu never changes the picture
+    for skip in (s for s, m in wv.march.SKIP_MODES.items() if m.build):  # the skip menu never changes the picture
         session.update(skip=skip)
         assert np.abs(session.screenshot().astype(int) - plain).max() <= 1, skip
 

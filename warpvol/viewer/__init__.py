@@ -100,7 +100,7 @@ class Viewer:
         from ..settings import RenderSettings  # noqa: PLC0415
 
         if isinstance(settings, RenderSettings):
-            settings = self.session.settings.replace(render=settings.replace(dtype="uint8"))
+            settings = self.session.settings.replace(render=settings.replace(pixel="uint8"))
         if not isinstance(settings, ViewSettings):
             raise TypeError(f"settings must be a ViewSettings or a RenderSettings, got {type(settings).__name__}")
         self.update(**settings.fields())

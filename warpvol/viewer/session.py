@@ -95,7 +95,7 @@ class Session:
             if not isinstance(base, RenderSettings):
                 raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(base).__name__}")
             iso = base.isovalue or (_mid(volume),)
-            settings = ViewSettings(render=base.replace(dtype="uint8", isovalue=iso), preset=preset)
+            settings = ViewSettings(render=base.replace(pixel="uint8", isovalue=iso), preset=preset)
         self.settings = settings
         self.device = device
         self.volume = volume
@@ -144,9 +144,9 @@ class Session:
     def set_tf(self, tf: TransferFunction) -> None:
         if not isinstance(tf, TransferFunction):
             raise TypeError(f"tf must be a warpvol.TransferFunction, got {type(tf).__name__}")
-        from ..transfer import _check_float32_domain  # noqa: PLC0415
+        from ..transfer import check_float32_domain  # noqa: PLC0415
 
-        _check_float32_domain(tf)  # refuse here, on the caller's thread, not in the render loop
+        check_float32_domain(tf)  # refuse here, on the caller's thread, not in the render loop
         self.tf = tf
         self._pending_tf = tf
         self.touch()

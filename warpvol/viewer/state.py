@@ -42,7 +42,7 @@ _LIGHT = ("ambient", "diffuse", "specular", "specular_power")
 
 
 def _frame_defaults() -> RenderSettings:
-    return RenderSettings(dtype="uint8")  # what a page shows: 8-bit frames written by the kernel
+    return RenderSettings(pixel="uint8")  # what a page shows: 8-bit frames written by the kernel
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ def frame_settings(s: ViewSettings, width: int, height: int, step: float, intera
         width = max(16, round(width * s.interactive_scale))
         height = max(16, round(height * s.interactive_scale))
         step *= s.interactive_step_factor
-    return s.render.replace(width=int(width), height=int(height), step=step, dtype="uint8")
+    return s.render.replace(width=int(width), height=int(height), step=step, pixel="uint8")
 
 
 # -- transfer function <-> the colour/opacity editor's nodes ------------------------------------
