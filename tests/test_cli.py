@@ -160,6 +160,8 @@ RENDER_FLAGS = {
     "--interpolation": (["exact"], "settings.interpolation", "exact"),
     "--skip": (["block"], "settings.skip", "block"),
     "--shade": ([], "settings.shade", True),
+    "--no-shade": ([], "settings.shade", False),
+    "--verbose": ([], "verbose", None),
     "--background": (["white"], "settings.background", (1.0, 1.0, 1.0)),
     "--series": (["3"], "loader.series", 3),
     "--resample": (["0.5"], "loader.resample", 0.5),
@@ -197,7 +199,7 @@ def test_every_render_flag_reaches_the_settings_camera_or_loader(recorded_render
     """Each option of `warpvol render`, given alone, changes exactly what it names, and the table
     above lists every option the parser has (a new flag needs its line; a dropped one fails)."""
     parser = cli._parser()._subparsers._group_actions[0].choices["render"]
-    options = {a.option_strings[-1] for a in parser._actions if a.option_strings and a.dest != "help"}
+    options = {o for a in parser._actions if a.dest != "help" for o in a.option_strings if o.startswith("--")}
     assert options == set(RENDER_FLAGS), options ^ set(RENDER_FLAGS)
 
     plain = recorded_render()
@@ -223,5 +225,17 @@ def test_every_render_flag_reaches_the_settings_camera_or_loader(recorded_render
             assert got["settings"] == plain["settings"], flag
         elif where == "output":
             assert (tmp_path / "out.png").exists()
+        elif where == "verbose":  # the details go to stderr through the warpvol logger
+            import logging
+
+            import warp as wp
+
+            log = logging.getLogger("warpvol")
+            assert log.isEnabledFor(logging.DEBUG), flag
+            for h in [h for h in log.handlers if getattr(h, "_warpvol", False)]:
+                log.removeHandler(h)
+            log.setLevel(logging.NOTSET)
+            wp.config.log_level = wp.LOG_WARNING
+            assert got["settings"] == plain["settings"], flag
         else:
             assert got[where] == value, flag
