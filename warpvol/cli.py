@@ -1,8 +1,8 @@
-"""Command line: ``warpvol render [INPUT]`` and ``warpvol info PATH``.
+"""Command line: ``warpvol render [INPUT]``, ``info PATH``, ``orbit``, ``view`` (and ``convert``).
 
 Every subcommand is a subparser of :func:`_parser` with ``func`` set to the function that runs
-it; subcommands that read a volume take the loader options of :func:`add_loader_arguments` and
-read it with :func:`load_from_args`. Errors print one line, ``warpvol: error: ...``, to stderr
+it; the options several commands share, and where each lands, are in :mod:`warpvol.cli_options`
+(loader, render settings, start camera). Errors print one line, ``warpvol: error: ...``, to stderr
 and exit with status 2 (no traceback); Ctrl-C prints ``warpvol: interrupted`` and exits with
 status 130, as a shell reports SIGINT.
 """
@@ -16,9 +16,15 @@ import time
 from pathlib import Path
 
 from . import movie_cli
+from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
+    add_camera_arguments,
+    add_loader_arguments,
+    add_render_arguments,
+    camera_from_args,
+    load_from_args,
+    settings_from_args,
+)
 from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
-from .march import BLENDINGS, INTERPOLATIONS, SKIPS
-from .transfer import PRESETS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -26,48 +32,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"warpvol: error: {message} (see {self.prog} --help)\n")
-
-
-def _series(value: str):
-    """An all-digit ``--series`` is an index into the listed series; anything else a UID."""
-    return int(value) if value.isdigit() else value
-
-
-def _resample(value: str):
-    if value.lower() in ("true", "yes", "auto"):
-        return True
-    try:
-        mm = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a z spacing in mm (or nothing), got {value!r}") from None
-    if not (mm > 0 and mm != float("inf")):
-        raise argparse.ArgumentTypeError(f"the z spacing must be a finite number > 0 mm, got {value!r}")
-    return mm
-
-
-def add_loader_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options that reach :func:`warpvol.io.load` (series, resampling, raw/.npy geometry)."""
-    g = parser.add_argument_group("loading")
-    g.add_argument("--series", type=_series, default=None, metavar="UID|INDEX",
-                   help="SeriesInstanceUID, or index (all digits) into the list, when a DICOM folder holds several")
-    g.add_argument("--resample", type=_resample, nargs="?", const=True, default=False, metavar="MM",
-                   help="resample an irregular DICOM stack (gantry tilt, uneven gaps) onto a regular grid; "
-                        "MM is the z spacing (default: the smallest gap). Put it after INPUT or give MM")
-    g.add_argument("--shape", type=int, nargs=3, metavar=("NZ", "NY", "NX"), help="array shape of a raw file")
-    g.add_argument("--dtype", help='NumPy dtype of a raw file, e.g. uint8 or "<i2"')
-    g.add_argument("--spacing", type=float, nargs=3, metavar=("SX", "SY", "SZ"),
-                   help="voxel spacing in mm of a raw, .npy or .npz file (default 1 1 1)")
-    g.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
-                   help="world position in mm of the first voxel of a raw, .npy or .npz file (default 0 0 0)")
-
-
-def load_from_args(path, args, *, progress: bool):
-    """Load ``path`` with the loader options in ``args`` (those :func:`add_loader_arguments` adds)."""
-    from .io import load  # noqa: PLC0415  (heavy imports only when a command runs)
-
-    kwargs = {name: getattr(args, name) for name in ("shape", "dtype", "spacing", "origin")}
-    kwargs = {name: value for name, value in kwargs.items() if value is not None}
-    return load(path, series=args.series, resample=args.resample, progress=progress, **kwargs)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,20 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_render)
     r.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
     r.add_argument("-o", "--output", default="warpvol.png", help="PNG to write (default: warpvol.png)")
-    r.add_argument("--preset", choices=PRESETS, help="transfer-function preset (default: by modality)")
-    r.add_argument("--blending", choices=BLENDINGS, default="composite")
-    r.add_argument("--isovalue", type=float, nargs="+", help="isovalue(s) for --blending isosurface")
-    r.add_argument("--azimuth", type=float, default=0.0, help="degrees about the up axis (default 0: front)")
-    r.add_argument("--elevation", type=float, default=0.0, help="degrees above the front view")
-    r.add_argument("--zoom", type=float, default=1.0)
-    r.add_argument("--size", type=int, nargs=2, metavar=("W", "H"), default=(512, 512))
-    r.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
-    r.add_argument("--step", type=float, default=None, help="sample step in mm (default: half the smallest spacing)")
-    r.add_argument("--interpolation", choices=INTERPOLATIONS, default="texture")
-    r.add_argument("--skip", choices=("auto",) + SKIPS, default=None, help="empty-space skipping (default: the renderer's)")
-    r.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
-                   help="gradient shading (default: on for --blending isosurface only)")
-    r.add_argument("--background", default="black", help="background colour (default: black)")
+    add_render_arguments(r)
+    add_camera_arguments(r)
     add_loader_arguments(r)
 
     i = sub.add_parser("info", help="describe a volume: dims, spacing, dtype, value range, modality, series")
@@ -132,26 +84,19 @@ def check_output(path) -> Path:
 
 def _render(args) -> int:
     output = check_output(args.output)  # before minutes of loading and rendering
-    from .camera import Camera, check_orbit  # noqa: PLC0415
-    from .settings import RenderSettings  # noqa: PLC0415
-
-    width, height = args.size
-    frame = dict(width=width, height=height, blending=args.blending, step=args.step, shade=args.shade,
-                 isovalue=args.isovalue, interpolation=args.interpolation)
-    if args.skip is not None:
-        frame["skip"] = args.skip
     # Every setting, the colour and the camera angles are checked before the volume is read.
-    settings = RenderSettings.from_kwargs(background=args.background, **frame)
-    check_orbit(azimuth=args.azimuth, elevation=args.elevation, zoom=args.zoom)
+    settings = settings_from_args(args)
+    angles = camera_from_args(args)
 
     import warp as wp  # noqa: PLC0415
 
+    from .camera import Camera  # noqa: PLC0415
     from .image import save_png  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     renderer = Renderer(volume, args.preset, device=args.device, settings=settings)
-    camera = Camera.orbit(volume, azimuth=args.azimuth, elevation=args.elevation, zoom=args.zoom)
+    camera = Camera.orbit(volume, **angles)
     renderer.render(camera)  # first frame builds the kernel
     wp.synchronize_device(renderer.device)
     t0 = time.perf_counter()
@@ -160,7 +105,7 @@ def _render(args) -> int:
     path = save_png(output, image, background=settings.background)
     print(f"{volume!r}")
     print(f"wrote {path.resolve()}")
-    print(f"frame time: {ms:.2f} ms ({width}x{height}, {args.blending}, tf {renderer.tf.name}, "
+    print(f"frame time: {ms:.2f} ms ({settings.width}x{settings.height}, {settings.blending}, tf {renderer.tf.name}, "
           f"device {renderer.device}, incl. copy to host)")
     return 0
 

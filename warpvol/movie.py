@@ -20,7 +20,7 @@ import numpy as np
 
 from .camera import orbit_cameras  # re-exported: movies are where users meet it
 
-__all__ = ["GIF_MAX_BYTES", "MAX_FRAMES", "MOVIE_FORMATS", "check_frames", "check_movie", "check_movie_path",
+__all__ = ["GIF_MAX_BYTES", "MAX_FRAMES", "MOVIE_FORMATS", "ORBIT_ELEVATION", "check_frames", "check_movie", "check_movie_path",
            "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
 
 # Constant-quality encodes: crf 18 is about visually lossless for H.264; VP9's scale differs
@@ -312,8 +312,13 @@ def _first_line(exc: BaseException) -> str:
     return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
 
 
-def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, elevation: float = 15.0,
-                zoom: float = 1.0, device=None, progress: bool = True, settings=None, **setting_kwargs) -> Path:
+#: A movie's default elevation, degrees: the turn seen a little from above.
+ORBIT_ELEVATION = 15.0
+
+
+def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, azimuth: float = 0.0,
+                elevation: float = ORBIT_ELEVATION, zoom: float = 1.0, device=None, progress: bool = True,
+                settings=None, **setting_kwargs) -> Path:
     """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
 
     Frames are 8-bit RGB composited on ``background`` (a render setting, black by default;
@@ -330,6 +335,7 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
         tf: Transfer function or preset name; the modality's default when omitted.
         frames: Number of frames in the turn (the azimuth step is 360° / frames).
         fps: Frames per second; the movie lasts ``frames / fps`` seconds.
+        azimuth: Degrees about the up axis of the first frame (0: the front).
         elevation: Degrees above the front view, the same for every frame.
         zoom: As :meth:`Camera.orbit`.
         device: Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when omitted.
@@ -367,7 +373,8 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, el
         s = RenderSettings.from_kwargs(settings, **setting_kwargs)
         renderer = None
     check_movie(path, s.width, s.height, frames, fps)
-    cameras = orbit_cameras(renderer.volume if renderer else volume, int(frames), elevation=elevation, zoom=zoom)
+    cameras = orbit_cameras(renderer.volume if renderer else volume, int(frames), azimuth=azimuth,
+                            elevation=elevation, zoom=zoom)
     if renderer is None:
         renderer = Renderer(volume, tf, device=device, settings=s)
     # write_movie copies each frame before asking for the next, which is what makes the

@@ -6,8 +6,6 @@ from __future__ import annotations
 import socket
 import webbrowser
 
-from ..march import BLENDINGS
-from ..transfer import PRESETS
 
 
 def add_subparser(subparsers) -> None:
@@ -23,16 +21,15 @@ def add_subparser(subparsers) -> None:
     v.add_argument("--allow-open", metavar="FOLDER", default=None,
                    help="let the page open scans under FOLDER (default: the page opens no files)")
     v.add_argument("--no-browser", action="store_true", help="print the URL but do not open a browser")
-    v.add_argument("--device", default=None, help='Warp device, e.g. "cpu" or "cuda:0" (default: Warp\'s)')
-    v.add_argument("--preset", choices=PRESETS, help="transfer-function preset (default: by modality)")
-    v.add_argument("--blending", choices=BLENDINGS, default=None)
     v.add_argument("--max-size", type=int, default=None,
                    help="cap frames while moving (and the first still frame) at this many pixels squared "
                         "(default: 1024 on a GPU, 256 on the CPU); frames at rest reach the widget's resolution")
     v.add_argument("--lossless", action="store_true",
                    help="send frames at rest as PNG (default: JPEG quality 95, which is faster at 1024²)")
-    from ..cli import add_loader_arguments  # noqa: PLC0415  (the same loader options as render and info)
+    from ..cli_options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
 
+    add_render_arguments(v, size=False)  # the page decides the frame size
+    add_camera_arguments(v)
     add_loader_arguments(v)
 
 
@@ -70,20 +67,31 @@ def run(args) -> int:
 
     from .access import Access  # noqa: PLC0415
 
-    try:  # access options are checked before the scan is read
+    from ..camera import Camera  # noqa: PLC0415
+    from ..cli_options import camera_from_args, settings_from_args  # noqa: PLC0415
+
+    try:  # access options, settings and angles are checked before the scan is read
         Access(allow_origins=tuple(args.allow_origin), allow_open=args.allow_open)
     except ValueError as exc:
         print(f"warpvol: error: {exc}", file=sys.stderr)
         return 2
+    settings = settings_from_args(args)
+    angles = camera_from_args(args)
     volume = load_from_args(args.input or sample_path(), args, progress=True)
     viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size,
                     still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
-                    allow_origins=args.allow_origin)
+                    allow_origins=args.allow_origin, settings=settings)
+    if angles:
+        viewer.camera = Camera.orbit(volume, **angles)
+    return _serve(viewer, args)
+
+
+def _serve(viewer, args) -> int:
+    """Serve ``viewer`` as the options say; prints the URL (with its token) once it listens."""
     if args.max_size is None:  # the device is only known once the renderer exists
         viewer.app.max_size = 256 if viewer.session.renderer.device.is_cpu else 1024
     _say_compiles()
-    if args.blending:
-        viewer.update(blending=args.blending)
+    volume = viewer.volume
     port = args.port or free_port(args.host)
     url = viewer.app.access.url(port, args.host)  # with the token: the page gets nothing without it
     info = f"({volume!r}, device {viewer.session.renderer.device}); Ctrl+C stops it"

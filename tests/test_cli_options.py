@@ -1,0 +1,172 @@
+"""Issue #18, one settings path: every option of ``warpvol render``, ``orbit`` and ``view`` lands where
+it says (a RenderSettings field, the start camera, the loader, the command's own use), through the
+one set of helpers in warpvol/cli_options.py; and every flag the docs name exists."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import warpvol as wv
+from warpvol import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Shared options: arguments, and where the value must land ("settings.<field>[,<field>]", "camera",
+#: "loader.<keyword>", "tf", "device"). --size is not the viewer's (the page decides).
+SHARED = {
+    "--preset": (["ct-skin"], "tf", "ct-skin"),
+    "--device": (["cpu"], "device", "cpu"),
+    "--size": (["40", "30"], "settings.width,height", (40, 30)),
+    "--blending": (["maximum"], "settings.blending", "maximum"),
+    "--isovalue": (["1", "2", "--blending", "isosurface"], "settings.isovalue,blending", ((1.0, 2.0), "isosurface")),
+    "--step": (["0.7"], "settings.step", 0.7),
+    "--interpolation": (["exact"], "settings.interpolation", "exact"),
+    "--skip": (["block"], "settings.skip", "block"),
+    "--shade": ([], "settings.shade", True),
+    "--no-shade": ([], "settings.shade", False),
+    "--background": (["white"], "settings.background", (1.0, 1.0, 1.0)),
+    "--azimuth": (["30"], "camera", None),
+    "--elevation": (["10"], "camera", None),
+    "--zoom": (["1.5"], "camera", None),
+    "--series": (["3"], "loader.series", 3),
+    "--resample": (["0.5"], "loader.resample", 0.5),
+    "--shape": (["2", "3", "4"], "loader.shape", [2, 3, 4]),
+    "--dtype": (["int16"], "loader.dtype", "int16"),
+    "--spacing": (["1", "2", "3"], "loader.spacing", [1.0, 2.0, 3.0]),
+    "--origin": (["4", "5", "6"], "loader.origin", [4.0, 5.0, 6.0]),
+    "--verbose": ([], "none", None),
+}
+#: Each command's own options (checked by the command's tests, here only required to exist).
+OWN = {"render": {"--output"}, "orbit": {"--output", "--frames", "--fps", "--no-progress"},
+       "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless"}}
+#: What the commands' own defaults are where the library's are not theirs.
+CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
+
+
+def _options(command):
+    parser = cli._parser()._subparsers._group_actions[0].choices[command]
+    return {o for a in parser._actions if a.dest != "help" for o in a.option_strings if o.startswith("--")}
+
+
+@pytest.mark.parametrize("command", ["render", "orbit", "view"])
+def test_every_option_is_listed(command):
+    expected = set(SHARED) | OWN[command]
+    if command == "view":
+        expected.discard("--size")
+    assert _options(command) == expected, _options(command) ^ expected
+
+
+@pytest.fixture
+def recorded(monkeypatch, tmp_path, capsys):
+    """Run a command with the loader, the renderer, the movie writer and the viewer replaced by
+    recorders; returns what reached them: settings, camera angles, tf, device, loader keywords."""
+    import warpvol.io
+    import warpvol.movie
+    import warpvol.renderer
+
+    volume = wv.Volume(np.zeros((4, 5, 6), np.float32), spacing=(1.0, 1.5, 2.0))
+    seen = {}
+    monkeypatch.setattr(warpvol.io, "load", lambda path, **kw: seen.setdefault("loader", kw) and volume or volume)
+
+    class Renderer:
+        def __init__(self, vol, tf=None, *, device=None, settings=None):
+            seen.update(tf=tf, device=device, settings=settings)
+            self.device = device or "cpu"
+            self.tf = wv.TransferFunction.default_for(vol)
+
+        def render(self, camera=None, settings=None):
+            seen["camera"] = camera
+            return np.zeros((seen["settings"].height, seen["settings"].width, 4), np.float32)
+
+    monkeypatch.setattr(warpvol.renderer, "Renderer", Renderer)
+    monkeypatch.setattr("warp.synchronize_device", lambda *a: None)
+
+    def write_orbit(vol, path, tf=None, *, device=None, settings=None, azimuth=0.0, elevation=15.0, zoom=1.0,
+                    **kw):
+        seen.update(tf=tf, device=device, settings=settings,
+                    camera=wv.Camera.orbit(vol, azimuth=azimuth, elevation=elevation, zoom=zoom))
+        return path
+
+    monkeypatch.setattr(warpvol.movie, "write_orbit", write_orbit)
+
+    class Viewer:
+        def __init__(self, vol, tf=None, *, device=None, settings=None, **kw):
+            seen.update(tf=tf, device=device, settings=settings, camera=wv.Camera.orbit(vol))
+            self.camera = seen["camera"]
+
+        def __setattr__(self, name, value):
+            if name == "camera":
+                seen["camera"] = value
+            object.__setattr__(self, name, value)
+
+    monkeypatch.setattr("warpvol.viewer.Viewer", Viewer)
+    import warpvol.viewer.cli as view_cli
+
+    monkeypatch.setattr(view_cli, "_serve", lambda viewer, args: 0)
+
+    def run(command, *argv):
+        seen.clear()
+        out = {"render": ["-o", str(tmp_path / "o.png")], "orbit": ["-o", str(tmp_path / "o.gif"), "--frames", "2"],
+               "view": ["--no-browser"]}[command]
+        code = cli.main([command, str(tmp_path / "in.npy"), *out, *argv])
+        err = capsys.readouterr().err
+        assert code == 0, err
+        return dict(seen, volume=volume)
+
+    return run
+
+
+@pytest.mark.parametrize("command", ["render", "orbit", "view"])
+def test_every_shared_option_reaches_its_place(recorded, command):
+    plain = recorded(command)
+    base = {"orbit": wv.RenderSettings(pixel="uint8")}.get(command, wv.RenderSettings())
+    assert plain["settings"] == base, "no options: the library's defaults"
+    assert plain["camera"] == wv.Camera.orbit(plain["volume"], **CAMERA_DEFAULTS[command])
+    assert plain["tf"] is None and plain["device"] is None
+    for flag, (args, where, value) in SHARED.items():
+        if flag == "--size" and command == "view":
+            continue
+        got = recorded(command, flag, *args)
+        if where.startswith("settings."):
+            names = where.removeprefix("settings.").split(",")
+            actual = tuple(getattr(got["settings"], n) for n in names)
+            assert actual == (value if len(names) > 1 else (value,)), (command, flag)
+            assert got["settings"] == plain["settings"].replace(**dict(zip(names, actual))), (command, flag)
+        elif where == "camera":
+            angles = dict(CAMERA_DEFAULTS[command], **{flag[2:]: float(args[0])})
+            assert got["camera"] == wv.Camera.orbit(got["volume"], **angles), (command, flag)
+            assert got["settings"] == plain["settings"], (command, flag)
+        elif where.startswith("loader."):
+            assert got["loader"][where.removeprefix("loader.")] == value, (command, flag)
+            assert got["settings"] == plain["settings"], (command, flag)
+        elif where in ("tf", "device"):
+            assert got[where] == value, (command, flag)
+    if command == "view":  # restore what --verbose switched on
+        import logging
+
+        logging.getLogger("warpvol").setLevel(logging.NOTSET)
+
+
+def _documented_flags():
+    """(file, command, flag) for every ``warpvol <command> ... --flag`` in the README and docs, and
+    every option row of the viewer page's table."""
+    found = []
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = path.read_text()
+        for line in text.splitlines():
+            for m in re.finditer(r"warpvol (render|orbit|view|info|convert)\b([^`|#]*)", line):
+                found += [(path.name, m.group(1), f) for f in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", m.group(2))]
+            if path.name == "viewer.md" and line.startswith("| `--"):
+                found += [(path.name, "view", f) for f in re.findall(r"`(--[a-z][a-z0-9-]*)", line.split("|")[1])]
+    return found
+
+
+def test_the_docs_name_only_flags_that_exist():
+    flags = _documented_flags()
+    assert len(flags) > 20  # the search finds the docs' commands at all
+    missing = [(f, c, flag) for f, c, flag in flags if flag not in _options(c) | {"--help", "--version"}]
+    assert not missing, missing
