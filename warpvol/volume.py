@@ -79,13 +79,28 @@ def _frozen_data(data) -> np.ndarray:
     return data
 
 
+def frozen_geometry(spacing, origin, direction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(spacing, origin, direction) checked and as read-only float64 arrays (direction: identity when None)."""
+    spacing = _vec3("spacing", spacing, positive=True)
+    origin = _vec3("origin", origin)
+    given = direction
+    direction = np.eye(3) if given is None else np.asarray(given, dtype=np.float64)
+    if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
+        raise ValueError(f"direction must be a finite 3x3 matrix, got {given!r}")
+    if abs(np.linalg.det(direction)) < 1e-9:
+        raise ValueError(f"direction must be invertible, got {direction.tolist()}")
+    direction = direction.copy()
+    direction.flags.writeable = False
+    return spacing, origin, direction
+
+
 #: World coordinates (mm) of a volume's box must stay within this: float32 (which the kernels'
 #: geometry is held in) reaches 3.4e38, and the cameras that frame the box sit a few box
 #: diagonals away, so the box itself gets a 16th of that, rounded down to a number one can read.
 WORLD_LIMIT_MM = 1e37
 
 
-def _check_world_geometry(vol) -> None:
+def check_world_geometry(vol) -> None:
     """Refuse geometry whose world coordinates, or world → index scale, float32 cannot hold."""
     from .limits import FLOAT32_MAX, fits_float32  # noqa: PLC0415
 
@@ -116,8 +131,59 @@ def _writable_somewhere(data: np.ndarray) -> bool:
     return False
 
 
+class GridGeometry:
+    """Where a regular grid's voxels lie in world space, from ``shape`` (nz, ny, nx), ``spacing``,
+    ``origin`` and ``direction``: shared by :class:`Volume` and each level of a
+    :class:`~warpvol.MultiscaleVolume`, so both follow one set of VTK ``ImageData`` conventions."""
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        """Grid dimensions (nx, ny, nz), as VTK and PyVista report them."""
+        nz, ny, nx = self.shape
+        return (nx, ny, nz)
+
+    @property
+    def index_to_world(self) -> np.ndarray:
+        """4×4 matrix taking homogeneous index (i, j, k, 1) to world (x, y, z, 1) in mm."""
+        m = np.eye(4)
+        m[:3, :3] = self.direction @ np.diag(self.spacing)
+        m[:3, 3] = self.origin
+        return m
+
+    @property
+    def world_to_index(self) -> np.ndarray:
+        """4×4 inverse of :attr:`index_to_world`."""
+        return np.linalg.inv(self.index_to_world)
+
+    @property
+    def extent_mm(self) -> np.ndarray:
+        """Edge lengths (x, y, z) in mm of the box spanned by the voxel centres."""
+        return (np.asarray(self.dims) - 1) * self.spacing
+
+    @property
+    def center(self) -> np.ndarray:
+        """World position (x, y, z) in mm of the centre of the volume's box."""
+        half = 0.5 * (np.asarray(self.dims, dtype=np.float64) - 1)
+        return (self.index_to_world @ np.append(half, 1.0))[:3]
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float, float, float]:
+        """World-aligned bounds (xmin, xmax, ymin, ymax, zmin, zmax) in mm, PyVista's order."""
+        corners = np.array([[i, j, k, 1.0] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        corners[:, :3] *= np.asarray(self.dims) - 1
+        pts = (self.index_to_world @ corners.T).T[:, :3]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
+
+    @property
+    def length(self) -> float:
+        """Diagonal of the bounding box in mm (PyVista's ``length``)."""
+        b = np.asarray(self.bounds).reshape(3, 2)
+        return float(np.linalg.norm(b[:, 1] - b[:, 0]))
+
+
 @dataclass(eq=False)
-class Volume:
+class Volume(GridGeometry):
     """A scalar volume on a regular grid.
 
     Args:
@@ -149,18 +215,11 @@ class Volume:
     def __post_init__(self):
         object.__setattr__(self, "data", _frozen_data(self.data))
         object.__setattr__(self, "_range", None)
-        object.__setattr__(self, "spacing", _vec3("spacing", self.spacing, positive=True))
-        object.__setattr__(self, "origin", _vec3("origin", self.origin))
-        direction = np.eye(3) if self.direction is None else np.asarray(self.direction, dtype=np.float64)
-        if direction.shape != (3, 3) or not np.all(np.isfinite(direction)):
-            raise ValueError(f"direction must be a finite 3x3 matrix, got {self.direction!r}")
-        if abs(np.linalg.det(direction)) < 1e-9:
-            raise ValueError(f"direction must be invertible, got {direction.tolist()}")
-        direction = direction.copy()
-        direction.flags.writeable = False
-        object.__setattr__(self, "direction", direction)
+        for name, value in zip(("spacing", "origin", "direction"), frozen_geometry(self.spacing, self.origin,
+                                                                                  self.direction)):
+            object.__setattr__(self, name, value)
         object.__setattr__(self, "metadata", dict(self.metadata))
-        _check_world_geometry(self)
+        check_world_geometry(self)
         object.__setattr__(self, "_frozen", True)
 
     def __setattr__(self, name, value):
@@ -207,56 +266,11 @@ class Volume:
         """
         return replace(self, data=data, metadata=dict(self.metadata))
 
-    # -- geometry ---------------------------------------------------------------------------
+    # -- geometry (the rest: GridGeometry) --------------------------------------------------
     @property
     def shape(self) -> tuple[int, int, int]:
         """Array shape (nz, ny, nx)."""
         return tuple(int(n) for n in self.data.shape)
-
-    @property
-    def dims(self) -> tuple[int, int, int]:
-        """Grid dimensions (nx, ny, nz), as VTK and PyVista report them."""
-        nz, ny, nx = self.shape
-        return (nx, ny, nz)
-
-    @property
-    def index_to_world(self) -> np.ndarray:
-        """4×4 matrix taking homogeneous index (i, j, k, 1) to world (x, y, z, 1) in mm."""
-        m = np.eye(4)
-        m[:3, :3] = self.direction @ np.diag(self.spacing)
-        m[:3, 3] = self.origin
-        return m
-
-    @property
-    def world_to_index(self) -> np.ndarray:
-        """4×4 inverse of :attr:`index_to_world`."""
-        return np.linalg.inv(self.index_to_world)
-
-    @property
-    def extent_mm(self) -> np.ndarray:
-        """Edge lengths (x, y, z) in mm of the box spanned by the voxel centres."""
-        return (np.asarray(self.dims) - 1) * self.spacing
-
-    @property
-    def center(self) -> np.ndarray:
-        """World position (x, y, z) in mm of the centre of the volume's box."""
-        half = 0.5 * (np.asarray(self.dims, dtype=np.float64) - 1)
-        return (self.index_to_world @ np.append(half, 1.0))[:3]
-
-    @property
-    def bounds(self) -> tuple[float, float, float, float, float, float]:
-        """World-aligned bounds (xmin, xmax, ymin, ymax, zmin, zmax) in mm, PyVista's order."""
-        corners = np.array([[i, j, k, 1.0] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        corners[:, :3] *= np.asarray(self.dims) - 1
-        pts = (self.index_to_world @ corners.T).T[:, :3]
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        return (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2])
-
-    @property
-    def length(self) -> float:
-        """Diagonal of the bounding box in mm (PyVista's ``length``)."""
-        b = np.asarray(self.bounds).reshape(3, 2)
-        return float(np.linalg.norm(b[:, 1] - b[:, 0]))
 
     # -- values -----------------------------------------------------------------------------
     @property
