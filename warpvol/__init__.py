@@ -3,12 +3,13 @@
 from .camera import Camera
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
-from .io import SUPPORTED_FORMATS, GeometryError, describe, load
+from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
 from .frame import Frame, FrameStats
 from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS, RenderConfig
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
+from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import DTYPES, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
@@ -44,11 +45,14 @@ __all__ = [
     "Frame",
     "FrameStats",
     "GeometryError",
+    "Level",
     "Lighting",
+    "MultiscaleVolume",
     "PyVistaRenderer",
     "RenderConfig",
     "RenderSettings",
     "Renderer",
+    "StoreError",
     "TransferFunction",
     "Volume",
     "anisotropic_distance_maps",
@@ -60,9 +64,11 @@ __all__ = [
     "euclidean_distance_map",
     "load",
     "occupancy_map",
+    "open_multiscale",
     "pyvista_render",
     "render",
     "sample_path",
+    "save_ome_zarr",
     "save_png",
     "show",
     "to_uint8",

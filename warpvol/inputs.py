@@ -5,6 +5,11 @@
 a CPU torch tensor) or a ``pyvista.ImageData`` / ``vtkImageData``, and refuses anything else
 with a ``TypeError`` naming the type and what is accepted.
 
+Until the renderer streams bricks, a :class:`~warpvol.MultiscaleVolume` (and an OME-Zarr path)
+becomes its level 0 read whole, and a dask or zarr array is computed whole; either is refused
+with a ``MemoryError`` when it needs more than half the memory available (the message lists the
+levels that fit, or points to :func:`warpvol.open_multiscale`).
+
 Axis order, decided once:
 
 * An array is indexed ``[z, y, x]`` (slowest axis first), as NumPy, napari, DICOM stacks and
@@ -23,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .multiscale import MultiscaleVolume, fits_in_memory
 from .volume import Volume
 
 __all__ = ["ACCEPTED", "as_volume", "sample_path"]
@@ -94,15 +100,43 @@ def as_volume(source, who: str = "warpvol", *, spacing=None, origin=None, scale=
         from .io import load  # noqa: PLC0415  (io imports volume; this module is imported by renderer)
 
         load_kwargs.setdefault("progress", False)
-        return load(source if isinstance(source, (list, tuple)) else Path(source), **geometry, **load_kwargs)
+        got = load(source if isinstance(source, (list, tuple)) else Path(source), **geometry, **load_kwargs)
+        return got if isinstance(got, Volume) else _in_core(got, who)
+    if isinstance(source, MultiscaleVolume):
+        _refuse(who, "a warpvol.MultiscaleVolume", {**geometry, **load_kwargs},
+                "it carries its own geometry; pick a level with multiscale.to_volume(level)")
+        return _in_core(source, who)
     if _is_vtk_object(source):
         return _from_grid(source, who, geometry, load_kwargs)
     if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
         extra = {k: v for k, v in load_kwargs.items() if k != "modality"}
         _refuse(who, "an array", extra, "only spacing, origin (or scale, translate) and modality apply")
+        _check_lazy_array(source, who)
         return Volume(np.asarray(source), **geometry, modality=load_kwargs.get("modality"),
                       metadata={"source": f"array {_type_name(source)}"})
     raise TypeError(f"{who} takes {ACCEPTED}; got {_type_name(source)}")
+
+
+def _in_core(ms: MultiscaleVolume, who: str) -> Volume:
+    """Level 0 of a MultiscaleVolume read whole, until the renderer streams bricks (issue #20 items 3-6)."""
+    try:
+        return ms.to_volume(0)
+    except MemoryError as exc:
+        raise MemoryError(f"{who} renders a volume held in memory: {exc}") from None
+
+
+def _check_lazy_array(source, who: str) -> None:
+    """A chunked (dask, zarr) array is read whole: refuse one larger than half the memory available."""
+    module = (type(source).__module__ or "").split(".")[0]
+    if module not in ("dask", "zarr") or not hasattr(source, "nbytes"):
+        return
+    nbytes = int(source.nbytes)
+    if not fits_in_memory(nbytes):
+        raise MemoryError(
+            f"{who}: the {module} array {tuple(source.shape)} {source.dtype} is {nbytes / 2**30:.1f} GiB, more than "
+            "half the memory available, and is read whole into a Volume; open it with "
+            "wv.open_multiscale(array, spacing=...) to read it a brick at a time, or write it as OME-Zarr with a "
+            "pyramid (wv.save_ome_zarr, warpvol convert) and render a coarser level")
 
 
 def _from_grid(source, who: str, geometry: dict, kwargs: dict) -> Volume:

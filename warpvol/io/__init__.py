@@ -1,6 +1,6 @@
 """Load volumes from DICOM series and common 3-D file formats.
 
-:func:`load` returns a :class:`~warpvol.volume.Volume` whatever the source:
+:func:`load` returns a :class:`~warpvol.volume.Volume` for every format but OME-Zarr:
 
 * DICOM (:mod:`warpvol.io.dicom`): a folder of slices, a list of slice files, a single slice or
   a multi-frame (enhanced) file. Read with pydicom; compressed transfer syntaxes need the
@@ -10,6 +10,9 @@
   (:mod:`~warpvol.io.nifti`, nibabel) and NRRD ``.nrrd``/``.nhdr`` (:mod:`~warpvol.io.nrrd`, pynrrd).
 * NumPy arrays ``.npy``/``.npz`` and headerless raw files ``.raw``/``.raw.gz``
   (:mod:`~warpvol.io.arrays`).
+* OME-Zarr 0.4 / 0.5 images (a folder ending in ``.zarr`` or holding Zarr metadata;
+  :mod:`~warpvol.io.omezarr`, the ``zarr`` extra): a :class:`~warpvol.MultiscaleVolume` that
+  reads nothing until asked, or with ``level=k`` that level as a Volume.
 
 Readers never return partial data: a header that does not parse, a data file that is missing
 or holds a different byte count than its header says, or a compressed stream that ends early
@@ -30,6 +33,8 @@ from pathlib import Path
 from warpvol.volume import Volume
 
 from ._common import GeometryError, extension
+from .omezarr import StoreError, is_zarr_path
+from .omezarr_write import save_ome_zarr  # imports zarr only when called
 from .arrays import read_npy, read_npz, read_raw
 from .dicom import is_dicom, load_dicom
 from .metaimage import read_metaimage
@@ -37,7 +42,7 @@ from .nifti import read_nifti
 from .nrrd import read_nrrd
 from .vtkformats import read_vtk
 
-__all__ = ["SUPPORTED_FORMATS", "GeometryError", "describe", "load"]
+__all__ = ["SUPPORTED_FORMATS", "GeometryError", "StoreError", "describe", "load", "save_ome_zarr"]
 
 #: The one extension table: file name ending → (reader, the load() keywords it takes).
 #: DICOM is recognised by content instead (any name, or a folder).
@@ -56,8 +61,9 @@ _READERS: dict[str, tuple[Callable[..., Volume], tuple[str, ...]]] = {
     ".raw.gz": (read_raw, ("spacing", "origin", "shape", "dtype")),
 }
 
-#: File name endings :func:`load` understands besides DICOM (which is recognised by content).
-SUPPORTED_FORMATS = tuple(_READERS)
+#: File name endings :func:`load` understands besides DICOM (which is recognised by content);
+#: ``.zarr`` is a folder (an OME-Zarr store).
+SUPPORTED_FORMATS = tuple(_READERS) + (".zarr",)
 
 
 def load(
@@ -72,7 +78,9 @@ def load(
     modality: str | None = None,
     shape: Sequence[int] | None = None,
     dtype=None,
-) -> Volume:
+    level: int | None = None,
+    strict: bool | None = None,
+):
     """Load a volume from a DICOM series or a 3-D image file.
 
     Args:
@@ -96,9 +104,12 @@ def load(
         modality: Overrides the modality (DICOM reads it from the Modality tag).
         shape: Array shape (nz, ny, nx) of a raw file (x fastest on disk); required there.
         dtype: NumPy dtype of a raw file, e.g. ``"uint8"`` or ``"<i2"``; required there.
+        level: OME-Zarr only: read this level (0 the finest) whole and return it as a Volume.
+        strict: OME-Zarr only: how missing chunks are read (see :class:`~warpvol.MultiscaleVolume`).
 
     Returns:
-        The volume, its ``data`` read-only. DICOM metadata (series UID and description,
+        An OME-Zarr store: a :class:`~warpvol.MultiscaleVolume` (metadata only), or with
+        ``level`` that level as a Volume. Every other format: the volume, its ``data`` read-only. DICOM metadata (series UID and description,
         patient ID, transfer syntax, source, file count) is in ``volume.metadata``; every
         format records ``metadata["source"]``.
 
@@ -108,6 +119,7 @@ def load(
             message names the file and the field); several DICOM series and no ``series=``;
             duplicate slice positions; slices of different sizes; or bad arguments.
         GeometryError: The DICOM slices are not on a regular grid and ``resample`` is off.
+        StoreError: An OME-Zarr store that is not a readable image, or a lost or damaged chunk.
         RuntimeError: No decoder plugin is installed for a compressed DICOM transfer syntax.
     """
     given = {"spacing": spacing, "origin": origin, "key": key, "shape": shape, "dtype": dtype}
@@ -120,12 +132,21 @@ def load(
             if not f.is_file():
                 raise FileNotFoundError(f"no such DICOM file: {f}")
         _refuse(given, (), "DICOM")
+        if level is not None or strict is not None:
+            raise ValueError("level= and strict= apply to OME-Zarr stores, not to DICOM files")
         vol = load_dicom(files, source=files[0].parent, strict=True, series=series, resample=resample,
                          progress=progress)  # fmt: skip
         return _with_modality(vol, modality)
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such file or folder: {path}")
+    if is_zarr_path(path):
+        _refuse(given, (), "OME-Zarr")
+        if series is not None or resample:
+            raise ValueError("series= and resample= apply to DICOM; an OME-Zarr store holds one image")
+        return _load_zarr(path, level=level, strict=strict, modality=modality)
+    if level is not None or strict is not None:
+        raise ValueError(f"level= and strict= apply to OME-Zarr stores; {path} is not one")
     if path.is_dir():
         _refuse(given, (), "DICOM")
         files = sorted(p for p in path.iterdir() if p.is_file())
@@ -155,6 +176,15 @@ def _load_file(path: Path, given: dict, *, series, resample, progress) -> Volume
         f"{path} is not a DICOM file and its extension {ext or '(none)'!r} is not supported; "
         f"expected a DICOM file or folder or one of {', '.join(SUPPORTED_FORMATS)}"
     )
+
+
+def _load_zarr(path: Path, *, level, strict, modality):
+    from warpvol.multiscale import open_multiscale  # noqa: PLC0415  (zarr is imported only here)
+
+    ms = open_multiscale(path, strict=strict)
+    if modality is not None:
+        ms.modality = modality
+    return ms if level is None else ms.to_volume(level)
 
 
 def describe(volume: Volume) -> str:

@@ -1,0 +1,253 @@
+"""Chunk I/O for :class:`~warpvol.MultiscaleVolume`: tensorstore for stores on a local disk,
+zarr-python for other zarr Stores, and ``array[...]`` for a wrapped dask or zarr array.
+
+Every reader takes a list of boxes ``(start, stop, required)`` of one level and returns their
+voxels. ``required`` means the chunks under the box must be in the store: tensorstore opens the
+array with ``fill_missing_data_reads=False`` and so refuses a missing chunk (an inner chunk of a
+shard too); zarr-python checks the chunk's (or its shard's) key exists. A read that fails is
+retried chunk by chunk to name the chunk: every error is a :class:`StoreError` with the store,
+level, array path and chunk key. tensorstore reads bricks about twice as fast as zarr-python
+(bench/bench_zarr.py) and names the failing file itself.
+"""
+
+from __future__ import annotations
+
+from itertools import product
+
+import numpy as np
+
+from .omezarr import StoreError, read_store, require_zarr
+
+__all__ = ["is_chunked_array", "open_store", "read_brick_arrays", "wrap_array"]
+
+
+def _boxes_chunks(lev, start, stop):
+    """The chunk (z, y, x) indices a box touches."""
+    return product(*(range(a // c, -(-b // c)) for a, b, c in zip(start, stop, lev.chunk_shape)))
+
+
+class _Reader:
+    """What the readers share: the chunk key of a brick and the per-chunk retry that names it."""
+
+    location: str
+
+    def chunk_key(self, lev, index) -> str:
+        return "/".join(map(str, index))
+
+    def _one(self, lev, start, stop, required):
+        raise NotImplementedError
+
+    def _many(self, lev, boxes):
+        return [self._one(lev, s, e, r) for s, e, r in boxes]
+
+    def read(self, lev, boxes) -> list[np.ndarray]:
+        try:
+            out = self._many(lev, boxes)
+        except StoreError:
+            raise
+        except Exception as exc:  # noqa: BLE001  (codecs and stores raise many types; all are reported)
+            self._name_chunk(lev, boxes, exc)
+            raise
+        return [np.ascontiguousarray(o, dtype=o.dtype.newbyteorder("=")) for o in out]
+
+    def _name_chunk(self, lev, boxes, exc: Exception) -> None:
+        """Find the first chunk whose read fails and raise a StoreError naming it."""
+        for start, stop, required in boxes:
+            for b in _boxes_chunks(lev, start, stop):
+                cs, ce = lev.brick_bounds(b)
+                s = tuple(max(x, a) for x, a in zip(cs, start))
+                e = tuple(min(y, z) for y, z in zip(ce, stop))
+                try:
+                    self._one(lev, s, e, required)
+                except Exception as inner:  # noqa: BLE001
+                    raise self._error(lev, b, inner) from inner
+        raise self._error(lev, None, exc) from exc
+
+    def _error(self, lev, index, exc: Exception) -> StoreError:
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        key = None if index is None else self.chunk_key(lev, index)
+        if "NOT_FOUND" in text or isinstance(exc, KeyError | FileNotFoundError):
+            why = ("missing, but the store's brick list says it holds data: the chunk is lost (copy the store "
+                   "again or re-convert; strict=False reads it as the fill value)")
+        else:
+            why = "cannot be read or decoded (a truncated or damaged chunk file)"
+        where = f"chunk {key}" if key else "a chunk"
+        return StoreError(f"{self.location}: level {lev.index} (array {lev.path!r}), {where} {why}: {text}",
+                          array_path=lev.path, chunk_key=key)
+
+
+class TensorstoreReader(_Reader):
+    """Reads a local store's levels with tensorstore, opened on first use."""
+
+    def __init__(self, info, cache_bytes: int):
+        import tensorstore as ts  # noqa: PLC0415
+
+        self._ts = ts
+        self.location = info.location
+        self._root = info.local_root
+        self._driver = "zarr3" if info.version == "0.5" else "zarr"
+        self._lead = (0,) * info.squeeze
+        self._context = ts.Context({"cache_pool": {"total_bytes_limit": int(cache_bytes)}})
+        self._arrays = {}
+        self._keys = {}
+        self._group = info.group
+
+    def _array(self, lev, required: bool):
+        key = (lev.index, required)
+        if key not in self._arrays:
+            spec = {"driver": self._driver, "kvstore": {"driver": "file", "path": str(self._root / lev.path)},
+                    "fill_missing_data_reads": not required}
+            try:
+                self._arrays[key] = self._ts.open(spec, read=True, context=self._context).result()
+            except Exception as exc:  # noqa: BLE001
+                raise StoreError(f"{self.location}: level {lev.index} (array {lev.path!r}) cannot be opened: {exc}",
+                                 array_path=lev.path) from exc
+        return self._arrays[key]
+
+    def _one(self, lev, start, stop, required):
+        return self._many(lev, [(start, stop, required)])[0]
+
+    def _many(self, lev, boxes):
+        futures = [self._array(lev, r)[self._lead + tuple(slice(a, b) for a, b in zip(s, e))].read()
+                   for s, e, r in boxes]  # all in flight at once
+        return [f.result() for f in futures]
+
+    def chunk_key(self, lev, index) -> str:
+        return _zarr_chunk_key(self._group[lev.path], lev, index, len(self._lead))
+
+
+def _zarr_chunk_key(arr, lev, index, lead: int) -> str:
+    """``path/key`` of brick ``index``: its chunk's key, or its shard's key and the chunk's place in it."""
+    index = tuple(int(i) for i in index)
+    if lev.shard_shape is None:
+        return f"{lev.path}/{arr.metadata.encode_chunk_key((0,) * lead + index)}"
+    per = [s // c for s, c in zip(lev.shard_shape, lev.chunk_shape)]
+    shard = tuple(i // p for i, p in zip(index, per))
+    inner = tuple(i % p for i, p in zip(index, per))
+    return f"{lev.path}/{arr.metadata.encode_chunk_key((0,) * lead + shard)} (inner chunk {inner} of the shard)"
+
+
+class ZarrReader(_Reader):
+    """Reads levels through zarr-python (any zarr Store: memory, fsspec, zip, ...)."""
+
+    def __init__(self, lookup, location: str, squeeze: int = 0):
+        self._lookup = lookup  # level -> zarr.Array
+        self.location = location
+        self._lead = (0,) * squeeze
+
+    def _one(self, lev, start, stop, required):
+        arr = self._lookup(lev)
+        if required:
+            self._require(arr, lev, start, stop)
+        return arr[self._lead + tuple(slice(a, b) for a, b in zip(start, stop))]
+
+    def _require(self, arr, lev, start, stop) -> None:
+        from zarr.core.sync import sync  # noqa: PLC0415  (Store.exists is a coroutine)
+
+        per = [1, 1, 1] if lev.shard_shape is None else [s // c for s, c in zip(lev.shard_shape, lev.chunk_shape)]
+        seen = set()
+        for b in _boxes_chunks(lev, start, stop):
+            unit = tuple(i // p for i, p in zip(b, per))  # the chunk, or the shard holding it
+            if unit in seen:
+                continue
+            seen.add(unit)
+            key = arr.metadata.encode_chunk_key(self._lead + unit)
+            if not sync((arr.store_path / key).exists()):
+                raise self._error(lev, b, FileNotFoundError(f"no key {key!r} in {arr.store_path}"))
+
+    def chunk_key(self, lev, index) -> str:
+        return _zarr_chunk_key(self._lookup(lev), lev, index, len(self._lead))
+
+
+class ArrayReader(_Reader):
+    """Reads a wrapped chunked array (dask, zarr) with ``array[...]``; missing chunks are the array's business."""
+
+    def __init__(self, array, location: str):
+        self._array = array
+        self.location = location
+
+    def _one(self, lev, start, stop, required):
+        got = self._array[tuple(slice(a, b) for a, b in zip(start, stop))]
+        return np.asarray(got.compute() if hasattr(got, "compute") else got)
+
+
+def open_store(source, *, strict, cache_bytes: int):
+    """A MultiscaleVolume of an OME-Zarr image (path, Store or Group); metadata only is read."""
+    from warpvol.multiscale import MultiscaleVolume  # noqa: PLC0415
+
+    info = read_store(source)
+    if info.local_root is not None:
+        reader = TensorstoreReader(info, cache_bytes)
+    else:
+        group = info.group
+        reader = ZarrReader(lambda lev: group[lev.path], info.location, info.squeeze)
+    return MultiscaleVolume(info.levels, reader, modality=info.modality, metadata=info.metadata, strict=strict,
+                            bricks=info.bricks, store=info.group)
+
+
+def read_brick_arrays(group, lev, entry: dict, location: str):
+    """(range (gz, gy, gx, 2) float64, written (gz, gy, gx) bool) of a level, from the arrays the
+    ``warpvol`` attribute names; both read-only. Their shape must be the level's brick grid."""
+    out = []
+    for name, tail, dtype in (("range", (2,), np.float64), ("written", (), np.bool_)):
+        path = entry[name]
+        try:
+            values = np.asarray(group[path][...])
+        except Exception as exc:  # noqa: BLE001
+            raise StoreError(f"{location}: the brick {name} array {path!r} of level {lev.index} cannot be read: "
+                             f"{exc}", array_path=path) from exc
+        if values.shape != lev.grid_shape + tail:
+            raise StoreError(f"{location}: the brick {name} array {path!r} has shape {values.shape}; level "
+                             f"{lev.index}'s brick grid needs {lev.grid_shape + tail}", array_path=path)
+        values = values.astype(dtype)
+        values.flags.writeable = False
+        out.append(values)
+    return tuple(out)
+
+
+def is_chunked_array(obj) -> bool:
+    """True for a zarr.Array or a dask array (what :func:`wrap_array` takes)."""
+    module = type(obj).__module__ or ""
+    return module.split(".")[0] in ("zarr", "dask") and hasattr(obj, "chunks") and hasattr(obj, "shape") \
+        and getattr(obj, "ndim", None) is not None and type(obj).__name__ != "Group"
+
+
+def _regular_chunks(array) -> tuple[int, int, int]:
+    chunks = array.chunks
+    if chunks and isinstance(chunks[0], tuple):  # dask: per-axis chunk lengths
+        sizes = []
+        for axis, lengths in enumerate(chunks):
+            if any(n != lengths[0] for n in lengths[:-1]) or lengths[-1] > lengths[0]:
+                raise ValueError(f"the dask array's chunks along axis {axis} are irregular ({lengths[:6]}...); "
+                                 "rechunk it to one size per axis first: array.rechunk((64, 64, 64))")
+            sizes.append(int(lengths[0]))
+        return tuple(sizes)
+    return tuple(int(c) for c in chunks)
+
+
+def wrap_array(array, *, strict, spacing=None, origin=None, direction=None, modality=None):
+    """A one-level MultiscaleVolume over a zarr.Array or dask array indexed (z, y, x); reads nothing."""
+    from warpvol.multiscale import Level, MultiscaleVolume  # noqa: PLC0415
+
+    if array.ndim != 3:
+        raise ValueError(f"a chunked array must be 3-D (z, y, x), got shape {tuple(array.shape)}")
+    spacing = (1.0, 1.0, 1.0) if spacing is None else spacing
+    origin = (0.0, 0.0, 0.0) if origin is None else origin
+    sp = np.asarray(spacing, dtype=np.float64).reshape(-1)
+    og = np.asarray(origin, dtype=np.float64).reshape(-1)
+    shards = getattr(array, "shards", None)
+    zarr_array = type(array).__module__.split(".")[0] == "zarr"
+    fill = getattr(array, "fill_value", None)
+    lev = Level(index=0, path=str(getattr(array, "path", "") or "") or "(array)", shape=tuple(array.shape),
+                dtype=array.dtype, chunk_shape=_regular_chunks(array), shard_shape=shards, fill_value=fill or 0,
+                scale=tuple(sp[::-1]) if sp.shape == (3,) else (1.0,) * 3,
+                translation=tuple(og[::-1]) if og.shape == (3,) else (0.0,) * 3,
+                spacing=spacing, origin=origin, direction=direction)
+    location = f"{type(array).__module__.split('.')[0]} array"
+    if zarr_array:
+        location = str(array.store_path)
+        reader = ZarrReader(lambda _lev: array, location)
+    else:
+        reader = ArrayReader(array, location)
+    return MultiscaleVolume([lev], reader, modality=modality, strict=strict,
+                            metadata={"source": location, "wrapped": type(array).__qualname__})

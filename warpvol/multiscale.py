@@ -1,0 +1,446 @@
+"""The :class:`MultiscaleVolume`: a volume kept in a chunked store, read one brick at a time.
+
+A MultiscaleVolume holds metadata only: per level (0 the finest) the shape, dtype, chunk shape
+and geometry (a :class:`Level`, in :class:`~warpvol.Volume`'s VTK ``ImageData`` conventions).
+Voxels are read when asked for: one brick (one chunk of the store, the unit it decodes) with
+:meth:`~MultiscaleVolume.read_brick`, a box with :meth:`~MultiscaleVolume.read_region`, a whole
+level as a :class:`~warpvol.Volume` with :meth:`~MultiscaleVolume.to_volume`.
+
+Bricks that were never written read as the store's fill value, as Zarr does by design; a
+chunk that the store's brick list (written by :func:`warpvol.save_ome_zarr`) says holds data
+but is missing is *lost* and raises :class:`~warpvol.StoreError` (see ``strict``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from itertools import product
+from typing import Any
+
+import numpy as np
+
+from .volume import GridGeometry, Volume, check_world_geometry, frozen_geometry
+
+__all__ = ["Level", "MultiscaleVolume", "fits_in_memory", "open_multiscale"]
+
+
+@dataclass(frozen=True, eq=False)
+class Level(GridGeometry):
+    """One level of a :class:`MultiscaleVolume` (0 is the finest): its grid and where it lies.
+
+    Attributes:
+        index: Level number, 0 the finest.
+        path: The level's array inside the store (e.g. ``"0"``), as error messages name it.
+        shape: (nz, ny, nx) voxels.
+        dtype: Voxel type, as stored.
+        chunk_shape: (cz, cy, cx): one brick, the store's chunk (the inner chunk of a sharded
+            store): the unit that is read and decoded.
+        shard_shape: (sz, sy, sx) of a sharded (zarr v3) store's files, else None.
+        fill_value: What a chunk that was never written reads as.
+        scale, translation: OME-Zarr's (z, y, x) transformation of the level, in mm.
+        spacing, origin, direction: (x, y, z) mm and the 3×3 direction matrix, as in
+            :class:`~warpvol.Volume`: voxel (i, j, k) lies at ``origin + direction @ (spacing * (i, j, k))``.
+    """
+
+    index: int
+    path: str
+    shape: tuple
+    dtype: np.dtype
+    chunk_shape: tuple
+    shard_shape: tuple | None
+    fill_value: Any
+    scale: tuple
+    translation: tuple
+    spacing: Any
+    origin: Any
+    direction: Any = None
+
+    def __post_init__(self):
+        for name in ("shape", "chunk_shape"):
+            value = tuple(int(n) for n in getattr(self, name))
+            if len(value) != 3 or min(value) < 1:
+                raise ValueError(f"{name} must be 3 positive sizes (z, y, x), got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+        spacing, origin, direction = frozen_geometry(self.spacing, self.origin, self.direction)
+        for name, value in (("spacing", spacing), ("origin", origin), ("direction", direction)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "dtype", np.dtype(self.dtype))
+        check_world_geometry(self)
+
+    @property
+    def grid_shape(self) -> tuple[int, int, int]:
+        """Bricks per axis (z, y, x): ``ceil(shape / chunk_shape)``."""
+        return tuple(-(-n // c) for n, c in zip(self.shape, self.chunk_shape))
+
+    @property
+    def nbricks(self) -> int:
+        gz, gy, gx = self.grid_shape
+        return gz * gy * gx
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the whole level in memory."""
+        return int(np.prod(self.shape, dtype=np.int64)) * self.dtype.itemsize
+
+    def brick_bounds(self, index, apron: int = 0) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+        """(start, stop) voxel indices (z, y, x) of brick ``index`` grown by ``apron``, clipped to the level."""
+        index = self._brick_index(index)
+        apron = int(apron)
+        if apron < 0:
+            raise ValueError(f"apron must be >= 0 voxels, got {apron}")
+        start = tuple(max(b * c - apron, 0) for b, c in zip(index, self.chunk_shape))
+        stop = tuple(min((b + 1) * c + apron, n) for b, c, n in zip(index, self.chunk_shape, self.shape))
+        return start, stop
+
+    def _brick_index(self, index) -> tuple[int, int, int]:
+        try:
+            idx = tuple(int(i) for i in index)
+        except TypeError:
+            idx = ()
+        if len(idx) != 3 or any(not 0 <= i < g for i, g in zip(idx, self.grid_shape)):
+            raise IndexError(f"brick index {index!r} is outside level {self.index}'s brick grid "
+                             f"{self.grid_shape} (z, y, x)")
+        return idx
+
+    def __repr__(self) -> str:
+        sp = ", ".join(f"{s:.4g}" for s in self.spacing)
+        return (f"Level({self.index}, path={self.path!r}, dims={self.dims}, spacing=({sp}) mm, dtype={self.dtype}, "
+                f"chunks={self.chunk_shape[::-1]} (x, y, z), bricks={self.nbricks})")
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available now (Linux, macOS), or None when the system does not say."""
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def fits_in_memory(nbytes: int) -> bool:
+    """True when an array of ``nbytes`` takes at most half the memory available now (True if unknown)."""
+    available = _available_memory()
+    return available is None or nbytes <= available // 2
+
+
+def _nbytes_text(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")
+
+
+@dataclass(eq=False)
+class _BrickList:
+    """Per level, the brick ranges and written flags: stored (read once) or computed (cached)."""
+
+    stored: dict = field(default_factory=dict)  # level -> {"range": path, "written": path}
+    arrays: dict = field(default_factory=dict)  # level -> (range (gz, gy, gx, 2) float64, written bool)
+    computed: dict = field(default_factory=dict)  # (level, brick) -> (lo, hi)
+
+
+class MultiscaleVolume:
+    """A volume at several resolutions in a chunked store; nothing is read until asked for.
+
+    Made by :func:`open_multiscale` (or ``wv.load("scan.ome.zarr")``); not built directly.
+
+    Args (of :func:`open_multiscale`, kept here):
+        strict: How a chunk that is not in the store is read. ``None`` (the default): checked
+            against the store's brick list when it has one (a chunk listed as written but missing
+            is lost: :class:`~warpvol.StoreError`; one never written reads as the fill value),
+            as Zarr does (the fill value) when it has none. ``True``: as ``None``, and with no
+            brick list every chunk must be present; bricks read are also checked against their
+            stored min/max. ``False``: every missing chunk reads as the fill value.
+
+    Attributes:
+        levels: The :class:`Level` s, finest first.
+        modality, metadata: As :class:`~warpvol.Volume`'s (``metadata["source"]`` names the store).
+    """
+
+    def __init__(self, levels, reader, *, modality=None, metadata=None, strict: bool | None = None,
+                 bricks: dict | None = None, store=None):
+        if not levels:
+            raise ValueError("a MultiscaleVolume needs at least one level")
+        if strict not in (None, True, False):
+            raise ValueError(f"strict must be None, True or False, got {strict!r}")
+        self.levels = tuple(levels)
+        self.modality = modality
+        self.metadata = dict(metadata or {})
+        self.strict = strict
+        self._reader = reader
+        self._store = store  # the zarr group the brick arrays are read from
+        self._bricks = _BrickList(stored=dict(bricks or {}))
+
+    # -- geometry: level 0's, so Camera.orbit(ms) frames it as it frames a Volume ---------------
+    def __len__(self) -> int:
+        return len(self.levels)
+
+    @property
+    def nlevels(self) -> int:
+        return len(self.levels)
+
+    def level(self, level: int) -> Level:
+        """The :class:`Level` numbered ``level`` (0 the finest; negative counts from the coarsest)."""
+        try:
+            return self.levels[int(level)]
+        except (IndexError, TypeError, ValueError):
+            raise IndexError(f"level {level!r} does not exist: this volume has levels 0..{len(self.levels) - 1}") \
+                from None
+
+    def __getattr__(self, name):
+        # shape, dims, dtype, spacing, origin, direction, bounds, center, length, index_to_world, ...
+        if name in ("shape", "dims", "dtype", "spacing", "origin", "direction", "bounds", "center", "length",
+                    "extent_mm", "index_to_world", "world_to_index", "chunk_shape", "grid_shape"):
+            return getattr(self.levels[0], name)
+        raise AttributeError(f"'MultiscaleVolume' object has no attribute {name!r}")
+
+    # -- reading voxels ------------------------------------------------------------------------
+    def read_region(self, level: int, start, stop) -> np.ndarray:
+        """Voxels ``[start, stop)`` (z, y, x indices) of ``level`` as a new array of the level's dtype."""
+        lev = self.level(level)
+        start = tuple(int(s) for s in start)
+        stop = tuple(int(s) for s in stop)
+        if len(start) != 3 or len(stop) != 3 or any(not 0 <= a < b <= n for a, b, n in zip(start, stop, lev.shape)):
+            raise IndexError(f"region {start}..{stop} is not a non-empty box inside level {lev.index}'s shape "
+                             f"{lev.shape} (z, y, x)")
+        written = self.brick_written(lev.index)
+        if written is None:
+            # No brick list: required means "every chunk present", for strict=True only.
+            return self._reader.read(lev, [(start, stop, self.strict is True)])[0]
+        if self.strict is False:
+            return self._reader.read(lev, [(start, stop, False)])[0]
+        lo = [a // c for a, c in zip(start, lev.chunk_shape)]
+        hi = [-(-b // c) for b, c in zip(stop, lev.chunk_shape)]
+        sub = written[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        if sub.all() or not sub.any():
+            boxes = [(start, stop, bool(sub.all()))]
+        else:  # some chunks hold data, some were never written: each is read as what it is
+            boxes = []
+            for b in product(*(range(a, z) for a, z in zip(lo, hi))):
+                s = tuple(max(i * c, a) for i, c, a in zip(b, lev.chunk_shape, start))
+                e = tuple(min((i + 1) * c, z) for i, c, z in zip(b, lev.chunk_shape, stop))
+                boxes.append((s, e, bool(written[b])))
+        pieces = self._reader.read(lev, boxes)
+        self._check_lost(lev, boxes, pieces, written)
+        if len(pieces) == 1:
+            return pieces[0]
+        out = np.empty(tuple(b - a for a, b in zip(start, stop)), dtype=lev.dtype)
+        for (s, e, _), piece in zip(boxes, pieces):
+            out[tuple(slice(a - o, b - o) for a, b, o in zip(s, e, start))] = piece
+        return out
+
+    def _check_lost(self, lev: Level, boxes, pieces, written) -> None:
+        """A whole chunk listed as written that reads back as nothing but the fill value was lost
+        (a writer skips only chunks that are all fill value): what a reader without per-chunk
+        existence checks (an inner chunk of a shard, read through zarr-python) would not see."""
+        for (s, e, required), piece in zip(boxes, pieces):
+            if not required:
+                continue
+            for b in product(*(range(a // c, -(-z // c)) for a, z, c in zip(s, e, lev.chunk_shape))):
+                cs, ce = lev.brick_bounds(b)
+                if all(a <= x and y <= z for a, x, y, z in zip(s, cs, ce, e)):
+                    chunk = piece[tuple(slice(x - a, y - a) for a, x, y in zip(s, cs, ce))]
+                    if np.all(chunk == lev.fill_value):
+                        key = self._reader.chunk_key(lev, b)
+                        raise _store_error()(
+                            f"{self.metadata.get('source')}: level {lev.index} (array {lev.path!r}), chunk {key}: "
+                            f"the store's brick list says it holds data, but it reads back as the fill value "
+                            f"{lev.fill_value!r} everywhere: the chunk is lost (copy the store again or re-convert)",
+                            array_path=lev.path, chunk_key=key)
+
+    def read_brick(self, level: int, index, *, apron: int = 0, pad: bool = False) -> np.ndarray:
+        """The voxels of brick ``index`` (its (z, y, x) position in :attr:`Level.grid_shape`).
+
+        Args:
+            level: Level number.
+            index: Brick (z, y, x) index.
+            apron: Voxels of the neighbouring bricks to add on every side (for trilinear
+                filtering and central-difference gradients at the brick's faces).
+            pad: False: the brick and apron clipped to the level (shape
+                ``stop - start`` of :meth:`Level.brick_bounds`). True: always
+                ``chunk_shape + 2 * apron``; outside the level the nearest voxel inside is
+                repeated (clamp to edge, as the renderer samples at the volume's boundary).
+        """
+        lev = self.level(level)
+        start, stop = lev.brick_bounds(index, apron)
+        data = self.read_region(lev.index, start, stop)
+        if self.strict is True:
+            self._check_range(lev, lev._brick_index(index), data, apron)
+        if not pad:
+            return data
+        index = lev._brick_index(index)
+        want_lo = [b * c - apron for b, c in zip(index, lev.chunk_shape)]
+        want_hi = [(b + 1) * c + apron for b, c in zip(index, lev.chunk_shape)]
+        widths = [(a - w, h - b) for a, b, w, h in zip(start, stop, want_lo, want_hi)]
+        return np.pad(data, widths, mode="edge") if any(map(any, widths)) else data
+
+    def _check_range(self, lev: Level, index, data: np.ndarray, apron: int) -> None:
+        ranges = self._stored_ranges(lev.index)
+        if ranges is None:
+            return
+        start, stop = lev.brick_bounds(index, apron)
+        cs, ce = lev.brick_bounds(index)
+        own = data[tuple(slice(a - o, b - o) for a, b, o in zip(cs, ce, start))]
+        got = _range_of(own)
+        want = tuple(ranges[0][index])
+        if not all(g == w or (np.isnan(g) and np.isnan(w)) for g, w in zip(got, want)):
+            key = self._reader.chunk_key(lev, index)
+            raise _store_error()(
+                f"{self.metadata.get('source')}: level {lev.index} (array {lev.path!r}), chunk {key}: values "
+                f"{got[0]:g}..{got[1]:g}, but the store's brick list says {want[0]:g}..{want[1]:g}: the chunk was "
+                "changed or damaged after conversion", array_path=lev.path, chunk_key=key)
+
+    def to_volume(self, level: int = 0) -> Volume:
+        """Level ``level`` read whole into a :class:`~warpvol.Volume` (in-core rendering of any level).
+
+        Raises:
+            MemoryError: the level is larger than half the memory available now; pick a coarser one.
+        """
+        lev = self.level(level)
+        if not fits_in_memory(lev.nbytes):
+            raise MemoryError(f"level {lev.index} of {self.metadata.get('source')} is {_nbytes_text(lev.nbytes)}, "
+                              f"more than half the memory available; {self._fitting_hint()}")
+        from .io._common import frozen  # noqa: PLC0415
+
+        data = frozen(self.read_region(lev.index, (0, 0, 0), lev.shape))
+        meta = dict(self.metadata, level=lev.index)
+        return Volume(data, spacing=lev.spacing, origin=lev.origin, direction=lev.direction, modality=self.modality,
+                      metadata=meta)
+
+    def _fitting_hint(self) -> str:
+        fit = [lev.index for lev in self.levels if fits_in_memory(lev.nbytes)]
+        sizes = ", ".join(f"{lev.index}: {lev.dims} {_nbytes_text(lev.nbytes)}" for lev in self.levels)
+        pick = f"level {fit[0]} fits (to_volume({fit[0]}), or load(..., level={fit[0]}))" if fit else "none fits"
+        return f"levels {sizes}; {pick}"
+
+    # -- per-brick min / max ----------------------------------------------------------------------
+    def brick_written(self, level: int) -> np.ndarray | None:
+        """The store's brick list for ``level``: (gz, gy, gx) bool, True where the chunk holds data
+        (False: never written, reads as the fill value); None when the store has none."""
+        got = self._stored_arrays(self.level(level).index)
+        return None if got is None else got[1]
+
+    def _stored_ranges(self, level: int):
+        return self._stored_arrays(level)
+
+    def _stored_arrays(self, level: int):
+        if level in self._bricks.arrays:
+            return self._bricks.arrays[level]
+        entry = self._bricks.stored.get(level)
+        if entry is None:
+            return None
+        from .io.zarr_chunks import read_brick_arrays  # noqa: PLC0415
+
+        got = read_brick_arrays(self._store, self.levels[level], entry, self.metadata.get("source"))
+        self._bricks.arrays[level] = got
+        return got
+
+    def has_stored_ranges(self, level: int) -> bool:
+        """True when the store holds ``level``'s per-brick min/max (written at conversion)."""
+        return self.level(level).index in self._bricks.stored
+
+    def brick_range(self, level: int, index) -> tuple[float, float]:
+        """(min, max) of brick ``index``'s finite values (NaN, NaN when none is): stored at
+        conversion, else computed from the brick on first request and cached."""
+        lev = self.level(level)
+        index = lev._brick_index(index)
+        stored = self._stored_arrays(lev.index)
+        if stored is not None:
+            lo, hi = stored[0][index]
+            return float(lo), float(hi)
+        key = (lev.index, index)
+        if key not in self._bricks.computed:
+            self._bricks.computed[key] = _range_of(self.read_brick(lev.index, index))
+        return self._bricks.computed[key]
+
+    def brick_ranges(self, level: int) -> np.ndarray:
+        """(gz, gy, gx, 2) float64 min/max of every brick of ``level`` (stored, or computed: that
+        reads the whole level once, a brick at a time)."""
+        lev = self.level(level)
+        stored = self._stored_arrays(lev.index)
+        if stored is not None:
+            return stored[0]
+        out = np.empty(lev.grid_shape + (2,), dtype=np.float64)
+        for b in product(*(range(g) for g in lev.grid_shape)):
+            out[b] = self.brick_range(lev.index, b)
+        out.flags.writeable = False
+        return out
+
+    @property
+    def value_range(self) -> tuple[float, float]:
+        """(min, max) of level 0's finite values, from its brick ranges (see :meth:`brick_ranges`)."""
+        r = self.brick_ranges(0)
+        if np.all(np.isnan(r)):
+            return (0.0, 0.0)
+        return float(np.nanmin(r[..., 0])), float(np.nanmax(r[..., 1]))
+
+    # -- text ------------------------------------------------------------------------------------
+    def __repr__(self) -> str:
+        base = self.levels[0]
+        sp = ", ".join(f"{s:.4g}" for s in base.spacing)
+        return (f"MultiscaleVolume(levels={len(self.levels)}, dims={base.dims}, spacing=({sp}) mm, "
+                f"dtype={base.dtype}, chunks={base.chunk_shape[::-1]}, modality={self.modality!r})")
+
+    def describe(self) -> str:
+        """Multi-line summary (what ``warpvol info`` prints): levels, geometry, bricks, store."""
+        base = self.levels[0]
+        lines = [f"levels     {len(self.levels)} (OME-Zarr {self.metadata.get('ome_zarr_version', '?')})"]
+        for lev in self.levels:
+            nx, ny, nz = lev.dims
+            shard = "" if lev.shard_shape is None else f", shards {'×'.join(map(str, lev.shard_shape[::-1]))}"
+            ranges = ", min/max stored" if self.has_stored_ranges(lev.index) else ""
+            lines.append(f"  {lev.index}: {nx} × {ny} × {nz}, spacing "
+                         f"{' × '.join(f'{s:.4g}' for s in lev.spacing)} mm, bricks "
+                         f"{'×'.join(map(str, lev.chunk_shape[::-1]))} ({lev.nbricks}){shard}{ranges}, "
+                         f"{_nbytes_text(lev.nbytes)}")
+        lines += ["origin     ({:.4g}, {:.4g}, {:.4g}) mm".format(*base.origin)]
+        if not np.allclose(base.direction, np.eye(3)):
+            cols = ", ".join("({:.4g}, {:.4g}, {:.4g})".format(*base.direction[:, a]) for a in range(3))
+            lines.append(f"direction  i, j, k axes along {cols}")
+        lines += [f"dtype      {base.dtype}", f"modality   {self.modality or 'unknown'}"]
+        if self.metadata.get("source"):
+            lines.append(f"source     {self.metadata['source']}")
+        return "\n".join(lines)
+
+
+def _range_of(values: np.ndarray) -> tuple[float, float]:
+    if values.dtype.kind == "f":
+        finite = values[np.isfinite(values)]
+        return (float(finite.min()), float(finite.max())) if finite.size else (float("nan"), float("nan"))
+    return float(values.min()), float(values.max())
+
+
+def _store_error():
+    from .io.omezarr import StoreError  # noqa: PLC0415
+
+    return StoreError
+
+
+def open_multiscale(source, *, strict: bool | None = None, cache_bytes: int = 256 << 20, spacing=None, origin=None,
+                    direction=None, modality: str | None = None) -> MultiscaleVolume:
+    """Open an OME-Zarr image (or wrap one chunked array) as a :class:`MultiscaleVolume`; reads metadata only.
+
+    Args:
+        source: A path to an OME-Zarr 0.4 / 0.5 image (``scan.ome.zarr``), a zarr ``Store`` or
+            ``Group`` holding one; or one chunked array (a ``zarr.Array`` or a dask array,
+            indexed (z, y, x)): a MultiscaleVolume of one level whose bricks are its chunks.
+        strict: How missing chunks are read (see :class:`MultiscaleVolume`).
+        cache_bytes: Decoded chunks kept in memory (tensorstore's cache; a local store only), so
+            that bricks read with an apron do not decode their neighbours again.
+        spacing, origin, direction, modality: For an array only (a store carries its own):
+            (x, y, z) mm, the 3×3 direction matrix, and the modality.
+
+    Raises:
+        ImportError: the zarr extra is missing (``pip install 'warpvol[zarr]'``).
+        StoreError: not an OME-Zarr image warpvol can read; the message names the store and array.
+    """
+    from .io import zarr_chunks  # noqa: PLC0415
+
+    geometry = {"spacing": spacing, "origin": origin, "direction": direction}
+    if zarr_chunks.is_chunked_array(source):
+        return zarr_chunks.wrap_array(source, strict=strict, modality=modality, **geometry)
+    given = sorted(k for k, v in dict(geometry, modality=modality).items() if v is not None)
+    if given:
+        raise ValueError(f"{', '.join(given)} cannot be given with an OME-Zarr store: it carries its own geometry")
+    return zarr_chunks.open_store(source, strict=strict, cache_bytes=cache_bytes)
