@@ -48,7 +48,7 @@ def foreign_store(path: Path, data: np.ndarray, *, scale=(2.0, 0.5, 0.5), transl
         t = [0.0] * len(lead) + list(translation)
         datasets.append({"path": f"s{k}", "coordinateTransformations": [{"type": "scale", "scale": s},
                                                                        {"type": "translation", "translation": t}]})
-        full = arr.reshape(tuple(n for _, n in lead) + arr.shape)
+        full = np.ascontiguousarray(np.broadcast_to(arr, tuple(n for _, n in lead) + arr.shape))
         kw = {"dimension_names": names} if fmt == 3 else {"chunk_key_encoding": {"name": "v2", "separator": "/"}}
         a = group.create_array(f"s{k}", shape=full.shape, chunks=(1,) * len(lead) + tuple(chunks), dtype=full.dtype,
                                fill_value=0, **kw)

@@ -207,7 +207,7 @@ class MultiscaleVolume:
         written = self.brick_written(lev.index)
         if written is None:
             # No brick list: required means "every chunk present", for strict=True only.
-            return self._reader.read(lev, [(start, stop, self.strict is True)])[0]
+            return self._reader.read(lev, [(start, stop, self.strict is True)], listed=False)[0]
         if self.strict is False:
             return self._reader.read(lev, [(start, stop, False)])[0]
         lo = [a // c for a, c in zip(start, lev.chunk_shape)]

@@ -40,17 +40,18 @@ class _Reader:
     def _many(self, lev, boxes):
         return [self._one(lev, s, e, r) for s, e, r in boxes]
 
-    def read(self, lev, boxes) -> list[np.ndarray]:
+    def read(self, lev, boxes, *, listed: bool = True) -> list[np.ndarray]:
+        """The voxels of each box; ``listed``: the required chunks are those a brick list says hold data."""
         try:
             out = self._many(lev, boxes)
         except StoreError:
             raise
         except Exception as exc:  # noqa: BLE001  (codecs and stores raise many types; all are reported)
-            self._name_chunk(lev, boxes, exc)
+            self._name_chunk(lev, boxes, exc, listed)
             raise
         return [np.ascontiguousarray(o, dtype=o.dtype.newbyteorder("=")) for o in out]
 
-    def _name_chunk(self, lev, boxes, exc: Exception) -> None:
+    def _name_chunk(self, lev, boxes, exc: Exception, listed: bool) -> None:
         """Find the first chunk whose read fails and raise a StoreError naming it."""
         for start, stop, required in boxes:
             for b in _boxes_chunks(lev, start, stop):
@@ -60,15 +61,19 @@ class _Reader:
                 try:
                     self._one(lev, s, e, required)
                 except Exception as inner:  # noqa: BLE001
-                    raise self._error(lev, b, inner) from inner
-        raise self._error(lev, None, exc) from exc
+                    raise self._error(lev, b, inner, listed) from inner
+        raise self._error(lev, None, exc, listed) from exc
 
-    def _error(self, lev, index, exc: Exception) -> StoreError:
+    def _error(self, lev, index, exc: Exception, listed: bool) -> StoreError:
         text = " ".join(str(exc).split()) or type(exc).__name__
         key = None if index is None else self.chunk_key(lev, index)
-        if "NOT_FOUND" in text or isinstance(exc, KeyError | FileNotFoundError):
+        if ("NOT_FOUND" in text or isinstance(exc, KeyError | FileNotFoundError)) and listed:
             why = ("missing, but the store's brick list says it holds data: the chunk is lost (copy the store "
                    "again or re-convert; strict=False reads it as the fill value)")
+        elif "NOT_FOUND" in text or isinstance(exc, KeyError | FileNotFoundError):
+            why = ("missing: with strict=True every chunk must be present, and this store has no brick list to "
+                   "tell a chunk never written (the fill value, by design) from a lost one (strict=None reads it "
+                   "as the fill value; warpvol convert writes the list)")
         else:
             why = "cannot be read or decoded (a truncated or damaged chunk file)"
         where = f"chunk {key}" if key else "a chunk"
@@ -153,7 +158,7 @@ class ZarrReader(_Reader):
             seen.add(unit)
             key = arr.metadata.encode_chunk_key(self._lead + unit)
             if not sync((arr.store_path / key).exists()):
-                raise self._error(lev, b, FileNotFoundError(f"no key {key!r} in {arr.store_path}"))
+                raise FileNotFoundError(f"no key {key!r} in {arr.store_path}")
 
     def chunk_key(self, lev, index) -> str:
         return _zarr_chunk_key(self._lookup(lev), lev, index, len(self._lead))
