@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import movie_cli
+from . import convert_cli, movie_cli
 from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
 from .march import BLENDINGS, INTERPOLATIONS, SKIPS
 from .transfer import PRESETS
@@ -104,6 +104,7 @@ def _parser() -> argparse.ArgumentParser:
 
     movie_cli.add_subparser(sub)
     sub.choices["orbit"].set_defaults(func=movie_cli.run)
+    convert_cli.add_subparser(sub)
     from .viewer import cli as view_cli  # noqa: PLC0415  (trame is imported only when `view` runs)
 
     view_cli.add_subparser(sub)

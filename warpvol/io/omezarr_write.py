@@ -117,7 +117,7 @@ def _attrs(version: str, levels_meta, name: str, extra: dict) -> dict:
     return {"ome": ome, WARPVOL_KEY: extra} if version == "0.5" else {**ome, WARPVOL_KEY: extra}
 
 
-def _target(path, overwrite: bool) -> Path:
+def check_target(path, overwrite: bool) -> Path:
     out = Path(path)
     if not out.name.lower().endswith(".zarr"):
         raise ValueError(f"{str(path)!r}: an OME-Zarr store's name must end in .zarr (e.g. scan.ome.zarr)")
@@ -172,7 +172,7 @@ def save_ome_zarr(volume, path, *, levels="auto", version: str = "0.5", chunks=6
         if any(s % c for s, c in zip(shards, chunks)):
             raise ValueError(f"shards {shards} must be a multiple of chunks {chunks} on every axis")
     vol = as_volume(volume, "save_ome_zarr")
-    out = _target(path, overwrite)
+    out = check_target(path, overwrite)
     factors = pyramid_factors(vol.shape, vol.spacing[::-1], chunks, levels)
     partial = out.with_name(out.name + ".partial")
     if partial.exists():
@@ -203,7 +203,7 @@ def _write(zarr, vol, root: Path, version, chunks, shards, factors, how, progres
                  tuple(min(-(-sh // c) * c, -(-n // c) * c) for sh, c, n in zip(shards, lev_chunks[k], s))
                  for k, s in enumerate(shapes)]
     total = sum(math.prod(-(-n // u) for n, u in zip(s, un)) for s, un in zip(shapes, lev_units))
-    bar = _progress(progress, total, root)
+    bar = _progress(progress, total, root, "chunk" if shards is None else "shard")
     meta, bricks, done = [], {}, 0
     try:
         for k, shape in enumerate(shapes):
@@ -254,14 +254,14 @@ def _chunk_stats(block: np.ndarray, start, chunks, ranges: np.ndarray, written: 
         written[b] = bool(np.any(piece != 0))
 
 
-def _progress(progress, total: int, root: Path):
+def _progress(progress, total: int, root: Path, unit: str):
     if callable(progress):
         return lambda done, n, stage: progress(done, n, stage) if done is not None else None
     if not progress:
         return lambda done, n, stage: None
     from tqdm import tqdm  # noqa: PLC0415
 
-    bar = tqdm(total=total, desc=f"writing {root.name[: -len('.partial')]}", unit="shard", leave=False)
+    bar = tqdm(total=total, desc=f"writing {root.name[: -len('.partial')]}", unit=unit, leave=False)
 
     def update(done, n, stage):
         if done is None:
