@@ -18,7 +18,7 @@ import zarr  # noqa: E402
 from zarr_stores import chunk_files, foreign_store, rotated_volume  # noqa: E402
 
 import warpvol as wv  # noqa: E402
-from warpvol import multiscale  # noqa: E402
+from warpvol import limits  # noqa: E402
 
 LAYOUTS = {  # name -> save_ome_zarr keywords
     "0.5-sharded": dict(version="0.5", chunks=(8, 8, 16), shards=(16, 16, 32)),
@@ -237,13 +237,18 @@ def test_load_and_as_volume(sample, tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="carry their own geometry"):
         wv.load(path, spacing=(1, 1, 1))
     # more than half the memory available: refused with the levels that fit, not read
-    monkeypatch.setattr(multiscale, "_available_memory", lambda: 3 * sample.data.nbytes // 2)
+    monkeypatch.setattr(limits, "_available_memory", lambda: 3 * sample.data.nbytes // 2)
     with pytest.raises(MemoryError, match=r"level 0 of .* more than half the memory available; levels .* level 1 "
                                           r"fits \(to_volume\(1\)"):
         wv.as_volume(wv.load(path), "Renderer")
     z = zarr.create_array(str(tmp_path / "big.zarr"), shape=sample.shape, chunks=(8, 64, 64), dtype=np.int16)
     with pytest.raises(MemoryError, match="open_multiscale"):
         wv.as_volume(z)
+    with pytest.raises(MemoryError, match="Volume: the zarr array"):
+        wv.Volume(z)
+    da = pytest.importorskip("dask.array")
+    with pytest.raises(MemoryError, match="the dask array"):
+        wv.render(da.zeros(sample.shape, dtype=np.int16, chunks=64))
     monkeypatch.undo()
     assert np.array_equal(wv.as_volume(z).data, np.zeros(sample.shape, np.int16))  # fits: computed whole
 

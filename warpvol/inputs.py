@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .multiscale import MultiscaleVolume, fits_in_memory
+from .limits import check_lazy_array
+from .multiscale import MultiscaleVolume
 from .volume import Volume
 
 __all__ = ["ACCEPTED", "as_volume", "sample_path"]
@@ -111,7 +112,7 @@ def as_volume(source, who: str = "warpvol", *, spacing=None, origin=None, scale=
     if isinstance(source, np.ndarray) or hasattr(source, "__array__"):
         extra = {k: v for k, v in load_kwargs.items() if k != "modality"}
         _refuse(who, "an array", extra, "only spacing, origin (or scale, translate) and modality apply")
-        _check_lazy_array(source, who)
+        check_lazy_array(source, who)
         return Volume(np.asarray(source), **geometry, modality=load_kwargs.get("modality"),
                       metadata={"source": f"array {_type_name(source)}"})
     raise TypeError(f"{who} takes {ACCEPTED}; got {_type_name(source)}")
@@ -123,20 +124,6 @@ def _in_core(ms: MultiscaleVolume, who: str) -> Volume:
         return ms.to_volume(0)
     except MemoryError as exc:
         raise MemoryError(f"{who} renders a volume held in memory: {exc}") from None
-
-
-def _check_lazy_array(source, who: str) -> None:
-    """A chunked (dask, zarr) array is read whole: refuse one larger than half the memory available."""
-    module = (type(source).__module__ or "").split(".")[0]
-    if module not in ("dask", "zarr") or not hasattr(source, "nbytes"):
-        return
-    nbytes = int(source.nbytes)
-    if not fits_in_memory(nbytes):
-        raise MemoryError(
-            f"{who}: the {module} array {tuple(source.shape)} {source.dtype} is {nbytes / 2**30:.1f} GiB, more than "
-            "half the memory available, and is read whole into a Volume; open it with "
-            "wv.open_multiscale(array, spacing=...) to read it a brick at a time, or write it as OME-Zarr with a "
-            "pyramid (wv.save_ome_zarr, warpvol convert) and render a coarser level")
 
 
 def _from_grid(source, who: str, geometry: dict, kwargs: dict) -> Volume:

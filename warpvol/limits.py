@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 
 import numpy as np
 
@@ -98,3 +99,43 @@ def float32_vector(name: str, value, n: int) -> tuple[float, ...]:
     if len(items) != n:
         raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
     return tuple(float32(f"{name}[{i}]", x) for i, x in enumerate(items))
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available now, or None when the system does not say.
+
+    Linux's MemAvailable counts the page cache the kernel would drop (free pages alone can be
+    a small part of it after files were read); elsewhere the free pages sysconf reports.
+    """
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def fits_in_memory(nbytes: int) -> bool:
+    """True when an array of ``nbytes`` takes at most half the memory available now (True if unknown)."""
+    available = _available_memory()
+    return available is None or nbytes <= available // 2
+
+
+def check_lazy_array(source, who: str) -> None:
+    """Refuse a chunked (dask, zarr) array that is about to be read whole but needs more than half
+    the memory available (rather than an out-of-memory crash part way through reading it)."""
+    module = (type(source).__module__ or "").split(".")[0]
+    if module not in ("dask", "zarr") or not hasattr(source, "nbytes"):
+        return
+    nbytes = int(source.nbytes)
+    if not fits_in_memory(nbytes):
+        raise MemoryError(
+            f"{who}: the {module} array {tuple(source.shape)} {source.dtype} is {nbytes / 2**30:.1f} GiB, more than "
+            "half the memory available, and would be read whole into a Volume; open it with "
+            "wv.open_multiscale(array, spacing=...) to read it a brick at a time, or write it as OME-Zarr with a "
+            "pyramid (wv.save_ome_zarr, warpvol convert) and render a coarser level")

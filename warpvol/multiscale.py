@@ -13,16 +13,16 @@ but is missing is *lost* and raises :class:`~warpvol.StoreError` (see ``strict``
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from itertools import product
 from typing import Any
 
 import numpy as np
 
+from .limits import fits_in_memory
 from .volume import GridGeometry, Volume, check_world_geometry, frozen_geometry
 
-__all__ = ["Level", "MultiscaleVolume", "fits_in_memory", "open_multiscale"]
+__all__ = ["Level", "MultiscaleVolume", "open_multiscale"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,20 +109,6 @@ class Level(GridGeometry):
                 f"chunks={self.chunk_shape[::-1]} (x, y, z), bricks={self.nbricks})")
 
 
-def _available_memory() -> int | None:
-    """Bytes of memory available now (Linux, macOS), or None when the system does not say."""
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
-def fits_in_memory(nbytes: int) -> bool:
-    """True when an array of ``nbytes`` takes at most half the memory available now (True if unknown)."""
-    available = _available_memory()
-    return available is None or nbytes <= available // 2
-
-
 def _nbytes_text(n: int) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
         if n < 1024 or unit == "TiB":
@@ -204,12 +190,12 @@ class MultiscaleVolume:
         if len(start) != 3 or len(stop) != 3 or any(not 0 <= a < b <= n for a, b, n in zip(start, stop, lev.shape)):
             raise IndexError(f"region {start}..{stop} is not a non-empty box inside level {lev.index}'s shape "
                              f"{lev.shape} (z, y, x)")
+        if self.strict is False:  # Zarr's reading: the fill value for whatever is missing
+            return self._reader.read(lev, [(start, stop, False)])[0]
         written = self.brick_written(lev.index)
         if written is None:
             # No brick list: required means "every chunk present", for strict=True only.
             return self._reader.read(lev, [(start, stop, self.strict is True)], listed=False)[0]
-        if self.strict is False:
-            return self._reader.read(lev, [(start, stop, False)])[0]
         lo = [a // c for a, c in zip(start, lev.chunk_shape)]
         hi = [-(-b // c) for b, c in zip(stop, lev.chunk_shape)]
         sub = written[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
@@ -222,7 +208,8 @@ class MultiscaleVolume:
                 e = tuple(min((i + 1) * c, z) for i, c, z in zip(b, lev.chunk_shape, stop))
                 boxes.append((s, e, bool(written[b])))
         pieces = self._reader.read(lev, boxes)
-        self._check_lost(lev, boxes, pieces, written)
+        if not self._reader.refuses_missing_chunks:
+            self._check_lost(lev, boxes, pieces, written)
         if len(pieces) == 1:
             return pieces[0]
         out = np.empty(tuple(b - a for a, b in zip(start, stop)), dtype=lev.dtype)

@@ -52,6 +52,10 @@ def _frozen_data(data) -> np.ndarray:
             )
         data = np.ma.getdata(data)  # nothing masked: the values are the data
     original = data
+    if not isinstance(data, np.ndarray):
+        from .limits import check_lazy_array  # noqa: PLC0415  (limits imports nothing of warpvol)
+
+        check_lazy_array(data, "Volume")
     data = np.asarray(data)
     if data.ndim != 3:
         raise ValueError(f"Volume data must be 3-D (nz, ny, nx), got shape {data.shape}")

@@ -30,6 +30,8 @@ class _Reader:
     """What the readers share: the chunk key of a brick and the per-chunk retry that names it."""
 
     location: str
+    #: True when a required chunk that is missing always raises (even an inner chunk of a shard).
+    refuses_missing_chunks = False
 
     def chunk_key(self, lev, index) -> str:
         return "/".join(map(str, index))
@@ -83,6 +85,8 @@ class _Reader:
 
 class TensorstoreReader(_Reader):
     """Reads a local store's levels with tensorstore, opened on first use."""
+
+    refuses_missing_chunks = True  # fill_missing_data_reads=False
 
     def __init__(self, info, cache_bytes: int):
         import tensorstore as ts  # noqa: PLC0415
