@@ -15,6 +15,7 @@ pytest.importorskip("tensorstore")
 pytest.importorskip("ome_zarr_models")
 
 import zarr  # noqa: E402
+from conftest import DATA, requires_data  # noqa: E402
 from zarr_stores import chunk_files, foreign_store, rotated_volume  # noqa: E402
 
 import warpvol as wv  # noqa: E402
@@ -289,3 +290,19 @@ def test_progress_callback(sample, tmp_path):
     calls = []
     wv.save_ome_zarr(sample, tmp_path / "p.ome.zarr", chunks=32, progress=lambda *a: calls.append(a))
     assert calls[-1][0] == calls[-1][1] == len(calls) and calls[0][2] == "level 0"
+
+
+@pytest.mark.slow
+@requires_data(DATA / "dicom" / "ct_head_phantom_512px")
+@pytest.mark.parametrize("layout", ["0.5-sharded", "0.4"])
+def test_phantom_512_round_trip_exact(tmp_path, layout):
+    vol = wv.load(DATA / "dicom" / "ct_head_phantom_512px", progress=False)
+    kw = {**LAYOUTS[layout], "chunks": 64}
+    if kw.get("shards"):
+        kw["shards"] = 256
+    ms = wv.load(wv.save_ome_zarr(vol, tmp_path / "p.ome.zarr", progress=False, **kw))
+    back = ms.to_volume(0)
+    assert np.array_equal(back.data, vol.data)
+    for name in ("spacing", "origin", "direction"):
+        assert np.array_equal(getattr(back, name), getattr(vol, name)), name
+    assert ms.value_range == vol.value_range  # from the stored brick ranges, no voxel read
