@@ -4,13 +4,14 @@ from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
-from .io import SUPPORTED_FORMATS, GeometryError, describe, load
+from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
 from .frame import Frame, FrameStats
 from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
 from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
+from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
@@ -51,11 +52,14 @@ __all__ = [
     "Frame",
     "FrameStats",
     "GeometryError",
+    "Level",
     "Lighting",
+    "MultiscaleVolume",
     "PyVistaRenderer",
     "RenderConfig",
     "RenderSettings",
     "Renderer",
+    "StoreError",
     "TransferFunction",
     "Volume",
     "anisotropic_distance_maps",
@@ -67,10 +71,12 @@ __all__ = [
     "euclidean_distance_map",
     "load",
     "occupancy_map",
+    "open_multiscale",
     "orbit_cameras",
     "pyvista_render",
     "render",
     "sample_path",
+    "save_ome_zarr",
     "save_png",
     "show",
     "to_uint8",

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import movie_cli
+from . import convert_cli, movie_cli
 from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
     add_camera_arguments,
     add_loader_arguments,
@@ -56,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
 
     movie_cli.add_subparser(sub)
     sub.choices["orbit"].set_defaults(func=movie_cli.run)
+    convert_cli.add_subparser(sub)
     from .viewer import cli as view_cli  # noqa: PLC0415  (trame is imported only when `view` runs)
 
     view_cli.add_subparser(sub)
