@@ -170,3 +170,28 @@ def test_the_docs_name_only_flags_that_exist():
     assert len(flags) > 20  # the search finds the docs' commands at all
     missing = [(f, c, flag) for f, c, flag in flags if flag not in _options(c) | {"--help", "--version"}]
     assert not missing, missing
+
+
+#: Options of the benchmark scripts the docs may name (python -m bench.…); checked against their parsers.
+BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
+         "bench.bench_viewer": "--device --scene --data --size --events --stills --edits --interactive-scale --out",
+         "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size"}
+
+
+def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(capsys):
+    import importlib
+
+    known = set().union(*(_options(c) for c in ("render", "orbit", "view", "info", "convert")), {"--version"})
+    for module, flags in BENCH.items():
+        with pytest.raises(SystemExit):  # each script's own --help lists its options
+            importlib.import_module(module).main(["--help"])
+        text = capsys.readouterr().out
+        for flag in flags.split():
+            assert flag in text, (module, flag)
+        known |= set(flags.split())
+    unknown = {}
+    for path in [ROOT / "README.md", ROOT / "bench" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for flag in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", path.read_text()):
+            if flag not in known:
+                unknown.setdefault(flag, path.name)
+    assert not unknown, unknown
