@@ -47,6 +47,21 @@ OWN = {"render": {"--output"}, "orbit": {"--output", "--frames", "--fps", "--no-
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
 
 
+@pytest.fixture(autouse=True)
+def _logging_as_it_was():
+    """--verbose adds a stderr handler to the warpvol logger and raises Warp's log level: undo it."""
+    import logging
+
+    import warp as wp
+
+    log = logging.getLogger("warpvol")
+    saved = (list(log.handlers), log.level, wp.config.log_level)
+    yield
+    log.handlers[:] = saved[0]
+    log.setLevel(saved[1])
+    wp.config.log_level = saved[2]
+
+
 def _options(command):
     parser = cli._parser()._subparsers._group_actions[0].choices[command]
     return {o for a in parser._actions if a.dest != "help" for o in a.option_strings if o.startswith("--")}
@@ -145,10 +160,6 @@ def test_every_shared_option_reaches_its_place(recorded, command):
             assert got["settings"] == plain["settings"], (command, flag)
         elif where in ("tf", "device"):
             assert got[where] == value, (command, flag)
-    if command == "view":  # restore what --verbose switched on
-        import logging
-
-        logging.getLogger("warpvol").setLevel(logging.NOTSET)
 
 
 def _documented_flags():
