@@ -404,6 +404,30 @@ def test_viewer_refuses_other_pages_and_clients_without_the_token(server, driver
     d.switch_to.window(main_tab)
 
 
+def test_an_array_opened_directly_in_the_browser(driver):
+    """Issue #19: ``wv.Viewer(ndarray, spacing=...)`` serves a page that shows the array (a bright cube)."""
+    import warpvol as wv
+
+    data = np.zeros((24, 32, 40), np.float32)
+    data[6:18, 8:24, 10:30] = 1.0
+    v = wv.Viewer(data, tf="mr-default", device="cpu", max_size=64, spacing=(1.0, 1.0, 2.0))
+    url = v.serve(block=False)
+    d = driver
+    main_tab = d.current_window_handle
+    try:
+        d.switch_to.new_window("tab")
+        d.get(url)
+        _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
+              "a frame of the array")
+        px = _settled(d)
+        assert px.std() > 1.0 and px.max() > 50, "the cube is not on screen"
+        assert "24" in d.execute_script("return window.trame.state.get('volume_info')")  # (40, 32, 24) dims
+        d.close()
+    finally:
+        d.switch_to.window(main_tab)
+        v.stop()
+
+
 NOTEBOOK_CELLS = [
     "import asyncio, urllib.request\nimport warpvol as wv\nfrom warpvol.cli import sample_path\n"
     "v = wv.Viewer(sample_path(), device='cpu', max_size=48)",
