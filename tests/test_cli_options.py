@@ -1,5 +1,5 @@
 """Issue #18, one settings path: every option of ``warpvol render``, ``orbit`` and ``view`` lands where
-it says (a RenderSettings field, the start camera, the loader, the command's own use), through the
+it says (dropping one, e.g. ``--step`` or ``--shade``, fails here) (a RenderSettings field, the start camera, the loader, the command's own use), through the
 one set of helpers in warpvol/cli_options.py; and every flag the docs name exists."""
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ SHARED = {
     "--dtype": (["int16"], "loader.dtype", "int16"),
     "--spacing": (["1", "2", "3"], "loader.spacing", [1.0, 2.0, 3.0]),
     "--origin": (["4", "5", "6"], "loader.origin", [4.0, 5.0, 6.0]),
-    "--verbose": ([], "none", None),
+    "--verbose": ([], "verbose", None),
 }
 #: Each command's own options (checked by the command's tests, here only required to exist).
 OWN = {"render": {"--output"}, "orbit": {"--output", "--frames", "--fps", "--no-progress"},
@@ -160,6 +160,12 @@ def test_every_shared_option_reaches_its_place(recorded, command):
             assert got["settings"] == plain["settings"], (command, flag)
         elif where in ("tf", "device"):
             assert got[where] == value, (command, flag)
+        elif where == "verbose":  # the details go to stderr through the warpvol logger
+            import logging
+
+            assert logging.getLogger("warpvol").isEnabledFor(logging.DEBUG), (command, flag)
+            assert got["settings"] == plain["settings"], (command, flag)
+            logging.getLogger("warpvol").setLevel(logging.NOTSET)  # as it was for the next option
 
 
 def _documented_flags():
