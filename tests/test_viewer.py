@@ -651,3 +651,32 @@ def test_page_polish_state(app):
     assert set(app.state.lit_blendings) == {b for b, m in BLEND_MODES.items() if m.lit}
     assert "maximum" not in app.state.lit_blendings and "composite" in app.state.lit_blendings
     assert "same picture" in app.state.interpolation_hint  # on the CPU both samplers are float32
+
+
+def test_annotations_follow_the_camera_and_the_transfer_function(app):
+    """Orientation marker and scale bar move with the camera; the colour bar with the editor."""
+    from warpvol.annotations import mm_per_pixel
+
+    st, session = app.state, app.session
+    front = {a["label"]: a for a in st.triad}
+    assert front["L"]["dx"] == pytest.approx(1.0) and front["S"]["dy"] == pytest.approx(-1.0)  # face on, head up
+    w, h = session.size
+    assert st.scale_fraction * w * mm_per_pixel(session.camera, h) == pytest.approx(float(st.scale_label.split()[0])
+                                                                                   * (10 if "cm" in st.scale_label else 1),
+                                                                                   rel=1e-4)  # rounded for the page
+    session.camera = wv.Camera.orbit(session.volume, azimuth=90)
+    app._on_frame({})
+    side = {a["label"]: a for a in st.triad}
+    assert abs(side["L"]["dx"]) < 1e-6 and abs(abs(side["P"]["dx"]) - 1) < 1e-6  # turned: P now across
+    before = st.cbar_color
+    from warpvol.viewer.state import tf_to_nodes
+
+    color, opacity = tf_to_nodes(_over_data_for(app))
+    app._on_nodes([[color[0][0], [1.0, 0.0, 0.0]], *color[1:]], opacity)
+    assert st.cbar_color != before and st.cbar_color.startswith("linear-gradient(to right, rgba(255,0,0,")
+
+
+def _over_data_for(app):
+    from warpvol.viewer.app import _over_data
+
+    return _over_data(app.session.tf, app.session.volume)

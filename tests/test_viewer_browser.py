@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import select
 import shutil
 import socket
@@ -254,6 +255,14 @@ def test_viewer_in_browser(driver, downloads):
     reset = _settled(d)
     assert np.allclose(_camera(d)["position"], cam0["position"], atol=1e-2)
     assert _changed(reset, first) < 1.0
+
+    # the annotations: patient axes (face on: L to the right, S up), a scale bar, the colour bar
+    arms = {e.text: e.rect for e in d.find_elements("css selector", "#triad .triad-label")}
+    assert set(arms) == {"L", "P", "S"} and arms["L"]["x"] > arms["S"]["x"] and arms["S"]["y"] < arms["L"]["y"], arms
+    assert re.fullmatch(r"\d+(\.\d+)? (mm|cm)", d.find_element("id", "scale-label").text)
+    line = d.find_element("id", "scale-line").rect
+    assert 0.05 * img["width"] < line["width"] <= 0.21 * img["width"], (line, img)
+    assert d.find_element("id", "color-bar").is_displayed()
 
     # a new opacity point, by double-clicking the editor's opacity canvas high up in the middle
     canvas = d.find_elements("css selector", "#tf-editor canvas.controls-canvas")[0]

@@ -24,6 +24,7 @@ from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
 from ..march.registry import BLEND_MODES
 from ..transfer import PRESETS
 from .access import Access, AccessDenied
+from . import overlays
 from .messages import CheckedViewAdapter
 from .scheduler import FrameScheduler
 from .session import Session, encode
@@ -160,6 +161,7 @@ class ViewerApp:
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
                                    volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
+            self.state.update({**overlays.tf_state(shown), **overlays.camera_state(self.session)})
         finally:
             self._syncing = False
 
@@ -219,6 +221,7 @@ class ViewerApp:
             self._report(f"transfer function refused: {exc}")
             self._push_volume_state()
             return
+        self.state.update(overlays.tf_state(_over_data(self.session.tf, self.session.volume)))
         self.render()
 
     def _report(self, message: str):
@@ -245,6 +248,7 @@ class ViewerApp:
             w, h = t.get("size", (0, 0))
             self.state.frame_size = f"{w}×{h}"
             self.state.frames = self.scheduler.frames_rendered
+            self.state.update(overlays.camera_state(self.session))
             self.state.camera_json = json.dumps(dict(position=[round(x, 3) for x in cam.position],
                                                      view_up=[round(x, 4) for x in cam.view_up]))
 
@@ -342,6 +346,7 @@ class ViewerApp:
                                                         image_style=("{ width: '100%', height: '100%' }",),
                                                         stats="transport_ms = Math.max(0, Date.now() - $event.st)")
                         area.set_drop_frames_pending_network_limit(2)  # never let frames queue up on the socket
+                    overlays.widgets()
                     html.Pre("{{ camera_json }}", id="camera", style="position: absolute; bottom: 0; left: 4px; "
                              "margin: 0; font-size: 10px; color: #888; pointer-events: none;")
         return layout
