@@ -1,0 +1,277 @@
+"""The :class:`DRR` renderer: a CT (HU or mu) on the device, forward DRRs and their gradients."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..conventions import DEFAULT_MAX_SAMPLES, default_step, index_box
+from ..inputs import as_volume
+from ..march.skipping import BlockMaps
+from ..renderer import _device, check_volume
+from .camera import DetectorCamera
+from .kernels import DetectorParams, backward_kernel, forward_kernel
+
+#: Linear attenuation coefficient of water at 70 keV, 1/mm (NIST XCOM: mu/rho = 0.1929 cm²/g at
+#: 70 keV, about the mean energy of a 120 kVp beam; at 60 keV 0.2059, at 80 keV 0.1837).
+MU_WATER = 0.01929
+
+#: What :class:`DRR` writes per pixel.
+OUTPUTS = ("line_integral", "transmission")
+#: What :meth:`DRR.backward` can differentiate.
+WRT = ("pose", "volume")
+
+
+def hu_to_mu(hu, mu_water: float = MU_WATER) -> np.ndarray:
+    """mu = mu_water * (1 + HU / 1000), 1/mm, clipped at 0 (air, -1000 HU, is 0: empty space).
+
+    A single-energy linear model (water's attenuation scaled by the HU definition); bone comes
+    out somewhat low compared with a spectrum-weighted model, which is fine for registration.
+    """
+    if not (np.isfinite(mu_water) and mu_water > 0):
+        raise ValueError(f"mu_water must be a positive number of 1/mm, got {mu_water!r}")
+    return np.maximum(mu_water * (1.0 + np.asarray(hu, dtype=np.float64) / 1000.0), 0.0).astype(np.float32)
+
+
+@wp.kernel(enable_backward=False)
+def _occupancy(bmin: wp.array3d(dtype=wp.float32), bmax: wp.array3d(dtype=wp.float32),
+               occ: wp.array3d(dtype=wp.uint8)):
+    z, y, x = wp.tid()
+    occ[z, y, x] = wp.uint8(int(bmin[z, y, x] != 0.0 or bmax[z, y, x] != 0.0))
+
+
+class DRR:
+    """Digitally reconstructed radiographs of one volume, with gradients.
+
+    Args:
+        volume: A :class:`~warpvol.Volume` (or what :func:`~warpvol.as_volume` accepts).
+        units: ``"hu"``: the values are Hounsfield units, mu from :func:`hu_to_mu` with
+            ``mu_water``; ``"mu"``: the values are already linear attenuation in 1/mm.
+        mu_water: 1/mm, for ``units="hu"`` (default: water at 70 keV, :data:`MU_WATER`).
+        step: Sample spacing along each ray, mm (default: half the smallest voxel spacing).
+        skip: ``"chebyshev"`` (default): jump over blocks where mu is 0 everywhere (air), with
+            the Chebyshev distance map of warpvol's skip modes; exact, the samples skipped add 0
+            to the image and to the pose gradient. ``"none"``: sample everywhere.
+        block_size: Skip-block edge in voxels (2..16).
+        output: ``"line_integral"`` (sum of mu times step, DiffDRR's output) or
+            ``"transmission"`` (Beer-Lambert ``exp(-line integral)``, a unit source).
+        device: Warp device.
+
+    The line integral of a ray is ``step * sum_k mu(x_k)`` over ``x_k = o + k * step * d``
+    (k integer, ``o`` the source or the ray's start on the source plane) inside the box of voxel
+    centres, ``mu`` trilinear between voxel centres: exact for linear ``mu``, and for a
+    piecewise-linear one within O(step²) per kink crossed.
+    """
+
+    def __init__(self, volume, *, units: str = "hu", mu_water: float = MU_WATER, step: float | None = None,
+                 skip: str = "chebyshev", block_size: int = 4, output: str = "line_integral", device=None,
+                 max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None):
+        volume = as_volume(volume, "DRR", spacing=spacing, origin=origin)
+        check_volume(volume, "DRR")
+        if min(volume.shape) < 2:
+            raise ValueError(f"a DRR needs at least 2 voxels on every axis, got shape {volume.shape}")
+        if units not in ("hu", "mu"):
+            raise ValueError(f"units must be 'hu' or 'mu', got {units!r}")
+        if skip not in ("chebyshev", "none"):
+            raise ValueError(f"skip must be 'chebyshev' or 'none', got {skip!r}")
+        if output not in OUTPUTS:
+            raise ValueError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+        self.volume = volume
+        self.device = _device(device)
+        self.units, self.mu_water, self.skip, self.output = units, float(mu_water), skip, output
+        self.block_size = int(block_size)
+        self.step = default_step(volume.spacing) if step is None else float(step)
+        if not (np.isfinite(self.step) and self.step > 0):
+            raise ValueError(f"step must be a positive number of mm, got {step!r}")
+        self.max_samples = int(max_samples)
+        w2i = volume.world_to_index[:3, :3]
+        self._w2i = wp.mat33d(*map(float, w2i.reshape(-1)))
+        self._grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
+        self._origin = wp.vec3d(*map(float, volume.origin))
+        lo, hi = index_box(volume.dims)
+        self._box = (wp.vec3d(*lo), wp.vec3d(*hi))
+        data = volume.data if units == "mu" else hu_to_mu(volume.data, mu_water)
+        data = np.ascontiguousarray(data, dtype=np.float32)
+        if not np.all(np.isfinite(data)):
+            raise ValueError("the volume holds NaN or infinite values; replace them first (np.nan_to_num)")
+        self.mu = wp.array(data, dtype=wp.float32, device=self.device)
+        self._maps = None
+
+    # -- inputs -------------------------------------------------------------------------------
+    def set_mu(self, mu) -> None:
+        """Replace the attenuation volume (1/mm, same shape): a float32 wp.array or array-like.
+        The skip map is rebuilt on the next skipping render."""
+        arr = mu if isinstance(mu, wp.array) else wp.array(np.ascontiguousarray(mu, dtype=np.float32),
+                                                             dtype=wp.float32, device=self.device)
+        if arr.shape != self.mu.shape or arr.dtype != wp.float32:
+            raise ValueError(f"mu must be float32 of shape {self.mu.shape}, got {arr.dtype} {arr.shape}")
+        self.mu = arr
+        self._maps = None
+
+    def maps(self, skipping: bool) -> BlockMaps:
+        """The Chebyshev distance map of the blocks where mu is not 0 (empty struct if not skipping)."""
+        if not skipping:
+            return BlockMaps()
+        if self._maps is None:
+            from ..skipmaps.distance import chebyshev_distance_device  # noqa: PLC0415
+            from ..skipmaps.occupancy import block_minmax  # noqa: PLC0415
+
+            bmin, bmax = block_minmax(self.mu, self.block_size)
+            occ = wp.empty(bmin.shape, dtype=wp.uint8, device=self.device)
+            wp.launch(_occupancy, dim=bmin.shape, inputs=[bmin, bmax, occ], device=self.device)
+            m = BlockMaps()
+            m.map = chebyshev_distance_device(occ)
+            m.block_size = self.block_size
+            m.nblocks = wp.vec3i(bmin.shape[2], bmin.shape[1], bmin.shape[0])
+            self._maps = m
+        return self._maps
+
+    def _check_chord(self, cams) -> None:
+        edges = self.volume.index_to_world[:3, :3] * (np.asarray(self.volume.dims, dtype=np.float64) - 1.0)
+        chord = float(np.linalg.norm(edges.sum(axis=1))) + float(np.max(np.linalg.norm(edges, axis=0)))
+        if chord / self.step + 2 > self.max_samples:
+            raise ValueError(f"step {self.step:g} mm needs up to {chord / self.step:.3g} samples per ray, over "
+                             f"max_samples={self.max_samples}; use a larger step or raise max_samples")
+
+    def views(self, cameras, R=None, t=None) -> wp.array:
+        """The per-view kernel parameters for ``cameras`` (a DetectorCamera or a list of them);
+        ``R`` (N, 3, 3) and ``t`` (N, 3) override each camera's pose when given."""
+        cams = _camera_list(cameras)
+        if R is not None:
+            R = np.asarray(R, dtype=np.float64).reshape(len(cams), 3, 3)
+            t = np.asarray(t, dtype=np.float64).reshape(len(cams), 3)
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+                raise ValueError("the pose (R, t) holds NaN or infinite values")
+        self._check_chord(cams)
+        out = []
+        for i, cam in enumerate(cams):
+            dp = DetectorParams()
+            Ri = cam.matrix if R is None else R[i]
+            ti = np.asarray(cam.translation) if R is None else t[i]
+            dp.R = wp.mat33d(*map(float, Ri.reshape(-1)))
+            dp.t = wp.vec3d(*map(float, ti))
+            dp.pivot = wp.float64(cam.pivot)
+            dp.sdd, dp.delx, dp.dely = wp.float64(cam.sdd), wp.float64(cam.delx), wp.float64(cam.dely)
+            dp.x0, dp.y0 = wp.float64(cam.x0), wp.float64(cam.y0)
+            dp.width, dp.height, dp.parallel = cam.width, cam.height, int(cam.parallel)
+            dp.w2i, dp.grad_w, dp.origin = self._w2i, self._grad_w, self._origin
+            dp.box_lo, dp.box_hi = self._box
+            dp.step = wp.float64(self.step)
+            dp.max_samples = self.max_samples
+            out.append(dp)
+        return wp.array(out, dtype=DetectorParams, device=self.device)
+
+    # -- forward ------------------------------------------------------------------------------
+    def render_device(self, cameras, *, R=None, t=None, out: wp.array | None = None,
+                      skip: str | None = None) -> wp.array:
+        """DRRs of every camera into a (N, height, width) float32 device array."""
+        cams = _camera_list(cameras)
+        shape = (len(cams), cams[0].height, cams[0].width)
+        if out is None:
+            out = wp.empty(shape, dtype=wp.float32, device=self.device)
+        elif out.shape != shape or out.dtype != wp.float32:
+            raise ValueError(f"out must be a float32 array of shape {shape}, got {out.dtype} {out.shape}")
+        skipping = (self.skip if skip is None else skip) == "chebyshev"
+        kern = forward_kernel(skipping, self.output == "transmission")
+        wp.launch(kern, dim=shape, inputs=[self.mu, self.views(cams, R, t), self.maps(skipping), out],
+                  device=self.device)
+        return out
+
+    def render(self, cameras, **kwargs) -> np.ndarray:
+        """DRRs on the host: (height, width) for one camera, (N, height, width) for a list."""
+        img = self.render_device(cameras, **kwargs).numpy()
+        return img[0] if isinstance(cameras, DetectorCamera) else img
+
+    # -- gradients ----------------------------------------------------------------------------
+    def backward(self, cameras, grad_image, *, wrt=("pose",), image=None, R=None, t=None,
+                 skip: str | None = None) -> dict:
+        """Gradients of a loss L given dL/d(image), by the adjoint kernel (re-marching each ray).
+
+        Args:
+            cameras: The camera (or list) of the forward render.
+            grad_image: dL/d(image), (H, W) or (N, H, W): NumPy or a float32 device array.
+            wrt: Any of ``"pose"`` and ``"volume"``.
+            image: The forward image (device array), needed for ``output="transmission"``;
+                rendered again when omitted.
+            R, t: Pose overrides, as :meth:`render_device`.
+            skip: Override the renderer's skip mode for the pose gradient (the volume gradient
+                always marches every sample: voxels in empty blocks get gradient too).
+
+        Returns:
+            A dict with, per what was asked: ``"pose"``: (N, 6) dL/d(rz, rx, ry, tx, ty, tz) in the
+            cameras' convention; ``"R"`` (N, 3, 3) and ``"t"`` (N, 3): dL/dR and dL/dt of the
+            camera → world map; ``"volume"``: (nz, ny, nx) dL/dmu (1/mm units of the mu volume;
+            for ``units="hu"`` chain by ``mu_water / 1000`` where HU > -1000).
+
+        Memory: O(pixels) for the upstream gradient and 12 float64 per view; O(volume) only for
+        the volume gradient. Nothing grows with the number of samples.
+        """
+        wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
+        bad = [w for w in wrt if w not in WRT]
+        if bad or not wrt:
+            raise ValueError(f"wrt must name one or more of {', '.join(WRT)}, got {wrt!r}")
+        cams = _camera_list(cameras)
+        shape = (len(cams), cams[0].height, cams[0].width)
+        g = grad_image
+        if not isinstance(g, wp.array):
+            g = np.asarray(g, dtype=np.float32)
+            if g.size != int(np.prod(shape)) or not np.all(np.isfinite(g)):
+                raise ValueError(f"grad_image must be {shape} finite numbers, got shape {g.shape}")
+            g = wp.array(np.ascontiguousarray(g.reshape(shape)), dtype=wp.float32, device=self.device)
+        elif g.shape != shape or g.dtype != wp.float32:
+            raise ValueError(f"grad_image must be a float32 array of shape {shape}, got {g.dtype} {g.shape}")
+        transmission = self.output == "transmission"
+        if transmission and image is None:
+            image = self.render_device(cams, R=R, t=t, skip=skip)
+        views = self.views(cams, R, t)
+        result = {}
+        want_pose, want_volume = "pose" in wrt, "volume" in wrt
+        gpose = wp.zeros((len(cams), 12), dtype=wp.float64, device=self.device) if want_pose else None
+        if want_pose:
+            skipping = (self.skip if skip is None else skip) == "chebyshev"
+            kern = backward_kernel(skipping, transmission, False, True)
+            wp.launch(kern, dim=shape, inputs=[self.mu, views, self.maps(skipping), image, g, None, gpose],
+                      device=self.device)
+        if want_volume:
+            gvol = wp.zeros(self.mu.shape, dtype=wp.float32, device=self.device)
+            kern = backward_kernel(False, transmission, True, False)
+            wp.launch(kern, dim=shape, inputs=[self.mu, views, self.maps(False), image, g, gvol, None],
+                      device=self.device)
+            result["volume"] = gvol
+        if want_pose:
+            gp = gpose.numpy()
+            result["R"] = gp[:, :9].reshape(-1, 3, 3)
+            result["t"] = gp[:, 9:].copy()
+            result["pose"] = np.stack([c.pose_gradient(result["R"][i], result["t"][i]) for i, c in enumerate(cams)])
+        if want_volume:
+            result["volume"] = result["volume"].numpy()
+        return result
+
+    def backward_device(self, views: wp.array, shape, grad_image: wp.array, image: wp.array | None, *,
+                        grad_pose: wp.array | None = None, grad_volume: wp.array | None = None,
+                        skip: str | None = None) -> None:
+        """The adjoint on device arrays only (for :mod:`warpvol.torch`): accumulates into
+        ``grad_pose`` (N, 12) float64 (dL/dR row-major, then dL/dt) and / or ``grad_volume``."""
+        transmission = self.output == "transmission"
+        if grad_pose is not None:
+            skipping = (self.skip if skip is None else skip) == "chebyshev"
+            wp.launch(backward_kernel(skipping, transmission, False, True), dim=shape,
+                      inputs=[self.mu, views, self.maps(skipping), image, grad_image, None, grad_pose],
+                      device=self.device)
+        if grad_volume is not None:
+            wp.launch(backward_kernel(False, transmission, True, False), dim=shape,
+                      inputs=[self.mu, views, self.maps(False), image, grad_image, grad_volume, None],
+                      device=self.device)
+
+
+def _camera_list(cameras) -> list[DetectorCamera]:
+    cams = [cameras] if isinstance(cameras, DetectorCamera) else list(cameras)
+    if not cams:
+        raise ValueError("need at least one DetectorCamera")
+    bad = next((c for c in cams if not isinstance(c, DetectorCamera)), None)
+    if bad is not None:
+        raise TypeError(f"cameras must be warpvol.DetectorCamera objects, got {type(bad).__name__}")
+    sizes = {(c.height, c.width) for c in cams}
+    if len(sizes) > 1:
+        raise ValueError(f"cameras of one batch must share the detector size, got {sorted(sizes)}")
+    return cams
