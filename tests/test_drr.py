@@ -1,0 +1,297 @@
+"""DRR forward and gradients (warpvol.drr) against independent float64 code.
+
+Forward: the float64 NumPy reference (warpvol/drr/reference.py, same discrete sum, no shared
+code) and closed-form path lengths through a box and a ball. Gradients: float64 central
+differences of the reference, for all six pose parameters and for the voxel values, with and
+without empty-space skipping. Memory: what the backward pass allocates, by size.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warpvol.drr import DRR, DetectorCamera, euler_derivatives, euler_matrix, hu_to_mu
+from warpvol.drr.reference import drr_reference
+
+
+def random_volume(rng, shape=(18, 20, 16)):
+    """Random mu (1/mm) inside, zero on a 2-voxel border: air around the object, so samples
+    entering or leaving the box add nothing (the pose gradient ignores that discrete event)."""
+    v = np.zeros(shape)
+    v[2:-2, 2:-2, 2:-2] = rng.uniform(0.0, 0.05, tuple(s - 4 for s in shape))
+    v[2:-2, 2:-2, 2:-2] *= rng.uniform(size=v[2:-2, 2:-2, 2:-2].shape) < 0.7  # some air inside too
+    return v
+
+
+def scene(rng, parallel, device, skip="none", output="line_integral", shape=(18, 20, 16)):
+    v = random_volume(rng, shape)
+    d = DRR(v.astype(np.float32), units="mu", spacing=(1.1, 0.9, 1.0), origin=(-3.0, 2.0, 1.0), skip=skip,
+            output=output, step=0.4, device=device, block_size=2)
+    rot = tuple(rng.uniform(-0.5, 0.5, 3))
+    if parallel:
+        cam = DetectorCamera(sdd=120.0, height=16, width=18, delx=1.3, dely=1.1, rotation=rot, parallel=True,
+                             translation=tuple(d.volume.center + rng.uniform(-1, 1, 3)), pivot=30.0, x0=0.4)
+    else:
+        cam = DetectorCamera.facing(d.volume.center + rng.uniform(-1, 1, 3), sod=60.0, sdd=120.0, height=16,
+                                    width=18, delx=2.5, rotation=rot, x0=1.0, y0=-2.0)
+    return v, d, cam
+
+
+def reference(d, v, cam, output=None):
+    return drr_reference(v, cam, d.step, d.volume.world_to_index, d.volume.origin, output or d.output)
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+@pytest.mark.parametrize("skip", ["none", "chebyshev"])
+def test_forward_matches_float64_reference(device, parallel, skip):
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        v, d, cam = scene(rng, parallel, device, skip)
+        img = d.render(cam)
+        ref = reference(d, v, cam)
+        assert ref.max() > 0.2  # the rays cross the object
+        np.testing.assert_allclose(img, ref, atol=2e-6 * ref.max(), rtol=1e-5)
+
+
+def test_skipping_changes_nothing(device):
+    """Skipped samples lie in blocks where mu is 0: the sums and the pose gradient are the same."""
+    rng = np.random.default_rng(4)
+    v, d, cam = scene(rng, False, device, "none")
+    skipper = DRR(d.volume, units="mu", step=d.step, skip="chebyshev", block_size=2, device=device)
+    np.testing.assert_array_equal(skipper.render(cam), d.render(cam))
+    w = rng.normal(size=(cam.height, cam.width))
+    np.testing.assert_allclose(skipper.backward(cam, w)["pose"], d.backward(cam, w)["pose"], rtol=1e-6)
+
+
+def soft_box_mu(shape, lo, hi, mu):
+    v = np.zeros(shape)
+    v[lo[2]:hi[2] + 1, lo[1]:hi[1] + 1, lo[0]:hi[0] + 1] = mu
+    return v
+
+
+def slab_chord(o, d, lo, hi):
+    """Closed-form length of the segment of the ray o + s d (s >= 0, |d| = 1) inside the box."""
+    with np.errstate(divide="ignore"):
+        ta, tb = (lo - o) / d, (hi - o) / d
+    t0 = np.maximum(np.minimum(ta, tb).max(axis=-1), 0.0)
+    t1 = np.maximum(ta, tb).min(axis=-1)
+    return np.maximum(t1 - t0, 0.0)
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+def test_box_closed_form(device, parallel):
+    """A box of voxels lo..hi at mu, trilinear: a ray crossing its faces (away from its edges)
+    sees mu times the chord of the box lo - 0.5 .. hi + 0.5 (each face ramp integrates to half a
+    voxel each side). Spacing 1 mm, origin 0, so index = world."""
+    shape, lo, hi, mu = (40, 40, 40), np.array([10, 12, 8]), np.array([27, 25, 30]), 0.02
+    v = soft_box_mu(shape, lo, hi, mu)
+    d = DRR(v.astype(np.float32), units="mu", spacing=(1.0, 1.0, 1.0), step=0.05, device=device)
+    centre = (lo + hi) / 2.0
+    cam = DetectorCamera.facing(centre, sod=200.0, sdd=400.0, height=24, delx=1.2, rotation=(0.2, 0.1, 0.15),
+                                parallel=parallel)
+    img = d.render(cam)
+    o, dirs = cam.rays()
+    blo, bhi = lo - 0.5, hi + 0.5
+    chord = mu * slab_chord(o, dirs, blo, bhi)
+    # Rays clear of the box's edges by more than a voxel on the entry and exit faces.
+    clear = np.ones(chord.shape, bool)
+    for s in (slab_chord(o, dirs, blo + 1.0, bhi - 1.0), slab_chord(o, dirs, blo - 1.0, bhi + 1.0)):
+        clear &= np.abs(mu * s - chord) < mu * 2.5 / np.max(np.abs(dirs), axis=-1)
+    inner = slab_chord(o, dirs, blo + 1.5, bhi - 1.5) > 0
+    sel = clear & inner
+    assert sel.sum() > 50
+    # The Riemann sum of a piecewise-linear profile errs by at most step * (slope jump) per kink.
+    np.testing.assert_allclose(img[sel], chord[sel], rtol=0, atol=mu * 4 * 0.05 * 2)
+    assert np.abs(img[sel] - chord[sel]).max() < 0.01 * chord[sel].max()
+
+
+def ball_mu(n, radius, mu, sub=4):
+    """Partial-volume ball: each voxel holds mu times the fraction of it inside (sub³ samples)."""
+    c = (n - 1) / 2.0
+    off = (np.arange(sub) + 0.5) / sub - 0.5
+    g = np.arange(n, dtype=np.float64)
+    acc = np.zeros((n, n, n))
+    for dz in off:
+        for dy in off:
+            for dx in off:
+                z, y, x = np.meshgrid(g + dz, g + dy, g + dx, indexing="ij")
+                acc += ((x - c) ** 2 + (y - c) ** 2 + (z - c) ** 2) <= radius**2
+    return mu * acc / sub**3, np.array([c, c, c])
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+def test_ball_closed_form(device, parallel):
+    """mu * 2 sqrt(r² - b²) for a ray at distance b from the centre of a ball of radius r.
+    Voxelised (partial volume) and interpolated, the ball's edge blurs by about a voxel: rays
+    with b < 0.8 r are held to 1.5 % of the central chord."""
+    n, r, mu = 36, 13.0, 0.02
+    v, c = ball_mu(n, r, mu)
+    d = DRR(v.astype(np.float32), units="mu", spacing=(1.0, 1.0, 1.0), step=0.1, device=device)
+    cam = DetectorCamera.facing(c, sod=150.0, sdd=300.0, height=20, delx=2.0 if not parallel else 1.3,
+                                rotation=(0.3, -0.4, 0.2), parallel=parallel)
+    img = d.render(cam)
+    o, dirs = cam.rays()
+    b = np.linalg.norm(np.cross(c - o, dirs), axis=-1)
+    chord = mu * 2 * np.sqrt(np.maximum(r**2 - b**2, 0.0))
+    sel = b < 0.8 * r
+    assert sel.sum() > 40
+    assert np.abs(img[sel] - chord[sel]).max() < 0.015 * 2 * r * mu
+    # Outside the ball's blurred edge, nothing.
+    assert np.all(img[b > r + 2.0] == 0.0)  # partial voxels reach r + 0.87, trilinear one more
+
+
+def pose_fd(d, v, cam, w, output):
+    L = lambda c: float((w * reference(d, v, c, output)).sum())  # noqa: E731
+    out = np.empty(6)
+    for j in range(6):
+        # Tiny steps: the trilinear field has kinks on voxel planes, and with ~10^4 samples a
+        # 1e-6 rad step moves some sample across one (its derivative jumps there).
+        h = 1e-8 if j < 3 else 1e-7  # rad, mm
+        e = np.zeros(6)
+        e[j] = h
+        out[j] = (L(cam.with_pose(cam.pose + e)) - L(cam.with_pose(cam.pose - e))) / (2 * h)
+    return out
+
+
+def assert_rel(g, fd, tol=1e-3):
+    """Every component within tol of the float64 central difference, relative to the largest."""
+    scale = np.abs(fd).max()
+    assert scale > 0
+    assert np.all(np.abs(g - fd) <= tol * scale), (g, fd)
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+@pytest.mark.parametrize("skip", ["none", "chebyshev"])
+@pytest.mark.parametrize("output", ["line_integral", "transmission"])
+def test_pose_gradient_central_differences(device, parallel, skip, output):
+    rng = np.random.default_rng(10 + parallel + 2 * (skip == "none"))
+    for _ in range(2):
+        v, d, cam = scene(rng, parallel, device, skip, output)
+        w = rng.normal(size=(cam.height, cam.width))
+        g = d.backward(cam, w, wrt="pose")
+        assert_rel(g["pose"][0], pose_fd(d, v, cam, w, output))
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+@pytest.mark.parametrize("output", ["line_integral", "transmission"])
+def test_volume_gradient(device, parallel, output):
+    """Directional derivatives along random directions (float64 central differences), and single
+    voxels, of L = sum(w * image). The volume gradient marches every sample even when the
+    renderer skips (air voxels get gradient too)."""
+    rng = np.random.default_rng(20 + parallel)
+    v, d, cam = scene(rng, parallel, device, "chebyshev", output)
+    w = rng.normal(size=(cam.height, cam.width))
+    gv = d.backward(cam, w, wrt="volume")["volume"]
+    L = lambda vol: float((w * reference(d, vol, cam, output)).sum())  # noqa: E731
+    h = 1e-4
+    dirs = [rng.normal(size=v.shape) for _ in range(3)]
+    for k in range(6):  # single voxels on the rays' paths, inside and in the air border
+        e = np.zeros(v.shape)
+        e[tuple(rng.integers(1, np.array(v.shape) - 1))] = 1.0
+        dirs.append(e)
+    for dv in dirs:
+        fd = (L(v + h * dv) - L(v - h * dv)) / (2 * h)
+        got = float((gv * dv).sum())
+        assert abs(got - fd) <= 1e-3 * max(abs(fd), np.abs(gv).max() * np.abs(dv).sum() * 1e-2), (got, fd)
+    assert np.abs(gv[:2]).max() > 0  # the air border gets gradient
+
+
+def test_pose_and_volume_together_and_batches(device):
+    rng = np.random.default_rng(7)
+    v, d, cam = scene(rng, False, device, "chebyshev")
+    cams = [cam, cam.with_pose(cam.pose + np.array([0.05, -0.02, 0.01, 1.0, -0.5, 2.0]))]
+    imgs = d.render(cams)
+    for i, c in enumerate(cams):
+        np.testing.assert_array_equal(imgs[i], d.render(c))
+    w = rng.normal(size=imgs.shape)
+    both = d.backward(cams, w, wrt=("pose", "volume"))
+    for i, c in enumerate(cams):
+        one = d.backward(c, w[i], wrt="pose")
+        np.testing.assert_allclose(both["pose"][i], one["pose"][0], rtol=1e-6, atol=1e-9)
+    vol = d.backward(cams[0], w[0], wrt="volume")["volume"] + d.backward(cams[1], w[1], wrt="volume")["volume"]
+    np.testing.assert_allclose(both["volume"], vol, rtol=1e-5, atol=1e-6)
+
+
+def test_backward_memory_is_pixels_not_samples(device, monkeypatch):
+    """Every array the backward pass allocates, by size: O(pixels) (+ the volume gradient when
+    asked for), the same at a 10x finer step (10x more samples)."""
+    rng = np.random.default_rng(8)
+    v, d, cam = scene(rng, False, device, "chebyshev", "transmission")
+    w = rng.normal(size=(cam.height, cam.width))
+    d.backward(cam, w, wrt=("pose", "volume"))  # kernels and skip map built outside the count
+    sizes = []
+    real_init = wp.array.__init__
+
+    def counting_init(self, *args, **kwargs):  # every wp.array made, by any route (empty, zeros, ...)
+        real_init(self, *args, **kwargs)
+        if kwargs.get("ptr") is None:  # views and wrappers of existing memory allocate nothing
+            sizes.append(self.capacity)
+
+    monkeypatch.setattr(wp.array, "__init__", counting_init)
+
+    def allocated(step, wrt):
+        sizes.clear()
+        d.step = step
+        d.backward(cam, w, wrt=wrt)
+        return sum(sizes)
+
+    pixels = cam.height * cam.width
+    coarse, fine = allocated(0.4, "pose"), allocated(0.04, "pose")
+    assert coarse >= 4 * pixels  # the count sees the upstream gradient's upload
+    assert coarse == fine
+    # upstream gradient + forward image (float32 each), the views, 12 float64 per view
+    assert coarse <= 2 * 4 * pixels + 4096
+    with_volume = allocated(0.04, ("pose", "volume"))
+    assert with_volume <= coarse + 4 * v.size + 4096
+
+
+def test_refusals():
+    d = DRR(np.zeros((4, 4, 4), np.float32), units="mu")
+    cam = DetectorCamera(sdd=100.0, height=4, delx=1.0, translation=(1.5, 1.5, -50.0))
+    with pytest.raises(ValueError, match="wrt must name one or more of pose, volume"):
+        d.backward(cam, np.zeros((4, 4)), wrt="transfer_function")
+    with pytest.raises(ValueError, match=r"grad_image must be \(1, 4, 4\)"):
+        d.backward(cam, np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="sdd must be a positive number of mm"):
+        DetectorCamera(sdd=-1.0, height=4, delx=1.0)
+    with pytest.raises(ValueError, match="unknown rotation convention 'XYZ'"):
+        DetectorCamera(sdd=1.0, height=4, delx=1.0, convention="XYZ")
+    with pytest.raises(ValueError, match="units must be 'hu' or 'mu'"):
+        DRR(np.zeros((4, 4, 4), np.float32), units="HU")
+    with pytest.raises(ValueError, match="at least 2 voxels on every axis"):
+        DRR(np.zeros((1, 4, 4), np.float32))
+    with pytest.raises(ValueError, match="march it without skipping"):
+        from warpvol.drr.kernels import backward_kernel
+
+        backward_kernel(True, False, True, False)
+
+
+def test_geometry_conventions():
+    """Identity pose: the source at the origin looking along +z, columns along +x, rows along +y;
+    the principal point shifts the detector; ZXY is Rz @ Rx @ Ry, and its derivatives are."""
+    cam = DetectorCamera(sdd=100.0, height=2, width=3, delx=2.0, dely=1.0, x0=0.5, y0=-0.25)
+    o, d = cam.rays()
+    assert np.allclose(o, 0.0)
+    u = np.array([-2.0, 0.0, 2.0]) + 0.5
+    vv = np.array([-0.5, 0.5]) - 0.25
+    expect = np.stack(np.broadcast_arrays(u[None, :], vv[:, None], 100.0), axis=-1)
+    np.testing.assert_allclose(d, expect / np.linalg.norm(expect, axis=-1, keepdims=True))
+    a, b, c = 0.3, -0.7, 1.1
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    Rx = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+    Ry = np.array([[np.cos(c), 0, np.sin(c)], [0, 1, 0], [-np.sin(c), 0, np.cos(c)]])
+    np.testing.assert_allclose(euler_matrix((a, b, c)), Rz @ Rx @ Ry, atol=1e-15)
+    dR = euler_derivatives((a, b, c))
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1e-6
+        fd = (euler_matrix(np.array((a, b, c)) + e) - euler_matrix(np.array((a, b, c)) - e)) / 2e-6
+        np.testing.assert_allclose(dR[j], fd, atol=1e-8)
+    iso = DetectorCamera.facing((10.0, 20.0, 30.0), sod=50.0, sdd=100.0, height=2, delx=1.0, rotation=(a, b, c))
+    np.testing.assert_allclose(iso.source, np.array([10.0, 20.0, 30.0]) - 50.0 * euler_matrix((a, b, c))[:, 2])
+
+
+def test_hu_to_mu():
+    np.testing.assert_allclose(hu_to_mu([-1000.0, -2000.0, 0.0, 1000.0], mu_water=0.02), [0.0, 0.0, 0.02, 0.04])
+    with pytest.raises(ValueError, match="mu_water must be a positive number"):
+        hu_to_mu([0.0], mu_water=0.0)
