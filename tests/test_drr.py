@@ -295,3 +295,15 @@ def test_hu_to_mu():
     np.testing.assert_allclose(hu_to_mu([-1000.0, -2000.0, 0.0, 1000.0], mu_water=0.02), [0.0, 0.0, 0.02, 0.04])
     with pytest.raises(ValueError, match="mu_water must be a positive number"):
         hu_to_mu([0.0], mu_water=0.0)
+
+
+def test_render_grad_dispatch_and_refusal():
+    import warpvol as wv
+
+    rng = np.random.default_rng(9)
+    v, d, cam = scene(rng, False, "cpu")
+    w = rng.normal(size=(cam.height, cam.width))
+    np.testing.assert_array_equal(wv.render_grad(d, cam, w)["pose"], d.backward(cam, w)["pose"])
+    r = wv.Renderer(v.astype(np.float32), device="cpu")
+    with pytest.raises(NotImplementedError, match=r"no gradients for a Renderer \(blending='composite'\)"):
+        wv.render_grad(r, wv.Camera(), np.zeros((4, 4)))

@@ -2,10 +2,12 @@
 
 from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
+from .drr import DRR, MU_WATER, DetectorCamera, hu_to_mu
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
 from .frame import Frame, FrameStats
+from .grad import render_grad
 from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
@@ -42,12 +44,15 @@ __all__ = [
     "BLENDINGS",
     "INTERPOLATIONS",
     "LUT_SIZE",
+    "MU_WATER",
     "MOVIE_FORMATS",
     "PIXELS",
     "PRESETS",
     "SKIPS",
     "SUPPORTED_FORMATS",
     "Camera",
+    "DRR",
+    "DetectorCamera",
     "ComparisonResult",
     "Frame",
     "FrameStats",
@@ -69,12 +74,14 @@ __all__ = [
     "composite",
     "describe",
     "euclidean_distance_map",
+    "hu_to_mu",
     "load",
     "occupancy_map",
     "open_multiscale",
     "orbit_cameras",
     "pyvista_render",
     "render",
+    "render_grad",
     "sample_path",
     "save_ome_zarr",
     "save_png",

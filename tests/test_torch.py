@@ -1,0 +1,75 @@
+"""warpvol.torch: the autograd wrappers give the adjoint kernels' gradients (held to central
+differences in test_drr.py) through torch, for pose parameters and the mu volume."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="torch is not installed (pip install warpvol[torch])")
+
+import warpvol.torch as wvt  # noqa: E402
+from warpvol.drr import DRR, DetectorCamera, euler_matrix  # noqa: E402
+from warpvol.drr.reference import drr_reference  # noqa: E402
+
+
+def make(rng, output="line_integral", skip="chebyshev"):
+    v = np.zeros((16, 18, 16))
+    v[2:-2, 2:-2, 2:-2] = rng.uniform(0.0, 0.05, (12, 14, 12))
+    kw = dict(units="mu", spacing=(1.0, 1.1, 0.9), step=0.4, output=output, skip=skip, device="cpu")
+    return v, kw
+
+
+def test_euler_zxy_matches_numpy():
+    a = torch.tensor([[0.3, -0.7, 1.1], [0.0, 0.2, -0.4]], dtype=torch.float64)
+    for i in range(2):
+        np.testing.assert_allclose(wvt.euler_zxy(a)[i].numpy(), euler_matrix(a[i].numpy()), atol=1e-14)
+
+
+@pytest.mark.parametrize("output", ["line_integral", "transmission"])
+def test_module_pose_gradients(output):
+    rng = np.random.default_rng(0)
+    v, kw = make(rng, output)
+    m = wvt.DRR(v.astype(np.float32), sdd=120.0, height=12, width=14, delx=2.4, pivot=60.0, **kw)
+    centre = torch.tensor(m.renderer.volume.center, dtype=torch.float64)
+    rot = torch.tensor([[0.2, -0.3, 0.1], [0.0, 0.4, -0.2]], dtype=torch.float64, requires_grad=True)
+    trans = (centre + torch.tensor([[1.0, -0.5, 0.3], [0.0, 0.0, 0.0]], dtype=torch.float64)).requires_grad_(True)
+    img = m(rot, trans)
+    assert img.shape == (2, 1, 12, 14)
+    w = torch.tensor(rng.normal(size=(2, 1, 12, 14)), dtype=torch.float32)
+    (img * w).sum().backward()
+    for i in range(2):
+        cam = m.camera.with_pose(np.concatenate([rot[i].detach().numpy(), trans[i].detach().numpy()]))
+        ref = drr_reference(v, cam, m.renderer.step, m.renderer.volume.world_to_index, m.renderer.volume.origin,
+                            output)
+        np.testing.assert_allclose(img[i, 0].detach().numpy(), ref, rtol=1e-5, atol=1e-6)
+        want = m.renderer.backward(cam, w[i, 0].numpy(), wrt="pose")["pose"][0]
+        got = np.concatenate([rot.grad[i].numpy(), trans.grad[i].numpy()])
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7 * np.abs(want).max())
+
+
+def test_volume_gradient_through_torch():
+    rng = np.random.default_rng(1)
+    v, kw = make(rng, skip="none")
+    r = DRR(v.astype(np.float32), **kw)
+    cam = DetectorCamera.facing(r.volume.center, sod=60.0, sdd=120.0, height=10, delx=2.5, rotation=(0.1, 0.2, 0.3))
+    mu = torch.tensor(v, dtype=torch.float32, requires_grad=True)
+    R = torch.tensor(cam.matrix[None])  # float64: the same rays as the NumPy call
+    t = torch.tensor(np.asarray(cam.translation)[None])
+    img = wvt.drr(r, [cam], R, t, mu)
+    w = torch.tensor(rng.normal(size=img.shape), dtype=torch.float32)
+    (img * w).sum().backward()
+    want = r.backward(cam, w[0].numpy(), wrt="volume")["volume"]
+    np.testing.assert_allclose(mu.grad.numpy(), want, rtol=1e-5, atol=1e-7)
+    # the adjoint identity <A dv, w> = <dv, A^T w> against the float64 reference
+    dv = rng.normal(size=v.shape)
+    lin = float((w[0].numpy() * drr_reference(dv, cam, r.step, r.volume.world_to_index, r.volume.origin)).sum())
+    assert abs(float((mu.grad.numpy() * dv).sum()) - lin) <= 1e-4 * abs(lin)
+
+
+def test_refusals():
+    rng = np.random.default_rng(2)
+    v, kw = make(rng)
+    m = wvt.DRR(v.astype(np.float32), sdd=120.0, height=8, delx=2.0, **kw)
+    with pytest.raises(ValueError, match="parameterization must be 'euler_angles' or 'matrix'"):
+        m(torch.zeros(1, 3), torch.zeros(1, 3), parameterization="quaternion")
+    with pytest.raises(ValueError, match="convention must be 'ZXY'"):
+        m(torch.zeros(1, 3), torch.zeros(1, 3), convention="XYZ")

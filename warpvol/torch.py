@@ -1,0 +1,145 @@
+"""PyTorch wrappers of the DRR kernels (optional extra ``warpvol[torch]``; the core never imports torch).
+
+* :func:`drr` — a ``torch.autograd.Function``: images (N, H, W) from a pose (R (N, 3, 3), t (N, 3)
+  camera → world, any rotation parameterisation upstream) and optionally a mu volume; backward
+  runs warpvol's adjoint kernels (memory O(pixels), and O(volume) for a volume gradient), never
+  torch autograd over samples.
+* :class:`DRR` — a ``torch.nn.Module`` shaped like DiffDRR's: ``DRR(volume, sdd, height, delx,
+  width, dely, x0, y0)``, called as ``drr(rotations, translations, parameterization=
+  "euler_angles", convention="ZXY")``, returning (N, 1, H, W).
+
+Tensors cross to Warp without copies (``wp.from_torch``); the DRR and the tensors must be on the
+same device (``"cpu"`` or ``"cuda:k"``). Poses are read to the host (12 numbers a view) to fill
+the kernels' parameters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import warp as wp
+
+from .drr import DRR as _DRR
+from .drr import DetectorCamera
+
+__all__ = ["DRR", "drr", "euler_zxy"]
+
+
+def euler_zxy(rotations: torch.Tensor) -> torch.Tensor:
+    """(N, 3) angles (rz, rx, ry) in radians → (N, 3, 3) ``Rz @ Rx @ Ry`` (differentiable)."""
+    a, b, c = rotations.unbind(-1)
+    one, zero = torch.ones_like(a), torch.zeros_like(a)
+
+    def m(rows):
+        return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+    Rz = m([[a.cos(), -a.sin(), zero], [a.sin(), a.cos(), zero], [zero, zero, one]])
+    Rx = m([[one, zero, zero], [zero, b.cos(), -b.sin()], [zero, b.sin(), b.cos()]])
+    Ry = m([[c.cos(), zero, c.sin()], [zero, one, zero], [-c.sin(), zero, c.cos()]])
+    return Rz @ Rx @ Ry
+
+
+def _wp(tensor: torch.Tensor) -> wp.array:
+    """The tensor's memory as a Warp array (no copy, no Warp-side gradient)."""
+    return wp.from_torch(tensor.detach(), requires_grad=False)
+
+
+def _wp_device(renderer: _DRR, tensor: torch.Tensor):
+    dev = wp.device_from_torch(tensor.device)
+    if dev != renderer.device:
+        raise ValueError(f"tensors on {tensor.device} but the DRR is on {renderer.device}: make both the same "
+                         "device (DRR(..., device=...) or tensor.to(...))")
+    return dev
+
+
+class _DRRFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, renderer, cameras, R, t, mu):
+        cams = [cameras] if isinstance(cameras, DetectorCamera) else list(cameras)
+        if R.shape != (len(cams), 3, 3) or t.shape != (len(cams), 3):
+            raise ValueError(f"R must be ({len(cams)}, 3, 3) and t ({len(cams)}, 3) for {len(cams)} cameras, got "
+                             f"{tuple(R.shape)} and {tuple(t.shape)}")
+        _wp_device(renderer, R)
+        if mu is not None:
+            renderer.set_mu(_wp(mu.detach().contiguous().float()))
+        views = renderer.views(cams, R.detach().double().cpu().numpy(), t.detach().double().cpu().numpy())
+        shape = (len(cams), cams[0].height, cams[0].width)
+        out = torch.empty(shape, dtype=torch.float32, device=R.device)
+        renderer.render_device(cams, out=_wp(out), R=R.detach().double().cpu().numpy(),
+                               t=t.detach().double().cpu().numpy())
+        ctx.renderer, ctx.views, ctx.shape = renderer, views, shape
+        ctx.pose_grad = R.requires_grad or t.requires_grad
+        ctx.save_for_backward(out, mu if mu is not None else torch.empty(0), R)
+        ctx.has_mu = mu is not None
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        out, mu, R = ctx.saved_tensors
+        renderer = ctx.renderer
+        if ctx.has_mu:  # the volume the forward saw (a later forward may have swapped it)
+            renderer.set_mu(_wp(mu.detach().contiguous().float()))
+        g = grad_out.contiguous().float()
+        gpose = torch.zeros((ctx.shape[0], 12), dtype=torch.float64, device=g.device) if ctx.pose_grad else None
+        gvol = None
+        if ctx.has_mu and ctx.needs_input_grad[4]:
+            gvol = torch.zeros(renderer.mu.shape, dtype=torch.float32, device=g.device)
+        renderer.backward_device(ctx.views, ctx.shape, _wp(g), _wp(out),
+                                 grad_pose=None if gpose is None else _wp(gpose),
+                                 grad_volume=None if gvol is None else _wp(gvol))
+        gR = gt = None
+        if gpose is not None:
+            gR = gpose[:, :9].reshape(-1, 3, 3).to(R.dtype)
+            gt = gpose[:, 9:].to(R.dtype)
+        if gvol is not None and mu.dtype != torch.float32:
+            gvol = gvol.to(mu.dtype)
+        return None, None, gR, gt, gvol
+
+
+def drr(renderer: _DRR, cameras, R: torch.Tensor, t: torch.Tensor, mu: torch.Tensor | None = None) -> torch.Tensor:
+    """(N, H, W) DRRs of ``renderer``'s volume (or of ``mu``, 1/mm) for ``cameras`` (their detector
+    and pivot) at poses ``x_world = R (x_cam - pivot e_z) + t``; differentiable in R, t and mu."""
+    return _DRRFunction.apply(renderer, cameras, R, t, mu)
+
+
+class DRR(torch.nn.Module):
+    """A DiffDRR-shaped module on warpvol's kernels.
+
+    Args:
+        volume: A :class:`warpvol.Volume` (or a path or array; HU unless ``units="mu"``).
+        sdd, height, delx, width, dely, x0, y0: As :class:`warpvol.DetectorCamera` (DiffDRR's names).
+        parallel, pivot: As :class:`warpvol.DetectorCamera`.
+        **kwargs: For :class:`warpvol.DRR` (``units``, ``mu_water``, ``step``, ``skip``,
+            ``output``, ``device``, ``spacing``, ...).
+
+    Call: ``drr(rotations, translations, parameterization="euler_angles", convention="ZXY")``
+    with (N, 3) tensors (radians, mm), or ``parameterization="matrix"`` with (N, 3, 3)
+    rotations; returns (N, 1, H, W). ``mu=`` renders another attenuation volume (1/mm) of the
+    same grid, differentiably (tomography).
+    """
+
+    def __init__(self, volume, sdd: float, height: int, delx: float, width: int | None = None,
+                 dely: float | None = None, x0: float = 0.0, y0: float = 0.0, parallel: bool = False,
+                 pivot: float = 0.0, **kwargs):
+        super().__init__()
+        self.renderer = _DRR(volume, **kwargs)
+        self.camera = DetectorCamera(sdd=sdd, height=height, delx=delx, width=width, dely=dely, x0=x0, y0=y0,
+                                     parallel=parallel, pivot=pivot)
+
+    def forward(self, rotations: torch.Tensor, translations: torch.Tensor, parameterization: str = "euler_angles",
+                convention: str = "ZXY", mu: torch.Tensor | None = None) -> torch.Tensor:
+        if parameterization == "euler_angles":
+            if convention != "ZXY":
+                raise ValueError(f"convention must be 'ZXY' (the one warpvol implements), got {convention!r}")
+            R = euler_zxy(rotations.reshape(-1, 3))
+        elif parameterization == "matrix":
+            R = rotations.reshape(-1, 3, 3)
+        else:
+            raise ValueError(f"parameterization must be 'euler_angles' or 'matrix', got {parameterization!r}")
+        t = translations.reshape(-1, 3)
+        if t.shape[0] != R.shape[0]:
+            raise ValueError(f"{R.shape[0]} rotations but {t.shape[0]} translations")
+        cams = [self.camera] * R.shape[0]
+        return drr(self.renderer, cams, R, t.to(R.dtype), mu).unsqueeze(1)
+
+
