@@ -307,3 +307,20 @@ def test_render_grad_dispatch_and_refusal():
     r = wv.Renderer(v.astype(np.float32), device="cpu")
     with pytest.raises(NotImplementedError, match=r"no gradients for a Renderer \(blending='composite'\)"):
         wv.render_grad(r, wv.Camera(), np.zeros((4, 4)))
+
+
+def test_docs_page_examples_run():
+    """Every python block of docs/drr.md runs (the torch one only where torch is installed)."""
+    import importlib.util
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "drr.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 2
+    ns = {}
+    for b in blocks:
+        if "import torch" in b and importlib.util.find_spec("torch") is None:
+            continue
+        exec(compile(b, "docs/drr.md", "exec"), ns)  # noqa: S102
+    assert ns["grads"]["pose"].shape == (1, 6)
