@@ -15,7 +15,6 @@ the kernels' parameters.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 import warp as wp
 
