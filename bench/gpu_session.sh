@@ -43,6 +43,10 @@ timeout $(cap 100) python3 -m bench.bench_viewer --device cuda:0 --scene phantom
     --out "$OUT/viewer" | grep -v '^ '
 # Compile stalls with an empty kernel cache: cold start, first use with and without the idle warm-up (#19).
 timeout $(cap 100) python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
+# DRR forward and forward + backward (pose), batch 1 and 8, 512² of the phantom (issue #24; DiffDRR is not
+# staged: its torchvision/timm/torchio stack must match the machine's torch, so its rows say why they are absent).
+mkdir -p "$OUT/drr"
+timeout $(cap 60) python3 -m bench.bench_drr --device cuda:0 --data .bench-data --out "$OUT/drr" | tail -12
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
 timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
