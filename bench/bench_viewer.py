@@ -91,6 +91,23 @@ async def _measure(session: Session, events: int, stills: int, edits: int) -> di
     return out
 
 
+def run(device, data, scene: str = "sample128", size: int = 1024, events: int = 60, stills: int = 10,
+        edits: int = 10, interactive_scale: float = 0.5) -> dict:
+    """One viewer record (medians in ms) for ``scene`` at ``size``² on ``device``, in this process."""
+    volume, tfs = scenes.load_scene(scene, data)
+    tf = next(iter(tfs.values()))
+    session = Session(volume, tf, device=device, size=(size, size))
+    session.settings = session.settings.replace(interactive_scale=interactive_scale)
+    for quality in ("interactive", "still"):  # builds the kernels and skip maps outside the timing
+        session.frame(quality)
+    while session.warm_up_pending():  # the viewer builds its other kernels when idle: not during the timing
+        session.warm_up_one()
+    raw = asyncio.run(_measure(session, events, stills, edits))
+    return {"scene": scene, "size": size, "tf": tf.name, "interactive_size": session.frame_settings("interactive").width,
+            **{f"median_{k}": _median([v for v in vals if v is not None]) for k, vals in raw.items()},
+            "frames": {k: len(v) for k, v in raw.items()}}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default=None)
@@ -105,22 +122,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="folder for viewer.json (default: print only)")
     args = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
-    volume, tfs = scenes.load_scene(args.scene, args.data)
-    tf = next(iter(tfs.values()))
-    session = Session(volume, tf, device=args.device, size=(args.size, args.size))
-    session.settings = session.settings.replace(interactive_scale=args.interactive_scale)
-    for quality in ("interactive", "still"):  # builds the kernels and skip maps outside the timing
-        session.frame(quality)
-    while session.warm_up_pending():  # the viewer builds its other kernels when idle: not during the timing
-        session.warm_up_one()
-    raw = asyncio.run(_measure(session, args.events, args.stills, args.edits))
-    record = {"scene": args.scene, "size": args.size, "tf": tf.name,
-              "interactive_size": session.frame_settings("interactive").width,
-              **{f"median_{k}": _median([v for v in vals if v is not None]) for k, vals in raw.items()},
-              "frames": {k: len(v) for k, v in raw.items()}}
+    record = run(args.device, args.data, args.scene, args.size, args.events, args.stills, args.edits,
+                 args.interactive_scale)
     print(json.dumps(record, indent=1))
     if args.out:
-        path = common.write_json(Path(args.out) / "viewer.json", [record], common.environment(session.renderer.device))
+        path = common.write_json(Path(args.out) / "viewer.json", [record], common.environment(args.device))
         print(f"wrote {path}")
     return 0
 

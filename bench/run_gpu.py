@@ -21,8 +21,6 @@ packed into ``images.tar``. A summary table of the headline numbers and checks i
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tarfile
 import tempfile
@@ -37,10 +35,6 @@ import warpvol as wv
 
 from . import bench_error, bench_features, bench_frame, bench_pyvista, bench_skip, common, scenes
 from .timing import measure
-
-#: The viewer benchmark another module may provide; run as an item when present.
-VIEWER = Path(__file__).resolve().parent / "bench_viewer.py"
-
 
 def environment(device) -> dict:
     """:func:`bench.common.environment` plus the OpenGL renderer VTK draws with (GPU, not llvmpipe?)."""
@@ -115,31 +109,14 @@ def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20
     return out
 
 
-def viewer(dev, data, small: bool, log=print, timeout: float = 300) -> list[dict]:
-    """Run ``python -m bench.bench_viewer`` (if present) and keep its JSON records in ours.
+def viewer(dev, data, scene: str, small: bool) -> list[dict]:
+    """:func:`bench.bench_viewer.run` in this process, its record kept in ``bench_frame.json`` (kind
+    ``viewer``: the device returns at most 8 files). The smoke run drags at 64² (1024² takes minutes
+    on a 2-core CPU); its events, stills and edits are fewer but each one goes the same way."""
+    from . import bench_viewer  # trame-rca: without it this item fails alone, the others still run
 
-    Its records land in ``bench_frame.json`` (kind ``viewer``): the device returns at most 8 files.
-    """
-    root = VIEWER.parents[1]
-    # Its options are another module's: pass only the ones its --help lists.
-    helptext = subprocess.run([sys.executable, "-m", "bench.bench_viewer", "--help"], cwd=root, capture_output=True,
-                              text=True, timeout=120).stdout
-    with tempfile.TemporaryDirectory(prefix="warpvol-viewer-") as tmp:
-        cmd = [sys.executable, "-m", "bench.bench_viewer"]
-        for flag, value in (("--device", str(dev)), ("--data", str(data)), ("--out", tmp)):
-            cmd += [flag, value] if flag in helptext else []
-        cmd += ["--small"] if small and "--small" in helptext else []
-        proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=timeout)
-        log(proc.stdout[-3000:] + proc.stderr[-2000:])
-        recs = []
-        for path in sorted(Path(tmp).glob("**/*.json")):
-            d = json.loads(path.read_text())
-            rows = d.get("records", d) if isinstance(d, dict) else d
-            recs += [dict(r, kind="viewer", source=path.name) for r in (rows if isinstance(rows, list) else [rows])
-                     if isinstance(r, dict)]
-        if proc.returncode != 0:
-            raise RuntimeError(f"bench.bench_viewer exited {proc.returncode}: {proc.stderr[-1000:]}")
-        return recs or [dict(kind="viewer", stdout=proc.stdout[-4000:])]
+    kw = dict(size=64, events=6, stills=2, edits=2) if small else dict(size=1024)
+    return [dict(bench_viewer.run(dev, data, scene, **kw), kind="viewer")]
 
 
 def work_list(args, log, small: bool):
@@ -183,8 +160,7 @@ def work_list(args, log, small: bool):
                  dev, data, scene=main_scene, size=size, frames=frames, log=log)),
              (f"error {main_scene}", "bench_error.json", err(main_scene)),
              ("error analytic", "bench_error.json", err(None, analytic=True))]
-    if VIEWER.exists():
-        items.append(("viewer", "bench_frame.json", lambda: viewer(dev, data, small, log)))
+    items.append(("viewer", "bench_frame.json", lambda: viewer(dev, data, main_scene, small)))
     if not small:
         items += [("pyvista embryo", "bench_pyvista.json", pv("embryo")),
                   ("pyvista engine", "bench_pyvista.json", pv("engine")),

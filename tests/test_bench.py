@@ -80,6 +80,11 @@ def test_frame_records_and_checks(run_dir):
     assert {"render_batch(N=3) == render", "captured graph == render"} <= {r["check"] for r in checks}
     assert {r["reuse_buffers"] for r in recs if r["kind"] == "throughput"} == {False, True}
     assert all(r["frames"] == 6 and r["fps"] > 0 for r in recs if r["kind"] == "throughput")
+    # the viewer item: its own handlers, in process, at the smoke run's 64² (32² while dragging)
+    (v,) = [r for r in recs if r["kind"] == "viewer"]
+    assert (v["scene"], v["size"], v["interactive_size"]) == ("sample128", 64, 32)
+    assert v["frames"]["drag_ms"] == 6 and v["frames"]["still_ms"] == v["frames"]["tf_edit_ms"] == 2, v["frames"]
+    assert all(v[k] > 0 for k in v if k.startswith("median_")), v
     pv = next(r for r in recs if r["kind"] == "pyvista")
     assert pv["pyvista_ms"] > 0 and pv["ratio"] > 0 and np.isfinite(pv["psnr"])
 
