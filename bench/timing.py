@@ -10,8 +10,8 @@
   bookkeeping stays out of ``kernel_ms``;
 * the breakdown, each frame after a synchronisation so the GPU is idle: ``host_ms`` (Python time
   in ``render_device`` before it returns, launch included), ``launch_ms`` (the part spent in the
-  launch call itself) and ``copy_ms`` (device → pinned host buffer: Warp's activity timing of
-  the memcpy on CUDA, the host clock of the copy on CPU);
+  launch call itself: :attr:`warpvol.Renderer.last_launch_ms`) and ``copy_ms`` (device → pinned
+  host buffer: Warp's activity timing of the memcpy on CUDA, the host clock of the copy on CPU);
 * ``mean_samples`` / ``mean_lookups`` / ``mean_steps`` per ray from one extra frame rendered with
   ``stats=True``, so the timed frames carry no counting.
 
@@ -53,31 +53,6 @@ def gpu_activity_ms(fn, flag=wp.TIMING_KERNEL) -> float:
     return sum(r.elapsed for r in results if r.filter & flag)
 
 
-class _LaunchHook:
-    """Times the renderer's launch call on the host.
-
-    An instance attribute shadows ``Renderer._launch_kernel`` while the hook is active, so the
-    library needs no timing hooks.
-    """
-
-    def __init__(self, renderer):
-        self.renderer, self.ms = renderer, []
-
-    def __enter__(self):
-        inner = self.renderer._launch_kernel
-
-        def hooked(*args):
-            t0 = time.perf_counter()
-            inner(*args)
-            self.ms.append((time.perf_counter() - t0) * 1e3)
-
-        self.renderer._launch_kernel = hooked
-        return self
-
-    def __exit__(self, *exc):
-        del self.renderer._launch_kernel
-
-
 def time_warpvol(renderer: wv.Renderer, cameras, *, warmup: int = 1, read_back: bool = True,
                  gpu_ms: list | None = None, **render_kwargs) -> tuple[list, list]:
     """Per-camera ms ``(frame_ms, kernel_ms)``: ``render`` (empty unless ``read_back``) and
@@ -114,21 +89,21 @@ def breakdown(renderer: wv.Renderer, cameras, settings: wv.RenderSettings) -> di
     dev = renderer.device
     out = renderer.render_device(cameras[0], settings).image
     pinned = wp.empty(out.shape, dtype=out.dtype, device="cpu", pinned=wp.get_device(dev).is_cuda)
-    host, copy = [], []
-    with _LaunchHook(renderer) as launches:
-        for cam in cameras:
-            wp.synchronize_device(dev)
+    host, launch, copy = [], [], []
+    for cam in cameras:
+        wp.synchronize_device(dev)
+        t0 = time.perf_counter()
+        renderer.render_device(cam, settings, out=out)
+        host.append((time.perf_counter() - t0) * 1e3)
+        launch.append(renderer.last_launch_ms)
+        wp.synchronize_device(dev)
+        if wp.get_device(dev).is_cuda:
+            copy.append(gpu_activity_ms(lambda: wp.copy(pinned, out), wp.TIMING_MEMCPY))
+        else:
             t0 = time.perf_counter()
-            renderer.render_device(cam, settings, out=out)
-            host.append((time.perf_counter() - t0) * 1e3)
-            wp.synchronize_device(dev)
-            if wp.get_device(dev).is_cuda:
-                copy.append(gpu_activity_ms(lambda: wp.copy(pinned, out), wp.TIMING_MEMCPY))
-            else:
-                t0 = time.perf_counter()
-                wp.copy(pinned, out)
-                copy.append((time.perf_counter() - t0) * 1e3)
-    return dict(host_ms_all=host, launch_ms_all=launches.ms[-len(cameras):], copy_ms_all=copy)
+            wp.copy(pinned, out)
+            copy.append((time.perf_counter() - t0) * 1e3)
+    return dict(host_ms_all=host, launch_ms_all=launch, copy_ms_all=copy)
 
 
 def host_work(renderer: wv.Renderer, camera: wv.Camera, settings: wv.RenderSettings, calls: int = 200) -> dict:

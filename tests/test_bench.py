@@ -162,7 +162,8 @@ def test_measure_records_every_part_on_cpu():
     for key in ("frame_ms_all", "kernel_ms_all", "host_ms_all", "launch_ms_all", "copy_ms_all"):
         assert len(m[key]) == 3, key
     assert m["mean_samples"] > 0
-    assert "_launch_kernel" not in vars(r)  # the launch clock left the renderer as it was
+    # the launch clock (Renderer.last_launch_ms) is a part of each frame's host time
+    assert all(0 < launch <= host for launch, host in zip(m["launch_ms_all"], m["host_ms_all"])), m
     assert len({tuple(np.round(c.position, 6)) for c in cams}) == 3  # three distinct orbit positions
 
 

@@ -113,6 +113,8 @@ class Renderer:
         stats, depth: Host copies from the last :meth:`render` with ``stats=True`` /
             ``depth=True`` (None otherwise).
         last_tf_update_ms: Time of the last skip-map rebuild after a transfer-function change.
+        last_launch_ms: Host ms of the last :meth:`render_device`'s launch call alone (the bench's
+            launch clock; on the CPU the march runs inside it).
 
     Threads: one Renderer may be shared between threads. Each call holds the renderer's lock
     (a ``threading.RLock``) while it refills the shared ray parameters, rebuilds skip maps and
@@ -158,6 +160,7 @@ class Renderer:
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
+        self.last_launch_ms: float | None = None
         self.tf = None
         self.set_transfer_function(resolve_transfer_function(volume, tf))
         logger.debug("Renderer on %s: %r, transfer function %r", self.device, volume, self.tf)
@@ -335,7 +338,9 @@ class Renderer:
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
             pp, maps, vol = self._inputs(s, cfg, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
+            t0 = time.perf_counter()
             self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
+            self.last_launch_ms = (time.perf_counter() - t0) * 1e3
         return Frame(out, s, stats, depth)
 
     def _launch_kernel(self, cfg, shape, args) -> None:
