@@ -7,13 +7,11 @@ ray termination, each without skipping and with Chebyshev skipping. Each record 
 configuration and what the specialised kernel left out (:meth:`warpvol.RenderConfig.left_out`), and
 the time of the first frame of a new configuration (kernel build or load, skip maps).
 
-    python -m bench.bench_features --device cuda:0 --data .bench-data --out bench/results/features
-    python -m bench.bench_features --device cpu --small
+Run by ``python -m bench.run_gpu --only features``.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -45,12 +43,12 @@ VARIANTS = (
 )
 
 
-def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frames: int = 20,
-        variants=VARIANTS, skips=("none", "chebyshev"), log=print) -> list[dict]:
-    device = str(wp.get_device(device))
-    vol, tfs = scenes.load_scene(scene, data_dir)
+def run(b: common.Bench, scene: str = "phantom512", variants=VARIANTS, skips=("none", "chebyshev")) -> list[dict]:
+    """One record per variant and skip mode (see the module docstring)."""
+    device, size = str(wp.get_device(b.device)), b.size
+    vol, tfs = scenes.load_scene(scene, b.data)
     step = 0.5 * float(np.min(vol.spacing))
-    cams = common.orbit(vol, frames)
+    cams = common.orbit(vol, b.frames)
     r = wv.Renderer(vol, tfs["ct-skin"], device=device, block_size=8)
     records = []
     for label, tf_name, extra in variants:
@@ -77,29 +75,9 @@ def run(device=None, data_dir=None, scene="phantom512", size=(1024, 1024), frame
                        config=cfg.key(), left_out=list(cfg.left_out()), **m,
                        **{k: v for k, v in extra.items() if isinstance(v, (bool, int, float, str))})
             records.append(rec)
-            if log:
-                log(f"{label:28s} {skip:9s} {rec['kernel_ms']:8.3f} ms  first {first_ms:8.1f} ms  "
-                    f"samples {rec['mean_samples']:7.1f}  left out: {', '.join(rec['left_out'])}")
+            b.say(f"{label:28s} {skip:9s} {rec['kernel_ms']:8.3f} ms  first {first_ms:8.1f} ms  "
+                  f"samples {rec['mean_samples']:7.1f}  left out: {', '.join(rec['left_out'])}")
     base = {rec["skip"]: rec["kernel_ms"] for rec in records if rec["variant"] == "composite"}
     for rec in records:
         rec["relative_to_composite"] = rec["kernel_ms"] / base[rec["skip"]]
     return records
-
-
-COLUMNS = ["variant", "skip", "gpu_ms", "kernel_ms", "relative_to_composite", "mean_samples", "first_frame_ms"]
-
-
-def main(argv=None) -> int:
-    p = common.arg_parser(__doc__, "bench/results/features")
-    args = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    if args.small:
-        kw = dict(scene="sample128", size=(24, 24), frames=args.frames or 2)
-    else:
-        kw = dict(frames=args.frames or 20)
-    records = run(args.device, args.data, **kw)
-    return common.finish(args.out, "bench_features.json", records, COLUMNS, args.device, small=args.small, **kw)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

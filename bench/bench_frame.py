@@ -25,14 +25,12 @@ On one scene (the 512×512×140 phantom, ``ct-skin``, 1024², a 20-camera orbit,
 * ``kind="check"``: the uint8 frame against ``to_uint8(composite(float_frame))`` (max LSB
   difference), and ``render_many`` frames against single ``render`` calls (must be equal).
 
-    python -m bench.bench_frame --device cuda:0 --data .bench-data --out bench/results/frame
-    python -m bench.bench_frame --device cpu --small
+Run by ``python -m bench.run_gpu --only frame`` (its ``frame`` item).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 
 import numpy as np
@@ -213,13 +211,13 @@ def _guard(name, fn, records, log) -> None:
     records += out
 
 
-def run(device=None, data_dir=None, scene: str = "phantom512", tf_name: str = "ct-skin", size=(1024, 1024),
-        frames: int = 20, orbit_frames: int = 200, host_calls: int = 200, pyvista: bool = True,
-        log=print) -> list[dict]:
-    """Every record of the module docstring; a part that fails leaves a ``kind="error"`` record."""
-    device = str(wp.get_device(device))
-    vol, tfs = scenes.load_scene(scene, data_dir)
-    cams = common.orbit(vol, frames)
+def run(b: common.Bench, scene: str = "phantom512", tf_name: str = "ct-skin", frames: int | None = None,
+        orbit_frames: int = 200, host_calls: int = 200, pyvista: bool = True) -> list[dict]:
+    """Every record of the module docstring (``frames``: orbit cameras, default ``b.frames``); a part
+    that fails leaves a ``kind="error"`` record."""
+    device, size, log = str(wp.get_device(b.device)), b.size, b.say
+    vol, tfs = scenes.load_scene(scene, b.data)
+    cams = common.orbit(vol, frames or b.frames)
     r = wv.Renderer(vol, tfs[tf_name], device=device)
     s32 = r.settings.replace(width=size[0], height=size[1], step=r.default_step(), pixel="float32")
     s8 = s32.replace(pixel="uint8")
@@ -259,25 +257,3 @@ def _pyvista(vol, tf, r, cams, s32, s8, base, records, log) -> dict:
     log(f"pyvista {pv:8.3f} ms/frame: x{rec['ratio'] or float('nan'):.1f} of warpvol render uint8, "
         f"x{rec['ratio_render_many'] or float('nan'):.1f} of render_many; PSNR {rec['psnr']:.1f} dB")
     return rec
-
-
-COLUMNS = ["kind", "path", "dtype", "reuse_buffers", "batch", "frame_ms", "gpu_ms", "host_ms", "launch_ms", "copy_ms",
-           "per_frame_ms", "fps", "host_busy_ms", "host_idle_ms", "pyvista_ms", "ratio", "max_lsb", "passed"]
-
-SMALL = dict(scene="sample128", size=(32, 32), frames=3, orbit_frames=6, host_calls=5)
-
-
-def main(argv=None) -> int:
-    p = common.arg_parser(__doc__, "bench/results/frame")
-    p.add_argument("--no-pyvista", action="store_true")
-    args = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    kw = dict(SMALL) if args.small else {}
-    if args.frames:
-        kw["frames"] = args.frames
-    records = run(args.device, args.data, pyvista=not args.no_pyvista, **kw)
-    return common.finish(args.out, "bench_frame.json", records, COLUMNS, args.device, small=args.small, **kw)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

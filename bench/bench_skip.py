@@ -13,16 +13,13 @@ for the maps each skip mode needs, median of ``repeats`` alternations between th
 functions, on the scenes and on a 512×512×255 volume made by stacking the 512 px phantom (the size
 the issue's 2 ms target is stated for).
 
-    python -m bench.bench_skip --device cuda:0 --data .bench-data --out bench/results/skip
-    python -m bench.bench_skip --device cpu --small
+Run by ``python -m bench.run_gpu --only skip rebuild`` (its ``skip`` and ``rebuild`` items).
 """
 
 from __future__ import annotations
 
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -37,8 +34,6 @@ from .timing import measure
 SKIP_MODES = tuple(REGISTRY)  # every registered skip mode
 #: Modes that have maps to rebuild after a transfer-function change.
 REBUILT = tuple(name for name, m in REGISTRY.items() if m.needs)
-BLOCK_SIZES = (2, 4, 8)
-SCENE_NAMES = ("phantom512", "embryo", "engine")
 
 
 def _stack_to(vol: wv.Volume, nz: int) -> wv.Volume:
@@ -95,81 +90,42 @@ def _frame_record(r, cams, s, name, vol, tf_name, none) -> dict:
     return rec
 
 
-def run(device=None, data_dir=None, size=(1024, 1024), frames: int = 20, *, scene_names=SCENE_NAMES,
-        block_sizes=BLOCK_SIZES, modes=SKIP_MODES, rebuild_dims=(512, 512, 255), repeats: int = 20,
-        scene_rebuilds: bool = True, log=print) -> list[dict]:
-    """All frame-time and rebuild records (see the module docstring); ``scene_rebuilds`` False
-    leaves out the rebuild times of the scenes themselves."""
-    device = str(wp.get_device(device))
-    width, height = size
+def run(b: common.Bench, scene: str, modes=SKIP_MODES, repeats: int = 20, scene_rebuilds: bool = True) -> list[dict]:
+    """Frame records of every tf / B / mode on ``scene``, then its rebuild records (see the module
+    docstring); ``scene_rebuilds`` False leaves the rebuild times out."""
+    device, (width, height) = str(wp.get_device(b.device)), b.size
     records = []
-    for name in scene_names:
-        vol, tfs = scenes.load_scene(name, data_dir)
-        cams = common.orbit(vol, frames)
-        none = {}  # tf name -> (image, record) without skipping: B does not enter such a render
-        for B in block_sizes:
-            r = wv.Renderer(vol, next(iter(tfs.values())), device=device, block_size=B)
-            base = r.settings.replace(width=width, height=height, step=r.default_step())
-            for tf_name, tf in tfs.items():
-                r.set_transfer_function(tf)
-                for mode in modes:
-                    if mode == "none" and tf_name in none:
-                        continue
-                    rec = _frame_record(r, cams, base.replace(skip=mode), name, vol, tf_name, none)
-                    records.append(rec)
-                    if log:
-                        log(f"{name:11s} {tf_name:13s} B={B:2d} {mode:11s} gpu {rec['gpu_ms'] or float('nan'):8.3f} "
-                            f"host {rec['kernel_ms']:8.3f} ms  x{rec.get('speedup_vs_none', float('nan')):5.2f}  "
-                            f"samples {rec['mean_samples']:7.1f}  steps {rec['mean_steps']:7.1f}  "
-                            f"lookups {rec['mean_lookups']:6.1f}  |d| {rec.get('max_abs_vs_none', float('nan')):.1e}")
-            del r
-        for rec in rebuild_times(vol, tfs, block_sizes, device, repeats) if scene_rebuilds else ():
-            rec.update(scene=name)
-            records.append(rec)
-            if log:
-                log(f"{name:11s} rebuild B={rec['block_size']:2d} {rec['skip']:11s} {rec['rebuild_ms']:8.3f} ms "
-                    f"(min/max once {rec['minmax_ms']:.2f} ms)")
-    if rebuild_dims is not None and "phantom512" in scene_names:
-        records += rebuild_stacked(data_dir, block_sizes, device, repeats, rebuild_dims[2], log=log)
+    vol, tfs = scenes.load_scene(scene, b.data)
+    cams = common.orbit(vol, b.frames)
+    none = {}  # tf name -> (image, record) without skipping: B does not enter such a render
+    for B in b.block_sizes:
+        r = wv.Renderer(vol, next(iter(tfs.values())), device=device, block_size=B)
+        base = r.settings.replace(width=width, height=height, step=r.default_step())
+        for tf_name, tf in tfs.items():
+            r.set_transfer_function(tf)
+            for mode in modes:
+                if mode == "none" and tf_name in none:
+                    continue
+                rec = _frame_record(r, cams, base.replace(skip=mode), scene, vol, tf_name, none)
+                records.append(rec)
+                b.say(f"{scene:11s} {tf_name:13s} B={B:2d} {mode:11s} gpu {rec['gpu_ms'] or float('nan'):8.3f} "
+                      f"host {rec['kernel_ms']:8.3f} ms  x{rec.get('speedup_vs_none', float('nan')):5.2f}  "
+                      f"samples {rec['mean_samples']:7.1f}  steps {rec['mean_steps']:7.1f}  "
+                      f"lookups {rec['mean_lookups']:6.1f}  |d| {rec.get('max_abs_vs_none', float('nan')):.1e}")
+        del r
+    for rec in rebuild_times(vol, tfs, b.block_sizes, device, repeats) if scene_rebuilds else ():
+        records.append(dict(rec, scene=scene))
+        b.say(f"{scene:11s} rebuild B={rec['block_size']:2d} {rec['skip']:11s} {rec['rebuild_ms']:8.3f} ms "
+              f"(min/max once {rec['minmax_ms']:.2f} ms)")
     return records
 
 
-def rebuild_stacked(data_dir, block_sizes, device, repeats: int = 20, nz: int = 255, scene: str = "phantom512",
-                    log=print) -> list[dict]:
+def rebuild_stacked(b: common.Bench, scene: str = "phantom512", nz: int = 255, repeats: int = 20) -> list[dict]:
     """Rebuild times on ``scene`` stacked to ``nz`` slices (the phantom at 255: the issue's target size)."""
-    vol, tfs = scenes.load_scene(scene, data_dir)
-    recs = rebuild_times(_stack_to(vol, nz), tfs, block_sizes, device, repeats)
+    vol, tfs = scenes.load_scene(scene, b.data)
+    recs = rebuild_times(_stack_to(vol, nz), tfs, b.block_sizes, str(wp.get_device(b.device)), repeats)
     for rec in recs:
         rec.update(scene=f"{scene}x{nz}", stacked=True)
-        if log:
-            log(f"{'x'.join(map(str, rec['dims']))} rebuild B={rec['block_size']:2d} {rec['skip']:11s} "
-                f"{rec['rebuild_ms']:8.3f} ms")
+        b.say(f"{'x'.join(map(str, rec['dims']))} rebuild B={rec['block_size']:2d} {rec['skip']:11s} "
+              f"{rec['rebuild_ms']:8.3f} ms")
     return recs
-
-
-COLUMNS = ["scene", "tf", "block_size", "skip", "gpu_ms", "kernel_ms", "speedup_vs_none", "mean_samples",
-           "mean_steps", "mean_lookups", "max_abs_vs_none"]
-REBUILD_COLUMNS = ["scene", "dims", "block_size", "skip", "rebuild_ms", "minmax_ms", "occupied_fraction"]
-
-
-def main(argv=None) -> int:
-    p = common.arg_parser(__doc__, "bench/results/skip", scenes.SCENES)
-    args = p.parse_args(argv)
-    wp.config.log_level = wp.LOG_WARNING
-    if args.small:
-        kw = dict(size=(32, 32), frames=args.frames or 2, scene_names=args.scenes or ("sample128",),
-                  block_sizes=(4, 8), rebuild_dims=None, repeats=3)
-    else:
-        kw = dict(frames=args.frames or 20, scene_names=args.scenes or SCENE_NAMES)
-    records = run(args.device, args.data, **kw)
-    path = common.write_json(Path(args.out) / "bench_skip.json", records,
-                             meta=dict(common.environment(args.device), small=args.small, **{
-                                 k: v for k, v in kw.items() if k in ("size", "frames")}))
-    print(common.table([r for r in records if r["kind"] == "frame"], COLUMNS))
-    print(common.table([r for r in records if r["kind"] == "rebuild"], REBUILD_COLUMNS))
-    print(f"wrote {path}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,5 @@
-"""Helpers shared by the benchmark scripts: run metadata, JSON records, tables, options.
+"""Helpers shared by the benchmark scripts: what a run is (:class:`Bench`), run metadata, JSON
+records, tables.
 
 Frame timing and the orbit cameras are in :mod:`bench.timing` (re-exported here for the scripts);
 PyVista's side is :meth:`warpvol.PyVistaRenderer.time`.
@@ -6,13 +7,14 @@ PyVista's side is :meth:`warpvol.PyVistaRenderer.time`.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
 import platform
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +26,36 @@ from . import scenes
 from .timing import AZIMUTH0, ELEVATION, median, orbit  # noqa: F401  (the scripts' names for them)
 
 _REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Bench:
+    """What every benchmark function takes: where it runs, on what data, how big, where it logs."""
+
+    device: str = "cuda:0"
+    """Warp device the renderers run on."""
+    data: str | Path | None = None
+    """Folder with the scene files (:func:`bench.scenes.load_scene`); None: the default places."""
+    size: tuple[int, int] = (1024, 1024)
+    """(width, height) of the timed frames, pixels."""
+    frames: int = 20
+    """Orbit cameras per timing (medians over these)."""
+    block_sizes: tuple[int, ...] = (2, 4, 8)
+    """Skip-map block sizes swept, voxels."""
+    small: bool = False
+    """The CPU smoke run: tiny sizes, fewer repeats."""
+    images: Path | None = None
+    """Folder for side-by-side PNGs (None: none written)."""
+    log: Callable[[str], None] | None = print
+    """Called with one line per record; None for silence."""
+
+    def say(self, msg: str) -> None:
+        if self.log:
+            self.log(msg)
+
+
+#: The CPU smoke run's sizes (``run_gpu --small``).
+SMALL = Bench(device="cpu", size=(32, 32), frames=2, block_sizes=(2, 4), small=True)
 
 
 def rgb(rgba: np.ndarray) -> np.ndarray:
@@ -135,16 +167,3 @@ def table(records: list[dict], columns: list[str]) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
     lines += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
     return "\n".join(lines)
-
-
-def arg_parser(doc: str, out_default: str, scene_choices=None) -> argparse.ArgumentParser:
-    """The options every benchmark script takes: --device --data --out --small --frames [--scenes]."""
-    p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
-    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
-    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
-    p.add_argument("--out", default=out_default, help="output folder")
-    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
-    p.add_argument("--frames", type=int, default=None, help="orbit cameras per measurement (default 20)")
-    if scene_choices is not None:
-        p.add_argument("--scenes", nargs="+", default=None, choices=scene_choices)
-    return p

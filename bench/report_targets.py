@@ -10,6 +10,25 @@ from __future__ import annotations
 from .report_util import f as _f
 from .report_util import md_table
 
+#: The targets of issues #9, #10 and #17 and their limits (ms, ×, frames/s or a fraction); the rows
+#: below judge each against its limit here, and the items of ``bench.run_gpu`` name the ones they measure.
+TARGETS = {
+    "frame": 0.75,  # uint8 frame to host, ms median
+    "gpu": 0.35,  # GPU time of the march, ms
+    "pyvista": 40.0,  # PyVista's frame time over warpvol's
+    "throughput": 1500.0,  # render_many orbit, uint8 frames/s
+    "host_work": 0.1,  # host ms per render_device
+    "default_error": 1 / 255,  # mean error of the default settings against the converged reference
+    "skip_speedup": 3.0,  # GPU time of no skipping over the best skip mode
+    "lossless": 0.0,  # max |Δ| of a skipped frame against none (the records' ``lossless``)
+    "rebuild_chebyshev": 1.0,  # skip-map rebuild, 512×512×255, B = 4, ms
+    "rebuild_anisotropic": 2.0,
+    "viewer_drag": 6.0,  # mouse event → encoded frame while dragging, ms median
+    "viewer_still": 15.0,  # full-quality still frame, ms
+    "viewer_tf": 8.0,  # transfer-function edit → new frame, ms
+}
+T = TARGETS
+
 
 def _one(recs, **match):
     return next((r for r in recs if all(r.get(k) == v for k, v in match.items())), None)
@@ -48,44 +67,44 @@ def targets(frame: list[dict], skip: list[dict], err: list[dict], viewer: list[d
     pv = _one(frame, kind="pyvista")
     many = _one(frame, kind="render_many", reuse_buffers=True)
     if u8:
-        rows.append(_row(f"uint8 frame to host ≤ 0.75 ms median ({u8['scene']}, {u8['tf']}, "
+        rows.append(_row(f"uint8 frame to host ≤ {_f(T['frame'])} ms median ({u8['scene']}, {u8['tf']}, "
                          f"{u8['width']}×{u8['height']})",
                          f"render {_f(u8['frame_ms'])} ms; render_many {_f(many and many['per_frame_ms'])} ms a frame",
-                         u8["frame_ms"] <= 0.75, _limit_of_frame(u8)))
-        rows.append(_row("GPU time ≤ 0.35 ms (CUDA events around the march)", f"{_f(u8.get('gpu_ms'))} ms",
-                         None if u8.get("gpu_ms") is None else u8["gpu_ms"] <= 0.35,
+                         u8["frame_ms"] <= T["frame"], _limit_of_frame(u8)))
+        rows.append(_row(f"GPU time ≤ {_f(T['gpu'])} ms (CUDA events around the march)", f"{_f(u8.get('gpu_ms'))} ms",
+                         None if u8.get("gpu_ms") is None else u8["gpu_ms"] <= T["gpu"],
                          f"samples/ray {_f(u8.get('mean_samples'))}, steps/ray {_f(u8.get('mean_steps'))}, "
                          f"lookups/ray {_f(u8.get('mean_lookups'))}"))
     else:
-        rows += [_unmeasured("uint8 frame to host ≤ 0.75 ms median"),
-                 _unmeasured("GPU time ≤ 0.35 ms (CUDA events around the march)")]
+        rows += [_unmeasured(f"uint8 frame to host ≤ {_f(T['frame'])} ms median"),
+                 _unmeasured(f"GPU time ≤ {_f(T['gpu'])} ms (CUDA events around the march)")]
     if pv and u8 and pv.get("ratio"):
-        rows.append(_row("≥ 40× PyVista's frame (uint8 render, same scene and cameras)",
+        rows.append(_row(f"≥ {_f(T['pyvista'])}× PyVista's frame (uint8 render, same scene and cameras)",
                          f"{_f(pv['ratio'])}× ({_f(pv['pyvista_ms'])} vs {_f(u8['frame_ms'])} ms); render_many "
-                         f"{_f(pv['ratio_render_many'])}×", pv["ratio"] >= 40, _limit_of_frame(u8)))
+                         f"{_f(pv['ratio_render_many'])}×", pv["ratio"] >= T["pyvista"], _limit_of_frame(u8)))
     else:
-        rows.append(_unmeasured("≥ 40× PyVista's frame"))
+        rows.append(_unmeasured(f"≥ {_f(T['pyvista'])}× PyVista's frame"))
     thr = _one(frame, kind="throughput", reuse_buffers=True) or _one(frame, kind="throughput")
     if thr:
-        rows.append(_row("render_many orbit ≥ 1500 uint8 frames/s on the host",
+        rows.append(_row(f"render_many orbit ≥ {_f(T['throughput'])} uint8 frames/s on the host",
                          f"{_f(thr['fps'])} frames/s over {thr['frames']} frames (reuse_buffers={thr['reuse_buffers']})",
-                         thr["fps"] >= 1500, f"per frame {_f(thr['ms_per_frame'])} ms against GPU "
+                         thr["fps"] >= T["throughput"], f"per frame {_f(thr['ms_per_frame'])} ms against GPU "
                          f"{_f(u8 and u8.get('gpu_ms'))} ms + copy {_f(u8 and u8.get('copy_ms'))} ms"))
     else:
-        rows.append(_unmeasured("render_many orbit ≥ 1500 uint8 frames/s on the host"))
+        rows.append(_unmeasured(f"render_many orbit ≥ {_f(T['throughput'])} uint8 frames/s on the host"))
     hw = _one(frame, kind="host_work")
     if hw:
-        rows.append(_row("≤ 0.1 ms host work per render_device", f"busy {_f(hw['host_busy_ms'])} ms, idle "
-                         f"{_f(hw['host_idle_ms'])} ms", hw["host_busy_ms"] <= 0.1,
+        rows.append(_row(f"≤ {_f(T['host_work'])} ms host work per render_device", f"busy {_f(hw['host_busy_ms'])} ms, idle "
+                         f"{_f(hw['host_idle_ms'])} ms", hw["host_busy_ms"] <= T["host_work"],
                          f"launch {_f(u8 and u8.get('launch_ms'))} ms of the idle host set-up {_f(u8 and u8.get('host_ms'))} ms"))
     else:
-        rows.append(_unmeasured("≤ 0.1 ms host work per render_device"))
+        rows.append(_unmeasured(f"≤ {_f(T['host_work'])} ms host work per render_device"))
     default = [r for r in err if r.get("kind") == "sweep" and r.get("default")]
     if default:
         worst = max(default, key=lambda r: r["mean_abs"])
         rows.append(_row("default settings within 1/255 mean error of the converged reference",
                          f"{_f(worst['mean_abs'])} ({worst.get('scene')}); 1/255 = 3.9e-3",
-                         worst["mean_abs"] <= 1 / 255, "step and interpolation (see the error sweep)"))
+                         worst["mean_abs"] <= T["default_error"], "step and interpolation (see the error sweep)"))
     return rows + _skip_targets(skip) + _viewer_targets(viewer)
 
 
@@ -95,22 +114,23 @@ def _skip_targets(skip: list[dict]) -> list[dict]:
         cands = [r for r in skip if r.get("kind") == "frame" and r.get("scene") == scene and r.get("skip") != "none"
                  and (tf is None or r.get("tf") == tf) and r.get("gpu_speedup_vs_none")]
         if not cands:
-            rows.append(_unmeasured(f"skipping ≥ 3× GPU time over none, {scene}" + (f" {tf}" if tf else "")))
+            rows.append(_unmeasured(f"skipping ≥ {_f(T['skip_speedup'])}× GPU time over none, {scene}" + (f" {tf}" if tf else "")))
             continue
         best = max(cands, key=lambda r: r["gpu_speedup_vs_none"])
         none = _one(skip, kind="frame", scene=scene, tf=best["tf"], skip="none")
         cut = none["mean_samples"] / best["mean_samples"] if none and best["mean_samples"] else None
-        rows.append(_row(f"skipping ≥ 3× GPU time over none, {scene} {best['tf']}",
+        rows.append(_row(f"skipping ≥ {_f(T['skip_speedup'])}× GPU time over none, {scene} {best['tf']}",
                          f"best {_f(best['gpu_speedup_vs_none'])}× ({best['skip']}, B = {best['block_size']}; GPU "
                          f"{_f(none and none.get('gpu_ms'))} → {_f(best.get('gpu_ms'))} ms)",
-                         best["gpu_speedup_vs_none"] >= 3,
+                         best["gpu_speedup_vs_none"] >= T["skip_speedup"],
                          f"samples/ray cut {_f(cut)}×; steps/ray {_f(best['mean_steps'])}, lookups/ray "
                          f"{_f(best['mean_lookups'])} remain"))
     lossless = [r for r in skip if "lossless" in r]
     if lossless:
         rows.append(_row("skipping is lossless (max |Δ| = 0 against none)", f"{sum(r['lossless'] for r in lossless)}"
                          f" of {len(lossless)} rows", all(r["lossless"] for r in lossless), "–"))
-    for mode, limit in (("chebyshev", 1.0), ("anisotropic", 2.0), ("euclidean", None)):
+    for mode, limit in (("chebyshev", T["rebuild_chebyshev"]), ("anisotropic", T["rebuild_anisotropic"]),
+                        ("euclidean", None)):
         r = next((x for x in skip if x.get("kind") == "rebuild" and x.get("block_size") == 4 and _stacked(x)
                   and _rebuild_mode(x) == mode), None)
         if r:
@@ -137,18 +157,18 @@ def _stacked(r: dict) -> bool:
 def _viewer_targets(viewer: list[dict]) -> list[dict]:
     v = next((x for x in viewer if x.get("median_drag_ms") is not None), None)
     if v is None:
-        return [_unmeasured("viewer: mouse event → encoded frame ≤ 6 ms median while dragging"),
-                _unmeasured("viewer: full-quality still frame ≤ 15 ms"),
-                _unmeasured("viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included")]
+        return [_unmeasured(f"viewer: mouse event → encoded frame ≤ {_f(T['viewer_drag'])} ms median while dragging"),
+                _unmeasured(f"viewer: full-quality still frame ≤ {_f(T['viewer_still'])} ms"),
+                _unmeasured(f"viewer: transfer-function edit → new frame ≤ {_f(T['viewer_tf'])} ms, skip-map rebuild included")]
     where = f"{v['scene']}, {v['size']}², drag frames {v['interactive_size']}²"
-    return [_row(f"viewer: mouse event → encoded frame ≤ 6 ms median while dragging ({where})",
-                 f"{_f(v['median_drag_ms'])} ms", v["median_drag_ms"] <= 6,
+    return [_row(f"viewer: mouse event → encoded frame ≤ {_f(T['viewer_drag'])} ms median while dragging ({where})",
+                 f"{_f(v['median_drag_ms'])} ms", v["median_drag_ms"] <= T["viewer_drag"],
                  f"render {_f(v['median_drag_render_ms'])} ms, encode {_f(v['median_drag_encode_ms'])} ms"),
-            _row(f"viewer: full-quality still frame ≤ 15 ms ({v['scene']}, {v['size']}²)",
-                 f"{_f(v['median_still_ms'])} ms", v["median_still_ms"] <= 15,
+            _row(f"viewer: full-quality still frame ≤ {_f(T['viewer_still'])} ms ({v['scene']}, {v['size']}²)",
+                 f"{_f(v['median_still_ms'])} ms", v["median_still_ms"] <= T["viewer_still"],
                  f"render {_f(v['median_still_render_ms'])} ms, encode {_f(v['median_still_encode_ms'])} ms"),
-            _row("viewer: transfer-function edit → new frame ≤ 8 ms, skip-map rebuild included",
-                 f"{_f(v['median_tf_edit_ms'])} ms", v["median_tf_edit_ms"] <= 8,
+            _row(f"viewer: transfer-function edit → new frame ≤ {_f(T['viewer_tf'])} ms, skip-map rebuild included",
+                 f"{_f(v['median_tf_edit_ms'])} ms", v["median_tf_edit_ms"] <= T["viewer_tf"],
                  f"transfer function + skip maps {_f(v['median_tf_update_ms'])} ms")]
 
 

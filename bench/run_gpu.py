@@ -5,7 +5,8 @@
     python -m bench.run_gpu --out $OUT --only "frame" "skip"      # some items
     python -m bench.run_gpu --small --device cpu --out /tmp/x     # smoke test of the whole list
 
-The work is a list of items (:func:`work_list`), issue #9's targets first: the uint8 frame on the
+The work is one table of items (:func:`items`: name, function, arguments, the targets it measures),
+issue #9's targets first: the uint8 frame on the
 512 px phantom delivered to host memory with PyVista in the same run, ``render_many`` throughput
 and host work (:mod:`bench.bench_frame`), every skip mode × block size and the skip-map rebuilds at
 512×512×255 (:mod:`bench.bench_skip`), then PyVista on the phantom, feature costs, the error
@@ -21,11 +22,14 @@ packed into ``images.tar``. A summary table of the headline numbers and checks i
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tarfile
 import tempfile
 import time
 import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +39,7 @@ import warpvol as wv
 
 from . import bench_error, bench_features, bench_frame, bench_pyvista, bench_skip, common, scenes
 from .timing import measure
+
 
 def environment(device) -> dict:
     """:func:`bench.common.environment` plus the OpenGL renderer VTK draws with (GPU, not llvmpipe?)."""
@@ -88,95 +93,91 @@ def _pack_images(folder: Path, tar_path: Path, budget: int = 14 << 20) -> None:
             total += size
 
 
-def scaling(device, sizes=(256, 512, 1024), image=(1024, 1024), frames: int = 20, log=print) -> list[dict]:
+def scaling(b: common.Bench, sizes=(256, 512, 1024)) -> list[dict]:
     """warpvol frame time against volume size: the synthetic blobs at n³, fixed world box."""
     out = []
     for n in sizes:
         vol, tfs = scenes.load_scene("synthetic1024", size=n)
-        tf = next(iter(tfs.values()))
-        cams = common.orbit(vol, frames)
+        cams = common.orbit(vol, b.frames)
         for skip in ("none", "chebyshev"):
-            r = wv.Renderer(vol, tf, device=device, skip=skip)
-            s = r.settings.replace(width=image[0], height=image[1], step=r.default_step())
+            r = wv.Renderer(vol, next(iter(tfs.values())), device=b.device, skip=skip)
+            s = r.settings.replace(width=b.size[0], height=b.size[1], step=r.default_step())
             r.render(cams[0], s)
             m = measure(r, cams, s, read_back=False, with_breakdown=False)
-            rec = dict(scene="synthetic", n=n, dims=list(vol.dims), skip=skip, width=image[0], height=image[1],
+            rec = dict(scene="synthetic", n=n, dims=list(vol.dims), skip=skip, width=s.width, height=s.height,
                        step_mm=s.step, block_size=s.block_size, rebuild_ms=r.last_tf_update_ms, **m)
             out.append(rec)
-            log(f"synthetic {n:5d}^3 {skip:9s} {rec['kernel_ms']:8.3f} ms  gpu {rec['gpu_ms'] or float('nan'):8.3f}"
-                f"  samples {rec['mean_samples']:.1f}")
+            b.say(f"synthetic {n:5d}^3 {skip:9s} {rec['kernel_ms']:8.3f} ms  gpu {rec['gpu_ms'] or float('nan'):8.3f}"
+                  f"  samples {rec['mean_samples']:.1f}")
             del r
     return out
 
 
-def viewer(dev, data, scene: str, small: bool) -> list[dict]:
+def viewer(b: common.Bench, scene: str) -> list[dict]:
     """:func:`bench.bench_viewer.run` in this process, its record kept in ``bench_frame.json`` (kind
     ``viewer``: the device returns at most 8 files). The smoke run drags at 64² (1024² takes minutes
     on a 2-core CPU); its events, stills and edits are fewer but each one goes the same way."""
     from . import bench_viewer  # trame-rca: without it this item fails alone, the others still run
 
-    kw = dict(size=64, events=6, stills=2, edits=2) if small else dict(size=1024)
-    return [dict(bench_viewer.run(dev, data, scene, **kw), kind="viewer")]
+    kw = dict(size=64, events=6, stills=2, edits=2) if b.small else dict(size=1024)
+    return [dict(bench_viewer.run(b.device, b.data, scene, **kw), kind="viewer")]
 
 
-def work_list(args, log, small: bool):
-    """(name, output JSON, thunk) in the order the run does them: the headline numbers first, so a
-    run cut short by the device's time limit still has them."""
-    dev, data = args.device, args.data
-    frames = 2 if small else 20
-    size = (32, 32) if small else (1024, 1024)
-    sizes = ((32, 32),) if small else ((512, 512), (1024, 1024))
-    images = Path(tempfile.mkdtemp(prefix="warpvol-images-"))  # outside --out: only the tar travels
-    B = (2, 4) if small else bench_skip.BLOCK_SIZES
-    main_scene = "sample128" if small else "phantom512"
+@dataclass(frozen=True)
+class Item:
+    """One row of the work table."""
 
-    def pv(name, sz=sizes, blendings=bench_pyvista.BLENDINGS):
-        return lambda: bench_pyvista.run(dev, data, sz, frames, out_dir=images, scene_names=(name,),
-                                         blendings=blendings, synthetic_size=48 if small else None, log=log)
+    name: str
+    """What ``--only`` matches and the log names."""
+    output: str
+    """The JSON file under ``--out`` its records join."""
+    fn: Callable[..., list[dict]]
+    """Called as ``fn(bench, **args)``; returns JSON-ready records."""
+    args: dict = field(default_factory=dict)
+    targets: tuple[str, ...] = ()
+    """Keys of :data:`bench.report_targets.TARGETS` judged on its records."""
 
-    def skip(name):
-        # The smoke test skips the rebuild timing of the 256³ scenes: minutes on a CPU, nothing new.
-        return lambda: bench_skip.run(dev, data, size, frames, scene_names=(name,), block_sizes=B,
-                                      rebuild_dims=None, repeats=3 if small else 20,
-                                      scene_rebuilds=not small or name == main_scene, log=log)
 
-    def err(name, analytic=False):
-        asize = bench_error.SMALL_ANALYTIC_SIZE if small else bench_error.ANALYTIC_SIZE
-        return lambda: bench_error.run(dev, data, (32, 32) if small else size, 3 if small else frames,
-                                       scene_names=(name,) if name else (), analytic=analytic,
-                                       analytic_size=asize, log=log)
-
-    frame_kw = dict(bench_frame.SMALL) if small else dict(scene="phantom512", size=size, frames=frames)
-    rebuild_scene = "sample128" if small else "phantom512"
-    rebuild = (lambda: bench_skip.rebuild_stacked(data, B, dev, 3, 60, "sample128", log)) if small else (
-        lambda: bench_skip.rebuild_stacked(data, B, dev, 20, 255, "phantom512", log))
-    items = [(f"frame {main_scene}", "bench_frame.json", lambda: bench_frame.run(dev, data, log=log, **frame_kw)),
-             (f"skip {main_scene}", "bench_skip.json", skip(main_scene)),
-             (f"rebuild {rebuild_scene} stacked", "bench_skip.json", rebuild),
-             ("skip embryo", "bench_skip.json", skip("embryo")),
-             ("skip engine", "bench_skip.json", skip("engine")),
-             (f"pyvista {main_scene}", "bench_pyvista.json", pv(main_scene)),
-             ("features", "bench_features.json", lambda: bench_features.run(
-                 dev, data, scene=main_scene, size=size, frames=frames, log=log)),
-             (f"error {main_scene}", "bench_error.json", err(main_scene)),
-             ("error analytic", "bench_error.json", err(None, analytic=True))]
-    items.append(("viewer", "bench_frame.json", lambda: viewer(dev, data, main_scene, small)))
-    if not small:
-        items += [("pyvista embryo", "bench_pyvista.json", pv("embryo")),
-                  ("pyvista engine", "bench_pyvista.json", pv("engine")),
-                  ("skip body512", "bench_skip.json", skip("body512")),
-                  ("pyvista phantom512 1920x1080", "bench_pyvista.json", pv("phantom512", ((1920, 1080),),
-                                                                              ("composite",))),
-                  ("pyvista body512", "bench_pyvista.json", pv("body512")),
-                  ("pyvista sample128", "bench_pyvista.json", pv("sample128")),
-                  ("error engine", "bench_error.json", err("engine")),
-                  ("scaling", "bench_scaling.json", lambda: scaling(dev, (256, 512, 1024), size, frames, log=log)),
-                  # 1024³ uint16 (2 GiB) once, at one size: it shows how the cost grows with size
-                  ("pyvista synthetic1024", "bench_pyvista.json", pv("synthetic1024", ((1024, 1024),),
-                                                                      ("composite",)))]
-    else:
-        items.append(("scaling", "bench_scaling.json", lambda: scaling(dev, (16, 32), size, frames, log=log)))
-    return items, images, dict(size=list(size), frames=frames, block_sizes=list(B))
+def items(small: bool) -> list[Item]:
+    """The work table, in the order the run does it: the headline numbers first, so a run cut short by
+    the device's time limit still has them. ``small``: the CPU smoke run's scenes and sizes."""
+    main = "sample128" if small else "phantom512"
+    F, S, P, E = "bench_frame.json", "bench_skip.json", "bench_pyvista.json", "bench_error.json"
+    frame = dict(scene="sample128", frames=3, orbit_frames=6, host_calls=5) if small else dict(scene="phantom512")
+    # The smoke run skips the rebuild timing of the 256³ scenes: minutes on a CPU, nothing new.
+    skip = dict(repeats=3, scene_rebuilds=False) if small else {}
+    sweep = bench_error.ErrorSweep(analytic_size=(48, 48) if small else (512, 512))
+    pv = {} if small else dict(sizes=((512, 512), (1024, 1024)))
+    table = [
+        Item(f"frame {main}", F, bench_frame.run, frame, ("frame", "gpu", "pyvista", "throughput", "host_work")),
+        Item(f"skip {main}", S, bench_skip.run, {**skip, "scene": main, "scene_rebuilds": True},
+             ("skip_speedup", "lossless")),
+        Item(f"rebuild {main} stacked", S, bench_skip.rebuild_stacked,
+             dict(scene=main, nz=60, repeats=3) if small else dict(scene=main, nz=255, repeats=20),
+             ("rebuild_chebyshev", "rebuild_anisotropic")),
+        Item("skip embryo", S, bench_skip.run, dict(scene="embryo", **skip), ("skip_speedup", "lossless")),
+        Item("skip engine", S, bench_skip.run, dict(scene="engine", **skip), ("lossless",)),
+        Item(f"pyvista {main}", P, bench_pyvista.run, dict(scene=main, **pv)),
+        Item("features", "bench_features.json", bench_features.run, dict(scene=main)),
+        Item(f"error {main}", E, bench_error.run, dict(scene=main, sweep=sweep), ("default_error",)),
+        Item("error analytic", E, bench_error.run, dict(sweep=sweep)),
+        Item("viewer", F, viewer, dict(scene=main), ("viewer_drag", "viewer_still", "viewer_tf")),
+    ]
+    if small:
+        return table + [Item("scaling", "bench_scaling.json", scaling, dict(sizes=(16, 32)))]
+    return table + [
+        Item("pyvista embryo", P, bench_pyvista.run, dict(scene="embryo", **pv)),
+        Item("pyvista engine", P, bench_pyvista.run, dict(scene="engine", **pv)),
+        Item("skip body512", S, bench_skip.run, dict(scene="body512"), ("lossless",)),
+        Item("pyvista phantom512 1920x1080", P, bench_pyvista.run,
+             dict(scene="phantom512", sizes=((1920, 1080),), blendings=("composite",))),
+        Item("pyvista body512", P, bench_pyvista.run, dict(scene="body512", **pv)),
+        Item("pyvista sample128", P, bench_pyvista.run, dict(scene="sample128", **pv)),
+        Item("error engine", E, bench_error.run, dict(scene="engine", sweep=sweep)),
+        Item("scaling", "bench_scaling.json", scaling, dict(sizes=(256, 512, 1024))),
+        # 1024³ uint16 (2 GiB) once, at one size: it shows how the cost grows with size
+        Item("pyvista synthetic1024", P, bench_pyvista.run,
+             dict(scene="synthetic1024", sizes=((1024, 1024),), blendings=("composite",)))]
 
 
 def summary(results: dict) -> str:
@@ -244,18 +245,22 @@ def main(argv=None) -> int:
 
     env = environment(args.device)
     log(f"environment: {env}")
-    items, images, settings = work_list(args, log, args.small)
+    images = Path(tempfile.mkdtemp(prefix="warpvol-images-"))  # outside --out: only the tar travels
+    size = common.SMALL if args.small else common.Bench()
+    b = dataclasses.replace(size, device=args.device, data=args.data, images=images, log=log)
+    settings = dict(size=list(b.size), frames=b.frames, block_sizes=list(b.block_sizes), small=b.small)
     results: dict[str, list] = {}
     errors: list[dict] = []
     skipped = []
     missing: list[dict] = []
-    for name, fname, thunk in items:
+    for item in items(b.small):
+        name, fname = item.name, item.output
         if args.only and not any(name.startswith(o) for o in args.only):
             continue
         if args.deadline is not None and time.perf_counter() - start > args.deadline:
             skipped.append(name)
             continue
-        recs = _guarded(name, thunk, log, errors, missing)
+        recs = _guarded(name, lambda: item.fn(b, **item.args), log, errors, missing)
         results.setdefault(fname, []).extend(recs)
         meta = dict(env, **settings, errors=[e for e in errors], not_run=skipped, missing_data=missing)
         common.write_json(out / fname, results[fname], meta=meta)

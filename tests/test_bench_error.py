@@ -1,4 +1,4 @@
-"""bench/bench_error.py at tiny sizes: the closed forms, the convergence orders, and the --small run."""
+"""bench/bench_error.py at tiny sizes: the convergence orders against warpvol.analytic, and the smoke run."""
 
 import json
 import math
@@ -13,9 +13,9 @@ if str(ROOT) not in sys.path:  # `bench` is a folder beside `tests`, not an inst
     sys.path.insert(0, str(ROOT))
 
 from bench import bench_error as be  # noqa: E402
+from bench import common, run_gpu  # noqa: E402
 
-import warpvol as wv  # noqa: E402
-from warpvol.metrics import max_abs, mean_abs  # noqa: E402
+from warpvol import analytic as an  # noqa: E402
 from warpvol.reference import render_reference  # noqa: E402
 
 #: A harness test: it runs the benchmark code (deselect with -m "not slow").
@@ -26,91 +26,7 @@ pytestmark = pytest.mark.slow
 ORDER_TOLERANCE = 0.2
 
 
-def _render(case, device, size, step, interpolation="exact"):
-    r = wv.Renderer(case.volume, case.tf, device=device)
-    img = r.render(case.camera, width=size[0], height=size[1], interpolation=interpolation, skip="none",
-                   step=step, early_termination=None)
-    return wv.composite(img).astype(np.float64)
-
-
-# -- the closed forms themselves -------------------------------------------------------------
-def test_opacity_depth_is_the_integral_of_kappa():
-    tf = be.LayerCase().tf
-    v = np.linspace(-5.0, 70.0, 300001)
-    k = be.kappa(tf, v)
-    numeric = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(v))])
-    closed = be.opacity_depth(tf, v) - be.opacity_depth(tf, v[0])
-    assert closed[-1] > 0.5  # the layer is there
-    np.testing.assert_allclose(closed, numeric, rtol=0, atol=1e-8)
-    # Beyond the control points the opacity is clamped: constant extinction, here 0.
-    assert be.opacity_depth(tf, 80.0) == pytest.approx(be.opacity_depth(tf, 63.0), abs=1e-12)
-
-
-def test_clipped_rays_match_the_chord_of_the_box():
-    case = be.BoxCase(parallel=True)
-    _, _, t0, t1, hit = be.clipped_rays(case.volume, case.camera, 32, 32)
-    # Parallel along +y from the plane y = -100: the box y in [0, 64] is crossed from t = 100 to 164.
-    assert hit.any() and not hit.all()
-    np.testing.assert_array_equal(t0[hit], 100.0)
-    np.testing.assert_array_equal(t1[hit], 164.0)
-
-
-def test_box_parallel_is_one_sample_too_many(device):
-    """Both faces on the lattice: N = L/s + 1 samples, error exactly one sample's opacity, per pixel."""
-    case = be.BoxCase(parallel=True)
-    size, step = (24, 24), 0.25
-    rgb = _render(case, device, size, step)
-    exact, _ = case.exact(*size)
-    _, _, _, _, hit = be.clipped_rays(case.volume, case.camera, *size)
-    L = 64.0
-    predicted = case.color * np.exp(-case.kappa * L) * -np.expm1(-case.kappa * step)
-    err = rgb - exact
-    np.testing.assert_allclose(err[hit], np.broadcast_to(predicted, err[hit].shape), rtol=0, atol=2e-6)
-    np.testing.assert_array_equal(rgb[~hit], 0.0)
-
-
-@pytest.mark.parametrize("make", [lambda: be.BoxCase(parallel=False), be.LayerCase], ids=["box", "layer"])
-def test_closed_form_against_warpvol_fine_step(device, make):
-    case = make()
-    size, step = (32, 32), 1.0 / 16.0
-    rgb = _render(case, device, size, step)
-    exact, mask = case.exact(*size)
-    assert mask.sum() > 50 and exact[mask].max() > 0.3  # a real picture, not an empty one
-    if isinstance(case, be.BoxCase):
-        # |exp(-kappa (L + e)) - exp(-kappa L)| <= kappa |e| and |e| < step.
-        assert max_abs(rgb, exact) <= case.kappa * step * case.color.max() + 1e-6
-        assert mean_abs(rgb, exact) < 1e-4
-    else:
-        assert max_abs(rgb[mask], exact[mask]) < 1e-5
-    # The renderer is exactly the documented lattice sum, to float32 round-off, at a fine step and
-    # at a coarse one (where the lattice's own error is large) ...
-    assert max_abs(rgb, case.image(case.lattice_depth(*size, step))) < 5e-6
-    coarse = _render(case, device, size, 1.0)
-    assert max_abs(coarse, case.image(case.lattice_depth(*size, 1.0))) < 5e-6
-    # ... and a lattice shifted by half a step, as good an approximation, is told apart.
-    assert max_abs(coarse, case.image(_shifted_lattice_depth(case, size, 1.0))) > 1e-4
-
-
-def _shifted_lattice_depth(case, size, step):
-    oi, di, t0, t1, hit = be.clipped_rays(case.volume, case.camera, *size)
-    k0, n = be.lattice_counts(t0 - 0.5 * step, t1 - 0.5 * step, hit, step)
-    tau = np.zeros(hit.shape)
-    for k in range(int(n.max())):
-        t = (k0 + k + 0.5) * step
-        tau += np.where(k < n, case.kappa_at(oi + di * t[..., None]), 0.0)
-    return tau * step
-
-
-# -- convergence order -----------------------------------------------------------------------
-def test_fit_order_recovers_a_power_law():
-    s = np.array([2.0, 1.0, 0.5, 0.25])
-    f = be.fit_order(s, 3.0 * s**1.5)
-    assert f["order"] == pytest.approx(1.5, abs=1e-12)
-    assert f["local_orders"] == pytest.approx([1.5, 1.5, 1.5])
-    assert math.isnan(be.fit_order([1.0, 0.5], [0.0, None])["order"])
-
-
-@pytest.mark.parametrize("make", [lambda: be.BoxCase(parallel=False), be.LayerCase], ids=["box", "layer"])
+@pytest.mark.parametrize("make", [lambda: an.BoxCase(parallel=False), an.LayerCase], ids=["box", "layer"])
 def test_convergence_order(device, make):
     case = make()
     recs = be.run_analytic(case, device, (32, 32), interpolations=("exact",), log=None)
@@ -119,7 +35,7 @@ def test_convergence_order(device, make):
     fits = {r["metric"]: r for r in recs if r["kind"] == "fit"}
     for metric in ("mean_abs", "max_abs"):
         assert fits[metric]["order"] == pytest.approx(case.expected_order, abs=ORDER_TOLERANCE), fits[metric]
-    if isinstance(case, be.LayerCase):
+    if isinstance(case, an.LayerCase):
         # Rays cut inside the layer by a side face keep the O(step) jump of the box.
         assert fits["max_abs_all"]["order"] == pytest.approx(1.0, abs=ORDER_TOLERANCE)
 
@@ -128,13 +44,16 @@ def test_convergence_order(device, make):
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench_error")
-    assert be.main(["--small", "--device", "cpu", "--out", str(out)]) == 0
+    assert run_gpu.main(["--small", "--device", "cpu", "--out", str(out), "--only", "error"]) == 0
 
     def strict(name):
         raise ValueError(f"non-finite JSON constant {name}")
 
     return json.loads((out / "bench_error.json").read_text(), parse_constant=strict)
 
+
+#: What the smoke run's error items sweep: its scene, at its sizes.
+SCENES, SWEEP, SMALL = ("sample128",), be.ErrorSweep(), common.SMALL
 
 SWEEP_KEYS = {"kind", "scene", "tf", "interpolation", "skip", "step_vox", "step_mm", "default", "kernel_ms", "ms",
               "kernel_ms_all", "ms_all", "mean_abs", "max_abs", "psnr", "ssim", "mean_samples", "early_termination"}
@@ -146,14 +65,14 @@ def test_small_run_writes_the_records(small_run):
     kinds = {r["kind"] for r in records}
     assert kinds == {"reference", "sweep", "analytic", "fit"}
     sweep = [r for r in records if r["kind"] == "sweep"]
-    assert {r["scene"] for r in sweep} == set(be.SMALL_SCENES)
-    n_settings = len(be.STEPS_VOX) * (len(be.INTERPOLATIONS) * len(be.SKIPS) + len(be.NO_ERT))
-    assert len(sweep) == len(be.SMALL_SCENES) * (n_settings + 1)
-    assert sum(r["early_termination"] is None for r in sweep) == len(be.SMALL_SCENES) * len(be.STEPS_VOX) * 2
-    assert sum(r["default"] for r in sweep) == len(be.SMALL_SCENES)
+    assert {r["scene"] for r in sweep} == set(SCENES)
+    n_settings = len(SWEEP.steps_vox) * (len(SWEEP.interpolations) * len(SWEEP.skips) + len(SWEEP.no_ert))
+    assert len(sweep) == len(SCENES) * (n_settings + 1)
+    assert sum(r["early_termination"] is None for r in sweep) == len(SCENES) * len(SWEEP.steps_vox) * 2
+    assert sum(r["default"] for r in sweep) == len(SCENES)
     for r in sweep:
         assert SWEEP_KEYS <= set(r), SWEEP_KEYS - set(r)
-        assert len(r["kernel_ms_all"]) == len(r["ms_all"]) == be.SMALL_FRAMES
+        assert len(r["kernel_ms_all"]) == len(r["ms_all"]) == SMALL.frames
         for key in ("kernel_ms", "ms", "mean_abs", "max_abs", "psnr", "mean_samples"):
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0, (key, r)
     analytic = [r for r in records if r["kind"] == "analytic"]
@@ -161,7 +80,7 @@ def test_small_run_writes_the_records(small_run):
     for r in analytic:
         assert math.isfinite(r["mean_abs"]) and math.isfinite(r["max_abs"]) and r["max_abs"] > 0
     fits = [r for r in records if r["kind"] == "fit"]
-    assert {r["scene"] for r in fits} == {r["scene"] for r in analytic} | set(be.SMALL_SCENES)
+    assert {r["scene"] for r in fits} == {r["scene"] for r in analytic} | set(SCENES)
     for r in fits:
         assert math.isfinite(r["order"]) and r["order"] > 0.5, r  # every error shrinks with the step
         if r["expected_order"] is not None:
@@ -173,15 +92,15 @@ def test_small_run_reference_is_the_float64_reference(small_run):
     from bench import common, scenes
 
     ref = [r for r in small_run["records"] if r["kind"] == "reference"]
-    assert len(ref) == len(be.SMALL_SCENES)
-    size = [min(a, b) for a, b in zip(be.SMALL_SIZE, be.REF_SIZE)]
+    assert len(ref) == len(SCENES)
+    size = [min(a, b) for a, b in zip(SMALL.size, SWEEP.ref_size)]
     for r in ref:
         assert r["renderer"].startswith("warpvol.reference.render_reference")
         assert [r["ref_width"], r["ref_height"]] == size
         vol, tfs = scenes.load_scene(r["scene"])
         h = float(np.min(vol.spacing))
         img = render_reference(vol, tfs[r["tf"]], common.orbit(vol, 1)[0], width=size[0], height=size[1],
-                               step=be.REF_STEP_VOX * h, early_termination=None)[..., :3]
+                               step=SWEEP.ref_step_vox * h, early_termination=None)[..., :3]
         assert r["ref_mean"] == pytest.approx(float(img.mean()), rel=1e-12) and r["ref_mean"] > 0.01
     for r in small_run["records"]:
         if r["kind"] == "sweep":
@@ -194,7 +113,7 @@ def test_small_run_errors_shrink_with_the_step(small_run):
     for r in records:
         if r["kind"] in ("sweep", "analytic") and r["interpolation"] == "exact" and not r["default"]:
             groups.setdefault((r["scene"], r["skip"], r["early_termination"]), []).append(r)
-    assert len(groups) == len(be.SMALL_SCENES) * (len(be.SKIPS) + 1) + 3
+    assert len(groups) == len(SCENES) * (len(SWEEP.skips) + 1) + 3
     for key, rs in groups.items():
         rs.sort(key=lambda r: -r["step_vox"])
         errs = [r["mean_abs"] for r in rs]
