@@ -7,6 +7,7 @@ Nothing here asserts a timing; only that times were recorded where they can be m
 import dataclasses
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,6 +180,23 @@ def test_stacked_volume_for_the_rebuild_target():
 def test_unknown_scene_lists_the_valid_ones():
     with pytest.raises(ValueError, match="phantom512"):
         scenes.load_scene("nope")
+
+
+def test_the_work_table_measures_every_target_once_per_run():
+    from bench import report_targets
+
+    for small in (False, True):
+        table = run_gpu.items(small)
+        names = [i.name for i in table]
+        assert len(set(names)) == len(names), names  # --only and the log tell items apart by name
+        named = {t for i in table for t in i.targets}
+        assert named == set(report_targets.TARGETS), named ^ set(report_targets.TARGETS)
+    # every --only prefix of the GPU session (bench/gpu_session.sh) picks at least one item
+    script = (Path(run_gpu.__file__).parent / "gpu_session.sh").read_text()
+    prefixes = [p for only in re.findall(r'--only((?: "[^"]+")+)', script) for p in re.findall(r'"([^"]+)"', only)]
+    assert len(prefixes) >= 5, prefixes
+    full = [i.name for i in run_gpu.items(False)]
+    assert all(any(n.startswith(p) for n in full) for p in prefixes), (prefixes, full)
 
 
 def test_deadline_stops_new_items(tmp_path):
