@@ -107,7 +107,7 @@ def run_analytic(case: AnalyticCase, device=None, size=(512, 512), steps_vox=ANA
             rgba = renderer.render(case.camera, width=width, height=height, interpolation=interp, skip="none",
                                    step=step, early_termination=None)
             render_ms = (time.perf_counter() - t0) * 1e3
-            rgb = common.rgb(rgba).astype(np.float64)
+            rgb = wv.composite(rgba).astype(np.float64)
             if sv not in lattices:
                 tau_lat = case.lattice_depth(width, height, step)
                 lattices[sv] = None if tau_lat is None else case.image(tau_lat)
@@ -177,7 +177,7 @@ def run_scene(b: common.Bench, name: str, sweep: ErrorSweep = ErrorSweep()) -> l
 
     def measure(kw: dict, **fields) -> dict:
         full, kernel = time_warpvol(renderer, cams, **kw)
-        img = common.rgb(renderer.render(cams[0], **dict(kw, width=rw, height=rh)))  # at the reference's size
+        img = wv.composite(renderer.render(cams[0], **dict(kw, width=rw, height=rh)))  # at the reference's size
         rec = dict(base, kind="sweep", frames=len(cams), **fields, kernel_ms=common.median(kernel),
                    ms=common.median(full), kernel_ms_all=kernel, ms_all=full, **metrics(img, ref),
                    ref_step_vox=ref_step_vox)

@@ -75,7 +75,7 @@ def run(b: common.Bench, scene: str, sizes=None, blendings=BLENDINGS, modes=WARP
         for mode in modes:
             s = base.replace(**mode)
             m = measure(renderer, cams, s)
-            w_img = common.rgb(renderer.render(cams[0], s))
+            w_img = wv.composite(renderer.render(cams[0], s))
             res = ComparisonResult(warpvol_image=w_img, pyvista_image=pv_img, metrics=metrics(w_img, pv_img),
                                    warpvol_ms=m.pop("frame_ms"), warpvol_kernel_ms=m.pop("kernel_ms"),
                                    pyvista_ms=common.median(pv_ms))

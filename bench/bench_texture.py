@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -73,8 +74,9 @@ def main(argv=None) -> int:
     ap.add_argument("--size", type=int, default=1024, help="image edge (threads per side)")
     args = ap.parse_args(argv)
     rows = run(args.device, size=args.size)
-    return common.finish(args.out, "texture.json", rows, ["name", "gpu_ms", "gsamples_per_s", "gbytes_per_s"],
-                         args.device)
+    print(common.table(rows, ["name", "gpu_ms", "gsamples_per_s", "gbytes_per_s"]))
+    print(f"wrote {common.write_json(Path(args.out) / 'texture.json', rows, common.environment(args.device))}")
+    return 0
 
 
 if __name__ == "__main__":

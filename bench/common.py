@@ -58,11 +58,6 @@ class Bench:
 SMALL = Bench(device="cpu", size=(32, 32), frames=2, block_sizes=(2, 4), small=True)
 
 
-def rgb(rgba: np.ndarray) -> np.ndarray:
-    """(H, W, 4) premultiplied RGBA → (H, W, 3) float32 RGB on black."""
-    return wv.composite(rgba)
-
-
 def _git() -> dict:
     """The commit the numbers come from, and whether the tree had uncommitted changes."""
     def run(*args):
@@ -143,15 +138,6 @@ def write_json(path, records: list[dict], meta: dict | None = None) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(_json_safe({"meta": meta or {}, "records": records}), indent=1, allow_nan=False))
     return path
-
-
-def finish(out_dir, name: str, records: list[dict], columns: list[str], device, **meta) -> int:
-    """A benchmark's last step: ``out_dir/name`` with the environment of ``device`` and ``meta``,
-    the table of ``columns`` printed, the path said; the exit status of ``main``."""
-    path = write_json(Path(out_dir) / name, records, meta=dict(environment(device), **meta))
-    print(table(records, columns))
-    print(f"wrote {path}")
-    return 0
 
 
 def table(records: list[dict], columns: list[str]) -> str:

@@ -5,6 +5,7 @@ Nothing here asserts a timing; only that times were recorded where they can be m
 """
 
 import dataclasses
+import inspect
 import json
 import re
 from pathlib import Path
@@ -16,7 +17,7 @@ pytest.importorskip("pyvista")
 pytest.importorskip("matplotlib")
 
 import warpvol as wv  # noqa: E402
-from bench import bench_skip, report, run_gpu, scenes, timing  # noqa: E402
+from bench import bench_skip, common, report, run_gpu, scenes, timing  # noqa: E402
 
 #: Items that may fail in the smoke test (none: every item must run).
 TOLERATED_FAILURES: tuple[str, ...] = ()
@@ -189,6 +190,8 @@ def test_the_work_table_measures_every_target_once_per_run():
         table = run_gpu.items(small)
         names = [i.name for i in table]
         assert len(set(names)) == len(names), names  # --only and the log tell items apart by name
+        for item in table:  # the full run's arguments fit their functions too (it only runs on a GPU)
+            inspect.signature(item.fn).bind(common.SMALL, **item.args)
         named = {t for i in table for t in i.targets}
         assert named == set(report_targets.TARGETS), named ^ set(report_targets.TARGETS)
     # every --only prefix of the GPU session (bench/gpu_session.sh) picks at least one item
