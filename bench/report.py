@@ -21,7 +21,7 @@ from pathlib import Path
 from warpvol import __version__
 
 from . import report_targets
-from .report_util import md_table
+from .report_targets import md_table
 
 
 def _load(folder: Path, name: str):

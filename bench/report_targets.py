@@ -1,4 +1,5 @@
-"""Issue #9's and #10's targets against one run, the one-frame section of the page, and the README snippet.
+"""Issue #9's and #10's targets against one run, the one-frame section of the page, the README snippet,
+and the Markdown tables :mod:`bench.report` writes.
 
 Used by :mod:`bench.report`. Every target row says met / not met / not measured, the number it
 was judged on, and what limits it, read from the per-frame breakdown of :mod:`bench.timing`
@@ -7,8 +8,29 @@ was judged on, and what limits it, read from the per-frame breakdown of :mod:`be
 
 from __future__ import annotations
 
-from .report_util import f as _f
-from .report_util import md_table
+import math
+
+
+def _f(v, digits=3):
+    """A number for a table: 3 significant digits, ∞, or – for missing."""
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "∞"
+        return f"{v:.{digits}g}" if abs(v) < 1000 else f"{v:.0f}"
+    return str(v)
+
+
+def _cell(v) -> str:
+    return _f(v).replace("|", "\\|")  # a bare | inside a cell (|Δ|) would split it
+
+
+def md_table(rows: list[list], header: list[str]) -> str:
+    lines = ["| " + " | ".join(_cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
 
 #: The targets of issues #9, #10 and #17 and their limits (ms, ×, frames/s or a fraction); the rows
 #: below judge each against its limit here, and the items of ``bench.run_gpu`` name the ones they measure.

@@ -57,34 +57,23 @@ def _ct_tfs() -> dict:
     return {name: wv.TransferFunction.preset(name) for name in ("ct-bone", "ct-skin")}
 
 
-def _embryo_tfs() -> dict:
-    tf = wv.TransferFunction(
-        color=[(0, (0.0, 0.0, 0.0)), (30, (0.55, 0.25, 0.20)), (60, (0.90, 0.60, 0.45)),
-               (120, (1.0, 0.90, 0.80)), (255, (1.0, 1.0, 1.0))],
-        opacity=[(0, 0.0), (20, 0.0), (40, 0.04), (80, 0.3), (255, 0.8)],
-        name="embryo-ramp",
-    )
-    return {tf.name: tf}
+#: The scenes' own transfer functions: name → (colour points, opacity points), values in the data's units.
+RAMPS = {
+    "embryo-ramp": ([(0, (0.0, 0.0, 0.0)), (30, (0.55, 0.25, 0.20)), (60, (0.90, 0.60, 0.45)),
+                     (120, (1.0, 0.90, 0.80)), (255, (1.0, 1.0, 1.0))],
+                    [(0, 0.0), (20, 0.0), (40, 0.04), (80, 0.3), (255, 0.8)]),
+    "engine-ramp": ([(0, (0.0, 0.0, 0.0)), (90, (0.45, 0.50, 0.60)), (150, (0.90, 0.85, 0.70)),
+                     (200, (1.0, 0.55, 0.25)), (255, (1.0, 1.0, 1.0))],
+                    [(0, 0.0), (90, 0.0), (110, 0.03), (150, 0.08), (200, 0.5), (255, 0.9)]),
+    "synthetic-ramp": ([(0, (0.0, 0.0, 0.0)), (16000, (0.20, 0.35, 0.85)), (36000, (0.95, 0.60, 0.20)),
+                        (65535, (1.0, 1.0, 0.9))],
+                       [(0, 0.0), (12000, 0.0), (24000, 0.01), (40000, 0.05), (65535, 0.4)]),
+}
 
 
-def _engine_tfs() -> dict:
-    tf = wv.TransferFunction(
-        color=[(0, (0.0, 0.0, 0.0)), (90, (0.45, 0.50, 0.60)), (150, (0.90, 0.85, 0.70)),
-               (200, (1.0, 0.55, 0.25)), (255, (1.0, 1.0, 1.0))],
-        opacity=[(0, 0.0), (90, 0.0), (110, 0.03), (150, 0.08), (200, 0.5), (255, 0.9)],
-        name="engine-ramp",
-    )
-    return {tf.name: tf}
-
-
-def _synthetic_tfs() -> dict:
-    tf = wv.TransferFunction(
-        color=[(0, (0.0, 0.0, 0.0)), (16000, (0.20, 0.35, 0.85)), (36000, (0.95, 0.60, 0.20)),
-               (65535, (1.0, 1.0, 0.9))],
-        opacity=[(0, 0.0), (12000, 0.0), (24000, 0.01), (40000, 0.05), (65535, 0.4)],
-        name="synthetic-ramp",
-    )
-    return {tf.name: tf}
+def _ramp(name: str) -> dict:
+    color, opacity = RAMPS[name]
+    return {name: wv.TransferFunction(color=color, opacity=opacity, name=name)}
 
 
 # (centre as a fraction of the box, sigma (x, y, z) as a fraction of the edge, peak 0–1)
@@ -165,15 +154,15 @@ def load_scene(name: str, data_dir=None, *, size: int | None = None):
         return vol, _ct_tfs()
     if name == "embryo":
         path = find_file(SCENE_FILES["embryo"], data_dir)
-        return wv.Volume(np.load(path)["volume"], metadata={"source": str(path)}), _embryo_tfs()
+        return wv.Volume(np.load(path)["volume"], metadata={"source": str(path)}), _ramp("embryo-ramp")
     if name == "engine":
         path = find_file(SCENE_FILES["engine"], data_dir)
         with gzip.open(path, "rb") as f:
             raw = np.frombuffer(f.read(), dtype=np.uint8)
-        return wv.Volume(raw.reshape(128, 256, 256), metadata={"source": str(path)}), _engine_tfs()
+        return wv.Volume(raw.reshape(128, 256, 256), metadata={"source": str(path)}), _ramp("engine-ramp")
     if name == "sample128":
         return wv.load(wv.sample_path(), progress=False), _ct_tfs()
     if name == "synthetic1024":
         n = 1024 if size is None else int(size)
-        return synthetic_volume(n, spacing=0.25 * 1024 / n), _synthetic_tfs()
+        return synthetic_volume(n, spacing=0.25 * 1024 / n), _ramp("synthetic-ramp")
     raise ValueError(f"unknown scene {name!r}; valid scenes are {', '.join(SCENES)}")
