@@ -12,7 +12,9 @@ otherwise the meta says why. Nothing here asserts timings.
 
 from __future__ import annotations
 
+import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -20,7 +22,7 @@ import warp as wp
 import warpvol as wv
 
 from . import scenes
-from .common import arg_parser, finish
+from . import common
 
 
 def _median_ms(fn, repeats, sync):
@@ -120,7 +122,11 @@ def bench_diffdrr(volume, size, batch, renderer, device, repeats):
 
 
 def main(argv=None) -> int:
-    p = arg_parser(__doc__, "bench/results/drr")
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
+    p.add_argument("--data", default=str(scenes.DEFAULT_DATA), help="folder with the scene files")
+    p.add_argument("--out", default="bench/results/drr", help="output folder")
+    p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
     p.add_argument("--size", type=int, default=None, help="detector edge in pixels (default 512; 32 with --small)")
     p.add_argument("--repeats", type=int, default=None)
     p.add_argument("--scene", default="phantom512", choices=("phantom512", "sample128"),
@@ -149,7 +155,10 @@ def main(argv=None) -> int:
             except Exception as exc:  # noqa: BLE001 - a failed comparison is reported, not hidden
                 notes[f"diffdrr {renderer} batch {batch}"] = f"failed: {type(exc).__name__}: {exc}"
     cols = ["library", "settings", "batch", "size", "forward_ms", "forward_backward_ms", "peak_mib"]
-    return finish(args.out, "drr.json", records, cols, args.device, scene=scene, notes=notes)
+    meta = dict(common.environment(args.device), scene=scene, notes=notes)
+    print(common.table(records, cols))
+    print(f"wrote {common.write_json(Path(args.out) / 'drr.json', records, meta)}")
+    return 0
 
 
 if __name__ == "__main__":
