@@ -304,9 +304,11 @@ def test_render_grad_dispatch_and_refusal():
     v, d, cam = scene(rng, False, "cpu")
     w = rng.normal(size=(cam.height, cam.width))
     np.testing.assert_array_equal(wv.render_grad(d, cam, w)["pose"], d.backward(cam, w)["pose"])
-    r = wv.Renderer(v.astype(np.float32), device="cpu")
-    with pytest.raises(NotImplementedError, match=r"no gradients for a Renderer \(blending='composite'\)"):
-        wv.render_grad(r, wv.Camera(), np.zeros((4, 4)))
+    r = wv.Renderer(v.astype(np.float32), device="cpu", blending="maximum")
+    with pytest.raises(NotImplementedError, match=r"gradients of blending='maximum' are not implemented"):
+        wv.render_grad(r, wv.Camera(), np.zeros((4, 4, 4)))
+    with pytest.raises(NotImplementedError, match="no gradients for a str"):
+        wv.render_grad("renderer", wv.Camera(), np.zeros((4, 4, 4)))
 
 
 def test_docs_page_examples_run():
