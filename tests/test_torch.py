@@ -73,3 +73,31 @@ def test_refusals():
         m(torch.zeros(1, 3), torch.zeros(1, 3), parameterization="quaternion")
     with pytest.raises(ValueError, match="convention must be 'ZXY'"):
         m(torch.zeros(1, 3), torch.zeros(1, 3), convention="XYZ")
+
+
+def test_composite_tf_gradients_are_the_adjoints():
+    """composite_tf's backward gives composite_backward's control-point gradients (held to
+    central differences in test_dvr_grad.py), through a torch loss."""
+    import warpvol as wv
+    from warpvol.dvr_grad import composite_backward, with_values
+
+    rng = np.random.default_rng(5)
+    v = np.zeros((12, 12, 12), np.float32)
+    v[2:-2, 2:-2, 2:-2] = rng.uniform(0.0, 1.0, (8, 8, 8))
+    vol = wv.Volume(v)
+    base = wv.TransferFunction([(0.0, (0.2, 0.3, 0.4)), (1.0, (0.9, 0.5, 0.1))], [(0.0, 0.0), (0.5, 0.3), (1.0, 0.6)])
+    r = wv.Renderer(vol, base, device="cpu", width=12, height=10, interpolation="exact", shade=False)
+    cam = wv.Camera.orbit(vol, azimuth=20.0)
+    colors = torch.tensor(base.colors * 0.8, requires_grad=True)
+    opac = torch.tensor(base.opacities * 0.9, requires_grad=True)
+    W = torch.from_numpy(rng.normal(size=(10, 12, 4)).astype(np.float32))
+    img = wvt.composite_tf(r, cam, colors, opac, base=base)
+    (img * W).sum().backward()
+    tf = with_values(base, colors=colors.detach().numpy(), opacities=opac.detach().numpy())
+    r2 = wv.Renderer(vol, tf, device="cpu", width=12, height=10, interpolation="exact", shade=False)
+    np.testing.assert_array_equal(img.detach().numpy(), r2.render(cam))
+    g = composite_backward(r2, cam, W.numpy(), wrt="tf")
+    np.testing.assert_allclose(colors.grad.numpy(), g["color"], rtol=1e-6)
+    np.testing.assert_allclose(opac.grad.numpy(), g["opacity"], rtol=1e-6)
+    with pytest.raises(ValueError, match="colors must be"):
+        wvt.composite_tf(r, cam, colors[:1], opac, base=base)

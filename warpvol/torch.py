@@ -4,6 +4,9 @@
   camera → world, any rotation parameterisation upstream) and optionally a mu volume; backward
   runs warpvol's adjoint kernels (memory O(pixels), and O(volume) for a volume gradient), never
   torch autograd over samples.
+* :func:`composite_tf` — a ``torch.autograd.Function``: a composite DVR frame (H, W, 4) from the
+  colour (Kc, 3) and opacity (Ko,) values at a transfer function's control points; backward runs
+  the composite adjoint kernel (:mod:`warpvol.dvr_grad`). Frames cross through the host.
 * :class:`DRR` — a ``torch.nn.Module`` shaped like DiffDRR's: ``DRR(volume, sdd, height, delx,
   width, dely, x0, y0)``, called as ``drr(rotations, translations, parameterization=
   "euler_angles", convention="ZXY")``, returning (N, 1, H, W).
@@ -21,7 +24,7 @@ import warp as wp
 from .drr import DRR as _DRR
 from .drr import DetectorCamera
 
-__all__ = ["DRR", "drr", "euler_zxy"]
+__all__ = ["DRR", "composite_tf", "drr", "euler_zxy"]
 
 
 def euler_zxy(rotations: torch.Tensor) -> torch.Tensor:
@@ -142,3 +145,42 @@ class DRR(torch.nn.Module):
         return drr(self.renderer, cams, R, t.to(R.dtype), mu).unsqueeze(1)
 
 
+
+
+class _CompositeTF(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, renderer, camera, base, colors, opacities, settings):
+        from .dvr_grad import with_values  # noqa: PLC0415
+
+        tf = with_values(base, colors=colors.detach().double().cpu().numpy(),
+                         opacities=opacities.detach().double().cpu().numpy())
+        renderer.set_transfer_function(tf)
+        img = renderer.render(camera, **settings)
+        ctx.renderer, ctx.camera, ctx.tf, ctx.settings, ctx.image = renderer, camera, tf, settings, img
+        return torch.from_numpy(img).to(colors.device)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        from .dvr_grad import composite_backward  # noqa: PLC0415
+
+        r = ctx.renderer
+        if r.tf is not ctx.tf:  # the table the forward used (a later forward may have swapped it)
+            r.set_transfer_function(ctx.tf)
+        g = composite_backward(r, ctx.camera, grad_out.detach().float().cpu().numpy(), wrt="tf", image=ctx.image,
+                               **ctx.settings)
+        dev = grad_out.device
+        return (None, None, None, torch.from_numpy(g["color"]).to(dev), torch.from_numpy(g["opacity"]).to(dev),
+                None)
+
+
+def composite_tf(renderer, camera, colors: torch.Tensor, opacities: torch.Tensor, base=None,
+                 **settings) -> torch.Tensor:
+    """A composite frame (H, W, 4, float32 premultiplied RGBA) of ``renderer`` through ``camera``
+    with the transfer function ``base`` (the renderer's when None) given new colour (Kc, 3) and
+    opacity (Ko,) values at its control points (in [0, 1]); differentiable in both. ``settings``
+    as :meth:`warpvol.Renderer.render`. The renderer is left with the new transfer function."""
+    base = renderer.tf if base is None else base
+    if tuple(colors.shape) != base.colors.shape or tuple(opacities.shape) != base.opacities.shape:
+        raise ValueError(f"colors must be {base.colors.shape} and opacities {base.opacities.shape} (the control "
+                         f"points of {base.name!r}), got {tuple(colors.shape)} and {tuple(opacities.shape)}")
+    return _CompositeTF.apply(renderer, camera, base, colors, opacities, settings)
