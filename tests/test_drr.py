@@ -304,23 +304,27 @@ def test_render_grad_dispatch_and_refusal():
     v, d, cam = scene(rng, False, "cpu")
     w = rng.normal(size=(cam.height, cam.width))
     np.testing.assert_array_equal(wv.render_grad(d, cam, w)["pose"], d.backward(cam, w)["pose"])
-    r = wv.Renderer(v.astype(np.float32), device="cpu")
-    with pytest.raises(NotImplementedError, match=r"no gradients for a Renderer \(blending='composite'\)"):
-        wv.render_grad(r, wv.Camera(), np.zeros((4, 4)))
+    r = wv.Renderer(v.astype(np.float32), device="cpu", blending="maximum")
+    with pytest.raises(NotImplementedError, match=r"gradients of blending='maximum' are not implemented"):
+        wv.render_grad(r, wv.Camera(), np.zeros((4, 4, 4)))
+    with pytest.raises(NotImplementedError, match="no gradients for a str"):
+        wv.render_grad("renderer", wv.Camera(), np.zeros((4, 4, 4)))
 
 
 def test_docs_page_examples_run():
-    """Every python block of docs/drr.md runs (the torch one only where torch is installed)."""
+    """Every python block of docs/drr.md runs (the torch one only where torch is installed):
+    the DRR's, the composite DVR gradients', the torch module's."""
     import importlib.util
     import re
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "drr.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 2
+    assert len(blocks) == 3
     ns = {}
     for b in blocks:
         if "import torch" in b and importlib.util.find_spec("torch") is None:
             continue
         exec(compile(b, "docs/drr.md", "exec"), ns)  # noqa: S102
     assert ns["grads"]["pose"].shape == (1, 6)
+    assert ns["vgrads"]["opacity"].shape == (5,) and ns["vgrads"]["pose"].shape == (6,)
