@@ -239,10 +239,12 @@ def test_backward_memory_is_pixels_not_samples(device, monkeypatch):
     coarse, fine = allocated(0.4, "pose"), allocated(0.04, "pose")
     assert coarse >= 4 * pixels  # the count sees the upstream gradient's upload
     assert coarse == fine
-    # upstream gradient + forward image (float32 each), the views, 12 float64 per view
-    assert coarse <= 2 * 4 * pixels + 4096
+    # upstream gradient + forward image (float32 each), the views, 12 float64 per view; on CUDA each
+    # result read back to the host is a second array of its size (seen on an H100: 2 x the volume)
+    copies = 1 if device == "cpu" else 2
+    assert coarse <= 2 * 4 * pixels + copies * 4096
     with_volume = allocated(0.04, ("pose", "volume"))
-    assert with_volume <= coarse + 4 * v.size + 4096
+    assert with_volume <= coarse + copies * 4 * v.size + 4096
 
 
 def test_refusals():

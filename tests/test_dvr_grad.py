@@ -172,11 +172,15 @@ def test_skipping_and_everything_at_once(device):
     a = composite_backward(wv.Renderer(vol, tf, device=device, skip="none", **kw), cam, W, wrt=wrt)
     rs = wv.Renderer(vol, tf, device=device, skip="chebyshev", block_size=2, **kw)
     b = composite_backward(rs, cam, W, wrt=wrt)
+    # On the CPU the atomic sums run in one order: bit for bit. On CUDA the threads' atomic adds land
+    # in any order (seen on an H100: one table entry of 16384 off by 7e-7 relative): float32 rounding.
+    same = np.testing.assert_array_equal if device == "cpu" else (
+        lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6 * np.abs(y).max()))
     for key in ("lut", "color", "opacity", "volume"):
-        np.testing.assert_array_equal(a[key], b[key])
+        same(a[key], b[key])
     np.testing.assert_allclose(b["pose"], composite_backward(rs, cam, W, wrt="pose")["pose"], rtol=1e-5)
     np.testing.assert_allclose(a["pose"], b["pose"], rtol=1e-5)
-    assert wv.render_grad(rs, cam, W, wrt=wrt)["color"].tolist() == b["color"].tolist()
+    same(wv.render_grad(rs, cam, W, wrt=wrt)["color"], b["color"])
 
 
 def test_early_termination_changes_the_gradient(device):
@@ -283,6 +287,8 @@ def test_backward_memory_is_pixels_not_samples(device, monkeypatch):
     coarse, fine = allocated(0.45, ("tf", "pose")), allocated(0.045, ("tf", "pose"))
     assert coarse >= 16 * pixels  # the count sees the upstream gradient's upload
     assert coarse == fine
-    # upstream gradient + forward image (vec4 each), the table gradient (4096 vec4), 6 float64
-    assert coarse <= 2 * 16 * pixels + 16 * LUT_SIZE + 64
-    assert allocated(0.045, ("tf", "volume", "pose")) <= coarse + 4 * v.size
+    # upstream gradient + forward image (vec4 each), the table gradient (4096 vec4), 6 float64; on
+    # CUDA each result read back to the host is a second array of its size (its host copy)
+    copies = 1 if device == "cpu" else 2
+    assert coarse <= 2 * 16 * pixels + copies * (16 * LUT_SIZE + 64)
+    assert allocated(0.045, ("tf", "volume", "pose")) <= coarse + copies * 4 * v.size

@@ -196,6 +196,12 @@ def test_render_batch_equals_single_renders(device):
         batch = r.render_batch(cams, **kw)
         assert batch.shape == (len(cams), H, W, 4)
         for k, c in enumerate(cams):
-            assert np.array_equal(batch[k], r.render(c, **kw)), (kw, k)
+            single = r.render(c, **kw)
+            if device != "cpu" and kw.get("blending") == "isosurface":
+                # nvcc fuses the two kernels' isosurface refinement and shading into FMAs differently:
+                # seen on an H100, at most 2 ulp of 1.0 apart (1.2e-7); every other case is bit for bit
+                assert np.abs(batch[k] - single).max() <= 2.4e-7, (kw, k)
+            else:
+                assert np.array_equal(batch[k], single), (kw, k)
     with pytest.raises(ValueError, match="render_batch records no stats"):
         r.render_batch(cams, stats=True)
