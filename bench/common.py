@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -63,6 +64,9 @@ def _git() -> dict:
     def run(*args):
         return subprocess.run(["git", *args], cwd=_REPO, capture_output=True, text=True, timeout=20).stdout.strip()
 
+    forced = os.environ.get("WARPVOL_BENCH_GIT")  # gpu_session.sh: the device's copy of the tree has a
+    if forced:                                       # .git of the session's first commit, not of this tree
+        return dict(json.loads(Path(forced).read_text()), commit_source=forced)
     try:
         commit = run("rev-parse", "HEAD")
         if commit:

@@ -27,6 +27,8 @@ for deb in .whl/small/gl/*.deb /root/parts/small/gl/*.deb; do dpkg -x "$deb" /; 
 ldconfig
 export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 export PYTHONPATH=$site:$PWD PYTHONUNBUFFERED=1
+# The commit measured is the one bench.stage_data recorded: the device's .git (if any) is not this tree's.
+[ -f .bench-data/git.json ] && export WARPVOL_BENCH_GIT=$PWD/.bench-data/git.json
 # cap SECONDS: at most $1 seconds, and never past END (each part gets what is left, a short call still ends)
 cap() { local left=$((end - SECONDS - 5)); [ "$left" -lt "$1" ] && echo $((left > 1 ? left : 1)) || echo "$1"; }
 python3 -c "import warp, trame; print('warp', warp.__version__)"

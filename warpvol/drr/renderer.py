@@ -49,9 +49,12 @@ class DRR:
             ``mu_water``; ``"mu"``: the values are already linear attenuation in 1/mm.
         mu_water: 1/mm, for ``units="hu"`` (default: water at 70 keV, :data:`MU_WATER`).
         step: Sample spacing along each ray, mm (default: half the smallest voxel spacing).
-        skip: ``"chebyshev"`` (default): jump over blocks where mu is 0 everywhere (air), with
-            the Chebyshev distance map of warpvol's skip modes; exact, the samples skipped add 0
-            to the image and to the pose gradient. ``"none"``: sample everywhere.
+        skip: ``"none"`` (default): sample everywhere. ``"chebyshev"``: jump over blocks where mu
+            is 0 everywhere (air), with the Chebyshev distance map of warpvol's skip modes; exact,
+            the samples skipped add 0 to the image and to the pose gradient. Measured on an H100
+            (512², bench/results/h100-2026-12-23) skipping is the slower of the two for a DRR
+            (forward 2.64 against 1.54 ms): a line integral has no early termination, and the
+            lookups cost more than the air samples they save; on the CPU the two are even.
         block_size: Skip-block edge in voxels (2..16).
         output: ``"line_integral"`` (sum of mu times step, DiffDRR's output) or
             ``"transmission"`` (Beer-Lambert ``exp(-line integral)``, a unit source).
@@ -64,7 +67,7 @@ class DRR:
     """
 
     def __init__(self, volume, *, units: str = "hu", mu_water: float = MU_WATER, step: float | None = None,
-                 skip: str = "chebyshev", block_size: int = 4, output: str = "line_integral", device=None,
+                 skip: str = "none", block_size: int = 4, output: str = "line_integral", device=None,
                  max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None):
         volume = as_volume(volume, "DRR", spacing=spacing, origin=origin)
         check_volume(volume, "DRR")
