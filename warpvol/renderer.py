@@ -129,8 +129,20 @@ class Renderer:
     not per thread).
     """
 
+    def __new__(cls, volume=None, *args, memory_budget=None, **kwargs):
+        # Streaming (issue #20, warpvol/streaming): a MultiscaleVolume that does not fit, or any
+        # memory_budget, gets a StreamingRenderer; everything else is built exactly as before.
+        if cls is Renderer:
+            from .streaming.dispatch import streams  # noqa: PLC0415
+
+            if streams(volume, memory_budget):
+                from .streaming import StreamingRenderer  # noqa: PLC0415
+
+                return super().__new__(StreamingRenderer)
+        return super().__new__(cls)
+
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
-                 spacing=None, origin=None, scale=None, translate=None, **defaults):
+                 spacing=None, origin=None, scale=None, translate=None, memory_budget=None, **defaults):
         volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
@@ -447,7 +459,7 @@ class Renderer:
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None, cmap=None, clim=None,
            opacity=None, opacity_unit_distance: float | None = None, settings: RenderSettings | None = None,
-           spacing=None, origin=None, scale=None, translate=None, **kwargs) -> np.ndarray:
+           spacing=None, origin=None, scale=None, translate=None, memory_budget=None, **kwargs) -> np.ndarray:
     """Render ``volume`` once and return a (height, width, 4) image (see :meth:`Renderer.render`).
 
     ``volume`` is a :class:`Volume`, a path, a NumPy array indexed (z, y, x) or a
@@ -456,7 +468,26 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
     ``tf`` is a :class:`TransferFunction` or preset name; alternatively give PyVista's ``cmap``,
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
+    A :class:`MultiscaleVolume` (or OME-Zarr path) whose level 0 does not fit in memory, or any
+    ``memory_budget`` (bytes or ``"4 GiB"``), is rendered streamed until converged (docs/large-volumes.md).
     """
+    from .streaming.dispatch import streams  # noqa: PLC0415  (issue #20: a volume that does not fit streams)
+
+    if streams(volume, memory_budget):
+        placed = sorted(k for k, v in dict(spacing=spacing, origin=origin, scale=scale, translate=translate).items()
+                        if v is not None)
+        if placed:
+            raise ValueError(f"{', '.join(placed)} cannot be given with a multiscale volume: it carries its own geometry")
+        s = RenderSettings.from_kwargs(settings, **kwargs)
+        pyvista_style = any(v is not None for v in (cmap, clim, opacity, opacity_unit_distance))
+        r = Renderer(volume, None if pyvista_style else tf, device=device, settings=s, memory_budget=memory_budget)
+        try:
+            if pyvista_style:
+                r.set_transfer_function(resolve_transfer_function(r._proxy, tf, cmap, clim, opacity,
+                                                                  opacity_unit_distance))
+            return r.render(camera)
+        finally:
+            r.close()
     volume = as_volume(volume, "render", spacing=spacing, origin=origin, scale=scale, translate=translate)
     check_volume(volume, "render")  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)

@@ -128,6 +128,9 @@ class RenderSettings:
         stats: Count samples, skip-map lookups and march steps per ray.
         depth: For ``isosurface``: the hit distance per pixel (mm along the ray).
         max_samples: Refuse steps that would need more samples per ray than this.
+        lod_factor: Streamed volumes only (issue #20): a sample is drawn from the coarsest level
+            whose voxels are at most ``lod_factor`` times the pixel footprint at its depth; 0 is
+            always level 0 (full resolution), larger is coarser and faster. In-core frames ignore it.
 
     ``dtype=`` is the name ``pixel`` had before 0.3 (it also named the raw-file, volume and Warp
     types): still taken, with a DeprecationWarning, until 0.4.
@@ -156,6 +159,7 @@ class RenderSettings:
     stats: bool = False
     depth: bool = False
     max_samples: int = DEFAULT_MAX_SAMPLES
+    lod_factor: float = 1.0  # streaming (warpvol/streaming): not part of config(), appearance or skipping
 
     def __post_init__(self):
         w = limits.int32("width", self.width, lo=1)
@@ -181,6 +185,7 @@ class RenderSettings:
             _set(self, name, bool(getattr(self, name)))
         _set(self, "seed", limits.int32("seed", self.seed, lo=0))
         _set(self, "max_samples", limits.int32("max_samples", self.max_samples, lo=1))
+        _set(self, "lod_factor", limits.float32("lod_factor", self.lod_factor, lo=0.0))
         if self.early_termination is not None:
             _set(self, "early_termination", limits.float32("early_termination", self.early_termination, lo=0.0,
                                                            hi=1.0, lo_open=True))

@@ -1,0 +1,44 @@
+"""When a renderer streams: the one rule :class:`~warpvol.Renderer` and :func:`~warpvol.render` ask."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..multiscale import MultiscaleVolume
+
+
+def _is_zarr_path(source) -> bool:
+    if not isinstance(source, (str, Path)):
+        return False
+    p = Path(source)
+    return p.is_dir() and (p.suffix == ".zarr" or (p / "zarr.json").exists() or (p / ".zgroup").exists())
+
+
+def as_multiscale(source) -> MultiscaleVolume:
+    """``source`` as a MultiscaleVolume: itself, an OME-Zarr path opened, or a zarr / dask array wrapped."""
+    if isinstance(source, MultiscaleVolume):
+        return source
+    if _is_zarr_path(source):
+        from ..multiscale import open_multiscale  # noqa: PLC0415
+
+        return open_multiscale(source)
+    from ..io import zarr_chunks  # noqa: PLC0415
+
+    if zarr_chunks.is_chunked_array(source):
+        raise TypeError("wrap a zarr or dask array with wv.open_multiscale(array, spacing=...) first: it needs its "
+                        "geometry")
+    raise TypeError(f"a streamed renderer needs a warpvol.MultiscaleVolume or an OME-Zarr path, got "
+                    f"{type(source).__name__}")
+
+
+def streams(source, memory_budget) -> bool:
+    """True when ``source`` is rendered streamed: a ``memory_budget`` was given, or it is a
+    MultiscaleVolume (or OME-Zarr path) whose level 0 does not fit in memory (:func:`~warpvol.limits.fits_in_memory`)."""
+    if memory_budget is not None:
+        return True
+    if isinstance(source, MultiscaleVolume) or _is_zarr_path(source):
+        from ..limits import fits_in_memory  # noqa: PLC0415
+
+        ms = as_multiscale(source)
+        return not fits_in_memory(ms.levels[0].nbytes)
+    return False

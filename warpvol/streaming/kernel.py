@@ -1,0 +1,295 @@
+"""The streamed march kernel: the skeleton of :mod:`warpvol.march.kernel` sampling a brick pool.
+
+The volume argument is a :func:`stream_struct` (one ``wp.struct`` type per pool dtype): the
+pool, the page tables of every level and what the level of detail needs. Its ``value`` and
+``gradient`` functions take the place of the in-core interpolation's, so every registered blend
+mode builds against it unchanged (``Parts`` with ``VolT`` = the struct).
+
+Exactness: at level 0 the sampler repeats :func:`warpvol.march.sampling.trilinear`'s arithmetic
+on the level's global index (clamp, floor, fraction) and only then moves to the brick's slot, so
+a sample reads the same voxels with the same weights as the in-core exact path; the apron of
+:data:`APRON` voxels holds every voxel the sample and its central-difference gradient read.
+
+Page-table entries: a slot ``>= 0`` (resident), :data:`NOT_RESIDENT` (the ray flags a request
+and samples the nearest resident coarser level), :data:`EMPTY` (the brick cannot change the
+pixel under the transfer function: the brick's representative value, inside its range, stands
+in for every sample; never loaded).
+
+This file is a copy of the in-core skeleton's loop plus the streaming hooks; a non-streamed scene
+never builds it (the in-core kernels are exactly as before).
+"""
+
+# No ``from __future__ import annotations``: Warp reads the closures' annotations.
+
+from dataclasses import dataclass
+
+import warp as wp
+
+from ..frame import pixel_type
+from ..march.kernel import Parts, encode_rgba8
+from ..march.params import PropertyParams, RayParams
+from ..march.rays import ray_setup
+from ..march.sampling import central_difference, index_to_world_gradient, lerp_
+from ..march.skipping import block_exit_steps, block_index
+from ..modes.registry import SKIP_MODES
+
+#: Voxels around each brick in its slot: trilinear reads floor(p) + 1 and a gradient reads p ± 1.
+APRON = 2
+NOT_RESIDENT = -1
+EMPTY = -2
+#: Most levels a stream may have (the kernel loops over them).
+MAX_LEVELS = 16
+
+_STRUCTS = {}
+
+
+def stream_struct(wdtype):
+    """The kernel's volume argument for a pool of Warp scalar type ``wdtype`` (made once per type)."""
+    if wdtype in _STRUCTS:
+        return _STRUCTS[wdtype]
+
+    @wp.struct
+    class StreamVol:
+        pool: wp.array4d(dtype=wdtype)  # (slot, z, y, x): brick + apron, native dtype
+        table: wp.array(dtype=wp.int32)  # every level's page table, flattened (z, y, x) per level
+        rep: wp.array(dtype=wp.float32)  # per brick: a value inside its range (used where EMPTY)
+        requests: wp.array(dtype=wp.int32)  # per brick: 1 when a ray wanted it and it was not resident
+        used: wp.array(dtype=wp.int32)  # per slot: the frame number of its last use
+        frame: int
+        nlevels: int
+        lv_offset: wp.array(dtype=wp.int32)  # first table entry of each level
+        lv_grid: wp.array(dtype=wp.vec3i)  # bricks (x, y, z)
+        lv_chunk: wp.array(dtype=wp.vec3i)  # brick shape (x, y, z), voxels
+        lv_dims: wp.array(dtype=wp.vec3i)  # level shape (x, y, z), voxels
+        lv_mul: wp.array(dtype=wp.vec3)  # level-0 index → level index: q = mul * p + add
+        lv_add: wp.array(dtype=wp.vec3)
+        lv_voxel: wp.array(dtype=wp.float32)  # finest spacing of the level, mm
+        lod: float  # the level-of-detail factor; 0: level 0 always
+        eye: wp.vec3  # the eye in level-0 index space (perspective)
+        i2w: wp.mat33  # level-0 index → world, linear part
+        footprint: float  # parallel: pixel size (mm); perspective: mm per mm of distance
+        parallel: int
+
+    _STRUCTS[wdtype] = StreamVol
+    return StreamVol
+
+
+def stream_funcs(SV):
+    """``(lookup, value, gradient)`` ``wp.func``\\ s over the stream struct type ``SV``."""
+
+    @wp.func
+    def wanted_level(sv: SV, p: wp.vec3) -> int:
+        if sv.lod <= 0.0:
+            return 0
+        fp = sv.footprint
+        if sv.parallel == 0:
+            fp = wp.length(sv.i2w * (p - sv.eye)) * sv.footprint
+        lim = fp * sv.lod
+        k = int(0)
+        for lvl in range(1, sv.nlevels):
+            if sv.lv_voxel[lvl] <= lim:
+                k = lvl
+        return k
+
+    @wp.func
+    def floor_index(x: float, n: int) -> int:
+        # trilinear's cell: floor of the clamped position, at most n - 2
+        return wp.min(int(wp.floor(wp.clamp(x, 0.0, float(n - 1)))), wp.max(n - 2, 0))
+
+    @wp.func
+    def entry_of(sv: SV, lvl: int, q: wp.vec3):
+        """(table index, brick start voxel (x, y, z)) of the brick holding level position q."""
+        dims = sv.lv_dims[lvl]
+        ch = sv.lv_chunk[lvl]
+        g = sv.lv_grid[lvl]
+        bx = wp.min(floor_index(q[0], dims[0]) // ch[0], g[0] - 1)
+        by = wp.min(floor_index(q[1], dims[1]) // ch[1], g[1] - 1)
+        bz = wp.min(floor_index(q[2], dims[2]) // ch[2], g[2] - 1)
+        idx = sv.lv_offset[lvl] + (bz * g[1] + by) * g[0] + bx
+        return idx, wp.vec3i(bx * ch[0] - APRON, by * ch[1] - APRON, bz * ch[2] - APRON)
+
+    @wp.func
+    def slot_trilinear(sv: SV, lvl: int, slot: int, o: wp.vec3i, q: wp.vec3) -> float:
+        # The arithmetic of march.sampling.trilinear on the level's global index, then the slot.
+        dims = sv.lv_dims[lvl]
+        nx = dims[0]
+        ny = dims[1]
+        nz = dims[2]
+        x = wp.clamp(q[0], 0.0, float(nx - 1))
+        y = wp.clamp(q[1], 0.0, float(ny - 1))
+        z = wp.clamp(q[2], 0.0, float(nz - 1))
+        ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
+        iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
+        iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
+        fx = x - float(ix)
+        fy = y - float(iy)
+        fz = z - float(iz)
+        jx = wp.min(ix + 1, nx - 1) - o[0]
+        jy = wp.min(iy + 1, ny - 1) - o[1]
+        jz = wp.min(iz + 1, nz - 1) - o[2]
+        ix = ix - o[0]
+        iy = iy - o[1]
+        iz = iz - o[2]
+        c00 = lerp_(float(sv.pool[slot, iz, iy, ix]), float(sv.pool[slot, iz, iy, jx]), fx)
+        c10 = lerp_(float(sv.pool[slot, iz, jy, ix]), float(sv.pool[slot, iz, jy, jx]), fx)
+        c01 = lerp_(float(sv.pool[slot, jz, iy, ix]), float(sv.pool[slot, jz, iy, jx]), fx)
+        c11 = lerp_(float(sv.pool[slot, jz, jy, ix]), float(sv.pool[slot, jz, jy, jx]), fx)
+        return lerp_(lerp_(c00, c10, fy), lerp_(c01, c11, fy), fz)
+
+    @wp.func
+    def resolve(sv: SV, p: wp.vec3, flag: int):
+        """(level, table index, slot or EMPTY or NOT_RESIDENT, brick start) of the data p uses:
+        the wanted level's brick, else its nearest resident (or empty) ancestor; ``flag``: mark
+        the wanted brick's request when it is not resident."""
+        k = wanted_level(sv, p)
+        lvl = k
+        while lvl < sv.nlevels:
+            q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
+            idx, o = entry_of(sv, lvl, q)
+            e = sv.table[idx]
+            if e != NOT_RESIDENT:
+                return k, lvl, idx, e, o
+            if flag != 0 and lvl == k:
+                sv.requests[idx] = 1
+            lvl += 1
+        return k, sv.nlevels, -1, NOT_RESIDENT, wp.vec3i(0)
+
+    @wp.func
+    def lookup(sv: SV, p: wp.vec3):
+        """(value at level-0 index p, 1 when it came from a coarser level than wanted)."""
+        k, lvl, idx, e, o = resolve(sv, p, 1)
+        coarse = int(lvl > k)
+        if e >= 0:
+            sv.used[e] = sv.frame
+            q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
+            return slot_trilinear(sv, lvl, e, o, q), coarse
+        if idx >= 0:
+            return sv.rep[idx], coarse
+        return 0.0, 1  # nothing resident at any level (the coarsest is kept resident: not reached)
+
+    @wp.func
+    def value(vol: SV, p: wp.vec3, pp: PropertyParams) -> float:
+        v, coarse = lookup(vol, p)
+        return v
+
+    @wp.func
+    def gradient(vol: SV, p: wp.vec3, pp: PropertyParams) -> wp.vec3:
+        # Central differences one voxel of the level apart, all from the slot of p's brick.
+        k, lvl, idx, e, o = resolve(vol, p, 0)
+        if e < 0:
+            return wp.vec3(0.0)
+        q = wp.cw_mul(vol.lv_mul[lvl], p) + vol.lv_add[lvl]
+        ex = wp.vec3(1.0, 0.0, 0.0)
+        ey = wp.vec3(0.0, 1.0, 0.0)
+        ez = wp.vec3(0.0, 0.0, 1.0)
+        gi = wp.vec3(
+            central_difference(slot_trilinear(vol, lvl, e, o, q + ex), slot_trilinear(vol, lvl, e, o, q - ex)),
+            central_difference(slot_trilinear(vol, lvl, e, o, q + ey), slot_trilinear(vol, lvl, e, o, q - ey)),
+            central_difference(slot_trilinear(vol, lvl, e, o, q + ez), slot_trilinear(vol, lvl, e, o, q - ez)),
+        )
+        if lvl > 0:  # per level voxel → per level-0 voxel
+            gi = wp.cw_mul(gi, vol.lv_mul[lvl])
+        return index_to_world_gradient(gi, pp)
+
+    return lookup, value, gradient
+
+
+@dataclass(frozen=True)
+class _Key:
+    cfg: object
+    wdtype: object
+
+
+_KERNELS = {}
+
+
+def get_stream_kernel(cfg, wdtype):
+    """The streamed march kernel for a :class:`~warpvol.RenderConfig` and pool type (cached)."""
+    key = _Key(cfg, wdtype)
+    if key not in _KERNELS:
+        _KERNELS[key] = _make_kernel(cfg, wdtype)
+    return _KERNELS[key]
+
+
+def _make_kernel(cfg, wdtype):
+    if cfg.interpolation != "exact" or cfg.batched:
+        raise ValueError("the streamed kernel samples its brick pool by exact trilinear interpolation, one camera "
+                         "per launch")
+    SV = stream_struct(wdtype)
+    lookup, value, gradient = stream_funcs(SV)
+    parts = Parts(cfg, SV, value, gradient)
+    blend = cfg.mode
+    bf = blend.build(parts)
+    skip_mode = SKIP_MODES[cfg.skip]
+    MapsT = skip_mode.maps
+    skipping = skip_mode.build is not None
+    sf = skip_mode.build(cfg) if skipping else None
+    stats_on, jitter, uint8 = cfg.stats, cfg.jitter, cfg.output == "uint8"
+    OutT = wp.array2d(dtype=pixel_type(cfg.output))
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def march_streamed(vol: SV, rp: RayParams, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4),
+                       out: OutT, stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32),
+                       coarse: wp.array2d(dtype=wp.int32)):
+        r, c = wp.tid()
+        jit = wp.float64(0.0)
+        if wp.static(jitter):
+            state = wp.rand_init(rp.seed, r * out.shape[1] + c)
+            jit = wp.float64(wp.randf(state))
+        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        st = wp.static(bf.init)()
+        ctx = int(0)
+        if wp.static(skipping):
+            ctx = wp.static(sf.setup)(maps, dstep)
+        n_samples = int(0)
+        n_lookups = int(0)
+        n_steps = int(0)
+        n_coarse = int(0)
+        next_lookup = int(0)
+        i = int(0)
+        while i < n:
+            p = p0 + dstep * float(i)
+            if wp.static(stats_on):
+                n_steps += 1
+            if wp.static(skipping):
+                if i >= next_lookup:
+                    blk = block_index(p, maps.block_size, maps.nblocks)
+                    jump = wp.static(sf.lookup)(maps, p, dstep, blk, ctx)
+                    if wp.static(stats_on):
+                        n_lookups += 1
+                    if jump == 0:
+                        next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                    else:
+                        take = int(1)
+                        if wp.static(blend.inspects_empty):
+                            last = wp.min(i + jump, n) - 1
+                            st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, pp)
+                            take = 1 - st.refuse
+                        if take != 0:
+                            i = i + jump
+                            continue
+            v, cs = lookup(vol, p)
+            n_coarse += cs
+            if wp.static(stats_on):
+                n_samples += 1
+            st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)
+            if wp.static(blend.early_termination or blend.inspects_empty):
+                if st.done != 0:
+                    break
+            i += 1
+        rgba = wp.static(bf.finish)(st, n, pp, lut)
+        if wp.static(uint8):
+            out[r, c] = encode_rgba8(rgba, pp)
+        else:
+            out[r, c] = rgba
+        coarse[r, c] = n_coarse
+        if wp.static(cfg.depth):
+            depth[r, c] = st.t_hit
+        if wp.static(stats_on):
+            if wp.static(blend.inspects_empty):
+                n_samples += st.extra
+            stats[r, c, 0] = n_samples
+            stats[r, c, 1] = n_lookups
+            stats[r, c, 2] = n_steps
+
+    return march_streamed

@@ -1,0 +1,179 @@
+"""The page tables of a streamed volume: per level and brick, resident slot / not resident / empty.
+
+Host side. One flat int32 table holds every level (level ``k`` from ``offset[k]``, bricks in
+(z, y, x) order); the device copy is what the kernel reads. Emptiness comes from the per-brick
+min/max alone (:meth:`PageTable.set_emptiness`), so a transfer-function change updates which
+bricks are wanted without reading any voxel.
+
+A brick's range is widened by its 26 neighbours' (a sample in its last cell reads the next
+brick's first voxel; the neighbours' whole ranges are a superset of that apron), and a brick with
+no known range (a large foreign store without stored min/max) is never empty.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .kernel import APRON, EMPTY, MAX_LEVELS, NOT_RESIDENT
+
+
+def widened_ranges(ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) float64 (gz, gy, gx): min / max over each brick and its 26 neighbours (NaN: none)."""
+    from scipy import ndimage  # noqa: PLC0415
+
+    lo = np.where(np.isnan(ranges[..., 0]), np.inf, ranges[..., 0])
+    hi = np.where(np.isnan(ranges[..., 1]), -np.inf, ranges[..., 1])
+    return (ndimage.minimum_filter(lo, size=3, mode="nearest"), ndimage.maximum_filter(hi, size=3, mode="nearest"))
+
+
+def _float32_outward(lo: np.ndarray, hi: np.ndarray):
+    """float32 bounds that still contain [lo, hi] (rounding never narrows the range)."""
+    lo32 = lo.astype(np.float32)
+    hi32 = hi.astype(np.float32)
+    lo32 = np.where(lo32.astype(np.float64) > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = np.where(hi32.astype(np.float64) < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    return lo32, hi32
+
+
+class PageTable:
+    """Bricks of every level of a :class:`~warpvol.MultiscaleVolume`, and where each one is.
+
+    Attributes:
+        offsets: First table entry of each level.
+        size: Entries in all (= bricks of all levels).
+        slot_of: int32 (size,): the pool slot holding the brick, -1 when not resident.
+        empty: bool (size,): cannot change the pixel under the current transfer function.
+        known: bool (size,): the brick's range is known (stored, or computed for a small level).
+    """
+
+    def __init__(self, ms, device, compute_ranges_below: int = 64 << 20):
+        if len(ms.levels) > MAX_LEVELS:
+            raise ValueError(f"a streamed volume may have at most {MAX_LEVELS} levels, this one has {len(ms.levels)}")
+        self.ms = ms
+        self.device = device
+        self.levels = ms.levels
+        grids = [lev.grid_shape for lev in self.levels]
+        counts = [int(np.prod(g)) for g in grids]
+        self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.size = int(self.offsets[-1])
+        self.slot_of = np.full(self.size, NOT_RESIDENT, dtype=np.int32)
+        self.empty = np.zeros(self.size, dtype=bool)
+        lo = np.full(self.size, -np.inf)
+        hi = np.full(self.size, np.inf)
+        self.known = np.zeros(self.size, dtype=bool)
+        for k, lev in enumerate(self.levels):
+            if ms.has_stored_ranges(k) or lev.nbytes <= compute_ranges_below:
+                wlo, whi = widened_ranges(np.asarray(ms.brick_ranges(k), dtype=np.float64))
+                a, b = self.offsets[k], self.offsets[k + 1]
+                lo[a:b], hi[a:b] = wlo.reshape(-1), whi.reshape(-1)
+                self.known[a:b] = True
+        self.lo32, self.hi32 = _float32_outward(lo, hi)
+        # A value inside the range: what an empty brick reads as (any value in it leaves the pixel as it is).
+        rep = np.where(np.isfinite(self.lo32), self.lo32, np.where(np.isfinite(self.hi32), self.hi32, 0.0))
+        self.rep = wp.array(rep.astype(np.float32), dtype=wp.float32, device=device)
+        self.table = wp.array(self.slot_of, dtype=wp.int32, device=device)
+        self.requests = wp.zeros(self.size, dtype=wp.int32, device=device)
+        self._bmin = wp.array(self.lo32.reshape(1, 1, -1), dtype=wp.float32, device=device)
+        self._bmax = wp.array(self.hi32.reshape(1, 1, -1), dtype=wp.float32, device=device)
+        self.dirty = False
+        self.rule_key = None
+        self.level_arrays = self._level_arrays()
+
+    # -- indices ------------------------------------------------------------------------------
+    def index(self, level: int, brick) -> int:
+        gz, gy, gx = self.levels[level].grid_shape
+        bz, by, bx = brick
+        return int(self.offsets[level] + (bz * gy + by) * gx + bx)
+
+    def brick(self, idx: int) -> tuple[int, tuple[int, int, int]]:
+        """(level, (bz, by, bx)) of table entry ``idx``."""
+        k = int(np.searchsorted(self.offsets, idx, side="right") - 1)
+        gz, gy, gx = self.levels[k].grid_shape
+        r = int(idx - self.offsets[k])
+        return k, (r // (gy * gx), (r // gx) % gy, r % gx)
+
+    def parent(self, idx: int) -> int | None:
+        """Entry of the brick of the next coarser level holding this brick's centre (None at the coarsest)."""
+        k, b = self.brick(idx)
+        if k + 1 >= len(self.levels):
+            return None
+        lev, up = self.levels[k], self.levels[k + 1]
+        centre = [(bi + 0.5) * c - 0.5 for bi, c in zip(b, lev.chunk_shape)]  # level-k voxel index (z, y, x)
+        m = np.linalg.inv(up.index_to_world) @ lev.index_to_world
+        q = (m @ np.array(centre[::-1] + [1.0]))[:3][::-1]
+        pb = tuple(int(min(max(int(np.floor(max(x, 0.0))) // c, 0), g - 1))
+                   for x, c, g in zip(q, up.chunk_shape, up.grid_shape))
+        return self.index(k + 1, pb)
+
+    # -- emptiness under a transfer function ----------------------------------------------------
+    def set_emptiness(self, tf, rule, isovalue=None, window=None, dilate: bool = False) -> bool:
+        """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed."""
+        from ..skipmaps.occupancy import occupancy_from_minmax  # noqa: PLC0415
+
+        key = (id(tf), rule, isovalue, window, dilate)
+        if key == self.rule_key:
+            return False
+        self._tf = tf  # kept so that its id stays its own
+        occ = occupancy_from_minmax(self._bmin, self._bmax, tf, rule, isovalue, window).numpy().reshape(-1) != 0
+        occ |= ~self.known
+        if dilate:  # modes that look at the samples either side of an empty run need those bricks' data
+            from scipy import ndimage  # noqa: PLC0415
+
+            for k, lev in enumerate(self.levels):
+                a, b = self.offsets[k], self.offsets[k + 1]
+                occ[a:b] = ndimage.binary_dilation(occ[a:b].reshape(lev.grid_shape), np.ones((3, 3, 3), bool),
+                                                   border_value=0).reshape(-1)
+        self.empty = ~occ
+        self.rule_key = key
+        self.dirty = True
+        self._occupied0 = occ[: self.offsets[1]].reshape(self.levels[0].grid_shape)
+        return True
+
+    def occupied_level0(self) -> np.ndarray:
+        """(gz, gy, gx) bool: level-0 bricks that may change the pixel (for the skip maps)."""
+        return self._occupied0
+
+    def upload(self) -> None:
+        """Refresh the device table from ``slot_of`` and ``empty`` when they changed."""
+        if self.dirty:
+            host = np.where(self.empty, EMPTY, self.slot_of).astype(np.int32)
+            self.table.assign(host)
+            self.dirty = False
+
+    def take_requests(self) -> np.ndarray:
+        """Entries the last frame asked for (then cleared on the device)."""
+        got = np.flatnonzero(self.requests.numpy())
+        if got.size:
+            self.requests.zero_()
+        return got
+
+    # -- the kernel's per-level arrays ----------------------------------------------------------
+    def _level_arrays(self) -> dict:
+        base = self.levels[0]
+        mul, add = [], []
+        for lev in self.levels:
+            # level-0 index (x, y, z) → this level's index: diagonal for an OME-Zarr pyramid
+            m = lev.world_to_index @ base.index_to_world
+            if not np.allclose(m[:3, :3], np.diag(np.diag(m[:3, :3])), atol=1e-9):
+                raise ValueError(f"level {lev.index} is rotated against level 0; a pyramid's levels share one "
+                                 "direction")
+            mul.append(np.diag(m[:3, :3]))
+            add.append(m[:3, 3])
+        mul[0], add[0] = np.ones(3), np.zeros(3)  # exact: level-0 positions stay as they are
+        dev = self.device
+        return {
+            "lv_offset": wp.array(self.offsets[:-1].astype(np.int32), dtype=wp.int32, device=dev),
+            "lv_grid": wp.array([lev.grid_shape[::-1] for lev in self.levels], dtype=wp.vec3i, device=dev),
+            "lv_chunk": wp.array([lev.chunk_shape[::-1] for lev in self.levels], dtype=wp.vec3i, device=dev),
+            "lv_dims": wp.array([lev.shape[::-1] for lev in self.levels], dtype=wp.vec3i, device=dev),
+            "lv_mul": wp.array(np.array(mul, dtype=np.float32), dtype=wp.vec3, device=dev),
+            "lv_add": wp.array(np.array(add, dtype=np.float32), dtype=wp.vec3, device=dev),
+            "lv_voxel": wp.array(np.array([min(lev.spacing) for lev in self.levels], dtype=np.float32),
+                                 dtype=wp.float32, device=dev),
+        }
+
+    @staticmethod
+    def slot_shape(levels) -> tuple[int, int, int]:
+        """(z, y, x) voxels of one pool slot: the largest brick of any level and its apron."""
+        return tuple(max(lev.chunk_shape[a] for lev in levels) + 2 * APRON for a in range(3))

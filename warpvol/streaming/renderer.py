@@ -1,0 +1,391 @@
+"""The :class:`StreamingRenderer`: a :class:`~warpvol.Renderer` over a MultiscaleVolume that need not fit.
+
+Per frame (:meth:`StreamingRenderer.render_device`): bricks the prefetch thread finished are
+copied into the pool (evicting the least recently used ones the last frame did not touch), the
+page tables go to the device, the streamed kernel marches, and the bricks its rays asked for
+(plus their missing ancestors, coarsest first) go to the prefetch thread, as many as the pool can
+take without evicting a brick the frame used. :meth:`~StreamingRenderer.render` repeats frames
+until one asks for nothing the pool can take: *converged*.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ..camera import Camera
+from ..frame import Frame, FrameStats, pixel_type
+from ..log import logger
+from ..march.params import VolumeGeometry, ray_params
+from ..modes.registry import SKIP_MODES
+from ..renderer import Renderer, _device, resolve_transfer_function
+from ..settings import RenderSettings
+from ..transfer import LUT_SIZE, check_float32_domain
+from .kernel import get_stream_kernel, stream_struct
+from .lod import camera_footprint
+from .loader import BrickLoader
+from .pagetable import PageTable
+from .pool import BrickPool, parse_bytes
+
+
+@dataclass
+class StreamStats(FrameStats):
+    """:class:`~warpvol.FrameStats` of a streamed frame, plus ``coarse``: (H, W) int32 samples per
+    ray drawn from a coarser level than wanted (the wanted brick was not resident)."""
+
+    coarse: np.ndarray = None
+
+    @property
+    def coarse_pixels(self) -> int:
+        """Pixels that used coarser data than wanted somewhere along their ray."""
+        return int(np.count_nonzero(self.coarse))
+
+
+@dataclass
+class StreamFrame(Frame):
+    """A :class:`~warpvol.Frame` of a streamed volume; ``coarse_array`` (H, W) int32 as :class:`StreamStats`."""
+
+    coarse_array: wp.array | None = None
+
+    @property
+    def coarse_pixels(self) -> int:
+        """Pixels that used coarser data than wanted (0 once every wanted brick is resident)."""
+        return int(np.count_nonzero(self.coarse_array.numpy()))
+
+    @property
+    def stats(self) -> StreamStats:
+        """The per-ray counts (``stats=True``) and the coarse-sample counts (always)."""
+        coarse = self.coarse_array.numpy().copy()
+        if self.stats_array is None:
+            empty = np.zeros_like(coarse)
+            return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
+        s = self.stats_array.numpy().copy()
+        return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
+
+
+class _TFProxy:
+    """What transfer-function defaults read of a volume, without reading level 0."""
+
+    def __init__(self, ms):
+        coarse = ms.to_volume(len(ms.levels) - 1)
+        self.data = coarse.data
+        self.modality = ms.modality
+        self.metadata = ms.metadata
+        self.value_range = ms.value_range if ms.has_stored_ranges(0) else coarse.value_range
+        self.dims, self.spacing = ms.levels[0].dims, ms.levels[0].spacing
+
+
+def default_budget(device) -> int:
+    """Pool bytes when none is given: half the device's free memory (CUDA) or a quarter of the
+    available memory (CPU), at most 4 GiB."""
+    if device.is_cuda:
+        free = int(getattr(device, "free_memory", 0) or device.total_memory)
+        return min(free // 2, 4 << 30)
+    from ..limits import _available_memory  # noqa: PLC0415
+
+    return min((_available_memory() or 4 << 30) // 4, 4 << 30)
+
+
+class StreamingRenderer(Renderer):
+    """Renders a :class:`~warpvol.MultiscaleVolume` from a fixed-size pool of bricks on the device.
+
+    ``Renderer(multiscale, memory_budget=...)`` makes one (and ``Renderer(multiscale)`` does when
+    level 0 does not fit in memory). Frames sample the pool by exact trilinear interpolation
+    (``interpolation="exact"``, the default here); with the wanted bricks resident a frame equals
+    the in-core ``Renderer(..., interpolation="exact")``'s exactly.
+
+    Args:
+        volume: A :class:`~warpvol.MultiscaleVolume`, an OME-Zarr path, or a zarr / dask array
+            (:func:`~warpvol.open_multiscale`).
+        tf, device, settings, **defaults: As :class:`~warpvol.Renderer`.
+        memory_budget: Bytes of the brick pool (an int or ``"4 GiB"``); :func:`default_budget`
+            when None. Resident bricks never exceed it.
+        workers: Prefetch threads reading bricks.
+
+    Attributes:
+        pool: The :class:`~warpvol.streaming.pool.BrickPool`.
+        table: The :class:`~warpvol.streaming.pagetable.PageTable`.
+        loader: The :class:`~warpvol.streaming.loader.BrickLoader` (``loader.log``: every brick read).
+        request_log: Every page-table entry handed to the loader, in order.
+        frames_to_converge: Frames the last :meth:`render` took.
+        coarse_pixels: Pixels of the last :meth:`render` that used coarser data than wanted.
+    """
+
+    def __init__(self, volume, tf=None, *, device=None, settings: RenderSettings | None = None,
+                 memory_budget=None, workers: int = 4, **defaults):
+        from .dispatch import as_multiscale  # noqa: PLC0415
+
+        ms = as_multiscale(volume)
+        if settings is not None and not isinstance(settings, RenderSettings):
+            raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
+        if settings is None and "interpolation" not in defaults:
+            defaults["interpolation"] = "exact"
+        self.settings = RenderSettings.from_kwargs(settings, **defaults)
+        self._lock = threading.RLock()
+        self.multiscale = ms
+        self.volume = ms.levels[0]  # geometry only (a Level is a GridGeometry, as a Volume is)
+        self.device = _device(device)
+        self.geometry = VolumeGeometry(self.volume)
+        self._vscale = 1.0
+        self._property_cache = (None, None)
+        self._no_maps = {}
+        self._skip_structs = {}
+        self.stats = self.depth = None
+        self.last_tf_update_ms = None
+        self.table = PageTable(ms, self.device)
+        budget = default_budget(self.device) if memory_budget is None else parse_bytes(memory_budget)
+        slot_shape = PageTable.slot_shape(ms.levels)
+        probe = BrickPool(0, slot_shape, ms.dtype, self.device)
+        nslots = budget // probe.slot_bytes
+        coarsest = ms.levels[-1].nbricks
+        if nslots < coarsest + 8:
+            raise ValueError(
+                f"memory_budget {budget} bytes holds {nslots} bricks of {probe.slot_bytes} bytes; the coarsest level "
+                f"alone has {coarsest} (kept resident) and a frame needs a few more: give at least "
+                f"{(coarsest + 8) * probe.slot_bytes} bytes, or a store with more levels (warpvol convert --levels)")
+        nslots = min(nslots, self.table.size)  # never more slots than bricks
+        self.pool = BrickPool(nslots, slot_shape, ms.dtype, self.device)
+        self.memory_budget = budget
+        self.loader = BrickLoader(ms, self.table, workers)
+        self.request_log: list[int] = []
+        self._frame_no = 0
+        self._scheduled = 0
+        self.frames_to_converge = None
+        self.coarse_pixels = None
+        self._proxy = _TFProxy(ms)
+        self.tf = None
+        self.set_transfer_function(tf)
+        logger.debug("StreamingRenderer on %s: %r, pool %d slots of %s (%d bytes)", self.device, ms, nslots,
+                     slot_shape, self.pool.nbytes)
+
+    # -- what the in-core renderer has and a streamed one does not ------------------------------
+    @property
+    def texture(self):
+        raise AttributeError("a StreamingRenderer keeps bricks in its pool (.pool), not a whole-volume texture")
+
+    @property
+    def values(self):
+        raise AttributeError("a StreamingRenderer keeps bricks in its pool (.pool), not a whole-volume array")
+
+    def set_transfer_function(self, tf) -> None:
+        """Swap the transfer function: which bricks are empty is recomputed from their min/max on
+        the next frame, without reading a voxel."""
+        tf = resolve_transfer_function(self._proxy, tf)
+        check_float32_domain(tf)
+        lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
+        with self._lock:
+            self.tf = tf
+            self._lut = lut
+            self._skip_structs = {}
+            self._property_cache = (None, None)
+
+    def prepare(self, *configs) -> None:
+        for cfg in configs:
+            cfg = cfg.config() if isinstance(cfg, RenderSettings) else cfg
+            wp.load_module(get_stream_kernel(cfg, self.pool.wdtype).module, device=self.device)
+
+    # -- bricks -------------------------------------------------------------------------------
+    def _update_emptiness(self, s: RenderSettings) -> bool:
+        key = s.skipping
+        changed = self.table.set_emptiness(self.tf, key.occupancy, key.isovalue, key.window,
+                                           dilate=s.mode.inspects_empty)
+        if changed:
+            self._skip_structs = {}
+            self._ensure_coarsest()
+        return changed
+
+    def _ensure_coarsest(self) -> None:
+        """Read the coarsest level's wanted bricks now and pin them: every ray has data to fall back on."""
+        t = self.table
+        k = len(t.levels) - 1
+        entries = [e for e in range(int(t.offsets[k]), int(t.offsets[k + 1]))
+                   if t.slot_of[e] < 0 and not t.empty[e]]
+        if not entries:
+            return
+        self.request_log.extend(entries)
+        self.loader.request(entries)
+        arrived = self.loader.collect(wait=True)
+        self._place(arrived, pin=set(entries))
+
+    def _place(self, arrived, pin=frozenset()) -> int:
+        """Put arrived bricks into slots; returns how many were dropped for want of a slot."""
+        if not arrived:
+            return 0
+        t, pool = self.table, self.pool
+        slots = pool.evictable(self._frame_no)
+        arrived = [(e, d) for e, d in arrived if t.slot_of[e] < 0]
+        take = min(len(arrived), len(slots))
+        use = slots[:take]
+        for (entry, _), slot in zip(arrived[:take], use):
+            old = pool.owner[slot]
+            if old >= 0:
+                t.slot_of[old] = -1
+            pool.owner[slot] = entry
+            pool.last_used[slot] = self._frame_no
+            pool.pinned[slot] = entry in pin
+            t.slot_of[entry] = slot
+        pool.upload(use, [d for _, d in arrived[:take]])
+        t.dirty = True
+        return len(arrived) - take
+
+    def _schedule(self, requested: np.ndarray) -> int:
+        """Hand the loader the requested bricks and their missing ancestors (coarsest first), as many
+        as slots not used by the last frame can take; returns how many were handed over."""
+        t = self.table
+        wanted = set()
+        for e in requested.tolist():
+            while e is not None and e not in wanted:
+                if t.slot_of[e] < 0 and not t.empty[e]:
+                    wanted.add(e)
+                e = t.parent(e)
+        wanted -= self.loader.in_flight
+        if not wanted:
+            return 0
+        order = sorted(wanted, key=lambda e: (-t.brick(e)[0], e))
+        capacity = len(self.pool.evictable(self._frame_no)) - self.loader.pending
+        take = order[:max(capacity, 0)]
+        self.request_log.extend(take)
+        self.loader.request(take)
+        self.unserved = len(order) - len(take)
+        return len(take)
+
+    # -- frames -------------------------------------------------------------------------------
+    def _skip_struct(self, s: RenderSettings, skip: str):
+        mode = SKIP_MODES[skip]
+        if mode.build is None:
+            if skip not in self._no_maps:
+                self._no_maps[skip] = mode.maps()
+            return self._no_maps[skip]
+        if skip not in self._skip_structs:
+            lev = self.volume
+            B = math.gcd(*lev.chunk_shape)
+            occ = self.table.occupied_level0()
+            for a in range(3):
+                occ = np.repeat(occ, lev.chunk_shape[a] // B, axis=a)
+            nb = tuple(-(-n // B) for n in lev.shape)
+            occ = np.ascontiguousarray(occ[: nb[0], : nb[1], : nb[2]]).astype(np.uint8)
+            occ_d = wp.array(occ, dtype=wp.uint8, device=self.device)
+            st = mode.maps()
+            st.map = mode.map_builder.build(occ_d)
+            st.block_size = B
+            st.nblocks = wp.vec3i(nb[2], nb[1], nb[0])
+            self._skip_structs[skip] = st
+        return self._skip_structs[skip]
+
+    def _stream_arg(self, cam: Camera, s: RenderSettings):
+        sv = stream_struct(self.pool.wdtype)()
+        t = self.table
+        sv.pool = self.pool.array
+        sv.table = t.table
+        sv.rep = t.rep
+        sv.requests = t.requests
+        sv.used = self.pool.used
+        sv.frame = self._frame_no
+        sv.nlevels = len(t.levels)
+        for name, arr in t.level_arrays.items():
+            setattr(sv, name, arr)
+        sv.lod = float(s.lod_factor)
+        fp, parallel = camera_footprint(cam, s.width, s.height)
+        w2i = self.volume.world_to_index
+        eye = w2i[:3, :3] @ np.asarray(cam.position, dtype=np.float64) + w2i[:3, 3]
+        sv.eye = wp.vec3(*map(float, eye))
+        sv.i2w = wp.mat33(*map(float, self.volume.index_to_world[:3, :3].reshape(-1)))
+        sv.footprint = float(fp)
+        sv.parallel = int(parallel)
+        return sv
+
+    def render_device(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
+                      out: wp.array | None = None, **kwargs) -> StreamFrame:
+        """One frame from the bricks resident now (progressive: no waiting for reads); see
+        :meth:`Renderer.render_device`. The bricks it asked for are being read when it returns."""
+        s = self.frame_settings(settings, **kwargs)
+        cam = Camera.orbit(self.volume) if camera is None else camera
+        if not isinstance(cam, Camera):
+            raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
+        cfg = s.config()
+        if cfg.interpolation != "exact":
+            raise ValueError("a streamed volume is sampled from its brick pool by exact trilinear interpolation; "
+                             "use interpolation='exact' (the StreamingRenderer's default)")
+        step = self._step(s)
+        shape = s.output.shape
+        dtype = pixel_type(cfg.output)
+        if out is None:
+            out = wp.empty(shape, dtype=dtype, device=self.device)
+        elif out.shape != shape or out.dtype != dtype or out.device != self.device:
+            raise ValueError(f"out must be a {shape} array of {dtype.__name__} on {self.device}, got {out.shape} "
+                             f"{out.dtype.__name__} on {out.device}")
+        stats = wp.empty((*shape, 3), dtype=wp.int32, device=self.device) if cfg.stats else None
+        depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
+        coarse = wp.empty(shape, dtype=wp.int32, device=self.device)
+        with self._lock:
+            self._update_emptiness(s)
+            self._place(self.loader.collect(wait=False))
+            self.table.upload()
+            self._frame_no += 1
+            pp = self._property(s, step)
+            maps = self._skip_struct(s, cfg.skip)
+            sv = self._stream_arg(cam, s)
+            rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
+            wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=shape,
+                      inputs=[sv, rp, pp, maps, self._lut, out, stats, depth, coarse], device=self.device)
+            self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
+            self._scheduled = self._schedule(self.table.take_requests())
+        return StreamFrame(out, s, stats, depth, coarse)
+
+    @property
+    def refining(self) -> bool:
+        """True while bricks the last frame asked for are still being read (another frame will be sharper)."""
+        return self._scheduled > 0 or self.loader.pending > 0
+
+    def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
+               max_frames: int = 16, **kwargs) -> np.ndarray:
+        """Render until converged (a frame that asks for nothing the pool can take) and return it.
+
+        :attr:`frames_to_converge` and :attr:`coarse_pixels` describe the result (coarse pixels
+        remain when the pool cannot hold every wanted brick); see :meth:`Renderer.render`.
+        """
+        for i in range(max_frames):
+            frame = self.render_device(camera, settings, **kwargs)
+            if not self.refining:
+                break
+            self._place(self.loader.collect(wait=True))
+        self.frames_to_converge = i + 1
+        st = frame.stats
+        self.coarse_pixels = st.coarse_pixels
+        with self._lock:
+            self.stats = st if frame.stats_array is not None else None
+            self.depth = frame.depth
+        return frame.numpy()
+
+    def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
+        """Each camera rendered to convergence (one launch per camera), stacked (N, H, W, 4)."""
+        cams = list(cameras)
+        if not cams:
+            raise ValueError("render_batch needs at least one camera")
+        return np.stack([self.render(c, settings, **kwargs) for c in cams])
+
+    def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
+                    **kwargs):
+        """A generator of converged frames, one per camera (see :meth:`Renderer.render_many`)."""
+        s = self.frame_settings(settings, **kwargs)
+        if s.stats or s.depth:
+            raise ValueError("render_many does not record stats or depth; use render for those frames")
+
+        def frames():
+            for cam in cameras:
+                yield self.render(cam, s)
+
+        return frames()
+
+    def close(self) -> None:
+        """Stop the prefetch threads."""
+        self.loader.close()
+
+    def __del__(self):
+        loader = self.__dict__.get("loader")
+        if loader is not None:
+            loader._pool.shutdown(wait=False, cancel_futures=True)
