@@ -107,23 +107,21 @@ class PageTable:
         return self.index(k + 1, pb)
 
     # -- emptiness under a transfer function ----------------------------------------------------
-    def set_emptiness(self, tf, rule, isovalue=None, window=None, dilate: bool = False) -> bool:
-        """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed."""
+    def set_emptiness(self, tf, rule, isovalue=None, window=None) -> bool:
+        """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed.
+
+        The widened range covers every voxel a sample in the brick, or the sample before or after
+        it on a ray, reads (steps under a brick's edge): so an isosurface crossing, its
+        bisection and its gradient never fall in an empty brick, and any value inside the range
+        (the representative) gives every blending's pixel exactly as the true voxels would."""
         from ..skipmaps.occupancy import occupancy_from_minmax  # noqa: PLC0415
 
-        key = (id(tf), rule, isovalue, window, dilate)
+        key = (id(tf), rule, isovalue, window)
         if key == self.rule_key:
             return False
         self._tf = tf  # kept so that its id stays its own
         occ = occupancy_from_minmax(self._bmin, self._bmax, tf, rule, isovalue, window).numpy().reshape(-1) != 0
         occ |= ~self.known
-        if dilate:  # modes that look at the samples either side of an empty run need those bricks' data
-            from scipy import ndimage  # noqa: PLC0415
-
-            for k, lev in enumerate(self.levels):
-                a, b = self.offsets[k], self.offsets[k + 1]
-                occ[a:b] = ndimage.binary_dilation(occ[a:b].reshape(lev.grid_shape), np.ones((3, 3, 3), bool),
-                                                   border_value=0).reshape(-1)
         self.empty = ~occ
         self.rule_key = key
         self.dirty = True

@@ -191,8 +191,7 @@ class StreamingRenderer(Renderer):
     # -- bricks -------------------------------------------------------------------------------
     def _update_emptiness(self, s: RenderSettings) -> bool:
         key = s.skipping
-        changed = self.table.set_emptiness(self.tf, key.occupancy, key.isovalue, key.window,
-                                           dilate=s.mode.inspects_empty)
+        changed = self.table.set_emptiness(self.tf, key.occupancy, key.isovalue, key.window)
         if changed:
             self._skip_structs = {}
             self._ensure_coarsest()

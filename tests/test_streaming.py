@@ -1,0 +1,199 @@
+"""Streamed rendering of a MultiscaleVolume (issue #20 items 3-6): the brick pool, page tables,
+level of detail and skipping over bricks, held to the in-core renderer and to closed forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zarr")
+pytest.importorskip("tensorstore")
+pytest.importorskip("ome_zarr_models")
+
+import warpvol as wv  # noqa: E402
+from warpvol.streaming import StreamingRenderer  # noqa: E402
+from warpvol.streaming.lod import wanted_level  # noqa: E402
+
+W, H = 40, 32
+
+
+def blob(shape=(40, 36, 44), seed=0):
+    """A smooth bright blob in low noise: the corners are empty under a tf that starts above the noise."""
+    rng = np.random.default_rng(seed)
+    z, y, x = np.indices(shape)
+    c = [(n - 1) / 2 for n in shape]
+    r2 = ((z - c[0]) / shape[0]) ** 2 + ((y - c[1]) / shape[1]) ** 2 + ((x - c[2]) / shape[2]) ** 2
+    data = 1000 * np.exp(-r2 / 0.03) + rng.integers(0, 50, shape)
+    return wv.Volume(data.astype(np.uint16), spacing=(1.0, 1.1, 0.9), origin=(3.0, -4.0, 5.0))
+
+
+@pytest.fixture(scope="module")
+def vol():
+    return blob()
+
+
+@pytest.fixture(scope="module")
+def stores(vol, tmp_path_factory):
+    d = tmp_path_factory.mktemp("stream")
+    return {
+        "0.5-sharded": wv.save_ome_zarr(vol, d / "a.ome.zarr", chunks=8, shards=16, progress=False),
+        "0.4": wv.save_ome_zarr(vol, d / "b.ome.zarr", chunks=8, version="0.4", progress=False),
+    }
+
+
+TF = wv.TransferFunction.from_pyvista("viridis", clim=(120.0, 1000.0), opacity=[0.0, 0.0, 0.5, 1.0])
+CAM = dict(azimuth=35.0, elevation=20.0)
+
+# Every blending and every skip mode at least once; isosurface with a skip mode exercises the
+# empty-run inspection, composite with shading the gradients.
+CASES = [
+    ("composite", "anisotropic", dict(shade=True)),
+    ("composite", "none", dict()),
+    ("maximum", "block", dict()),
+    ("minimum", "none", dict(tf=wv.TransferFunction.from_pyvista("gray", clim=(0.0, 60.0), opacity="linear"))),
+    ("average", "euclidean", dict()),
+    ("additive", "chebyshev", dict()),
+    ("isosurface", "chebyshev", dict(isovalue=900.0)),
+    ("attenuation", "none", dict()),
+]
+
+
+def test_cases_cover_the_registry():
+    assert {b for b, _, _ in CASES} == set(wv.BLENDINGS)
+    assert {s for _, s, _ in CASES} == set(wv.SKIPS)
+
+
+@pytest.mark.parametrize("blending, skip, extra", CASES, ids=[f"{b}-{s}" for b, s, _ in CASES])
+def test_level0_stream_equals_in_core(vol, stores, blending, skip, extra):
+    cam = wv.Camera.orbit(vol, **CAM)
+    extra = dict(extra)
+    tf = extra.pop("tf", TF)
+    kw = dict(width=W, height=H, blending=blending, skip=skip, interpolation="exact", **extra)
+    want = wv.Renderer(vol, tf, device="cpu", **kw).render(cam)
+    ms = wv.open_multiscale(stores["0.5-sharded"])
+    r = wv.Renderer(ms, tf, device="cpu", memory_budget="16 MiB", lod_factor=0, **kw)
+    assert isinstance(r, StreamingRenderer)
+    got = r.render(cam)
+    assert r.coarse_pixels == 0
+    if blending != "minimum":  # (the noise floor keeps every brick's minimum below the domain)
+        assert r.table.empty[: r.table.offsets[1]].any(), "the test tf should leave some bricks empty"
+    assert np.count_nonzero(want) > 0
+    assert np.abs(got - want).max() == 0.0
+    r.close()
+
+
+def test_level0_stream_equals_in_core_zarr_v2(vol, stores):
+    cam = wv.Camera.orbit(vol, azimuth=-60.0, elevation=-30.0)
+    kw = dict(width=W, height=H, skip="none", interpolation="exact")
+    want = wv.Renderer(vol, TF, device="cpu", **kw).render(cam)
+    ms = wv.open_multiscale(stores["0.4"])
+    got = wv.render(ms, TF, cam, device="cpu", memory_budget=1 << 24, lod_factor=0, **kw)
+    assert np.abs(got - want).max() == 0.0
+
+
+def test_converges_in_three_frames_and_respects_the_budget(vol, stores):
+    ms = wv.open_multiscale(stores["0.5-sharded"])
+    cam = wv.Camera.orbit(vol, **CAM)
+    kw = dict(width=W, height=H, skip="none", lod_factor=0)
+    full = StreamingRenderer(ms, TF, device="cpu", memory_budget="16 MiB", **kw)
+    exact = full.render(cam)
+    assert full.frames_to_converge <= 3 and full.coarse_pixels == 0
+    level0 = int(np.count_nonzero(full.table.slot_of[: full.table.offsets[1]] >= 0))
+    # about half the level-0 working set (plus the coarsest level, kept resident, and a little room)
+    slots = max(level0 // 2, 1) + 9
+    budget = slots * full.pool.slot_bytes
+    half = StreamingRenderer(ms, TF, device="cpu", memory_budget=budget, **kw)
+    img = half.render(cam)
+    assert half.pool.nbytes <= budget and half.pool.resident <= half.pool.nslots
+    assert half.coarse_pixels > 0  # some pixels drawn from coarser levels
+    assert half.frames_to_converge <= 3
+    # A still camera: the next frame is the same image and reads nothing.
+    before = half.loader.bytes_read
+    again = half.render(cam)
+    assert half.frames_to_converge == 1 and half.loader.bytes_read == before
+    assert np.array_equal(again, img)
+    # coarser, not garbage: close to the full-resolution image
+    assert np.abs(img - exact).mean() < 0.05
+    full.close()
+    half.close()
+
+
+def test_empty_bricks_are_never_requested(tmp_path):
+    vol = blob((80, 72, 88))
+    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "s.ome.zarr", chunks=8, progress=False))
+    cam = wv.Camera.orbit(vol, **CAM)
+    sparse = wv.TransferFunction.from_pyvista("gray", clim=(600.0, 1000.0), opacity=[0.0, 0.0, 0.0, 1.0])
+    r = StreamingRenderer(ms, sparse, device="cpu", memory_budget="16 MiB", width=W, height=H, skip="none")
+    img = r.render(cam)
+    t = r.table
+    n0 = int(t.offsets[1])
+    assert t.empty[:n0].mean() >= 0.9  # the tf empties at least 90 % of level 0's bricks
+    assert np.count_nonzero(img[..., 3]) > 0
+    assert r.request_log and not t.empty[r.request_log].any()
+    assert all(not t.empty[t.index(k, b)] for k, b in r.loader.log)
+    # the empty bricks' data was never read
+    read = {t.index(k, b) for k, b in r.loader.log}
+    assert read.isdisjoint(np.flatnonzero(t.empty).tolist())
+    # A tf edit that empties bricks reads nothing, and changes which bricks are wanted.
+    before, was_empty = r.loader.bytes_read, t.empty.copy()
+    r.set_transfer_function(wv.TransferFunction.from_pyvista("gray", clim=(900.0, 1000.0), opacity=[0, 0, 0, 1.0]))
+    r.render(cam)
+    assert r.loader.bytes_read == before
+    assert t.empty.sum() > was_empty.sum()
+    r.close()
+
+
+@pytest.mark.parametrize("z", [0.5, 1.0, 1.5, 2.0, 3.9, 4.0, 7.0, 8.0, 100.0])
+def test_level_for_a_footprint_is_floor_log2(z):
+    spacings = [0.7 * 2**k for k in range(4)]  # an analytic 2x pyramid, four levels
+    assert wanted_level(spacings, z * 0.7, 1.0) == min(max(math.floor(math.log2(z)), 0), 3)
+    assert wanted_level(spacings, z * 0.7, 0.0) == 0
+
+
+@pytest.mark.parametrize("z", [1.0, 2.0, 4.0])
+def test_kernel_picks_the_level_of_the_footprint(tmp_path, z):
+    """Bricks of level k read as the constant 100 k + 1 (the store's data replaced): a maximum
+    projection through a parallel camera whose pixel is z level-0 voxels shows level floor(log2 z)."""
+    n = 64
+    vol = wv.Volume(np.ones((n, n, n), np.uint16))
+    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "c.ome.zarr", chunks=16, progress=False))
+    assert len(ms) == 3
+
+    def read_brick(level, index, *, apron=0, pad=False):
+        return np.full(tuple(c + 2 * apron for c in ms.levels[level].chunk_shape), 100 * level + 1, np.uint16)
+
+    ms.read_brick = read_brick
+    tf = wv.TransferFunction.from_pyvista("gray", clim=(0.0, 400.0), opacity="linear")
+    h = 8
+    cam = wv.Camera.orbit(vol, parallel_projection=True)
+    cam = wv.Camera(cam.position, cam.focal_point, cam.view_up, parallel_projection=True,
+                    parallel_scale=z * h / 2)  # pixel = 2 * scale / h = z mm = z voxels
+    kw = dict(width=h, height=h, blending="maximum", skip="none")
+    got = StreamingRenderer(ms, tf, device="cpu", memory_budget="4 MiB", **kw).render(cam)
+    k = int(math.floor(math.log2(z)))
+    const = wv.Volume(np.full((n, n, n), 100 * k + 1, np.uint16))
+    want = wv.Renderer(const, tf, device="cpu", interpolation="exact", **kw).render(cam)
+    hit = want[..., 3] > 0
+    assert hit.any()
+    assert np.array_equal(got[hit], want[hit])
+
+
+def test_in_core_scenes_are_unchanged(vol):
+    r = wv.Renderer(vol, TF, device="cpu", width=8, height=8)
+    assert type(r) is wv.Renderer
+
+
+def test_bad_budget_and_sources(vol, stores):
+    ms = wv.open_multiscale(stores["0.5-sharded"])
+    with pytest.raises(ValueError, match="memory_budget"):
+        StreamingRenderer(ms, TF, device="cpu", memory_budget="lots")
+    with pytest.raises(ValueError, match="coarsest level"):
+        StreamingRenderer(ms, TF, device="cpu", memory_budget=1000)
+    with pytest.raises(TypeError, match="MultiscaleVolume"):
+        wv.Renderer(vol, TF, device="cpu", memory_budget="1 GiB")
+    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="4 MiB", width=8, height=8)
+    with pytest.raises(ValueError, match="interpolation='exact'"):
+        r.render(interpolation="texture")
+    r.close()
