@@ -71,6 +71,13 @@ class BrickLoader:
             out.append((entry, data))
         return out
 
+    def in_flight_entries(self):
+        """The entries being read now, an int64 array."""
+        import numpy as np  # noqa: PLC0415
+
+        with self._lock:
+            return np.fromiter(self.in_flight, dtype=np.int64, count=len(self.in_flight))
+
     @property
     def pending(self) -> int:
         with self._lock:

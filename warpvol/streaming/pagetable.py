@@ -79,6 +79,8 @@ class PageTable:
         self.dirty = False
         self.rule_key = None
         self.level_arrays = self._level_arrays()
+        self.level_of = np.repeat(np.arange(len(self.levels)), np.diff(self.offsets)).astype(np.int64)
+        self.parents = self._parents()
 
     # -- indices ------------------------------------------------------------------------------
     def index(self, level: int, brick) -> int:
@@ -95,16 +97,23 @@ class PageTable:
 
     def parent(self, idx: int) -> int | None:
         """Entry of the brick of the next coarser level holding this brick's centre (None at the coarsest)."""
-        k, b = self.brick(idx)
-        if k + 1 >= len(self.levels):
-            return None
-        lev, up = self.levels[k], self.levels[k + 1]
-        centre = [(bi + 0.5) * c - 0.5 for bi, c in zip(b, lev.chunk_shape)]  # level-k voxel index (z, y, x)
-        m = np.linalg.inv(up.index_to_world) @ lev.index_to_world
-        q = (m @ np.array(centre[::-1] + [1.0]))[:3][::-1]
-        pb = tuple(int(min(max(int(np.floor(max(x, 0.0))) // c, 0), g - 1))
-                   for x, c, g in zip(q, up.chunk_shape, up.grid_shape))
-        return self.index(k + 1, pb)
+        p = int(self.parents[idx])
+        return None if p < 0 else p
+
+    def _parents(self) -> np.ndarray:
+        """Per entry, the next coarser level's brick holding its centre (-1 at the coarsest), vectorised."""
+        out = np.full(self.size, -1, dtype=np.int64)
+        for k in range(len(self.levels) - 1):
+            lev, up = self.levels[k], self.levels[k + 1]
+            idx = np.indices(lev.grid_shape).reshape(3, -1).T  # (n, 3) z, y, x
+            centre = (idx + 0.5) * np.asarray(lev.chunk_shape) - 0.5  # level-k voxel (z, y, x)
+            m = np.linalg.inv(up.index_to_world) @ lev.index_to_world  # level-k index → level k+1 index (x, y, z)
+            q = (centre[:, ::-1] @ m[:3, :3].T + m[:3, 3])[:, ::-1]
+            b = np.floor(np.maximum(q, 0.0)).astype(np.int64) // np.asarray(up.chunk_shape)
+            b = np.minimum(b, np.asarray(up.grid_shape) - 1)
+            gz, gy, gx = up.grid_shape
+            out[self.offsets[k]:self.offsets[k + 1]] = self.offsets[k + 1] + (b[:, 0] * gy + b[:, 1]) * gx + b[:, 2]
+        return out
 
     # -- emptiness under a transfer function ----------------------------------------------------
     def set_emptiness(self, tf, rule, isovalue=None, window=None) -> bool:

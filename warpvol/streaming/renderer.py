@@ -235,18 +235,29 @@ class StreamingRenderer(Renderer):
         """Hand the loader the requested bricks and their missing ancestors (coarsest first), as many
         as slots not used by the last frame can take; returns how many were handed over."""
         t = self.table
-        wanted = set()
-        for e in requested.tolist():
-            while e is not None and e not in wanted:
-                if t.slot_of[e] < 0 and not t.empty[e]:
-                    wanted.add(e)
-                e = t.parent(e)
-        wanted -= self.loader.in_flight
-        if not wanted:
+        inflight = self.loader.in_flight_entries()
+
+        def missing(e):
+            e = e[(t.slot_of[e] < 0) & ~t.empty[e]]
+            return e[~np.isin(e, inflight)] if inflight.size else e
+
+        direct = missing(np.unique(requested.astype(np.int64)))
+        self.unserved = 0
+        if not direct.size:
             return 0
-        order = sorted(wanted, key=lambda e: (-t.brick(e)[0], e))
-        capacity = len(self.pool.evictable(self._frame_no)) - self.loader.pending
-        take = order[:max(capacity, 0)]
+        capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
+        if direct.size <= capacity:
+            order = direct.tolist()
+        else:
+            # Not all fit: their ancestors too, coarsest first, so what cannot be fine is at least
+            # the finest level that fits (vectorised: a frame may ask for thousands).
+            chain = [direct]
+            while chain[-1].size:
+                up = t.parents[chain[-1]]
+                chain.append(np.unique(up[up >= 0]))
+            wanted = missing(np.unique(np.concatenate(chain)))
+            order = wanted[np.lexsort((wanted, -t.level_of[wanted]))].tolist()
+        take = order[:capacity]
         self.request_log.extend(take)
         self.loader.request(take)
         self.unserved = len(order) - len(take)
