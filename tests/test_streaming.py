@@ -193,7 +193,62 @@ def test_bad_budget_and_sources(vol, stores):
         StreamingRenderer(ms, TF, device="cpu", memory_budget=1000)
     with pytest.raises(TypeError, match="MultiscaleVolume"):
         wv.Renderer(vol, TF, device="cpu", memory_budget="1 GiB")
-    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="4 MiB", width=8, height=8)
-    with pytest.raises(ValueError, match="interpolation='exact'"):
-        r.render(interpolation="texture")
+
+def test_texture_settings_sample_the_pool_exactly(vol, stores):
+    """There is no texture pool: interpolation="texture" (the CLI's default) streams exactly."""
+    ms = wv.open_multiscale(stores["0.5-sharded"])
+    cam = wv.Camera.orbit(vol, **CAM)
+    kw = dict(width=W, height=H, skip="none", lod_factor=0)
+    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="16 MiB", **kw)
+    assert np.array_equal(r.render(cam, interpolation="texture"), r.render(cam, interpolation="exact"))
     r.close()
+
+
+def _sphere_store(path, n=512, radius=60):
+    """An n³ uint8 store, zero but for a graded ball (its empty chunks are never written)."""
+    data = np.zeros((n, n, n), np.uint8)
+    c = np.array([260, 240, 300]) * n // 512
+    lo = c - radius
+    z, y, x = np.ogrid[-radius:radius, -radius:radius, -radius:radius]
+    r2 = (z * z + y * y + x * x).astype(np.int32)
+    data[lo[0]:lo[0] + 2 * radius, lo[1]:lo[1] + 2 * radius, lo[2]:lo[2] + 2 * radius] = \
+        np.where(r2 < radius * radius, 200 - r2 // (radius * radius // 150), 0).astype(np.uint8)
+    out = wv.save_ome_zarr(wv.Volume(data), path, progress=False)
+    return out
+
+
+@pytest.mark.slow
+def test_a_volume_larger_than_memory_renders_without_reading_it_all(tmp_path, monkeypatch):
+    """512³ uint8 (128 MiB) under a 64 MiB memory cap: it cannot be read whole, yet renders,
+    streamed through a 16 MiB pool, reading a small part of the store."""
+    path = _sphere_store(tmp_path / "big.ome.zarr")
+    import warpvol.limits
+    import warpvol.multiscale
+
+    def capped(nbytes):
+        return nbytes <= 64 << 20
+
+    monkeypatch.setattr(warpvol.limits, "fits_in_memory", capped)
+    monkeypatch.setattr(warpvol.multiscale, "fits_in_memory", capped)
+    ms = wv.open_multiscale(path)
+    with pytest.raises(MemoryError):
+        ms.to_volume(0)
+    tf = wv.TransferFunction.from_pyvista("bone", clim=(0.0, 200.0), opacity=[0.0, 0.0, 0.5, 1.0])
+    cam = wv.Camera.orbit(ms, azimuth=20.0, elevation=10.0, zoom=3.0)
+    kw = dict(width=48, height=48, skip="block", lod_factor=0)
+    r = wv.Renderer(ms, tf, device="cpu", memory_budget="16 MiB", **kw)
+    assert isinstance(r, StreamingRenderer)
+    img = r.render(cam)
+    level0 = ms.levels[0].nbytes
+    assert r.pool.nbytes <= 16 << 20
+    assert 0 < r.loader.bytes_read < level0 / 4
+    assert r.coarse_pixels > 0  # the ball's level-0 bricks do not all fit in 16 MiB
+    assert r.frames_to_converge <= 3
+    # close to level 1 rendered in core (a 16 MiB level the cap allows)
+    want = wv.Renderer(ms.to_volume(1), tf, device="cpu", interpolation="exact", **kw).render(cam)
+    assert np.count_nonzero(want[..., 3]) > 100
+    assert np.abs(img - want).mean() < 0.02
+    r.close()
+    # The one-call render streams by itself when level 0 does not fit.
+    img2 = wv.render(path, tf, cam, device="cpu", **kw)
+    assert img2.shape == (48, 48, 4) and np.count_nonzero(img2[..., 3]) > 100

@@ -65,6 +65,7 @@ def stream_struct(wdtype):
         lv_add: wp.array(dtype=wp.vec3)
         lv_voxel: wp.array(dtype=wp.float32)  # finest spacing of the level, mm
         lod: float  # the level-of-detail factor; 0: level 0 always
+        bias: int  # levels coarser than wanted that every sample starts from (a pool smaller than the view needs)
         eye: wp.vec3  # the eye in level-0 index space (perspective)
         i2w: wp.mat33  # level-0 index → world, linear part
         footprint: float  # parallel: pixel size (mm); perspective: mm per mm of distance
@@ -142,14 +143,15 @@ def stream_funcs(SV):
         the wanted level's brick, else its nearest resident (or empty) ancestor; ``flag``: mark
         the wanted brick's request when it is not resident."""
         k = wanted_level(sv, p)
-        lvl = k
+        start = wp.min(k + sv.bias, sv.nlevels - 1)
+        lvl = start
         while lvl < sv.nlevels:
             q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
             idx, o = entry_of(sv, lvl, q)
             e = sv.table[idx]
             if e != NOT_RESIDENT:
                 return k, lvl, idx, e, o
-            if flag != 0 and lvl == k:
+            if flag != 0 and lvl == start:
                 sv.requests[idx] = 1
             lvl += 1
         return k, sv.nlevels, -1, NOT_RESIDENT, wp.vec3i(0)

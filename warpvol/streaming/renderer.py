@@ -10,6 +10,7 @@ until one asks for nothing the pool can take: *converged*.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from dataclasses import dataclass
@@ -95,8 +96,9 @@ class StreamingRenderer(Renderer):
 
     ``Renderer(multiscale, memory_budget=...)`` makes one (and ``Renderer(multiscale)`` does when
     level 0 does not fit in memory). Frames sample the pool by exact trilinear interpolation
-    (``interpolation="exact"``, the default here); with the wanted bricks resident a frame equals
-    the in-core ``Renderer(..., interpolation="exact")``'s exactly.
+    (``interpolation="texture"`` is taken as ``"exact"``: there is no texture pool yet); with the
+    wanted bricks resident at level 0 a frame equals the in-core ``Renderer(...,
+    interpolation="exact")``'s exactly.
 
     Args:
         volume: A :class:`~warpvol.MultiscaleVolume`, an OME-Zarr path, or a zarr / dask array
@@ -154,6 +156,11 @@ class StreamingRenderer(Renderer):
         self.request_log: list[int] = []
         self._frame_no = 0
         self._scheduled = 0
+        #: Levels coarser than wanted every sample starts from: raised when the view wants more
+        #: bricks than the pool holds, lowered on a camera move when 8x the bricks in use would fit.
+        self.bias = 0
+        self._last_camera = None
+        self.unserved = 0
         self.frames_to_converge = None
         self.coarse_pixels = None
         self._proxy = _TFProxy(ms)
@@ -246,17 +253,19 @@ class StreamingRenderer(Renderer):
         if not direct.size:
             return 0
         capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
-        if direct.size <= capacity:
-            order = direct.tolist()
-        else:
-            # Not all fit: their ancestors too, coarsest first, so what cannot be fine is at least
-            # the finest level that fits (vectorised: a frame may ask for thousands).
-            chain = [direct]
-            while chain[-1].size:
-                up = t.parents[chain[-1]]
-                chain.append(np.unique(up[up >= 0]))
-            wanted = missing(np.unique(np.concatenate(chain)))
-            order = wanted[np.lexsort((wanted, -t.level_of[wanted]))].tolist()
+        order = direct.tolist()
+        if direct.size > capacity and self.bias < len(t.levels) - 1:
+            # The view wants more bricks than the pool holds besides those it uses: from the next
+            # frame on every sample starts as many levels coarser as it takes for the wanted
+            # bricks' ancestors to fit (8x fewer a level), and those are read now.
+            up = direct
+            while up.size > capacity and self.bias < len(t.levels) - 1:
+                up = t.parents[up]
+                up = np.unique(up[up >= 0])
+                self.bias += 1
+            order = missing(up).tolist()
+            logger.debug("stream: %d bricks wanted, %d slots free: level bias now %d", direct.size, capacity,
+                         self.bias)
         take = order[:capacity]
         self.request_log.extend(take)
         self.loader.request(take)
@@ -299,6 +308,7 @@ class StreamingRenderer(Renderer):
         for name, arr in t.level_arrays.items():
             setattr(sv, name, arr)
         sv.lod = float(s.lod_factor)
+        sv.bias = int(self.bias)
         fp, parallel = camera_footprint(cam, s.width, s.height)
         w2i = self.volume.world_to_index
         eye = w2i[:3, :3] @ np.asarray(cam.position, dtype=np.float64) + w2i[:3, 3]
@@ -318,8 +328,9 @@ class StreamingRenderer(Renderer):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
         if cfg.interpolation != "exact":
-            raise ValueError("a streamed volume is sampled from its brick pool by exact trilinear interpolation; "
-                             "use interpolation='exact' (the StreamingRenderer's default)")
+            # No texture pool yet: the pool is sampled by exact trilinear interpolation (never
+            # worse than the texture path, which filters with 8-bit weights on CUDA).
+            cfg = dataclasses.replace(cfg, interpolation="exact")
         step = self._step(s)
         shape = s.output.shape
         dtype = pixel_type(cfg.output)
@@ -333,6 +344,9 @@ class StreamingRenderer(Renderer):
         coarse = wp.empty(shape, dtype=wp.int32, device=self.device)
         with self._lock:
             self._update_emptiness(s)
+            if cam != self._last_camera:
+                self._relax_bias()
+                self._last_camera = cam
             self._place(self.loader.collect(wait=False))
             self.table.upload()
             self._frame_no += 1
@@ -345,6 +359,14 @@ class StreamingRenderer(Renderer):
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
             self._scheduled = self._schedule(self.table.take_requests())
         return StreamFrame(out, s, stats, depth, coarse)
+
+    def _relax_bias(self) -> None:
+        # After a camera move, one level finer when 8x the bricks the last frame used would fit in
+        # half the pool (a margin against raising it again at once).
+        if self.bias > 0:
+            used = int(np.count_nonzero((self.pool.last_used == self._frame_no) & ~self.pool.pinned))
+            if 8 * used <= (self.pool.nslots - int(self.pool.pinned.sum())) // 2:
+                self.bias -= 1
 
     @property
     def refining(self) -> bool:
