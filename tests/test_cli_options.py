@@ -29,6 +29,7 @@ SHARED = {
     "--shade": ([], "settings.shade", True),
     "--no-shade": ([], "settings.shade", False),
     "--background": (["white"], "settings.background", (1.0, 1.0, 1.0)),
+    "--lod-factor": (["0.5"], "settings.lod_factor", 0.5),
     "--azimuth": (["30"], "camera", None),
     "--elevation": (["10"], "camera", None),
     "--zoom": (["1.5"], "camera", None),

@@ -252,3 +252,45 @@ def test_a_volume_larger_than_memory_renders_without_reading_it_all(tmp_path, mo
     # The one-call render streams by itself when level 0 does not fit.
     img2 = wv.render(path, tf, cam, device="cpu", **kw)
     assert img2.shape == (48, 48, 4) and np.count_nonzero(img2[..., 3]) > 100
+
+
+def _never_fits(monkeypatch):
+    import warpvol.limits
+    import warpvol.multiscale
+
+    monkeypatch.setattr(warpvol.limits, "fits_in_memory", lambda nbytes: False)
+    monkeypatch.setattr(warpvol.multiscale, "fits_in_memory", lambda nbytes: nbytes < 1 << 16)
+
+
+def test_render_many_and_write_orbit_stream(vol, stores, monkeypatch, tmp_path):
+    ms = wv.open_multiscale(stores["0.5-sharded"])
+    cams = wv.orbit_cameras(ms, 2)
+    kw = dict(width=W, height=H, skip="none", lod_factor=0)
+    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="16 MiB", **kw)
+    frames = list(r.render_many(cams))
+    incore = wv.Renderer(vol, TF, device="cpu", interpolation="exact", **kw)
+    for f, c in zip(frames, cams):
+        assert np.array_equal(f, incore.render(c))  # every frame converged
+    r.close()
+    _never_fits(monkeypatch)
+    assert isinstance(wv.Renderer(ms, TF, device="cpu"), StreamingRenderer)
+    out = wv.write_orbit(ms, tmp_path / "o.gif", TF, frames=2, device="cpu", progress=False, width=24, height=16)
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.n_frames == 2 and im.size == (24, 16)
+
+
+def test_cli_renders_a_store_that_does_not_fit(vol, stores, monkeypatch, tmp_path, capsys):
+    from warpvol import cli
+
+    _never_fits(monkeypatch)
+    out = tmp_path / "o.png"
+    code = cli.main(["render", str(stores["0.4"]), "-o", str(out), "--device", "cpu", "--size", "24", "16",
+                     "--lod-factor", "0", "--skip", "none"])
+    assert code == 0, capsys.readouterr().err
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.size == (24, 16)
+        assert np.asarray(im)[..., :3].any()

@@ -19,7 +19,7 @@ from .transfer import PRESETS
 #: Render options: (flag, RenderSettings field). ``--size`` gives width and height.
 RENDER_FIELDS = {"--blending": "blending", "--isovalue": "isovalue", "--step": "step",
                  "--interpolation": "interpolation", "--skip": "skip", "--shade": "shade",
-                 "--background": "background", "--size": ("width", "height")}
+                 "--background": "background", "--size": ("width", "height"), "--lod-factor": "lod_factor"}
 #: Camera options: (flag, Camera.orbit keyword).
 CAMERA_FIELDS = {"--azimuth": "azimuth", "--elevation": "elevation", "--zoom": "zoom"}
 
@@ -87,6 +87,9 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, 
     g.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
                    help="gradient shading (default: on for --blending isosurface only)")
     g.add_argument("--background", default=None, help="background colour, a name or #rrggbb (default black)")
+    g.add_argument("--lod-factor", type=float, default=None, metavar="F",
+                   help=f"streamed OME-Zarr only: coarsest level whose voxels are at most F pixel footprints; "
+                        f"0 = full resolution (default {d.lod_factor:g})")
 
 
 def settings_from_args(args, **fixed):

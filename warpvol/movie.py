@@ -316,6 +316,12 @@ def _first_line(exc: BaseException) -> str:
 ORBIT_ELEVATION = 15.0
 
 
+def _streams(volume) -> bool:
+    from .streaming.dispatch import streams  # noqa: PLC0415
+
+    return streams(volume, None)
+
+
 def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, azimuth: float = 0.0,
                 elevation: float = ORBIT_ELEVATION, zoom: float = 1.0, device=None, progress: bool = True,
                 settings=None, **setting_kwargs) -> Path:
@@ -365,6 +371,11 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
             raise ValueError("give tf and device to the Renderer itself, not to write_orbit")
         renderer = volume
         s = renderer.frame_settings(settings, **setting_kwargs)
+    elif _streams(volume):  # a multiscale volume that does not fit in memory: streamed (issue #20)
+        if settings is not None and not isinstance(settings, RenderSettings):
+            raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
+        s = RenderSettings.from_kwargs(settings, **setting_kwargs)
+        renderer = Renderer(volume, tf, device=device, settings=s)
     else:
         volume = as_volume(volume, "write_orbit")  # a path, an array or a grid, as render takes them
         check_volume(volume, "write_orbit")  # before the cameras need its bounds
