@@ -42,3 +42,25 @@ def test_orbit_contact_sheet_holds_distinct_frames(tmp_path):
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.abs(tiles[i] - tiles[j]).mean() > 0.5, f"frames {i} and {j} are the same image"
+
+
+@pytest.mark.slow
+def test_stream_dicom_converges_and_ends_sharp(tmp_path):
+    """The streamed example (issue #20): its strip ends with the converged frame, reached in at most
+    three frames, and the first frame (the coarsest level only) is not the last."""
+    pytest.importorskip("zarr")
+    script = next(p for p in EXAMPLES if p.stem == "stream_dicom")
+    out = tmp_path / "stream.png"
+    env = dict(os.environ, PYTHONPATH=str(script.parents[1]) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, str(script), "--headless", "--device", "cpu", "--size", str(W), str(H),
+                           "--output", str(out)], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert str(out.resolve()) in proc.stdout
+    frames = int(proc.stdout.split("converged after ")[1].split()[0])
+    assert 1 <= frames <= 3
+    strip = np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+    assert strip.shape[1] == frames * W
+    last = strip[:, -W:]
+    assert last.std() > 2
+    if frames > 1:
+        assert np.abs(strip[:, :W] - last).mean() > 0.5

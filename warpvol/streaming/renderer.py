@@ -368,6 +368,14 @@ class StreamingRenderer(Renderer):
             if 8 * used <= (self.pool.nslots - int(self.pool.pinned.sum())) // 2:
                 self.bias -= 1
 
+    def wait_for_bricks(self) -> int:
+        """Wait for the bricks being read and put them in the pool (the next frame uses them);
+        returns how many arrived."""
+        with self._lock:
+            arrived = self.loader.collect(wait=True)
+            self._place(arrived)
+            return len(arrived)
+
     @property
     def refining(self) -> bool:
         """True while bricks the last frame asked for are still being read (another frame will be sharper)."""
@@ -384,7 +392,7 @@ class StreamingRenderer(Renderer):
             frame = self.render_device(camera, settings, **kwargs)
             if not self.refining:
                 break
-            self._place(self.loader.collect(wait=True))
+            self.wait_for_bricks()
         self.frames_to_converge = i + 1
         st = frame.stats
         self.coarse_pixels = st.coarse_pixels
