@@ -294,3 +294,32 @@ def test_cli_renders_a_store_that_does_not_fit(vol, stores, monkeypatch, tmp_pat
     with Image.open(out) as im:
         assert im.size == (24, 16)
         assert np.asarray(im)[..., :3].any()
+
+
+PHANTOM = None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["0.5-sharded", "0.4"])
+def test_phantom_512_streamed_equals_in_core(tmp_path, layout):
+    """The bundled-data 512×512×140 CT written to OME-Zarr: every blending streamed at level 0
+    equals the in-core exact renderer bit for bit (skip modes: each blending's auto choice)."""
+    from conftest import DATA
+
+    src = DATA / "dicom" / "ct_head_phantom_512px"
+    if not src.exists():
+        pytest.skip(f"{src} is not here (shared test data)")
+    vol = wv.load(src, progress=False)
+    kw = dict(version="0.5", shards=256) if layout == "0.5-sharded" else dict(version="0.4")
+    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "p.ome.zarr", chunks=64, progress=False, **kw))
+    cam = wv.Camera.orbit(vol, azimuth=30.0, elevation=15.0)
+    r_in = wv.Renderer(vol, "ct-bone", device="cpu", interpolation="exact", width=W, height=H)
+    r_st = StreamingRenderer(ms, "ct-bone", device="cpu", memory_budget="256 MiB", width=W, height=H, lod_factor=0)
+    for blending in wv.BLENDINGS:
+        extra = dict(isovalue=300.0) if blending == "isosurface" else {}
+        want = r_in.render(cam, blending=blending, **extra)
+        got = r_st.render(cam, blending=blending, **extra)
+        assert r_st.coarse_pixels == 0, blending
+        assert np.count_nonzero(want) > 0, blending
+        assert np.abs(got - want).max() == 0.0, blending
+    r_st.close()
