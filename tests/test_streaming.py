@@ -296,8 +296,6 @@ def test_cli_renders_a_store_that_does_not_fit(vol, stores, monkeypatch, tmp_pat
         assert np.asarray(im)[..., :3].any()
 
 
-PHANTOM = None
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize("layout", ["0.5-sharded", "0.4"])
@@ -315,8 +313,12 @@ def test_phantom_512_streamed_equals_in_core(tmp_path, layout):
     cam = wv.Camera.orbit(vol, azimuth=30.0, elevation=15.0)
     r_in = wv.Renderer(vol, "ct-bone", device="cpu", interpolation="exact", width=W, height=H)
     r_st = StreamingRenderer(ms, "ct-bone", device="cpu", memory_budget="256 MiB", width=W, height=H, lod_factor=0)
+    grey = wv.TransferFunction.from_pyvista("gray", clim=(-1100.0, 100.0), opacity="linear")
     for blending in wv.BLENDINGS:
         extra = dict(isovalue=300.0) if blending == "isosurface" else {}
+        tf = grey if blending in ("minimum", "average", "additive") else "ct-bone"  # (ct-bone: soft tissue clear)
+        r_in.set_transfer_function(tf)
+        r_st.set_transfer_function(tf)
         want = r_in.render(cam, blending=blending, **extra)
         got = r_st.render(cam, blending=blending, **extra)
         assert r_st.coarse_pixels == 0, blending
