@@ -325,3 +325,66 @@ def test_phantom_512_streamed_equals_in_core(tmp_path, layout):
         assert np.count_nonzero(want) > 0, blending
         assert np.abs(got - want).max() == 0.0, blending
     r_st.close()
+
+
+def test_viewer_session_refines_a_streamed_volume(vol, stores, monkeypatch):
+    """The viewer's Session over a store that does not fit: each still frame shows the bricks that
+    arrived since the last, the session asks to be drawn again while they arrive, and ends at the
+    converged frame."""
+    pytest.importorskip("simplejpeg")
+    from warpvol.streaming.dispatch import StreamedVolume, streamed_or_volume
+    from warpvol.viewer.session import Session
+
+    _never_fits(monkeypatch)
+    shown = streamed_or_volume(wv.open_multiscale(stores["0.5-sharded"]), "Viewer")
+    assert isinstance(shown, StreamedVolume)
+    s = Session(shown, TF, device="cpu", size=(W, H))
+    assert isinstance(s.renderer, StreamingRenderer)
+    frames, versions = [], []
+    for _ in range(6):
+        versions.append(s.version)
+        frames.append(s.render("still"))
+        if not s.refining():
+            break
+    assert not s.refining() and 2 <= len(frames) <= 4
+    assert versions == sorted(versions) and len(set(versions)) == len(versions)  # each refinement is a new view
+    assert not np.array_equal(frames[0], frames[-1])  # the first frame had the coarsest level only
+    st = s.frame_settings("still")
+    want = StreamingRenderer(wv.open_multiscale(stores["0.5-sharded"]), TF, device="cpu", memory_budget="64 MiB")
+    assert np.array_equal(frames[-1], want.render(s.camera, st)[..., :3])
+
+
+def test_scheduler_draws_again_while_bricks_arrive():
+    """FrameScheduler: a session that is still refining (bricks arriving) is drawn again with no
+    new request, until it is not."""
+    import asyncio
+
+    from warpvol.viewer.scheduler import FrameScheduler
+
+    class Streaming:
+        def __init__(self):
+            self.version, self.timings, self.rendered, self.left = 0, {}, [], 3
+
+        def interactive(self):
+            return False
+
+        def refining(self):
+            return self.left > 0
+
+        def frame(self, quality):
+            self.rendered.append(quality)
+            self.left -= 1  # this frame's bricks arrive while the next renders
+            if self.left > 0:
+                self.version += 1  # what Session.render does while still refining
+            return b"x", {"type": "image/jpeg"}
+
+    async def scenario():
+        s = Streaming()
+        sched = FrameScheduler(s, settle_s=0.01)
+        sched.schedule_render()
+        await asyncio.sleep(0.3)
+        await sched.close()
+        return s
+
+    s = asyncio.run(scenario())
+    assert s.rendered == ["still", "still", "still"]  # refined twice, the third is converged: no fourth

@@ -7,6 +7,16 @@ from pathlib import Path
 from ..multiscale import MultiscaleVolume
 
 
+def streamed_or_volume(source, who: str, **geometry):
+    """What a viewer shows: a :class:`StreamedVolume` for a multiscale source that :func:`streams`,
+    else :func:`~warpvol.as_volume`'s Volume."""
+    if not any(v is not None for v in geometry.values()) and streams(source, None):
+        return StreamedVolume(as_multiscale(source))
+    from ..inputs import as_volume  # noqa: PLC0415
+
+    return as_volume(source, who, **geometry)
+
+
 def _is_zarr_path(source) -> bool:
     if not isinstance(source, (str, Path)):
         return False
@@ -14,8 +24,29 @@ def _is_zarr_path(source) -> bool:
     return p.is_dir() and (p.suffix == ".zarr" or (p / "zarr.json").exists() or (p / ".zgroup").exists())
 
 
+class StreamedVolume:
+    """A :class:`~warpvol.MultiscaleVolume` standing in for a :class:`~warpvol.Volume` where only a
+    sample of the values is read (transfer-function defaults, the viewer's histogram): ``data`` is
+    the coarsest level, ``value_range`` level 0's from the stored brick ranges (the coarsest level's
+    otherwise); everything else is the MultiscaleVolume's (level 0's geometry)."""
+
+    def __init__(self, ms: MultiscaleVolume):
+        self.multiscale = ms
+        coarse = ms.to_volume(len(ms.levels) - 1)
+        self.data = coarse.data
+        self.value_range = ms.value_range if ms.has_stored_ranges(0) else coarse.value_range
+
+    def __getattr__(self, name):
+        return getattr(self.__dict__["multiscale"], name)
+
+    def __repr__(self) -> str:
+        return f"streamed {self.multiscale!r}"
+
+
 def as_multiscale(source) -> MultiscaleVolume:
     """``source`` as a MultiscaleVolume: itself, an OME-Zarr path opened, or a zarr / dask array wrapped."""
+    if isinstance(source, StreamedVolume):
+        return source.multiscale
     if isinstance(source, MultiscaleVolume):
         return source
     if _is_zarr_path(source):
@@ -34,7 +65,7 @@ def as_multiscale(source) -> MultiscaleVolume:
 def streams(source, memory_budget) -> bool:
     """True when ``source`` is rendered streamed: a ``memory_budget`` was given, or it is a
     MultiscaleVolume (or OME-Zarr path) whose level 0 does not fit in memory (:func:`~warpvol.limits.fits_in_memory`)."""
-    if memory_budget is not None:
+    if memory_budget is not None or isinstance(source, StreamedVolume):
         return True
     if isinstance(source, MultiscaleVolume) or _is_zarr_path(source):
         from ..limits import fits_in_memory  # noqa: PLC0415

@@ -26,6 +26,7 @@ from ..modes.registry import SKIP_MODES
 from ..renderer import Renderer, _device, resolve_transfer_function
 from ..settings import RenderSettings
 from ..transfer import LUT_SIZE, check_float32_domain
+from .dispatch import StreamedVolume
 from .kernel import get_stream_kernel, stream_struct
 from .lod import camera_footprint
 from .loader import BrickLoader
@@ -66,18 +67,6 @@ class StreamFrame(Frame):
             return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
         s = self.stats_array.numpy().copy()
         return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
-
-
-class _TFProxy:
-    """What transfer-function defaults read of a volume, without reading level 0."""
-
-    def __init__(self, ms):
-        coarse = ms.to_volume(len(ms.levels) - 1)
-        self.data = coarse.data
-        self.modality = ms.modality
-        self.metadata = ms.metadata
-        self.value_range = ms.value_range if ms.has_stored_ranges(0) else coarse.value_range
-        self.dims, self.spacing = ms.levels[0].dims, ms.levels[0].spacing
 
 
 def default_budget(device) -> int:
@@ -163,7 +152,7 @@ class StreamingRenderer(Renderer):
         self.unserved = 0
         self.frames_to_converge = None
         self.coarse_pixels = None
-        self._proxy = _TFProxy(ms)
+        self._proxy = StreamedVolume(ms)  # what tf defaults read: a sample of the values
         self.tf = None
         self.set_transfer_function(tf)
         logger.debug("StreamingRenderer on %s: %r, pool %d slots of %s (%d bytes)", self.device, ms, nslots,

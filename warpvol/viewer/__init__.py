@@ -11,7 +11,6 @@ import sys
 import threading
 
 from ..camera import Camera
-from ..inputs import as_volume
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .state import ViewSettings
@@ -61,7 +60,10 @@ class Viewer:
         from .session import Session  # noqa: PLC0415
 
         access = Access(allow_origins=tuple(allow_origins), allow_open=allow_open)  # checked before loading
-        volume = as_volume(volume, "Viewer", spacing=spacing, origin=origin, scale=scale, translate=translate)
+        # a multiscale volume that does not fit is streamed, and frames refine as bricks arrive (issue #20)
+        from ..streaming.dispatch import streamed_or_volume  # noqa: PLC0415
+
+        volume = streamed_or_volume(volume, "Viewer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         if still_format not in ("jpeg", "png"):
             raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
         self.session = Session(volume, tf, device=device, size=size, still_format=still_format, render=settings)

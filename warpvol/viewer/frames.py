@@ -18,8 +18,18 @@ def make_renderer(volume, tf, device=None, block_size: int = 4) -> Renderer:
 
 
 def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.ndarray:
-    """(H, W, 3) uint8 RGB on ``settings.background``."""
+    """(H, W, 3) uint8 RGB on ``settings.background``. A streamed volume's frame is progressive:
+    the bricks that arrived since the last frame, and requests for more (:func:`refining`)."""
+    if hasattr(renderer, "wait_for_bricks"):  # streaming (issue #20)
+        if renderer.refining:
+            renderer.wait_for_bricks()
+        return np.ascontiguousarray(renderer.render_device(camera, settings).numpy()[..., :3])
     return np.ascontiguousarray(renderer.render(camera, settings)[..., :3])
+
+
+def refining(renderer: Renderer) -> bool:
+    """True while a streamed volume's bricks are still arriving: the next frame will be sharper."""
+    return bool(getattr(renderer, "refining", False))
 
 
 def mean_samples(renderer: Renderer, camera, settings: RenderSettings) -> float:

@@ -112,6 +112,8 @@ class FrameScheduler:
                     pass
             if quality == "still" and self._refines():
                 self._event.set()  # then the same view at full resolution, unless something changes first
+            if quality != "interactive" and getattr(self._rca, "refining", lambda: False)():
+                self._event.set()  # a streamed volume's bricks are arriving: draw the view again
 
     def _refines(self) -> bool:
         return bool(getattr(self._rca, "refines", lambda: False)())

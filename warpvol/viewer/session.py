@@ -212,6 +212,10 @@ class Session:
         full = FULL_PIXELS["cpu" if self.renderer.device.is_cpu else "cuda"]
         return fit(w, h, full if quality == "full" else min(self.max_pixels or full, full))
 
+    def refining(self) -> bool:
+        """Whether a streamed volume's bricks are still arriving (the scheduler draws again)."""
+        return frames.refining(self.renderer)
+
     def refines(self) -> bool:
         """Whether a still frame at the pixel cap is smaller than the full-resolution one."""
         return self.frame_size("still") != self.frame_size("full")
@@ -238,6 +242,8 @@ class Session:
             rgb = frames.render_frame(self.renderer, camera, s)
             self.timings["render_ms"] = (time.perf_counter() - t0) * 1e3
             self._built.add(self.renderer.config(s))
+            if frames.refining(self.renderer):
+                self.invalidate()  # a streamed volume: the same view again once its bricks arrive
             if tf is not None:
                 self.timings["tf_ms"] = frames.tf_update_ms(self.renderer)
         return rgb
@@ -304,8 +310,14 @@ class Session:
 
     def screenshot(self, size=None) -> np.ndarray:
         """The full-quality frame at the widget's full resolution (within :data:`FULL_PIXELS`),
-        (H, W, 3) uint8; ``size=(w, h)`` renders exactly that size instead."""
-        return self.render("full", size)
+        (H, W, 3) uint8; ``size=(w, h)`` renders exactly that size instead. A streamed volume's is
+        its converged frame."""
+        rgb = self.render("full", size)
+        for _ in range(16):  # streaming (issue #20): until the bricks it asked for have arrived
+            if not self.refining():
+                break
+            rgb = self.render("full", size)
+        return rgb
 
     # -- trame-rca's RemoteControlledAreaProtocol ---------------------------------------------
     @property
