@@ -388,3 +388,28 @@ def test_scheduler_draws_again_while_bricks_arrive():
 
     s = asyncio.run(scenario())
     assert s.rendered == ["still", "still", "still"]  # refined twice, the third is converged: no fourth
+
+
+def test_a_lost_chunk_raises_through_the_stream(tmp_path):
+    """A chunk the brick list says holds data, deleted: the streamed frame raises StoreError
+    (read on the prefetch thread, raised on the render thread), never a silently empty brick."""
+    vol = blob()
+    path = wv.save_ome_zarr(vol, tmp_path / "l.ome.zarr", chunks=8, shards=None, progress=False)
+    ms = wv.open_multiscale(path)
+    centre = tuple(g // 2 for g in ms.levels[0].grid_shape)
+    (path / "0" / "c" / "/".join(map(str, centre))).unlink()
+    r = StreamingRenderer(wv.open_multiscale(path), TF, device="cpu", memory_budget="16 MiB", width=W, height=H,
+                          skip="none", lod_factor=0)
+    with pytest.raises(wv.StoreError, match="lost"):
+        r.render(wv.Camera.orbit(vol))
+    r.close()
+
+
+def test_nan_bricks_are_refused_by_name(tmp_path):
+    data = blob().data.astype(np.float32)
+    data[20, 18, 22] = np.nan
+    ms = wv.open_multiscale(wv.save_ome_zarr(wv.Volume(data), tmp_path / "n.ome.zarr", chunks=8, progress=False))
+    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="16 MiB", width=W, height=H, skip="none", lod_factor=0)
+    with pytest.raises(ValueError, match="NaN or infinite voxels"):
+        r.render(wv.Camera.orbit(ms))
+    r.close()

@@ -13,6 +13,8 @@ import queue
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
+
 from .kernel import APRON
 
 
@@ -44,6 +46,11 @@ class BrickLoader:
         level, b = self.table.brick(entry)
         try:
             data = self.ms.read_brick(level, b, apron=APRON, pad=True)
+            if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
+                bad = int(np.count_nonzero(~np.isfinite(data)))
+                raise ValueError(f"{self.ms.metadata.get('source')}: level {level}, brick {b} (with its apron) holds "
+                                 f"{bad} NaN or infinite voxels, which the renderer cannot sample; replace them in "
+                                 "the store (e.g. np.nan_to_num before wv.save_ome_zarr)")
         except BaseException as exc:  # handed to the render thread, which raises it
             self._done.put((entry, None, exc))
             return
@@ -73,8 +80,6 @@ class BrickLoader:
 
     def in_flight_entries(self):
         """The entries being read now, an int64 array."""
-        import numpy as np  # noqa: PLC0415
-
         with self._lock:
             return np.fromiter(self.in_flight, dtype=np.int64, count=len(self.in_flight))
 
