@@ -413,3 +413,16 @@ def test_nan_bricks_are_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="NaN or infinite voxels"):
         r.render(wv.Camera.orbit(ms))
     r.close()
+
+
+def test_widened_ranges_are_the_neighbourhood_min_max():
+    ndimage = pytest.importorskip("scipy.ndimage")
+    from warpvol.streaming.pagetable import widened_ranges
+
+    r = np.sort(np.random.default_rng(1).normal(size=(5, 4, 6, 2)), axis=-1)
+    r[1, 2, 3] = np.nan  # a brick without finite voxels
+    lo, hi = widened_ranges(r)
+    lo0 = np.where(np.isnan(r[..., 0]), np.inf, r[..., 0])
+    hi0 = np.where(np.isnan(r[..., 1]), -np.inf, r[..., 1])
+    assert np.array_equal(lo, ndimage.minimum_filter(lo0, size=3, mode="nearest"))
+    assert np.array_equal(hi, ndimage.maximum_filter(hi0, size=3, mode="nearest"))

@@ -15,6 +15,7 @@ from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
+from .streaming import StreamingRenderer
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
@@ -60,6 +61,7 @@ __all__ = [
     "RenderSettings",
     "Renderer",
     "StoreError",
+    "StreamingRenderer",
     "TransferFunction",
     "Volume",
     "anisotropic_distance_maps",

@@ -107,6 +107,10 @@ class Renderer:
             ``translate``: the same in napari's (z, y, x) order. See :func:`~warpvol.as_volume`.
         **defaults: Setting fields to change in ``settings`` (e.g. ``skip="anisotropic"``,
             ``block_size=2``, ``interpolation="exact"``); see :class:`RenderSettings`.
+        memory_budget: Bytes (or ``"4 GiB"``) of a brick pool: the volume (a
+            :class:`MultiscaleVolume` or OME-Zarr path) is then streamed, and ``Renderer(...)``
+            returns a :class:`~warpvol.streaming.StreamingRenderer`; it also does, with a default
+            budget, for one whose level 0 does not fit in memory (docs/large-volumes.md).
 
     Attributes:
         settings: The default settings of :meth:`render` and :meth:`render_device`.
@@ -143,6 +147,9 @@ class Renderer:
 
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
                  spacing=None, origin=None, scale=None, translate=None, memory_budget=None, **defaults):
+        if memory_budget is not None:  # (Renderer(...) itself hands such a call to StreamingRenderer)
+            raise ValueError(f"{type(self).__name__} renders in core; memory_budget is for a streamed "
+                             "MultiscaleVolume: call warpvol.Renderer(multiscale, memory_budget=...)")
         volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):

@@ -76,7 +76,9 @@ def stream_struct(wdtype):
 
 
 def stream_funcs(SV):
-    """``(lookup, value, gradient)`` ``wp.func``\\ s over the stream struct type ``SV``."""
+    """``(lookup, value, gradient)`` ``wp.func``\\ s over the stream struct type ``SV``. ``value`` and
+    ``gradient`` (what blend modes call) flag requests but do not mark slots used: the skeleton
+    marks the slot of each brick its main samples enter."""
 
     @wp.func
     def wanted_level(sv: SV, p: wp.vec3) -> int:
@@ -158,20 +160,19 @@ def stream_funcs(SV):
 
     @wp.func
     def lookup(sv: SV, p: wp.vec3):
-        """(value at level-0 index p, 1 when it came from a coarser level than wanted)."""
+        """(value at level-0 index p, 1 when it came from a coarser level than wanted, its slot or -1)."""
         k, lvl, idx, e, o = resolve(sv, p, 1)
         coarse = int(lvl > k)
         if e >= 0:
-            sv.used[e] = sv.frame
             q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
-            return slot_trilinear(sv, lvl, e, o, q), coarse
+            return slot_trilinear(sv, lvl, e, o, q), coarse, e
         if idx >= 0:
-            return sv.rep[idx], coarse
-        return 0.0, 1  # nothing resident at any level (the coarsest is kept resident: not reached)
+            return sv.rep[idx], coarse, -1
+        return 0.0, 1, -1  # nothing resident at any level (the coarsest is kept resident: not reached)
 
     @wp.func
     def value(vol: SV, p: wp.vec3, pp: PropertyParams) -> float:
-        v, coarse = lookup(vol, p)
+        v, coarse, slot = lookup(vol, p)
         return v
 
     @wp.func
@@ -247,6 +248,7 @@ def _make_kernel(cfg, wdtype):
         n_lookups = int(0)
         n_steps = int(0)
         n_coarse = int(0)
+        last_slot = int(-1)
         next_lookup = int(0)
         i = int(0)
         while i < n:
@@ -270,8 +272,12 @@ def _make_kernel(cfg, wdtype):
                         if take != 0:
                             i = i + jump
                             continue
-            v, cs = lookup(vol, p)
+            v, cs, slot = lookup(vol, p)
             n_coarse += cs
+            if slot != last_slot:  # one write per brick a ray enters, not per sample (LRU)
+                if slot >= 0:
+                    vol.used[slot] = vol.frame
+                last_slot = slot
             if wp.static(stats_on):
                 n_samples += 1
             st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)

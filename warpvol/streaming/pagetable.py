@@ -18,13 +18,22 @@ import warp as wp
 from .kernel import APRON, EMPTY, MAX_LEVELS, NOT_RESIDENT
 
 
+def _neighbourhood(a: np.ndarray, op) -> np.ndarray:
+    """``op`` (np.minimum / np.maximum) over each cell and its 26 neighbours, edges repeated:
+    separable, one axis at a time."""
+    for axis in range(a.ndim):
+        pad = [(1, 1) if i == axis else (0, 0) for i in range(a.ndim)]
+        p = np.moveaxis(np.pad(a, pad, mode="edge"), axis, 0)
+        n = a.shape[axis]
+        a = np.moveaxis(op(op(p[:n], p[1:n + 1]), p[2:n + 2]), 0, axis)
+    return a
+
+
 def widened_ranges(ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) float64 (gz, gy, gx): min / max over each brick and its 26 neighbours (NaN: none)."""
-    from scipy import ndimage  # noqa: PLC0415
-
     lo = np.where(np.isnan(ranges[..., 0]), np.inf, ranges[..., 0])
     hi = np.where(np.isnan(ranges[..., 1]), -np.inf, ranges[..., 1])
-    return (ndimage.minimum_filter(lo, size=3, mode="nearest"), ndimage.maximum_filter(hi, size=3, mode="nearest"))
+    return _neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum)
 
 
 def _float32_outward(lo: np.ndarray, hi: np.ndarray):
