@@ -194,7 +194,49 @@ def stream_funcs(SV):
             gi = wp.cw_mul(gi, vol.lv_mul[lvl])
         return index_to_world_gradient(gi, pp)
 
-    return lookup, value, gradient
+    @wp.func
+    def box_steps(sv: SV, lvl: int, o: wp.vec3i, p: wp.vec3, dstep: wp.vec3) -> int:
+        """Lattice steps from p (>= 1) that stay inside the core of the level-``lvl`` brick starting
+        at ``o`` (give or take float rounding, which the slot's 2-voxel apron absorbs)."""
+        ch = sv.lv_chunk[lvl]
+        q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
+        dq = wp.cw_mul(sv.lv_mul[lvl], dstep)
+        t = float(1.0e9)
+        for a in range(3):
+            lo = float(o[a] + APRON)
+            hi = float(o[a] + APRON + ch[a])
+            if dq[a] > 0.0:
+                t = wp.min(t, (hi - q[a]) / dq[a])
+            elif dq[a] < 0.0:
+                t = wp.min(t, (lo - q[a]) / dq[a])
+            if q[a] < lo or q[a] > hi:
+                t = 0.0  # at the volume's edge, outside the core: one sample at a time
+        return wp.max(1, int(wp.floor(wp.max(t, 0.0))) + 1)
+
+    @wp.func
+    def resolve_run(sv: SV, p: wp.vec3, dstep: wp.vec3):
+        """``resolve`` for the skeleton, plus how many lattice steps from p keep to the same data:
+        inside the brick it resolved to and inside the wanted brick (so every wanted brick a ray
+        crosses is requested), never past a change of the wanted level (the next sample then
+        resolves anew)."""
+        k, lvl, idx, e, o = resolve(sv, p, 1)
+        steps = int(1)
+        if idx >= 0:
+            steps = box_steps(sv, lvl, o, p, dstep)
+            start = wp.min(k + sv.bias, sv.nlevels - 1)
+            if lvl != start:
+                q = wp.cw_mul(sv.lv_mul[start], p) + sv.lv_add[start]
+                widx, wo = entry_of(sv, start, q)
+                steps = wp.min(steps, box_steps(sv, start, wo, p, dstep))
+            if sv.lod > 0.0:
+                # the wanted level changes only at its distance thresholds: check the run's last sample
+                last = p + dstep * float(steps - 1)
+                while steps > 1 and wanted_level(sv, last) != k:
+                    steps = wp.max(1, steps // 2)
+                    last = p + dstep * float(steps - 1)
+        return k, lvl, idx, e, o, steps
+
+    return lookup, value, gradient, resolve_run, slot_trilinear
 
 
 @dataclass(frozen=True)
@@ -219,7 +261,7 @@ def _make_kernel(cfg, wdtype):
         raise ValueError("the streamed kernel samples its brick pool by exact trilinear interpolation, one camera "
                          "per launch")
     SV = stream_struct(wdtype)
-    lookup, value, gradient = stream_funcs(SV)
+    lookup, value, gradient, resolve_run, slot_trilinear = stream_funcs(SV)
     parts = Parts(cfg, SV, value, gradient)
     blend = cfg.mode
     bf = blend.build(parts)
@@ -249,6 +291,13 @@ def _make_kernel(cfg, wdtype):
         n_steps = int(0)
         n_coarse = int(0)
         last_slot = int(-1)
+        run_end = int(0)  # lattice index where the current run of samples in one brick ends
+        rk = int(0)
+        rlvl = int(0)
+        ridx = int(-1)
+        re = int(-1)
+        ro = wp.vec3i(0)
+        run_coarse = int(0)
         next_lookup = int(0)
         i = int(0)
         while i < n:
@@ -272,12 +321,19 @@ def _make_kernel(cfg, wdtype):
                         if take != 0:
                             i = i + jump
                             continue
-            v, cs, slot = lookup(vol, p)
-            n_coarse += cs
-            if slot != last_slot:  # one write per brick a ray enters, not per sample (LRU)
-                if slot >= 0:
-                    vol.used[slot] = vol.frame
-                last_slot = slot
+            if i >= run_end:  # resolve the brick once per run of samples inside it
+                rk, rlvl, ridx, re, ro, rsteps = resolve_run(vol, p, dstep)
+                run_end = i + rsteps
+                run_coarse = int(rlvl > rk)
+                if re >= 0 and re != last_slot:  # one write per brick a ray enters (LRU)
+                    vol.used[re] = vol.frame
+                    last_slot = re
+            v = float(0.0)
+            if re >= 0:
+                v = slot_trilinear(vol, rlvl, re, ro, wp.cw_mul(vol.lv_mul[rlvl], p) + vol.lv_add[rlvl])
+            elif ridx >= 0:
+                v = vol.rep[ridx]
+            n_coarse += run_coarse
             if wp.static(stats_on):
                 n_samples += 1
             st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)
