@@ -426,3 +426,25 @@ def test_widened_ranges_are_the_neighbourhood_min_max():
     hi0 = np.where(np.isnan(r[..., 1]), -np.inf, r[..., 1])
     assert np.array_equal(lo, ndimage.minimum_filter(lo0, size=3, mode="nearest"))
     assert np.array_equal(hi, ndimage.maximum_filter(hi0, size=3, mode="nearest"))
+
+
+#: docs/large-volumes.md's error table (composite, the 96³ blob at 64²): lod_factor → (mean, 99th
+#: percentile) of |RGBA - the level-0 frame|, as published (measured values rounded up).
+LOD_ERRORS = {1: (0.0002, 0.003), 2: (0.0005, 0.01), 4: (0.002, 0.04)}
+
+
+def test_level_of_detail_error_within_the_published_table(tmp_path):
+    vol = blob((96, 96, 96))
+    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "e.ome.zarr", chunks=16, progress=False))
+    cam = wv.Camera.orbit(ms, **CAM)
+    r = StreamingRenderer(ms, TF, device="cpu", memory_budget="64 MiB", width=64, height=64, skip="none")
+    ref = r.render(cam, lod_factor=0)
+    assert np.count_nonzero(ref[..., 3]) > 100
+    previous = 0.0
+    for lod, (mean, p99) in LOD_ERRORS.items():
+        d = np.abs(r.render(cam, lod_factor=lod) - ref)
+        assert r.coarse_pixels == 0  # coarser by choice, not for want of bricks
+        assert 0 < d.mean() <= mean and np.quantile(d, 0.99) <= p99, (lod, d.mean(), np.quantile(d, 0.99))
+        assert d.mean() >= previous  # coarser levels, larger error
+        previous = d.mean()
+    r.close()
