@@ -194,7 +194,7 @@ def test_the_docs_name_only_flags_that_exist():
 BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
          "bench.bench_viewer": "--device --scene --data --size --events --stills --edits --interactive-scale --out",
          "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size",
-         "bench.bench_stream": "--device --tmp --out --small"}
+         "bench.bench_stream": "--device --tmp --out --small --reps"}
 
 
 def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(capsys):
