@@ -271,6 +271,7 @@ def test_render_many_and_write_orbit_stream(vol, stores, monkeypatch, tmp_path):
     incore = wv.Renderer(vol, TF, device="cpu", interpolation="exact", **kw)
     for f, c in zip(frames, cams):
         assert np.array_equal(f, incore.render(c))  # every frame converged
+    assert np.array_equal(r.render_batch(cams), np.stack(frames))
     r.close()
     _never_fits(monkeypatch)
     assert isinstance(wv.Renderer(ms, TF, device="cpu"), StreamingRenderer)
