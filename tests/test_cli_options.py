@@ -29,6 +29,7 @@ SHARED = {
     "--shade": ([], "settings.shade", True),
     "--no-shade": ([], "settings.shade", False),
     "--background": (["white"], "settings.background", (1.0, 1.0, 1.0)),
+    "--lod-factor": (["0.5"], "settings.lod_factor", 0.5),
     "--azimuth": (["30"], "camera", None),
     "--elevation": (["10"], "camera", None),
     "--zoom": (["1.5"], "camera", None),
@@ -192,7 +193,8 @@ def test_the_docs_name_only_flags_that_exist():
 #: Options of the benchmark scripts the docs may name (python -m bench.…); checked against their parsers.
 BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
          "bench.bench_viewer": "--device --scene --data --size --events --stills --edits --interactive-scale --out",
-         "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size"}
+         "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size",
+         "bench.bench_stream": "--device --tmp --out --small --reps"}
 
 
 def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(capsys):
