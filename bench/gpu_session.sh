@@ -4,7 +4,11 @@
 # the most important first, each under its own time limit so one slow part cannot eat the call.
 #   run  carry=[".whl/small", ".whl/install_on_device.sh", ".whl/viewer", ".bench-data"]
 #        command='bash bench/gpu_session.sh'   timeout_s=600
+# PARTS picks what runs (default: the 0.2 set); a later call on new code can pass e.g.
+#   PARTS="stream features distributed tests_new" END=585 bash bench/gpu_session.sh
 set -u
+parts=" ${PARTS:-floor frame viewer compile drr skip tests} "
+want() { [[ $parts == *" $1 "* ]]; }
 end=${END:-585}  # seconds: when the call must be done (pass END=... with a shorter timeout_s)
 site=/root/site
 if [ ! -f $site/.installed ]; then
@@ -35,25 +39,31 @@ python3 -c "import warp, trame; print('warp', warp.__version__)"
 python3 -c "import vtk, pyvista; print('vtk', vtk.vtkVersion.GetVTKVersion())" || echo "no vtk: PyVista is not compared"
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
 # The card's floors (issue #17): texture-sample rate of coherent rays, uint8 1024² read-back.
-mkdir -p "$OUT/floor"
-timeout $(cap 60) python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
+want floor && mkdir -p "$OUT/floor" && timeout $(cap 60) python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
-timeout $(cap 150) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
+want frame && timeout $(cap 150) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
 mkdir -p "$OUT/viewer" "$OUT/skip"
 # Viewer latencies through its own handlers (scripted drag, still frame, TF edit).
-timeout $(cap 100) python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
+want viewer && timeout $(cap 100) python3 -m bench.bench_viewer --device cuda:0 --scene phantom512 --data .bench-data --size 1024 \
     --out "$OUT/viewer" | grep -v '^ '
 # Compile stalls with an empty kernel cache: cold start, first use with and without the idle warm-up (#19).
-timeout $(cap 100) python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
+want compile && timeout $(cap 100) python3 -m bench.bench_compile --device cuda:0 --out "$OUT/viewer" | tail -12
 # DRR forward and forward + backward (pose), batch 1 and 8, 512² of the phantom (issue #24; DiffDRR is not
 # staged: its torchvision/timm/torchio stack must match the machine's torch, so its rows say why they are absent).
-mkdir -p "$OUT/drr"
-timeout $(cap 60) python3 -m bench.bench_drr --device cuda:0 --data .bench-data --out "$OUT/drr" | tail -12
+want drr && mkdir -p "$OUT/drr" && timeout $(cap 60) python3 -m bench.bench_drr --device cuda:0 --data .bench-data --out "$OUT/drr" | tail -12
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
-timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
+want skip && timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
+# Streamed OME-Zarr (issue #20): a 1024³ uint16 store written on the device's disk, pool 2 GiB, 1024².
+want stream && mkdir -p "$OUT/stream" && timeout $(cap 240) python3 -m bench.bench_stream --device cuda:0 \
+    --only uint16 --tmp /root/stream-tmp --out "$OUT/stream" | tail -15
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
-timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py tests/test_render.py \
-    tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
-tail -5 "$OUT/pytest_cuda.txt"
-ls -R "$OUT"
+want tests && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py \
+    tests/test_render.py tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
+# Every test file's cuda:0 cases (new code first runs on a GPU here), with what is left.
+want tests_all && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/ \
+    --ignore=tests/test_viewer_browser.py > "$OUT/pytest_cuda.txt" 2>&1
+tail -5 "$OUT/pytest_cuda.txt" 2>/dev/null
+# The device tool returns at most 8 files: everything goes back as one archive.
+(cd "$OUT" && tar czf /root/results.tgz . && find . -mindepth 1 -delete && mv /root/results.tgz .)
+ls -la "$OUT"
