@@ -39,6 +39,8 @@ class RenderConfig:
         depth: Write the isosurface hit distance per pixel.
         output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
+        slab: Render one slab of a sort-last decomposition (:mod:`warpvol.march.slab`): the
+            volume argument is a sub-array with its owned box; exact interpolation, no skipping.
     """
 
     blending: str = "composite"
@@ -52,6 +54,7 @@ class RenderConfig:
     depth: bool = False
     output: str = "float32"
     batched: bool = False
+    slab: bool = False
 
     def __post_init__(self):
         check_choice("blending", self.blending, tuple(BLEND_MODES))
@@ -61,6 +64,9 @@ class RenderConfig:
         # Features a blend mode cannot use are switched off, so one scene never builds two
         # kernels that differ only in dead code.
         mode = BLEND_MODES[self.blending]
+        if self.slab and (self.interpolation != "exact" or self.skip != "none" or self.batched):
+            raise ValueError(f"a slab render samples with interpolation='exact', skip='none' and one camera, got "
+                             f"interpolation={self.interpolation!r}, skip={self.skip!r}, batched={self.batched}")
         for flag, allowed in (("shade", mode.lit), ("gradient_opacity", mode.gradient_opacity),
                               ("early_termination", mode.early_termination), ("depth", mode.depth)):
             if not allowed:
@@ -89,6 +95,8 @@ class RenderConfig:
         out += [m.code_path for name, m in BLEND_MODES.items() if name != self.blending]
         if not self.batched:
             out.append("camera batches")
+        if not self.slab:
+            out.append("slab clipping")
         out.append("exact trilinear" if self.interpolation == "texture" else "texture sampling")
         if SKIP_MODES[self.skip].build is None:
             out.append("skip maps")

@@ -21,6 +21,7 @@ from .params import PropertyParams, RayParams
 from .rays import ray_setup
 from .sampling import central_difference, index_to_world_gradient, texture_value, trilinear
 from .skipping import block_exit_steps, block_index
+from .slab import SlabVolume, slab_range, slab_trilinear
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,13 @@ class Parts:
 
 def _sampling(cfg: RenderConfig):
     """The volume argument type and ``value``/``gradient`` funcs for the interpolation."""
-    if cfg.interpolation == "exact":
+    if cfg.slab:  # one part of the volume, sampled at global indices (march/slab.py)
+        VolT = SlabVolume
+
+        @wp.func
+        def value(vol: VolT, p: wp.vec3, pp: PropertyParams) -> float:
+            return slab_trilinear(vol, p)
+    elif cfg.interpolation == "exact":
         VolT = wp.array3d(dtype=wp.float32)
 
         @wp.func
@@ -124,6 +131,9 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
             state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
         p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        i_first = int(0)
+        if wp.static(cfg.slab):  # only the lattice steps this slab owns (march/slab.py)
+            i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
         st = wp.static(bf.init)()
         ctx = int(0)
         if wp.static(skipping):
@@ -132,7 +142,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         n_lookups = int(0)
         n_steps = int(0)
         next_lookup = int(0)  # lattice index of the next skip-map lookup
-        i = int(0)
+        i = i_first
         while i < n:
             p = p0 + dstep * float(i)
             if wp.static(stats_on):

@@ -1,0 +1,1 @@
+"""Sort-last rendering and frame-parallel movies on Dask distributed (docs/distributed.md)."""

@@ -1,0 +1,126 @@
+"""Slab renders for sort-last compositing (:mod:`warpvol.distributed`): one part of the volume.
+
+A slab render marches the *same* rays as a render of the whole volume (same eye, same global
+sample lattice ``t_k = (k + jitter) * step``, same float32 positions ``p0 + dstep * i``) but keeps
+only the samples whose lattice index falls inside the slab's *owned* box, and reads the voxels
+from the slab's sub-array (the owned bricks plus an apron) at their global indices. Sample
+values, gradients and colours are therefore bit-identical to the whole-volume render; only the
+"over" of the partial images afterwards rounds differently.
+
+Ownership is decided per lattice index in float64, half-open at the slab's interior faces: the
+sample on a split plane goes to the slab the ray enters there. Every plane's crossing index is
+computed by the same expression in every slab, so the slabs of a k-d split partition each ray's
+samples exactly (each belongs to one slab; none is lost). Faces that are the volume's own are
+given as +-1e300 (no clip: the whole-volume clip of :func:`~warpvol.march.rays.ray_setup` applies).
+
+Compiled in only for ``RenderConfig(slab=True)``; every other kernel contains none of this.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .params import RayParams
+
+#: An owned-box face that is the volume's own boundary: no slab clip on that side.
+OPEN_FACE = 1.0e300
+
+
+@wp.struct
+class SlabVolume:
+    """The volume argument of a slab kernel: a sub-array of the volume and where it lies."""
+
+    data: wp.array3d(dtype=wp.float32)  # (z, y, x): owned bricks plus apron, float32 data units
+    offset: wp.vec3i  # global (x, y, z) voxel index of data[0, 0, 0]
+    dims: wp.vec3i  # the whole volume's (nx, ny, nz)
+    own_lo: wp.vec3d  # owned box, continuous global index space; -OPEN_FACE: the volume's face
+    own_hi: wp.vec3d  # +OPEN_FACE: the volume's face
+
+
+@wp.func
+def _read(vol: SlabVolume, x: int, y: int, z: int) -> float:
+    # Clamped to the sub-array only for memory safety: the apron makes every read of a sample
+    # the slab owns land inside it (tests compare against the whole-volume render).
+    lx = wp.clamp(x - vol.offset[0], 0, vol.data.shape[2] - 1)
+    ly = wp.clamp(y - vol.offset[1], 0, vol.data.shape[1] - 1)
+    lz = wp.clamp(z - vol.offset[2], 0, vol.data.shape[0] - 1)
+    return vol.data[lz, ly, lx]
+
+
+@wp.func
+def _lerp(a: float, b: float, t: float) -> float:
+    # sampling.lerp_, repeated so the arithmetic stays the same if that file changes shape
+    return wp.clamp(wp.lerp(a, b, t), wp.min(a, b), wp.max(a, b))
+
+
+@wp.func
+def slab_trilinear(vol: SlabVolume, p: wp.vec3) -> float:
+    """:func:`~warpvol.march.sampling.trilinear` of the whole volume at global index position p,
+    with the same float32 arithmetic (clamp, cell, weights), reading from the slab's sub-array."""
+    nx = vol.dims[0]
+    ny = vol.dims[1]
+    nz = vol.dims[2]
+    x = wp.clamp(p[0], 0.0, float(nx - 1))
+    y = wp.clamp(p[1], 0.0, float(ny - 1))
+    z = wp.clamp(p[2], 0.0, float(nz - 1))
+    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
+    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
+    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
+    fx = x - float(ix)
+    fy = y - float(iy)
+    fz = z - float(iz)
+    jx = wp.min(ix + 1, nx - 1)
+    jy = wp.min(iy + 1, ny - 1)
+    jz = wp.min(iz + 1, nz - 1)
+    c00 = _lerp(_read(vol, ix, iy, iz), _read(vol, jx, iy, iz), fx)
+    c10 = _lerp(_read(vol, ix, jy, iz), _read(vol, jx, jy, iz), fx)
+    c01 = _lerp(_read(vol, ix, iy, jz), _read(vol, jx, iy, jz), fx)
+    c11 = _lerp(_read(vol, ix, jy, jz), _read(vol, jx, jy, jz), fx)
+    return _lerp(_lerp(c00, c10, fy), _lerp(c01, c11, fy), fz)
+
+
+@wp.func
+def _own(o: wp.float64, d: wp.float64, lo: wp.float64, hi: wp.float64, t: wp.vec2d) -> wp.vec2d:
+    """Clip t to the half-open slab lo <= o + s d < hi (interior faces only; see the module)."""
+    if d == wp.float64(0.0):
+        if o < lo or o >= hi:
+            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
+        return t
+    ta = (lo - o) / d
+    tb = (hi - o) / d
+    if ta > tb:
+        tmp = ta
+        ta = tb
+        tb = tmp
+    return wp.vec2d(wp.max(t[0], ta), wp.min(t[1], tb))
+
+
+@wp.func
+def slab_range(r: int, c: int, rp: RayParams, vol: SlabVolume, jitter: wp.float64, n: int,
+               t_first: wp.float64):
+    """(first, end) lattice steps of pixel (r, c)'s ray that the slab owns, counted from the
+    whole-volume ray's first sample (``t_first``, ``n`` samples from ``ray_setup``)."""
+    # The ray as ray_setup makes it (same float64 expressions, so the same origin and direction).
+    plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
+    o = rp.eye
+    d = rp.forward
+    if rp.parallel != 0:
+        o = rp.eye + plane
+    else:
+        d = wp.normalize(plane)
+    oi = rp.w2i * (o - rp.origin)
+    di = rp.w2i * d
+    big = wp.float64(1.0e308)
+    t = wp.vec2d(-big, big)
+    t = _own(oi[0], di[0], vol.own_lo[0], vol.own_hi[0], t)
+    t = _own(oi[1], di[1], vol.own_lo[1], vol.own_hi[1], t)
+    t = _own(oi[2], di[2], vol.own_lo[2], vol.own_hi[2], t)
+    if n <= 0 or t[0] > t[1]:
+        return int(0), int(0)
+    # The whole-volume ray's first lattice index, recovered from its first sample's t.
+    k0 = wp.floor(t_first / rp.step - jitter + wp.float64(0.5))
+    lo = wp.max(wp.ceil(t[0] / rp.step - jitter) - k0, wp.float64(0.0))
+    hi = wp.min(wp.ceil(t[1] / rp.step - jitter) - k0, wp.float64(n))
+    if hi <= lo:
+        return int(0), int(0)
+    return int(lo), int(hi)
