@@ -318,7 +318,7 @@ ORBIT_ELEVATION = 15.0
 
 def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, azimuth: float = 0.0,
                 elevation: float = ORBIT_ELEVATION, zoom: float = 1.0, device=None, progress: bool = True,
-                settings=None, **setting_kwargs) -> Path:
+                settings=None, client=None, parallel: str = "auto", **setting_kwargs) -> Path:
     """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
 
     Frames are 8-bit RGB composited on ``background`` (a render setting, black by default;
@@ -342,6 +342,10 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
         progress: Show a tqdm progress bar.
         settings, **setting_kwargs: :class:`RenderSettings` and fields to change (``width``,
             ``height``, ``blending``, ``background``, ``skip``, ...). ``pixel`` is ``"uint8"``.
+        client: A ``distributed.Client``: render on its workers (docs/distributed.md), whole
+            frames per worker when the volume fits one, sort-last otherwise (``parallel``:
+            ``"auto"``, ``"frames"`` or ``"sort-last"``). ``volume`` may then also be an OME-Zarr
+            path or a dask array, which the workers read themselves.
 
     Raises:
         ValueError: Unknown suffix (the valid ones are listed), odd size for a video, bad
@@ -352,6 +356,14 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
     from .renderer import Renderer, check_volume  # noqa: PLC0415
     from .settings import RenderSettings  # noqa: PLC0415
 
+    if client is not None:  # on a Dask cluster: warpvol/distributed/movie.py
+        from .distributed.movie import write_orbit_distributed  # noqa: PLC0415
+
+        return write_orbit_distributed(client, volume, path, tf, frames=frames, fps=fps, azimuth=azimuth,
+                                       elevation=elevation, zoom=zoom, device=device, progress=progress,
+                                       settings=settings, parallel=parallel, **setting_kwargs)
+    if parallel != "auto":
+        raise ValueError(f"parallel={parallel!r} needs a Dask client (client=...)")
     path = check_movie_path(path)
     fps = _check_fps(fps, path.suffix.lower())
     check_frames(frames)

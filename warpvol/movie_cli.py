@@ -25,9 +25,30 @@ def add_subparser(subparsers) -> None:
     o.add_argument("--frames", type=int, default=120, help="frames in the turn (default 120)")
     o.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     o.add_argument("--no-progress", action="store_true", help="no progress bars")
+    o.add_argument("--scheduler", metavar="ADDRESS",
+                   help="render on a Dask cluster: its scheduler's address (tcp://host:8786) or scheduler file "
+                        "(.json); needs warpvol[distributed] (docs/distributed.md)")
     add_render_arguments(o, size_help="; even for video")
     add_camera_arguments(o, elevation_default=ORBIT_ELEVATION)
     add_loader_arguments(o)
+
+
+def _client(address: str):
+    """A ``distributed.Client`` for ``--scheduler``: a scheduler file (.json) or an address."""
+    import os  # noqa: PLC0415
+
+    try:
+        from distributed import Client  # noqa: PLC0415
+    except ImportError:
+        raise RuntimeError("--scheduler needs Dask distributed: pip install 'warpvol[distributed]'") from None
+    is_file = address.endswith(".json") or os.path.isfile(address)
+    if is_file and not os.path.isfile(address):
+        raise FileNotFoundError(f"scheduler file {address!r} does not exist (dask-jobqueue and `dask scheduler "
+                                "--scheduler-file` write it once the scheduler runs)")
+    try:
+        return Client(scheduler_file=address, timeout=30) if is_file else Client(address, timeout=30)
+    except OSError as e:
+        raise RuntimeError(f"cannot reach the Dask scheduler at {address}: {e}") from e
 
 
 def run(args) -> int:
@@ -42,14 +63,18 @@ def run(args) -> int:
     width, height = settings.width, settings.height
     path = check_movie(args.output, width, height, args.frames, args.fps)
     volume = load_from_args(args.input or sample_path(), args, progress=not args.no_progress)
+    client = _client(args.scheduler) if args.scheduler else None
     t0 = time.perf_counter()
     try:
         write_orbit(volume, path, args.preset, frames=args.frames, fps=args.fps, device=args.device,
-                    progress=not args.no_progress, settings=settings, **angles)
+                    progress=not args.no_progress, settings=settings, client=client, **angles)
     except OSError as e:
         if isinstance(e, FileNotFoundError):
             raise
         raise RuntimeError(f"could not write {path}: {e}") from e  # one line from main, not a traceback
+    finally:
+        if client is not None:
+            client.close()
     seconds = time.perf_counter() - t0
     print(f"{volume!r}")
     print(f"wrote {path.resolve()}")
