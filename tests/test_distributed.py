@@ -284,16 +284,19 @@ def test_killed_worker_mid_orbit_gives_the_same_frames(volume):
         for i, frame in enumerate(orbit_frames(c, volume, TF, cams, s, device="cpu", in_flight=4)):
             got.append(frame)
             if i == 2:  # frames 3..6 are queued or running: the victim holds some of them
-                os.kill(pids[sorted(pids)[0]], signal.SIGKILL)
+                victim = pids[sorted(pids)[0]]
+                os.kill(victim, signal.SIGKILL)
         assert len(got) == 12
+        assert victim not in c.run(os.getpid).values(), "the worker was killed (its nanny started a new one)"
         for g, w in zip(got, want):
             np.testing.assert_array_equal(g, w)
 
 
 @pytest.mark.slow
-def test_killed_worker_mid_sort_last_orbit(volume):
+def test_killed_worker_mid_sort_last_orbit(volume, caplog):
     cams = wv.orbit_cameras(volume, 12)
     ref = _reference(volume, early_termination=None)
+    caplog.set_level("WARNING", logger="warpvol")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as c:
         dr = wv_distributed().DistributedRenderer(c, volume, TF, parts=2, brick=8, width=W, height=H,
@@ -305,13 +308,14 @@ def test_killed_worker_mid_sort_last_orbit(volume):
             if i == 2:
                 os.kill(pids[dr._owners[0]], signal.SIGKILL)
         assert len(got) == 12
+        assert "left; sending the frame's slabs to live workers" in caplog.text, "frames were re-sent"
         for cam, g in zip(cams, got):
             assert np.abs(g - ref.render(cam)).max() <= 1e-6
 
 
 # -- bad set-ups ------------------------------------------------------------------------------------
 def test_no_workers(volume):
-    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cl, \
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cl, \
             distributed.Client(cl) as c:
         with pytest.raises(RuntimeError, match="has no workers"):
             wv_distributed().DistributedRenderer(c, volume, TF)

@@ -19,6 +19,8 @@ logger = logging.getLogger("warpvol")
 
 PARALLEL = ("auto", "frames", "sort-last")
 
+_RETRIES = 3  # times a frame lost with a worker is sent again
+
 
 def orbit_frames(client, source, tf, cameras, settings, *, device=None, in_flight: int | None = None):
     """A generator of whole frames rendered on the workers, in camera order.
@@ -32,21 +34,46 @@ def orbit_frames(client, source, tf, cameras, settings, *, device=None, in_fligh
     from .sources import VolumeSource  # noqa: PLC0415
     from .worker import render_frame  # noqa: PLC0415
 
-    if isinstance(source, Volume):
-        # One copy per worker: a worker that dies loses only its copy, the re-run reads another.
-        source = client.scatter(VolumeSource(source), broadcast=True, hash=False)
+    from distributed.client import FutureCancelledError  # noqa: PLC0415
+
+    cameras = list(cameras)
+    volume = source if isinstance(source, Volume) else None
+    held = {"source": None}
+
+    def shared():
+        # One copy per worker: a worker that dies loses only its copy, a re-run reads another.
+        if volume is None:
+            return source
+        if held["source"] is None or held["source"].status != "finished":
+            held["source"] = client.scatter(VolumeSource(volume), broadcast=True, hash=False)
+        return held["source"]
+
     ahead = in_flight or max(2, 2 * len(live_workers(client)))
     movie = uuid.uuid4().hex[:12]
 
+    def submit(i, attempt=0):
+        return client.submit(render_frame, shared(), tf, cameras[i], settings, device,
+                             key=f"warpvol-frame-{movie}-{i}-{attempt}", pure=False)
+
+    def result(i, fut):
+        # Dask re-runs a task whose worker died; a frame whose result or input was lost with it
+        # can come back cancelled instead: it is sent again (a pure function of the camera).
+        for attempt in range(1, _RETRIES + 1):
+            try:
+                return fut.result()
+            except FutureCancelledError as exc:
+                logger.warning("frame %d was lost with a worker (%s); sending it again", i, exc)
+                fut = submit(i, attempt)
+        return fut.result()
+
     def frames():
         queue = deque()
-        for i, cam in enumerate(cameras):
-            queue.append(client.submit(render_frame, source, tf, cam, settings, device,
-                                       key=f"warpvol-frame-{movie}-{i}", pure=False))
+        for i in range(len(cameras)):
+            queue.append((i, submit(i)))
             if len(queue) >= ahead:
-                yield queue.popleft().result()
+                yield result(*queue.popleft())
         while queue:
-            yield queue.popleft().result()
+            yield result(*queue.popleft())
 
     return frames()
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import logging
 import uuid
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,6 +15,8 @@ from .decompose import apron_for, kd_decompose, occupied_bricks, visibility_orde
 from .sources import ArraySource, MemorySource, StoreSource, brick_ranges_of, level_of_volume
 
 __all__ = ["DistributedRenderer", "resolve_source"]
+
+logger = logging.getLogger("warpvol")
 
 
 def resolve_source(source, *, brick=None, strict=None, spacing=None, origin=None):
@@ -117,6 +121,8 @@ class DistributedRenderer:
             else:
                 self._sources.append(src)
         self.kind = kind
+        #: Seconds between checks that the workers a frame is pinned to are alive.
+        self.poll_s = 0.5
         self._owners = {}
         self._assign()
 
@@ -178,13 +184,24 @@ class DistributedRenderer:
 
     # -- frames -----------------------------------------------------------------------------------
     def submit(self, camera: Camera | None = None, settings: RenderSettings | None = None, **kwargs):
-        """Send one frame's tasks; returns the Dask future of its float32 premultiplied image."""
-        from .worker import over, render_slab  # noqa: PLC0415
+        """Send one frame's tasks; returns the Dask future of its float32 premultiplied image.
 
+        Slab tasks are pinned to their worker (strictly: Dask's work stealing would otherwise
+        move a slab to a second worker, which would read it again and keep a second copy). If
+        that worker dies, the frame waits; :meth:`render` and :meth:`render_many` notice, give
+        its slabs to live workers and send the frame again. A future from here does not."""
         s = self.frame_settings(settings, **kwargs)
+        return self._submit(self._camera(camera), s).final
+
+    def _camera(self, camera):
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
+        return cam
+
+    def _submit(self, cam, s):
+        from .worker import over, render_slab  # noqa: PLC0415
+
         slab_s = s.replace(skip="none", early_termination=None, pixel="float32")
         owners = self._assign()
         frame = uuid.uuid4().hex[:12]
@@ -192,21 +209,50 @@ class DistributedRenderer:
         for sl, src in zip(self.slabs, self._sources):
             parts[sl.index] = self.client.submit(
                 render_slab, src, self.level, sl, cam, slab_s, self.tf, self.device, key=f"warpvol-slab-{frame}-{sl.index}",
-                workers=[owners[sl.index]], allow_other_workers=True, pure=False)
-        count = iter(range(len(self.slabs)))
+                workers=[owners[sl.index]], allow_other_workers=False, pure=False)
+        tasks = list(parts.values())
 
         def reduce(node):
             if isinstance(node, (int, np.integer)):
                 return parts[int(node)]
             front, back = reduce(node[0]), reduce(node[1])
-            return self.client.submit(over, front, back, key=f"warpvol-over-{frame}-{next(count)}", pure=False)
+            tasks.append(self.client.submit(over, front, back, key=f"warpvol-over-{frame}-{len(tasks)}", pure=False))
+            return tasks[-1]
 
-        return reduce(visibility_order(self.tree, cam, self.level.world_to_index))
+        final = reduce(visibility_order(self.tree, cam, self.level.world_to_index))
+        return _Frame(cam, s, final, tasks, dict(owners))
+
+    def _result(self, frame) -> np.ndarray:
+        """The frame's image; sent again (to live workers) if a worker it was pinned to left."""
+        from distributed.client import FutureCancelledError  # noqa: PLC0415
+
+        from .cluster import live_workers  # noqa: PLC0415
+
+        resent = 0
+        while True:
+            try:
+                return _finish(frame.final.result(timeout=self.poll_s), frame.settings)
+            except FutureCancelledError as exc:  # a result lost with its worker, not re-run by Dask
+                resent += 1
+                if resent > 3:
+                    raise RuntimeError(f"a frame was lost {resent} times ({exc}); the cluster keeps losing workers") \
+                        from exc
+                logger.warning("a frame was lost with a worker (%s); sending it again", exc)
+                frame = self._submit(frame.camera, frame.settings)
+                continue
+            except TimeoutError:
+                live = live_workers(self.client)
+                if all(a in live for a in frame.owners.values()):
+                    continue  # still rendering
+                self.client.cancel(frame.tasks)
+                lost = sorted({a for a in frame.owners.values() if a not in live})
+                logger.warning("worker(s) %s left; sending the frame's slabs to live workers", ", ".join(lost))
+                frame = self._submit(frame.camera, frame.settings)
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
         """One frame on the driver: (H, W, 4) float32 premultiplied RGBA, or uint8 as :meth:`Renderer.render`."""
         s = self.frame_settings(settings, **kwargs)
-        return _finish(self.submit(camera, s).result(), s)
+        return self._result(self._submit(self._camera(camera), s))
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, in_flight: int = 3, **kwargs):
         """A generator of frames in camera order (as :meth:`render`), ``in_flight`` frames sent ahead."""
@@ -219,14 +265,23 @@ class DistributedRenderer:
         return f"DistributedRenderer({len(self.slabs)} slabs over {len(set(self._owners.values()))} workers, {self.level!r})"
 
 
+@dataclass
+class _Frame:
+    camera: Camera
+    settings: RenderSettings
+    final: object  # the future of the composited image
+    tasks: list  # every future of the frame (to cancel them)
+    owners: dict  # slab -> worker it was pinned to
+
+
 def _ordered(dr, cameras, s, in_flight):
     queue = deque()
     for cam in cameras:
-        queue.append(dr.submit(cam, s))
+        queue.append(dr._submit(dr._camera(cam), s))
         if len(queue) >= in_flight:
-            yield _finish(queue.popleft().result(), s)
+            yield dr._result(queue.popleft())
     while queue:
-        yield _finish(queue.popleft().result(), s)
+        yield dr._result(queue.popleft())
 
 
 def _finish(image: np.ndarray, s: RenderSettings) -> np.ndarray:
