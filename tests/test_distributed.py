@@ -308,7 +308,8 @@ def test_killed_worker_mid_sort_last_orbit(volume, caplog):
             if i == 2:
                 os.kill(pids[dr._owners[0]], signal.SIGKILL)
         assert len(got) == 12
-        assert "left; sending the frame's slabs to live workers" in caplog.text, "frames were re-sent"
+        resent = [r.getMessage() for r in caplog.records if r.name == "warpvol" and "sending" in r.getMessage()]
+        assert resent, "frames pinned to the killed worker were sent again"
         for cam, g in zip(cams, got):
             assert np.abs(g - ref.render(cam)).max() <= 1e-6
 

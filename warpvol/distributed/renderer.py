@@ -124,6 +124,7 @@ class DistributedRenderer:
         #: Seconds between checks that the workers a frame is pinned to are alive.
         self.poll_s = 0.5
         self._owners = {}
+        self._scattered = {}  # slab -> (worker, future of its MemorySource)
         self._assign()
 
     # -- set-up ---------------------------------------------------------------------------------
@@ -206,7 +207,8 @@ class DistributedRenderer:
         owners = self._assign()
         frame = uuid.uuid4().hex[:12]
         parts = {}
-        for sl, src in zip(self.slabs, self._sources):
+        for sl in self.slabs:
+            src = self._slab_source(sl, owners[sl.index])
             parts[sl.index] = self.client.submit(
                 render_slab, src, self.level, sl, cam, slab_s, self.tf, self.device, key=f"warpvol-slab-{frame}-{sl.index}",
                 workers=[owners[sl.index]], allow_other_workers=False, pure=False)
@@ -221,6 +223,17 @@ class DistributedRenderer:
 
         final = reduce(visibility_order(self.tree, cam, self.level.world_to_index))
         return _Frame(cam, s, final, tasks, dict(owners))
+
+    def _slab_source(self, sl, owner):
+        """What a slab task reads from. In-memory voxels are sent to the slab's worker once (not
+        with every frame) and again only when the slab moved to another worker."""
+        if self.kind != "memory":
+            return self._sources[sl.index]
+        held = self._scattered.get(sl.index)
+        if held is None or held[0] != owner or held[1].status != "finished":
+            fut = self.client.scatter(self._sources[sl.index], workers=[owner], hash=False)
+            self._scattered[sl.index] = held = (owner, fut)
+        return held[1]
 
     def _result(self, frame) -> np.ndarray:
         """The frame's image; sent again (to live workers) if a worker it was pinned to left."""
