@@ -360,3 +360,26 @@ def wv_distributed():
     import warpvol.distributed
 
     return warpvol.distributed
+
+
+@pytest.mark.slow
+def test_example_distributed_orbit(tmp_path):
+    import subprocess
+    from pathlib import Path
+
+    from PIL import Image, ImageSequence
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "distributed_orbit.py"
+    env = dict(os.environ, PYTHONPATH=str(script.parents[1]) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "d.png"
+    proc = subprocess.run([sys.executable, str(script), "--headless", "--device", "cpu", "--size", "48", "40",
+                           "--frames", "4", "--output", str(out)], capture_output=True, text=True, timeout=600,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert str(out.resolve()) in proc.stdout
+    img = np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+    left, right = img[:, :48], img[:, 48:]
+    assert img.std() > 2 and np.abs(left - right).max() <= 1, "sort-last beside one process: the same picture"
+    gif = out.with_suffix(".gif")
+    assert str(gif.resolve()) in proc.stdout
+    assert len(list(ImageSequence.Iterator(Image.open(gif)))) == 4
