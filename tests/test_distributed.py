@@ -2,6 +2,7 @@
 equal Renderer.render_many, slabs read only their bricks, faults, bad set-ups (issue #21)."""
 
 import os
+import re
 import signal
 import sys
 
@@ -136,6 +137,43 @@ def test_slab_kernel_is_left_out_elsewhere():
     assert "slab clipping" not in wv.RenderConfig(interpolation="exact", slab=True).left_out()
     with pytest.raises(ValueError, match="slab render samples with interpolation='exact'"):
         wv.RenderConfig(slab=True)
+
+
+def test_every_sample_belongs_to_exactly_one_slab():
+    """Per pixel, the lattice steps the slabs march add up to the whole ray's, also where samples
+    fall exactly on the split planes (unit spacing, step 0.5, axis-aligned parallel rays from integer
+    positions) and for eyes inside the volume."""
+    from warpvol.distributed.worker import SlabRenderer, over
+
+    z, y, x = np.mgrid[0:24, 0:20, 0:32].astype(np.float32)
+    vol = wv.Volume((np.sin(x / 4.0) + np.cos(y / 3.0) + np.sin(z / 5.0)).astype(np.float32))
+    s = wv.RenderSettings(width=24, height=20, interpolation="exact", early_termination=None, skip="none",
+                          shade=True, stats=True)
+    whole = wv.Renderer(vol, TF, device="cpu", settings=s)
+    level = level_of_volume(vol, 8)
+    centre = np.asarray(vol.center)
+    cams = [wv.Camera(position=(-40.0, 9.0, 11.0), focal_point=(16.0, 9.0, 11.0), parallel_projection=True,
+                      parallel_scale=13.0),
+            wv.Camera(position=(15.0, 60.0, 12.0), focal_point=(15.0, 0.0, 12.0), view_up=(0, 0, 1),
+                      parallel_projection=True, parallel_scale=13.0),
+            wv.Camera(position=(16.0, 8.0, 8.0), focal_point=tuple(centre + (5.0, 3.0, 7.0)), view_angle=100.0),
+            wv.Camera.orbit(vol, azimuth=33, elevation=-21)]
+    for P in (2, 3, 4):
+        root, slabs = kd_decompose(level, np.ones(level.grid_shape, bool), P, apron_for(True))
+        srs = [SlabRenderer(level, sl, vol.data[tuple(slice(a, b) for a, b in zip(sl.read_start, sl.read_stop))],
+                            "cpu") for sl in slabs]
+        for cam in cams:
+            want = whole.render(cam)
+            total = whole.stats.steps
+            assert total.max() > 0
+            parts = [sr.render(cam, s.replace(stats=False), TF, stats=True) for sr in srs]
+            np.testing.assert_array_equal(sum(p[1][..., 2] for p in parts), total)
+            images = {i: p[0] for i, p in enumerate(parts)}
+
+            def reduce(node):
+                return images[node] if isinstance(node, int) else over(reduce(node[0]), reduce(node[1]))
+
+            assert np.abs(reduce(visibility_order(root, cam, vol.world_to_index)) - want).max() <= 1e-6
 
 
 # -- sort-last on the cluster ---------------------------------------------------------------------
@@ -383,3 +421,22 @@ def test_example_distributed_orbit(tmp_path):
     gif = out.with_suffix(".gif")
     assert str(gif.resolve()) in proc.stdout
     assert len(list(ImageSequence.Iterator(Image.open(gif)))) == 4
+
+
+def test_slab_that_does_not_fit_names_the_slab_and_the_device(monkeypatch, volume):
+    import warp as wp
+
+    from warpvol.distributed.worker import SlabRenderer
+
+    level = level_of_volume(volume, 8)
+    _, slabs = kd_decompose(level, np.ones(level.grid_shape, bool), 2, apron_for(True))
+    sl = slabs[1]
+    data = volume.data[tuple(slice(a, b) for a, b in zip(sl.read_start, sl.read_stop))]
+
+    def no_memory(*args, **kwargs):
+        raise RuntimeError("Failed to allocate 1234 bytes on device 'cpu'")
+
+    monkeypatch.setattr(wp, "array", no_memory)
+    with pytest.raises(MemoryError, match=rf"slab 1 \({re.escape(str(sl.read_start))}\.\.{re.escape(str(sl.read_stop))} "
+                                          r"voxels .* does not fit on cpu .*use more workers"):
+        SlabRenderer(level, sl, data, "cpu")

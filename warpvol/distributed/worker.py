@@ -103,9 +103,10 @@ class SlabRenderer:
         self._tf_key, self._lut = None, None
         self._lock = threading.Lock()
 
-    def render(self, camera, settings, tf) -> np.ndarray:
+    def render(self, camera, settings, tf, *, stats: bool = False):
         """The slab's partial image: (H, W, 4) float32 premultiplied RGBA, alpha 0 where the
-        slab adds nothing. ``settings`` must already be a slab's (see DistributedRenderer)."""
+        slab adds nothing. ``settings`` must already be a slab's (see DistributedRenderer).
+        ``stats=True`` also returns the (H, W, 3) counts (samples, lookups, lattice steps marched)."""
         import warp as wp  # noqa: PLC0415
 
         from ..march import get_kernel  # noqa: PLC0415
@@ -113,7 +114,7 @@ class SlabRenderer:
         from ..modes.registry import SKIP_MODES  # noqa: PLC0415
         from ..transfer import LUT_SIZE  # noqa: PLC0415
 
-        cfg = dataclasses.replace(settings.config(), slab=True)
+        cfg = dataclasses.replace(settings.config(), slab=True, stats=bool(stats))
         step = settings.step_for(self.level.spacing)
         worst = self.geometry.chord / step + 2
         if worst > settings.max_samples:
@@ -128,9 +129,11 @@ class SlabRenderer:
             rp = ray_params(camera, settings.width, settings.height, self.geometry, step, settings.seed,
                             settings.max_samples)
             out = wp.empty((settings.height, settings.width), dtype=wp.vec4, device=self.device)
+            counts = wp.empty((*out.shape, 3), dtype=wp.int32, device=self.device) if stats else None
             wp.launch(get_kernel(cfg), dim=out.shape, device=self.device,
-                      inputs=[self.volume, rp, pp, SKIP_MODES["none"].maps(), self._lut, out, None, None])
-        return out.numpy().reshape(settings.height, settings.width, 4)
+                      inputs=[self.volume, rp, pp, SKIP_MODES["none"].maps(), self._lut, out, counts, None])
+        image = out.numpy().reshape(settings.height, settings.width, 4)
+        return (image, counts.numpy()) if stats else image
 
 
 def _tf_token(tf):
