@@ -4,7 +4,11 @@ one set of helpers in warpvol/cli_options.py; and every flag the docs name exist
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -192,7 +196,11 @@ def test_the_docs_name_only_flags_that_exist():
 #: Options of the benchmark scripts the docs may name (python -m bench.…); checked against their parsers.
 BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
          "bench.bench_viewer": "--device --scene --data --size --events --stills --edits --interactive-scale --out",
-         "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size"}
+         "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size",
+         "bench.bench_distributed": "--size --image --frames --workers --parts --device --scheduler --out"}
+#: Options of other tools docs/distributed.md runs (checked against their --help when installed).
+EXTERNAL = {("dask", "worker"): "--nworkers --nthreads --scheduler-file",
+            ("dask", "scheduler"): "--port --scheduler-file", ("sbatch",): "--gres"}
 
 
 def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(capsys):
@@ -205,6 +213,13 @@ def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(c
         text = capsys.readouterr().out
         for flag in flags.split():
             assert flag in text, (module, flag)
+        known |= set(flags.split())
+    for command, flags in EXTERNAL.items():
+        exe = shutil.which(command[0]) or shutil.which(command[0], path=os.path.dirname(sys.executable))
+        if exe and command[0] == "dask":
+            text = subprocess.run([exe, *command[1:], "--help"], capture_output=True, text=True, timeout=120).stdout
+            for flag in flags.split():
+                assert flag in text, (command, flag)
         known |= set(flags.split())
     unknown = {}
     for path in [ROOT / "README.md", ROOT / "bench" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
