@@ -139,7 +139,8 @@ def test_slab_kernel_is_left_out_elsewhere():
         wv.RenderConfig(slab=True)
 
 
-def test_every_sample_belongs_to_exactly_one_slab():
+@pytest.mark.parametrize("jitter", [False, True])
+def test_every_sample_belongs_to_exactly_one_slab(jitter):
     """Per pixel, the lattice steps the slabs march add up to the whole ray's, also where samples
     fall exactly on the split planes (unit spacing, step 0.5, axis-aligned parallel rays from integer
     positions) and for eyes inside the volume."""
@@ -148,7 +149,7 @@ def test_every_sample_belongs_to_exactly_one_slab():
     z, y, x = np.mgrid[0:24, 0:20, 0:32].astype(np.float32)
     vol = wv.Volume((np.sin(x / 4.0) + np.cos(y / 3.0) + np.sin(z / 5.0)).astype(np.float32))
     s = wv.RenderSettings(width=24, height=20, interpolation="exact", early_termination=None, skip="none",
-                          shade=True, stats=True)
+                          shade=True, stats=True, jitter=jitter, seed=7)
     whole = wv.Renderer(vol, TF, device="cpu", settings=s)
     level = level_of_volume(vol, 8)
     centre = np.asarray(vol.center)
@@ -258,6 +259,20 @@ def test_store_slabs_read_only_their_own_bricks(client, volume, tmp_path):
             assert slab.index not in seen, f"slab {slab.index} read twice: it should stay resident"
             seen.add(slab.index)
     assert seen == {sl.index for sl in dr.slabs}
+
+
+def test_frame_parallel_from_a_store(client, volume, tmp_path):
+    pytest.importorskip("zarr")
+    from warpvol.distributed import orbit_frames
+    from warpvol.distributed.sources import StoreSource
+
+    store = wv.save_ome_zarr(volume, tmp_path / "f.ome.zarr", chunks=16, levels=1, progress=False)
+    cams = wv.orbit_cameras(volume, 3)
+    s = wv.RenderSettings(width=W, height=H, pixel="uint8")
+    want = list(wv.Renderer(wv.load(store).to_volume(0), TF, device="cpu").render_many(cams, s))
+    got = list(orbit_frames(client, StoreSource(store), TF, cams, s, device="cpu"))
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
 
 
 def test_dask_array_source(client, volume):

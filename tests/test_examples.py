@@ -28,6 +28,8 @@ def run_example(script, out, *extra):
 @pytest.mark.slow
 @pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.stem)
 def test_example_runs_headless(script, tmp_path):
+    if script.stem == "distributed_orbit":
+        pytest.importorskip("distributed", reason="needs the distributed extra")
     img = run_example(script, tmp_path / f"{script.stem}.png")
     assert img.std() > 2, "the image is not blank"
 

@@ -267,8 +267,12 @@ class DistributedRenderer:
         s = self.frame_settings(settings, **kwargs)
         return self._result(self._submit(self._camera(camera), s))
 
-    def render_many(self, cameras, settings: RenderSettings | None = None, *, in_flight: int = 3, **kwargs):
-        """A generator of frames in camera order (as :meth:`render`), ``in_flight`` frames sent ahead."""
+    def render_many(self, cameras, settings: RenderSettings | None = None, *, in_flight: int = 3,
+                    reuse_buffers: bool = False, **kwargs):
+        """A generator of frames in camera order (as :meth:`render`), ``in_flight`` frames sent ahead.
+
+        ``reuse_buffers`` is taken for :meth:`Renderer.render_many`'s signature: every frame here
+        is an array of its own either way."""
         s = self.frame_settings(settings, **kwargs)
         if in_flight < 1:
             raise ValueError(f"in_flight must be at least 1 frame, got {in_flight!r}")
