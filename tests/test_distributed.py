@@ -259,6 +259,12 @@ def test_store_slabs_read_only_their_own_bricks(client, volume, tmp_path):
             assert slab.index not in seen, f"slab {slab.index} read twice: it should stay resident"
             seen.add(slab.index)
     assert seen == {sl.index for sl in dr.slabs}
+    from warpvol.distributed.worker import resident_keys
+
+    held = lambda: sum(1 for keys in client.run(resident_keys).values() for k in keys if k[1] == dr._sources[0].token)  # noqa: E731
+    assert held() == 3
+    dr.close()
+    assert held() == 0, "close() frees the slabs on the workers"
 
 
 def test_frame_parallel_from_a_store(client, volume, tmp_path):

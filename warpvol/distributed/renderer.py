@@ -278,6 +278,21 @@ class DistributedRenderer:
             raise ValueError(f"in_flight must be at least 1 frame, got {in_flight!r}")
         return _ordered(self, iter(cameras), s, int(in_flight))
 
+    def close(self) -> None:
+        """Free the slabs on the workers (their resident copies and device memory)."""
+        from .worker import forget_resident  # noqa: PLC0415
+
+        tokens = sorted({src.token for src in self._sources})
+        self.client.cancel([fut for _, fut in self._scattered.values()])
+        self._scattered.clear()
+        self.client.run(forget_resident, tokens)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
     def __repr__(self) -> str:
         return f"DistributedRenderer({len(self.slabs)} slabs over {len(set(self._owners.values()))} workers, {self.level!r})"
 

@@ -60,6 +60,16 @@ def _remember(key, make):
     return obj
 
 
+def forget_resident(tokens) -> int:
+    """Drop what this worker holds for the given source tokens (its device memory goes with it)."""
+    tokens = set(tokens)
+    with _LOCK:
+        gone = [k for k in _RESIDENT if k[1] in tokens]
+        for k in gone:
+            del _RESIDENT[k]
+    return len(gone)
+
+
 def resident_keys() -> list:
     """What this worker holds (for tests: ``client.run(resident_keys)``)."""
     with _LOCK:
