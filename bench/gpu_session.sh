@@ -57,6 +57,12 @@ want skip && timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --d
 # Streamed OME-Zarr (issue #20): a 1024³ uint16 store written on the device's disk, pool 2 GiB, 1024².
 want stream && mkdir -p "$OUT/stream" && timeout $(cap 240) python3 -m bench.bench_stream --device cuda:0 \
     --only uint16 --tmp /root/stream-tmp --out "$OUT/stream" | tail -15
+# The Dask path against one Renderer on one GPU (issue #21): 1 worker, sort-last with 1 and 2 slabs.
+want distributed && mkdir -p "$OUT/distributed" && timeout $(cap 120) python3 -m bench.bench_distributed \
+    --device cuda:0 --size 256 --image 1024 --workers 1 --out "$OUT/distributed" | tail -12
+# What each feature costs on the phantom at 1024² (bench_features: shading, isosurface, MIP, ...).
+want features && timeout $(cap 120) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" \
+    --only "features"
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
 want tests && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py \
     tests/test_render.py tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
