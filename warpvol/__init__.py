@@ -2,6 +2,7 @@
 
 from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
+from .clip import ClipPlane, CropBox
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
@@ -48,7 +49,9 @@ __all__ = [
     "SKIPS",
     "SUPPORTED_FORMATS",
     "Camera",
+    "ClipPlane",
     "ComparisonResult",
+    "CropBox",
     "Frame",
     "FrameStats",
     "GeometryError",

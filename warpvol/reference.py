@@ -8,7 +8,8 @@ gradients and lighting. It follows the conventions of
 :mod:`warpvol.conventions` (box of the voxel centres, lattice anchored at the eye, opacity
 correction, central-difference gradients) with its own code and none of the speed-ups:
 
-* rays are clipped by its own slab test, in float64;
+* rays are clipped by its own slab test, in float64, and by the settings' clip planes and crop
+  box (:func:`clip_to_scene`, world space);
 * colour and opacity are the transfer function's control points evaluated exactly
   (``np.interp``, clamped beyond the end points as VTK does), not the kernels' 4096-entry
   lookup table, so the two differ by the table's discretisation near a kink;
@@ -28,7 +29,7 @@ from .settings import RenderSettings
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["RayMarch", "clip_rays", "evaluate", "ray_samples", "render_reference", "trilinear"]
+__all__ = ["RayMarch", "clip_rays", "clip_to_scene", "evaluate", "ray_samples", "render_reference", "trilinear"]
 
 
 def evaluate(tf: TransferFunction, values) -> np.ndarray:
@@ -78,8 +79,36 @@ def trilinear(data: np.ndarray, p: np.ndarray) -> np.ndarray:
     return lerp(lerp(c00, c10, fy), lerp(c01, c11, fy), fz).reshape(out_shape)
 
 
-def clip_rays(volume: Volume, camera: Camera, width: int, height: int):
-    """Every pixel's ray clipped to the index box (:func:`warpvol.conventions.index_box`), float64.
+def clip_to_scene(origins, dirs, t0, t1, planes=(), box=None):
+    """``[t0, t1]`` (H, W) narrowed by clip planes and a crop box, in world space, float64.
+
+    A plane keeps ``dot(x - point, normal) >= 0``; the box keeps ``|axes (x - center)| <= half_size``
+    on each of its axes. Returns ``(t0, t1, empty)``, ``empty`` where nothing is left.
+    """
+    t0, t1 = np.array(t0, dtype=np.float64), np.array(t1, dtype=np.float64)
+    empty = np.zeros(t0.shape, dtype=bool)
+
+    def keep(s0, ds, lo, hi):  # lo <= s0 + t ds <= hi
+        zero = ds == 0.0
+        nonlocal t0, t1, empty
+        empty |= zero & ((s0 < lo) | (s0 > hi))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo - s0) / ds, (hi - s0) / ds
+        t0 = np.where(zero, t0, np.maximum(t0, np.minimum(ta, tb)))
+        t1 = np.where(zero, t1, np.minimum(t1, np.maximum(ta, tb)))
+
+    for plane in planes:
+        n = np.asarray(plane.normal)
+        keep((origins - np.asarray(plane.point)) @ n, dirs @ n, 0.0, np.inf)
+    if box is not None:
+        for axis, h in zip(np.asarray(box.axes), box.half_size):
+            keep((origins - np.asarray(box.center)) @ axis, dirs @ axis, -h, h)
+    return t0, t1, empty | (t0 > t1)
+
+
+def clip_rays(volume: Volume, camera: Camera, width: int, height: int, clip=((), None)):
+    """Every pixel's ray clipped to the index box (:func:`warpvol.conventions.index_box`), float64,
+    and by ``clip`` = ``(clip_planes, crop_box)`` (:func:`clip_to_scene`).
 
     Returns:
         ``(oi, di, t0, t1, hit)``: index-space origin and direction per pixel (H, W, 3); the
@@ -104,22 +133,27 @@ def clip_rays(volume: Volume, camera: Camera, width: int, height: int):
             tb = (hi[a] - o) / d
         t0 = np.where(zero, t0, np.maximum(t0, np.minimum(ta, tb)))
         t1 = np.where(zero, t1, np.minimum(t1, np.maximum(ta, tb)))
+    if clip[0] or clip[1] is not None:
+        t0, t1, cut = clip_to_scene(origins, dirs, t0, t1, *clip)
+        outside |= cut
     hit = ~outside & (t0 <= t1)
     return oi, di, np.where(hit, t0, 0.0), np.where(hit, t1, 0.0), hit
 
 
-def ray_samples(volume: Volume, camera: Camera, width: int, height: int, step: float, jitter=None):
+def ray_samples(volume: Volume, camera: Camera, width: int, height: int, step: float, jitter=None,
+                clip=((), None)):
     """Each pixel's first sample, step vector and sample count on the lattice ``(k + j) * step``.
 
     Args:
         step: Sample spacing in mm.
         jitter: (H, W) lattice offsets ``j`` in [0, 1), or None for 0.
+        clip: ``(clip_planes, crop_box)`` of the settings.
 
     Returns:
         ``(p0, dstep, n, view)``: first sample (H, W, 3) and step vector (H, W, 3) in index
         space, sample count (H, W) int64, unit world vector towards the eye (H, W, 3).
     """
-    oi, di, t0, t1, hit = clip_rays(volume, camera, width, height)
+    oi, di, t0, t1, hit = clip_rays(volume, camera, width, height, clip)
     j = np.zeros((height, width)) if jitter is None else np.asarray(jitter, dtype=np.float64)
     k0 = np.ceil(t0 / step - j)
     k1 = np.floor(t1 / step - j)
@@ -182,7 +216,8 @@ class RayMarch:
 
     def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None):
         self.step = s.step_for(volume.spacing)
-        self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter)
+        self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter,
+                                                             s.clipping)
         self.shape = self.n.shape
         self.steps = int(self.n.max(initial=0))
         self.data = np.ascontiguousarray(volume.data)

@@ -334,7 +334,8 @@ class Renderer:
         depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
             pp, maps, vol = self._inputs(s, cfg, step)
-            rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
+            rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp,
+                                       clip=s.clipping)
             self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
         return Frame(out, s, stats, depth)
 
@@ -408,7 +409,8 @@ class Renderer:
         out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
         with self._lock:  # skip maps, LUT and shading of one transfer function
             pp, maps, vol = self._inputs(s, cfg, step)
-            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples) for c in cams]
+            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=s.clipping)
+                    for c in cams]
             rays = wp.array(rays, dtype=RayParams, device=self.device)
             wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, pp, maps, self._lut, out, None, None],
                       device=self.device)

@@ -24,6 +24,7 @@ import numpy as np
 from . import limits
 from .conventions import (DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_BLOCK_SIZE, MAX_ISOVALUES,
                           MIN_BLOCK_SIZE, default_step)
+from .clip import clip_planes_from, crop_box_from
 from .march.config import PIXELS, check_choice
 from .modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
@@ -128,6 +129,10 @@ class RenderSettings:
         stats: Count samples, skip-map lookups and march steps per ray.
         depth: For ``isosurface``: the hit distance per pixel (mm along the ray).
         max_samples: Refuse steps that would need more samples per ray than this.
+        clip_planes: Up to 6 :class:`~warpvol.ClipPlane`\\ s or ``(point, normal)`` pairs, world
+            mm; each keeps the half-space its normal points into (docs/scene.md).
+        crop_box: A :class:`~warpvol.CropBox` (axis-aligned or oriented) or world bounds
+            ``(xmin, xmax, ymin, ymax, zmin, zmax)`` mm; only what lies inside is drawn.
 
     ``dtype=`` is the name ``pixel`` had before 0.3 (it also named the raw-file, volume and Warp
     types): still taken, with a DeprecationWarning, until 0.4.
@@ -156,6 +161,8 @@ class RenderSettings:
     stats: bool = False
     depth: bool = False
     max_samples: int = DEFAULT_MAX_SAMPLES
+    clip_planes: tuple = ()
+    crop_box: object = None
 
     def __post_init__(self):
         w = limits.int32("width", self.width, lo=1)
@@ -188,6 +195,8 @@ class RenderSettings:
         _set(self, "gradient_opacity", _optional_pair("gradient_opacity", self.gradient_opacity, ordered="<"))
         _set(self, "background", _background(self.background))
         self._check_isovalue()
+        _set(self, "clip_planes", clip_planes_from(self.clip_planes))  # warpvol/clip.py
+        _set(self, "crop_box", crop_box_from(self.crop_box))
         # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
         w, h, fix = self.width, self.height, "use a smaller width"
         limits.check_strides(f"a {w}x{h} {self.pixel} frame", (h, w), self.pixel_bytes, fix)
@@ -302,6 +311,11 @@ class RenderSettings:
         """The concrete skip mode: ``"auto"`` resolved by the blend mode's measured choice."""
         return self.mode.auto_skip if self.skip == "auto" else self.skip
 
+    @property
+    def clipping(self) -> tuple:
+        """``(clip_planes, crop_box)``: what the ray parameters' clip values are made of."""
+        return (self.clip_planes, self.crop_box)
+
     def step_for(self, spacing) -> float:
         """The step in mm for a volume of this spacing (x, y, z) mm."""
         return default_step(spacing) if self.step is None else self.step
@@ -325,6 +339,8 @@ class RenderSettings:
             stats=self.stats,
             depth=self.depth,
             output=self.pixel,
+            clip_planes=len(self.clip_planes),
+            crop_box=self.crop_box is not None,
         )
 
 

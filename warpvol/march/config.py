@@ -39,6 +39,8 @@ class RenderConfig:
         depth: Write the isosurface hit distance per pixel.
         output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
+        clip_planes: How many clip planes cut the rays (0..6; their values are ray parameters).
+        crop_box: A crop box cuts the rays (its values are ray parameters).
     """
 
     blending: str = "composite"
@@ -52,6 +54,8 @@ class RenderConfig:
     depth: bool = False
     output: str = "float32"
     batched: bool = False
+    clip_planes: int = 0
+    crop_box: bool = False
 
     def __post_init__(self):
         check_choice("blending", self.blending, tuple(BLEND_MODES))
@@ -98,6 +102,10 @@ class RenderConfig:
             if not getattr(self, flag):
                 out.append(name)
         out.append("8-bit encoding" if self.output == "float32" else "float32 output")
+        if self.clip_planes == 0:
+            out.append("clip planes")
+        if not self.crop_box:
+            out.append("crop box")
         return tuple(out)
 
     def key(self) -> str:

@@ -109,6 +109,11 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     pixel = pixel_type(cfg.output)
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
     RaysT = wp.array(dtype=RayParams) if batched else RayParams
+    setup = ray_setup
+    if cfg.clip_planes or cfg.crop_box:  # otherwise no clipping code at all (march/clip.py)
+        from .clip import clipped_setup  # noqa: PLC0415
+
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box)
 
     @wp.kernel(enable_backward=False, module="unique")
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
@@ -123,7 +128,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
-        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
         st = wp.static(bf.init)()
         ctx = int(0)
         if wp.static(skipping):

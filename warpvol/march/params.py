@@ -10,6 +10,7 @@ import numpy as np
 import warp as wp
 
 from ..conventions import MAX_ISOVALUES
+from .clip import ClipParams, fill_clip
 
 
 @wp.struct
@@ -29,6 +30,7 @@ class RayParams:
     step: wp.float64  # mm
     seed: int
     max_samples: int
+    clip: ClipParams  # clip planes and crop box (read only by kernels that clip)
 
 
 @wp.struct
@@ -69,20 +71,22 @@ ShadeParams = PropertyParams
 
 
 def ray_params(camera, width: int, height: int, geometry, step: float, seed: int, max_samples: int,
-               rp: RayParams | None = None) -> RayParams:
+               rp: RayParams | None = None, clip=((), None)) -> RayParams:
     """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box).
 
     Passing the ``rp`` of the previous frame with the same step, seed and sample cap refills only
     the camera's fields (host time per frame counts at hundreds of frames per second); a launch
-    copies its arguments, so refilling after a launch never changes a frame in flight.
+    copies its arguments, so refilling after a launch never changes a frame in flight. ``clip``:
+    the settings' ``(clip_planes, crop_box)``.
     """
-    if rp is None or rp._frame_key != (id(geometry), step, seed, max_samples):
+    if rp is None or rp._frame_key != (id(geometry), step, seed, max_samples, clip):
         rp = RayParams()
         rp.w2i, rp.origin, (rp.box_lo, rp.box_hi) = geometry.w2i, geometry.origin, geometry.box
         rp.step = wp.float64(step)
         rp.seed = int(seed)
         rp.max_samples = int(max_samples)
-        object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples))
+        fill_clip(rp.clip, *clip)
+        object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples, clip))
     eye, du, dv, corner, parallel = camera.kernel_params(width, height)
     rp.eye, rp.du, rp.dv, rp.corner = eye, du, dv, corner
     rp.forward = wp.vec3d(*camera.direction)

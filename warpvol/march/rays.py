@@ -24,12 +24,8 @@ def slab(o: wp.float64, d: wp.float64, lo: wp.float64, hi: wp.float64, t: wp.vec
 
 
 @wp.func
-def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
-    """Index-space first sample, step vector and sample count for pixel (r, c).
-
-    Returns (p0, dstep, n_samples, view, t_first): view is the unit world direction towards the
-    eye, t_first the ray parameter (mm) of the first sample.
-    """
+def ray_world(r: int, c: int, rp: RayParams):
+    """World origin, unit world direction and the unclipped parameter interval of pixel (r, c)."""
     plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
     o = rp.eye
     d = rp.forward
@@ -39,6 +35,12 @@ def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
         t = wp.vec2d(wp.float64(-1.0e300), wp.float64(1.0e300))
     else:
         d = wp.normalize(plane)
+    return o, d, t
+
+
+@wp.func
+def ray_lattice(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams, jitter: wp.float64):
+    """Clip ``t`` to the index box and place the lattice: (p0, dstep, n_samples, view, t_first)."""
     oi = rp.w2i * (o - rp.origin)
     di = rp.w2i * d
     t = slab(oi[0], di[0], rp.box_lo[0], rp.box_hi[0], t)
@@ -58,3 +60,15 @@ def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
             dstep = wp.vec3(di * rp.step)
     view = -wp.vec3(d)
     return p0, dstep, n, view, ts
+
+
+@wp.func
+def ray_setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
+    """Index-space first sample, step vector and sample count for pixel (r, c).
+
+    Returns (p0, dstep, n_samples, view, t_first): view is the unit world direction towards the
+    eye, t_first the ray parameter (mm) of the first sample. (Clip planes and the crop box narrow
+    ``t`` between the two halves: :mod:`warpvol.march.clip`.)
+    """
+    o, d, t = ray_world(r, c, rp)
+    return ray_lattice(o, d, t, rp, jitter)

@@ -1,0 +1,107 @@
+"""Clip planes and the crop box in the kernel: the ray's interval narrowed before the march.
+
+A plane keeps ``dot(n, x) + w >= 0``: along the ray ``x = o + t d`` that is one half-line of
+``t``. The crop box is a slab test in the box's own frame (``M (x - c)`` within ``±h``). Both
+only shrink ``[t0, t1]``, the interval :func:`warpvol.march.rays.ray_lattice` then clips to the
+index box and fills with lattice samples: what is cut away is never sampled, and the lattice
+(anchored at the eye) is unchanged, so skipping and jitter work as without clipping.
+
+:func:`clipped_setup` is generated per configuration with the plane count fixed
+(``wp.static``), so a kernel without planes or a box holds none of this code.
+"""
+
+# No ``from __future__ import annotations``: Warp reads the annotations.
+
+import numpy as np
+import warp as wp
+
+from ..clip import MAX_CLIP_PLANES
+
+Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
+
+
+@wp.struct
+class ClipParams:
+    """Plane and box values, float64 world mm (filled by :func:`fill_clip`)."""
+
+    planes: Planes  # row q: (nx, ny, nz, w), kept where dot(n, x) + w >= 0
+    box_m: wp.mat33d  # world → box frame (rows: the box axes)
+    box_c: wp.vec3d  # box centre
+    box_h: wp.vec3d  # half sizes
+
+
+def fill_clip(cp, planes, box) -> None:
+    """Write ``planes`` (ClipPlane tuple) and ``box`` (CropBox or None) into ``cp``."""
+    rows = np.zeros((MAX_CLIP_PLANES, 4))
+    for q, plane in enumerate(planes):
+        n = np.asarray(plane.normal)
+        rows[q, :3], rows[q, 3] = n, -float(n @ np.asarray(plane.point))
+    cp.planes = Planes(*map(float, rows.reshape(-1)))
+    if box is not None:
+        cp.box_m = wp.mat33d(*map(float, np.asarray(box.axes).reshape(-1)))
+        cp.box_c = wp.vec3d(*box.center)
+        cp.box_h = wp.vec3d(*box.half_size)
+
+
+@wp.func
+def half_space(o: wp.vec3d, d: wp.vec3d, row: wp.vec4d, t: wp.vec2d) -> wp.vec2d:
+    """``t`` narrowed to where ``dot(n, o + t d) + w >= 0``; a ray parallel to the plane is in or out."""
+    n = wp.vec3d(row[0], row[1], row[2])
+    s0 = wp.dot(n, o) + row[3]
+    dn = wp.dot(n, d)
+    if dn == wp.float64(0.0):
+        if s0 < wp.float64(0.0):
+            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
+        return t
+    tc = -s0 / dn
+    if dn > wp.float64(0.0):
+        return wp.vec2d(wp.max(t[0], tc), t[1])
+    return wp.vec2d(t[0], wp.min(t[1], tc))
+
+
+@wp.func
+def box_slab(o: wp.float64, d: wp.float64, h: wp.float64, t: wp.vec2d) -> wp.vec2d:
+    if d == wp.float64(0.0):
+        if o < -h or o > h:
+            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
+        return t
+    ta = (-h - o) / d
+    tb = (h - o) / d
+    if ta > tb:
+        tmp = ta
+        ta = tb
+        tb = tmp
+    return wp.vec2d(wp.max(t[0], ta), wp.min(t[1], tb))
+
+
+@wp.func
+def crop(o: wp.vec3d, d: wp.vec3d, cp: ClipParams, t: wp.vec2d) -> wp.vec2d:
+    ob = cp.box_m * (o - cp.box_c)
+    db = cp.box_m * d
+    t = box_slab(ob[0], db[0], cp.box_h[0], t)
+    t = box_slab(ob[1], db[1], cp.box_h[1], t)
+    return box_slab(ob[2], db[2], cp.box_h[2], t)
+
+
+_SETUPS = {}
+
+
+def clipped_setup(n_planes: int, box: bool):
+    """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray."""
+    key = (n_planes, box)
+    if key in _SETUPS:
+        return _SETUPS[key]
+    from .params import RayParams  # noqa: PLC0415  (params holds a ClipParams: imported after it)
+    from .rays import ray_lattice, ray_world  # noqa: PLC0415
+
+    @wp.func
+    def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
+        o, d, t = ray_world(r, c, rp)
+        for q in range(wp.static(n_planes)):
+            t = half_space(o, d, rp.clip.planes[q], t)
+        if wp.static(box):
+            t = crop(o, d, rp.clip, t)
+        return ray_lattice(o, d, t, rp, jitter)
+
+    _SETUPS[key] = setup
+    return setup
