@@ -19,7 +19,8 @@ from .transfer import PRESETS
 #: Render options: (flag, RenderSettings field). ``--size`` gives width and height.
 RENDER_FIELDS = {"--blending": "blending", "--isovalue": "isovalue", "--step": "step",
                  "--interpolation": "interpolation", "--skip": "skip", "--shade": "shade",
-                 "--background": "background", "--size": ("width", "height")}
+                 "--background": "background", "--size": ("width", "height"),
+                 "--clip-plane": "clip_planes", "--crop": "crop_box"}
 #: Camera options: (flag, Camera.orbit keyword).
 CAMERA_FIELDS = {"--azimuth": "azimuth", "--elevation": "elevation", "--zoom": "zoom"}
 
@@ -87,6 +88,12 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, 
     g.add_argument("--shade", action=argparse.BooleanOptionalAction, default=None,
                    help="gradient shading (default: on for --blending isosurface only)")
     g.add_argument("--background", default=None, help="background colour, a name or #rrggbb (default black)")
+    g.add_argument("--clip-plane", type=float, nargs=6, action="append", default=None,
+                   metavar=("PX", "PY", "PZ", "NX", "NY", "NZ"),
+                   help="keep the side of the plane through P (world mm) that the normal N points into; "
+                        "repeat for up to 6 planes")
+    g.add_argument("--crop", type=float, nargs=6, default=None, metavar=("XMIN", "XMAX", "YMIN", "YMAX", "ZMIN", "ZMAX"),
+                   help="draw only what lies inside these world bounds, mm")
 
 
 def settings_from_args(args, **fixed):
@@ -101,6 +108,8 @@ def settings_from_args(args, **fixed):
             continue
         if isinstance(name, tuple):
             given.update(zip(name, value))
+        elif name == "clip_planes":  # PX PY PZ NX NY NZ per flag
+            given[name] = [(v[:3], v[3:]) for v in value]
         else:
             given[name] = value  # a background name or #rrggbb: RenderSettings reads it
     return RenderSettings.from_kwargs(**given, **fixed)
