@@ -15,6 +15,7 @@ from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
+from .slices import SlicePlane, slice, slice_plane  # noqa: A004  (wv.slice, as the issue asks)
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
@@ -62,6 +63,7 @@ __all__ = [
     "RenderConfig",
     "RenderSettings",
     "Renderer",
+    "SlicePlane",
     "StoreError",
     "TransferFunction",
     "Volume",
@@ -82,6 +84,8 @@ __all__ = [
     "save_ome_zarr",
     "save_png",
     "show",
+    "slice",
+    "slice_plane",
     "to_uint8",
     "write_movie",
     "write_orbit",
