@@ -42,3 +42,30 @@ def test_orbit_contact_sheet_holds_distinct_frames(tmp_path):
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.abs(tiles[i] - tiles[j]).mean() > 0.5, f"frames {i} and {j} are the same image"
+
+
+@pytest.mark.slow
+def test_clip_example_cuts_the_right_half_away(tmp_path):
+    """examples/clip.py: [plain | plane keeping x <= centre | box]. The plane removes the patient's
+    left, the image's right: that half of the second tile goes (nearly) dark, the other stays."""
+    script = next(p for p in EXAMPLES if p.stem == "clip")
+    img = run_example(script, tmp_path / "clip.png").mean(axis=-1)
+    plain, cut, box = (img[:, i * W:(i + 1) * W] for i in range(3))
+    half = W // 2
+    assert plain[:, half + 4:].mean() > 5 and cut[:, half + 4:].mean() < 0.2 * plain[:, half + 4:].mean()
+    assert cut[:, :half - 4].mean() > 0.5 * plain[:, :half - 4].mean()
+    assert box.std() > 2 and np.abs(box - plain).mean() > 2
+
+
+@pytest.mark.slow
+def test_slices_example_shows_four_views_two_ways(tmp_path):
+    """examples/slices.py: a row of grey (window) slices over a row through the transfer function."""
+    script = next(p for p in EXAMPLES if p.stem == "slices")
+    img = run_example(script, tmp_path / "slices.png")
+    assert img.shape == (2 * H, 4 * W, 3)
+    tiles = [img[r * H:(r + 1) * H, c * W:(c + 1) * W] for r in range(2) for c in range(4)]
+    for i, t in enumerate(tiles):
+        assert t.std() > 2, f"tile {i} is blank"
+    grey, colour = np.concatenate(tiles[:4], axis=1), np.concatenate(tiles[4:], axis=1)
+    assert np.abs(grey[..., 0] - grey[..., 2]).max() <= 1  # grey levels
+    assert np.abs(colour[..., 0] - colour[..., 2]).mean() > 5  # the ct-bone colours
