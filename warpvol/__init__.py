@@ -11,6 +11,7 @@ from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
 from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
+from .mesh import Mesh
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
@@ -58,6 +59,7 @@ __all__ = [
     "GeometryError",
     "Level",
     "Lighting",
+    "Mesh",
     "MultiscaleVolume",
     "PyVistaRenderer",
     "RenderConfig",

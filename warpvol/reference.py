@@ -9,7 +9,8 @@ gradients and lighting. It follows the conventions of
 correction, central-difference gradients) with its own code and none of the speed-ups:
 
 * rays are clipped by its own slab test, in float64, and by the settings' clip planes and crop
-  box (:func:`clip_to_scene`, world space);
+  box (:func:`clip_to_scene`, world space); meshes end them at the nearest triangle, found by
+  brute force (Möller–Trumbore over every triangle, :func:`mesh_hits`);
 * colour and opacity are the transfer function's control points evaluated exactly
   (``np.interp``, clamped beyond the end points as VTK does), not the kernels' 4096-entry
   lookup table, so the two differ by the table's discretisation near a kink;
@@ -29,7 +30,7 @@ from .settings import RenderSettings
 from .transfer import TransferFunction
 from .volume import Volume
 
-__all__ = ["RayMarch", "clip_rays", "clip_to_scene", "evaluate", "ray_samples", "render_reference", "trilinear"]
+__all__ = ["RayMarch", "clip_rays", "clip_to_scene", "mesh_hits", "evaluate", "ray_samples", "render_reference", "trilinear"]
 
 
 def evaluate(tf: TransferFunction, values) -> np.ndarray:
@@ -106,9 +107,58 @@ def clip_to_scene(origins, dirs, t0, t1, planes=(), box=None):
     return t0, t1, empty | (t0 > t1)
 
 
-def clip_rays(volume: Volume, camera: Camera, width: int, height: int, clip=((), None)):
+def mesh_hits(origins, dirs, meshes, parallel: bool, lighting):
+    """Each ray's nearest triangle of ``meshes`` (float64 Möller–Trumbore, every triangle) and its colour.
+
+    Perspective rays start at the eye (``t > 0``); parallel rays see the whole line. Returns
+    ``(t, rgba)``: the hit distance (H, W), inf where the ray misses, and the hit's opaque
+    two-sided Blinn-Phong colour (H, W, 4) with vertex normals interpolated (0 where it misses).
+    """
+    shape = origins.shape[:-1]
+    o, d = origins.reshape(-1, 3), dirs.reshape(-1, 3)
+    best = np.full(len(o), np.inf)
+    normal, rgb, mat = np.zeros((len(o), 3)), np.zeros((len(o), 3)), np.zeros((len(o), 4))
+    for m in meshes:
+        for lo in range(0, m.n_faces, 512):
+            f = m.faces[lo:lo + 512]
+            p0, p1, p2 = (m.points[f[:, k]][None] for k in range(3))
+            e1, e2 = p1 - p0, p2 - p0
+            pv = np.cross(d[:, None], e2)
+            det = np.sum(e1 * pv, axis=-1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / det
+                tv = o[:, None] - p0
+                u = np.sum(tv * pv, axis=-1) * inv
+                qv = np.cross(tv, e1)
+                v = np.sum(d[:, None] * qv, axis=-1) * inv
+                t = np.sum(e2 * qv, axis=-1) * inv
+            ok = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (parallel | (t > 0))
+            t = np.where(ok, t, np.inf)
+            k = np.argmin(t, axis=1)
+            tk = t[np.arange(len(o)), k]
+            closer = tk < best
+            if not closer.any():
+                continue
+            i, fk = np.nonzero(closer)[0], k[closer]
+            uk, vk = u[i, fk], v[i, fk]
+            fi = f[fk]
+            n = ((1 - uk - vk)[:, None] * m.normals[fi[:, 0]] + uk[:, None] * m.normals[fi[:, 1]]
+                 + vk[:, None] * m.normals[fi[:, 2]])
+            best[i], normal[i] = tk[closer], n / np.linalg.norm(n, axis=1, keepdims=True)
+            rgb[i], mat[i] = m.color, (m.ambient, m.diffuse, m.specular, m.specular_power)
+    hit = np.isfinite(best)
+    light = type("MeshLight", (), {"ambient": mat[:, :1], "diffuse": mat[:, 1:2], "specular": mat[:, 2:3],
+                                   "specular_power": mat[:, 3:4], "direction": lighting.direction})
+    rgba = np.zeros((len(o), 4))
+    rgba[:, :3] = _blinn_phong(rgb, normal, -d, light) * hit[:, None]
+    rgba[:, 3] = hit
+    return best.reshape(shape), rgba.reshape(shape + (4,))
+
+
+def clip_rays(volume: Volume, camera: Camera, width: int, height: int, clip=((), None), t_max=None):
     """Every pixel's ray clipped to the index box (:func:`warpvol.conventions.index_box`), float64,
-    and by ``clip`` = ``(clip_planes, crop_box)`` (:func:`clip_to_scene`).
+    by ``clip`` = ``(clip_planes, crop_box)`` (:func:`clip_to_scene`) and at ``t_max`` (H, W), a
+    mesh hit.
 
     Returns:
         ``(oi, di, t0, t1, hit)``: index-space origin and direction per pixel (H, W, 3); the
@@ -136,24 +186,27 @@ def clip_rays(volume: Volume, camera: Camera, width: int, height: int, clip=((),
     if clip[0] or clip[1] is not None:
         t0, t1, cut = clip_to_scene(origins, dirs, t0, t1, *clip)
         outside |= cut
+    if t_max is not None:
+        t1 = np.minimum(t1, t_max)
     hit = ~outside & (t0 <= t1)
     return oi, di, np.where(hit, t0, 0.0), np.where(hit, t1, 0.0), hit
 
 
 def ray_samples(volume: Volume, camera: Camera, width: int, height: int, step: float, jitter=None,
-                clip=((), None)):
+                clip=((), None), t_max=None):
     """Each pixel's first sample, step vector and sample count on the lattice ``(k + j) * step``.
 
     Args:
         step: Sample spacing in mm.
         jitter: (H, W) lattice offsets ``j`` in [0, 1), or None for 0.
         clip: ``(clip_planes, crop_box)`` of the settings.
+        t_max: (H, W) mesh hit distances the rays end at (None: no meshes).
 
     Returns:
         ``(p0, dstep, n, view)``: first sample (H, W, 3) and step vector (H, W, 3) in index
         space, sample count (H, W) int64, unit world vector towards the eye (H, W, 3).
     """
-    oi, di, t0, t1, hit = clip_rays(volume, camera, width, height, clip)
+    oi, di, t0, t1, hit = clip_rays(volume, camera, width, height, clip, t_max)
     j = np.zeros((height, width)) if jitter is None else np.asarray(jitter, dtype=np.float64)
     k0 = np.ceil(t0 / step - j)
     k1 = np.floor(t1 / step - j)
@@ -214,10 +267,11 @@ class RayMarch:
         data: The volume's (z, y, x) array.
     """
 
-    def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None):
+    def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None,
+                 t_max=None):
         self.step = s.step_for(volume.spacing)
         self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter,
-                                                             s.clipping)
+                                                             s.clipping, t_max)
         self.shape = self.n.shape
         self.steps = int(self.n.max(initial=0))
         self.data = np.ascontiguousarray(volume.data)
@@ -299,4 +353,9 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
     elif isinstance(tf, str):
         tf = TransferFunction.preset(tf, value_range=volume.value_range)
     camera = Camera.orbit(volume) if camera is None else camera
-    return BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter), s)
+    if not s.meshes:
+        return BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter), s)
+    # Meshes: the rays end at the nearest triangle and the volume's pixel lies over its colour.
+    t_mesh, under = mesh_hits(*camera.rays(s.width, s.height), s.meshes, camera.parallel_projection, s.lighting)
+    img = BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter, t_mesh), s)
+    return img + (1.0 - img[..., 3:]) * under

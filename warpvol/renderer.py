@@ -154,6 +154,7 @@ class Renderer:
         self._property_cache = (None, None)  # ((step, settings.appearance), PropertyParams)
         self._launches = {}  # recorded launches, by what they were recorded for
         self._rp = None  # the last frame's RayParams, refilled with the next camera
+        self._meshes = (None, None)  # ((meshes, light direction), DeviceMeshes) of the last frame with meshes
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
@@ -290,6 +291,17 @@ class Renderer:
         vol = self.texture if cfg.interpolation == "texture" else self.values
         return self._property(s, step), self._maps(s, cfg.skip), vol
 
+    def _clipping(self, s: RenderSettings) -> tuple:
+        """What fills the rays' clip struct: planes, box and (uploaded once per mesh tuple and light) meshes."""
+        if not s.meshes:
+            return s.clipping
+        key = (s.meshes, s.lighting.direction)
+        if self._meshes[0] != key:
+            from .march.mesh import DeviceMeshes  # noqa: PLC0415
+
+            self._meshes = (key, DeviceMeshes(s.meshes, s.lighting, self.device))
+        return s.clipping + (self._meshes[1],)
+
     def _property(self, settings: RenderSettings, step: float):
         # property_params reads only the appearance: (step, appearance) is its whole key.
         key = (step, settings.appearance)
@@ -335,7 +347,7 @@ class Renderer:
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
             pp, maps, vol = self._inputs(s, cfg, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp,
-                                       clip=s.clipping)
+                                       clip=self._clipping(s))
             self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
         return Frame(out, s, stats, depth)
 
@@ -409,7 +421,8 @@ class Renderer:
         out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
         with self._lock:  # skip maps, LUT and shading of one transfer function
             pp, maps, vol = self._inputs(s, cfg, step)
-            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=s.clipping)
+            clip = self._clipping(s)
+            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=clip)
                     for c in cams]
             rays = wp.array(rays, dtype=RayParams, device=self.device)
             wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, pp, maps, self._lut, out, None, None],

@@ -26,6 +26,7 @@ from .conventions import (DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, 
                           MIN_BLOCK_SIZE, default_step)
 from .clip import clip_planes_from, crop_box_from
 from .march.config import PIXELS, check_choice
+from .mesh import meshes_from
 from .modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
 __all__ = ["PIXELS", "Appearance", "Lighting", "Output", "RenderSettings", "Skipping"]
@@ -133,6 +134,8 @@ class RenderSettings:
             mm; each keeps the half-space its normal points into (docs/scene.md).
         crop_box: A :class:`~warpvol.CropBox` (axis-aligned or oriented) or world bounds
             ``(xmin, xmax, ymin, ymax, zmin, zmax)`` mm; only what lies inside is drawn.
+        meshes: Opaque :class:`~warpvol.Mesh`\\ es (or ``pyvista.PolyData``) inside the volume: rays
+            stop at them and the volume is composited over their shaded colour (docs/scene.md).
 
     ``dtype=`` is the name ``pixel`` had before 0.3 (it also named the raw-file, volume and Warp
     types): still taken, with a DeprecationWarning, until 0.4.
@@ -163,6 +166,7 @@ class RenderSettings:
     max_samples: int = DEFAULT_MAX_SAMPLES
     clip_planes: tuple = ()
     crop_box: object = None
+    meshes: tuple = ()
 
     def __post_init__(self):
         w = limits.int32("width", self.width, lo=1)
@@ -197,6 +201,7 @@ class RenderSettings:
         self._check_isovalue()
         _set(self, "clip_planes", clip_planes_from(self.clip_planes))  # warpvol/clip.py
         _set(self, "crop_box", crop_box_from(self.crop_box))
+        _set(self, "meshes", meshes_from(self.meshes))  # warpvol/mesh.py
         # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
         w, h, fix = self.width, self.height, "use a smaller width"
         limits.check_strides(f"a {w}x{h} {self.pixel} frame", (h, w), self.pixel_bytes, fix)
@@ -341,6 +346,7 @@ class RenderSettings:
             output=self.pixel,
             clip_planes=len(self.clip_planes),
             crop_box=self.crop_box is not None,
+            meshes=bool(self.meshes),
         )
 
 

@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 from ..clip import MAX_CLIP_PLANES
+from .mesh import MeshParams, mesh_hit
 
 Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
 
@@ -28,10 +29,12 @@ class ClipParams:
     box_m: wp.mat33d  # world → box frame (rows: the box axes)
     box_c: wp.vec3d  # box centre
     box_h: wp.vec3d  # half sizes
+    mesh: MeshParams  # the scene's meshes (march/mesh.py): they cap the ray, they are not cut
 
 
-def fill_clip(cp, planes, box) -> None:
-    """Write ``planes`` (ClipPlane tuple) and ``box`` (CropBox or None) into ``cp``."""
+def fill_clip(cp, planes, box, meshes=None) -> None:
+    """Write ``planes`` (ClipPlane tuple), ``box`` (CropBox or None) and ``meshes`` (a
+    :class:`~warpvol.march.mesh.DeviceMeshes` or None) into ``cp``."""
     rows = np.zeros((MAX_CLIP_PLANES, 4))
     for q, plane in enumerate(planes):
         n = np.asarray(plane.normal)
@@ -41,6 +44,8 @@ def fill_clip(cp, planes, box) -> None:
         cp.box_m = wp.mat33d(*map(float, np.asarray(box.axes).reshape(-1)))
         cp.box_c = wp.vec3d(*box.center)
         cp.box_h = wp.vec3d(*box.half_size)
+    if meshes is not None:
+        cp.mesh = meshes.params
 
 
 @wp.func
@@ -86,22 +91,36 @@ def crop(o: wp.vec3d, d: wp.vec3d, cp: ClipParams, t: wp.vec2d) -> wp.vec2d:
 _SETUPS = {}
 
 
-def clipped_setup(n_planes: int, box: bool):
-    """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray."""
-    key = (n_planes, box)
+def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
+    """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray; with
+    ``meshes`` the ray also ends at the nearest mesh hit and the setup returns a sixth value, the
+    hit's shaded RGBA (what the volume's pixel is composited over)."""
+    key = (n_planes, box, meshes)
     if key in _SETUPS:
         return _SETUPS[key]
     from .params import RayParams  # noqa: PLC0415  (params holds a ClipParams: imported after it)
     from .rays import ray_lattice, ray_world  # noqa: PLC0415
 
     @wp.func
-    def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
-        o, d, t = ray_world(r, c, rp)
+    def cut(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams) -> wp.vec2d:
         for q in range(wp.static(n_planes)):
             t = half_space(o, d, rp.clip.planes[q], t)
         if wp.static(box):
             t = crop(o, d, rp.clip, t)
-        return ray_lattice(o, d, t, rp, jitter)
+        return t
+
+    if meshes:
+        @wp.func
+        def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
+            o, d, t = ray_world(r, c, rp)
+            t, under = mesh_hit(o, d, rp.parallel, rp.clip.mesh, cut(o, d, t, rp))
+            p0, dstep, n, view, ts = ray_lattice(o, d, t, rp, jitter)
+            return p0, dstep, n, view, ts, under
+    else:
+        @wp.func
+        def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
+            o, d, t = ray_world(r, c, rp)
+            return ray_lattice(o, d, cut(o, d, t, rp), rp, jitter)
 
     _SETUPS[key] = setup
     return setup

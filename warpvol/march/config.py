@@ -41,6 +41,7 @@ class RenderConfig:
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
         clip_planes: How many clip planes cut the rays (0..6; their values are ray parameters).
         crop_box: A crop box cuts the rays (its values are ray parameters).
+        meshes: Opaque meshes end the rays and lie under the volume (warpvol/mesh.py).
     """
 
     blending: str = "composite"
@@ -56,6 +57,7 @@ class RenderConfig:
     batched: bool = False
     clip_planes: int = 0
     crop_box: bool = False
+    meshes: bool = False
 
     def __post_init__(self):
         check_choice("blending", self.blending, tuple(BLEND_MODES))
@@ -106,6 +108,8 @@ class RenderConfig:
             out.append("clip planes")
         if not self.crop_box:
             out.append("crop box")
+        if not self.meshes:
+            out.append("meshes")
         return tuple(out)
 
     def key(self) -> str:

@@ -110,10 +110,11 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
     RaysT = wp.array(dtype=RayParams) if batched else RayParams
     setup = ray_setup
-    if cfg.clip_planes or cfg.crop_box:  # otherwise no clipping code at all (march/clip.py)
+    meshes = cfg.meshes
+    if cfg.clip_planes or cfg.crop_box or meshes:  # otherwise no clipping or mesh code (march/clip.py)
         from .clip import clipped_setup  # noqa: PLC0415
 
-        setup = clipped_setup(cfg.clip_planes, cfg.crop_box)
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, meshes)
 
     @wp.kernel(enable_backward=False, module="unique")
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
@@ -128,7 +129,10 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
-        p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
+        if wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
+            p0, dstep, n, view, t_first, under = wp.static(setup)(r, c, rp, jit)
+        else:
+            p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
         st = wp.static(bf.init)()
         ctx = int(0)
         if wp.static(skipping):
@@ -168,6 +172,8 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                     break
             i += 1
         rgba = wp.static(bf.finish)(st, n, pp, lut)
+        if wp.static(meshes):
+            rgba = rgba + under * (1.0 - rgba[3])
         if wp.static(uint8 and batched):
             out[k, r, c] = encode_rgba8(rgba, pp)
         elif wp.static(uint8):
