@@ -69,3 +69,21 @@ def test_slices_example_shows_four_views_two_ways(tmp_path):
     grey, colour = np.concatenate(tiles[:4], axis=1), np.concatenate(tiles[4:], axis=1)
     assert np.abs(grey[..., 0] - grey[..., 2]).max() <= 1  # grey levels
     assert np.abs(colour[..., 0] - colour[..., 2]).mean() > 5  # the ct-bone colours
+
+
+@pytest.mark.slow
+def test_mesh_example_shows_the_meshes_in_the_volume(tmp_path):
+    """examples/mesh.py: [volume | + red target and blue path | skull mesh + path]."""
+    script = next(p for p in EXAMPLES if p.stem == "mesh")
+    img = run_example(script, tmp_path / "mesh.png")
+    plain, meshes, skull = (img[:, i * W:(i + 1) * W] for i in range(3))
+
+    def red(t):
+        return int(np.sum((t[..., 0] > 2 * t[..., 1] + 20) & (t[..., 0] > 60)))
+
+    def blue(t):
+        return int(np.sum((t[..., 2] > t[..., 0] + 40) & (t[..., 2] > 80)))
+
+    assert red(meshes) > 3 and red(plain) == 0, (red(meshes), red(plain))
+    assert blue(meshes) > 3 and blue(skull) > 3 and blue(plain) == 0
+    assert np.abs(skull - plain).mean() > 5  # the opaque skull mesh

@@ -171,3 +171,14 @@ def test_mesh_in_volume_agrees_with_pyvista(pv, lit):  # noqa: F811
     assert np.abs(a - plain).max() > 0.2 and mean_abs(a, plain) > 0.01, "the mesh shows"
     assert psnr(a, b) >= (35 if lit else 40), msg
     assert mean_abs(a, b) <= (0.008 if lit else 0.006), msg
+
+
+def test_a_camera_batch_draws_what_single_frames_draw():
+    """render_batch carries the clip values and the meshes in each camera's ray struct."""
+    vol = wv.Volume(np.random.default_rng(0).random((10, 11, 12)).astype(np.float32))
+    r = wv.Renderer(vol, "gray-ramp", device="cpu", width=8, height=8)
+    cams = [wv.Camera.orbit(vol, azimuth=a) for a in (0, 90)]
+    kw = dict(meshes=scene_meshes(vol, 0), clip_planes=[(tuple(vol.center), (1, 0, 0))], crop_box=(0, 9, 0, 8, 1, 9))
+    batch = r.render_batch(cams, **kw)
+    np.testing.assert_array_equal(batch, np.stack([r.render(c, **kw) for c in cams]))
+    assert np.abs(batch - r.render_batch(cams)).max() > 0.05
