@@ -211,3 +211,15 @@ def test_clip_planes_agree_with_pyvista(pv):
     assert abs(float(np.mean(a - bimg))) <= 0.005, msg
     assert np.mean(d > 0.05) <= 0.03 and d.max() <= 0.2, msg
     assert psnr(a, bimg) >= 35, msg
+
+
+def test_the_viewer_keeps_the_clip_settings():
+    """wv.Viewer(settings=RenderSettings(clip_planes=..., crop_box=...)) and `warpvol view --clip-plane/--crop`
+    (test_cli_options) reach every frame the viewer draws."""
+    pytest.importorskip("trame")
+    vol, c = ball(n=12, radius=4.0)
+    s = wv.RenderSettings(clip_planes=[(tuple(c), (1, 0, 0))], crop_box=(0, 9, 0, 9, 0, 9))
+    v = wv.Viewer(vol, device="cpu", settings=s)
+    for quality in ("interactive", "still", "full"):
+        f = v.session.frame_settings(quality)
+        assert (f.clip_planes, f.crop_box) == (s.clip_planes, s.crop_box), quality
