@@ -16,36 +16,34 @@ import numpy as np
 import warp as wp
 
 from ..clip import MAX_CLIP_PLANES
-from .mesh import MeshParams, mesh_hit
 
 Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
 
 
-@wp.struct
-class ClipParams:
-    """Plane and box values, float64 world mm (filled by :func:`fill_clip`)."""
+#: The ray parameters' clip fields (:class:`warpvol.march.params.RayParams` takes them in; a nested
+#: struct would break ``RayParams.numpy_value()``, which graph replays write rays with).
+CLIP_FIELDS = {
+    "clip_planes": Planes,  # row q: (nx, ny, nz, w), kept where dot(n, x) + w >= 0
+    "box_m": wp.mat33d,  # world → box frame (rows: the box axes)
+    "box_c": wp.vec3d,  # box centre, world mm
+    "box_h": wp.vec3d,  # half sizes, mm
+}
 
-    planes: Planes  # row q: (nx, ny, nz, w), kept where dot(n, x) + w >= 0
-    box_m: wp.mat33d  # world → box frame (rows: the box axes)
-    box_c: wp.vec3d  # box centre
-    box_h: wp.vec3d  # half sizes
-    mesh: MeshParams  # the scene's meshes (march/mesh.py): they cap the ray, they are not cut
 
-
-def fill_clip(cp, planes, box, meshes=None) -> None:
+def fill_clip(rp, planes, box, meshes=None) -> None:
     """Write ``planes`` (ClipPlane tuple), ``box`` (CropBox or None) and ``meshes`` (a
-    :class:`~warpvol.march.mesh.DeviceMeshes` or None) into ``cp``."""
+    :class:`~warpvol.march.mesh.DeviceMeshes` or None) into the ray parameters ``rp``."""
     rows = np.zeros((MAX_CLIP_PLANES, 4))
     for q, plane in enumerate(planes):
         n = np.asarray(plane.normal)
         rows[q, :3], rows[q, 3] = n, -float(n @ np.asarray(plane.point))
-    cp.planes = Planes(*map(float, rows.reshape(-1)))
+    rp.clip_planes = Planes(*map(float, rows.reshape(-1)))
     if box is not None:
-        cp.box_m = wp.mat33d(*map(float, np.asarray(box.axes).reshape(-1)))
-        cp.box_c = wp.vec3d(*box.center)
-        cp.box_h = wp.vec3d(*box.half_size)
+        rp.box_m = wp.mat33d(*map(float, np.asarray(box.axes).reshape(-1)))
+        rp.box_c = wp.vec3d(*box.center)
+        rp.box_h = wp.vec3d(*box.half_size)
     if meshes is not None:
-        cp.mesh = meshes.params
+        meshes.fill(rp)
 
 
 @wp.func
@@ -80,12 +78,12 @@ def box_slab(o: wp.float64, d: wp.float64, h: wp.float64, t: wp.vec2d) -> wp.vec
 
 
 @wp.func
-def crop(o: wp.vec3d, d: wp.vec3d, cp: ClipParams, t: wp.vec2d) -> wp.vec2d:
-    ob = cp.box_m * (o - cp.box_c)
-    db = cp.box_m * d
-    t = box_slab(ob[0], db[0], cp.box_h[0], t)
-    t = box_slab(ob[1], db[1], cp.box_h[1], t)
-    return box_slab(ob[2], db[2], cp.box_h[2], t)
+def crop(o: wp.vec3d, d: wp.vec3d, m: wp.mat33d, c: wp.vec3d, h: wp.vec3d, t: wp.vec2d) -> wp.vec2d:
+    ob = m * (o - c)
+    db = m * d
+    t = box_slab(ob[0], db[0], h[0], t)
+    t = box_slab(ob[1], db[1], h[1], t)
+    return box_slab(ob[2], db[2], h[2], t)
 
 
 _SETUPS = {}
@@ -98,22 +96,23 @@ def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
     key = (n_planes, box, meshes)
     if key in _SETUPS:
         return _SETUPS[key]
-    from .params import RayParams  # noqa: PLC0415  (params holds a ClipParams: imported after it)
+    from .mesh import mesh_hit  # noqa: PLC0415
+    from .params import RayParams  # noqa: PLC0415  (params takes in CLIP_FIELDS: imported after it)
     from .rays import ray_lattice, ray_world  # noqa: PLC0415
 
     @wp.func
     def cut(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams) -> wp.vec2d:
         for q in range(wp.static(n_planes)):
-            t = half_space(o, d, rp.clip.planes[q], t)
+            t = half_space(o, d, rp.clip_planes[q], t)
         if wp.static(box):
-            t = crop(o, d, rp.clip, t)
+            t = crop(o, d, rp.box_m, rp.box_c, rp.box_h, t)
         return t
 
     if meshes:
         @wp.func
         def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
             o, d, t = ray_world(r, c, rp)
-            t, under = mesh_hit(o, d, rp.parallel, rp.clip.mesh, cut(o, d, t, rp))
+            t, under = wp.static(mesh_hit())(o, d, rp, cut(o, d, t, rp))
             p0, dstep, n, view, ts = ray_lattice(o, d, t, rp, jitter)
             return p0, dstep, n, view, ts, under
     else:

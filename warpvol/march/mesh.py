@@ -14,23 +14,23 @@ import numpy as np
 import warp as wp
 
 
-@wp.struct
-class MeshParams:
-    """The scene's meshes on the device, concatenated into one ``wp.Mesh``."""
-
-    id: wp.uint64
-    indices: wp.array(dtype=wp.int32)  # 3 per triangle
-    normals: wp.array(dtype=wp.vec3)  # unit, per vertex
-    rgb: wp.array(dtype=wp.vec3)  # per triangle
-    material: wp.array(dtype=wp.vec4)  # per triangle: ambient, diffuse, specular, specular power
-    centre: wp.vec3d  # bounding sphere of all points, world mm
-    radius: wp.float64
-    light: wp.vec3  # unit vector towards the light, unless headlight
-    headlight: int
+#: The ray parameters' mesh fields (:class:`warpvol.march.params.RayParams` takes them in).
+MESH_FIELDS = {
+    "mesh_id": wp.uint64,  # the scene's meshes, concatenated into one wp.Mesh
+    "mesh_indices": wp.array(dtype=wp.int32),  # 3 per triangle
+    "mesh_normals": wp.array(dtype=wp.vec3),  # unit, per vertex
+    "mesh_rgb": wp.array(dtype=wp.vec3),  # per triangle
+    "mesh_material": wp.array(dtype=wp.vec4),  # per triangle: ambient, diffuse, specular, specular power
+    "mesh_centre": wp.vec3d,  # bounding sphere of all points, world mm
+    "mesh_radius": wp.float64,
+    "mesh_light": wp.vec3,  # unit vector towards the light, unless headlight
+    "mesh_headlight": int,
+}
 
 
 class DeviceMeshes:
-    """One upload of a tuple of :class:`warpvol.Mesh` (kept alive with it): ``.params`` is the struct."""
+    """One upload of a tuple of :class:`warpvol.Mesh` (kept alive with it); :meth:`fill` writes it into
+    the ray parameters."""
 
     def __init__(self, meshes, lighting, device):
         pts = np.concatenate([m.points for m in meshes]).astype(np.float32)
@@ -48,46 +48,60 @@ class DeviceMeshes:
         self.material = wp.array(mat, dtype=wp.vec4, device=device)
         p64 = np.concatenate([m.points for m in meshes])
         centre = 0.5 * (p64.min(axis=0) + p64.max(axis=0))
-        mp = MeshParams()
-        mp.id = self.mesh.id
-        mp.indices, mp.normals, mp.rgb, mp.material = self.indices, self.normals, self.rgb, self.material
-        mp.centre = wp.vec3d(*map(float, centre))
-        mp.radius = wp.float64(float(np.linalg.norm(p64 - centre, axis=1).max()))
-        mp.headlight = int(lighting.direction is None)
-        mp.light = wp.vec3(0.0, 0.0, 1.0) if lighting.direction is None else wp.vec3(*lighting.direction)
-        self.params = mp
+        self.centre = wp.vec3d(*map(float, centre))
+        self.radius = wp.float64(float(np.linalg.norm(p64 - centre, axis=1).max()))
+        self.headlight = int(lighting.direction is None)
+        self.light = wp.vec3(0.0, 0.0, 1.0) if lighting.direction is None else wp.vec3(*lighting.direction)
+
+    def fill(self, rp) -> None:
+        rp.mesh_id = self.mesh.id
+        rp.mesh_indices, rp.mesh_normals, rp.mesh_rgb = self.indices, self.normals, self.rgb
+        rp.mesh_material, rp.mesh_centre, rp.mesh_radius = self.material, self.centre, self.radius
+        rp.mesh_light, rp.mesh_headlight = self.light, self.headlight
 
 
-@wp.func
-def shade_hit(mp: MeshParams, face: int, u: float, v: float, fallback: wp.vec3, view: wp.vec3) -> wp.vec4:
-    i0 = mp.indices[face * 3]
-    i1 = mp.indices[face * 3 + 1]
-    i2 = mp.indices[face * 3 + 2]
-    n = mp.normals[i0] * u + mp.normals[i1] * v + mp.normals[i2] * (1.0 - u - v)
-    if wp.length(n) > 1.0e-12:
-        n = wp.normalize(n)
-    else:
-        n = fallback
-    light = mp.light
-    if mp.headlight != 0:
-        light = view
-    h = wp.normalize(light + view)
-    m = mp.material[face]
-    spec = m[2] * wp.pow(wp.abs(wp.dot(n, h)), m[3])
-    c = mp.rgb[face] * (m[0] + m[1] * wp.abs(wp.dot(n, light))) + wp.vec3(spec, spec, spec)
-    c = wp.min(wp.max(c, wp.vec3(0.0)), wp.vec3(1.0))
-    return wp.vec4(c[0], c[1], c[2], 1.0)
+_FUNCS = []
 
 
-@wp.func
-def mesh_hit(o: wp.vec3d, d: wp.vec3d, parallel: int, mp: MeshParams, t: wp.vec2d):
-    """``t`` capped at the nearest mesh hit, and the hit's shaded RGBA (0 where the ray misses)."""
-    back = wp.float64(0.0)
-    if parallel != 0:
-        back = wp.length(o - mp.centre) + mp.radius + wp.float64(1.0)
-    q = wp.mesh_query_ray(mp.id, wp.vec3(o - d * back), wp.vec3(d), 1.0e30)
-    under = wp.vec4(0.0)
-    if q.result:
-        t = wp.vec2d(t[0], wp.min(t[1], wp.float64(q.t) - back))
-        under = shade_hit(mp, q.face, q.u, q.v, q.normal, -wp.vec3(d))
-    return t, under
+def mesh_hit():
+    """The ``wp.func`` ``mesh_hit(o, d, rp, t) -> (t, under)``: ``t`` capped at the nearest mesh hit,
+    and the hit's shaded RGBA (0 where the ray misses). Made on first use (it reads RayParams,
+    which takes in :data:`MESH_FIELDS`)."""
+    if _FUNCS:
+        return _FUNCS[0]
+    from .params import RayParams  # noqa: PLC0415
+
+    @wp.func
+    def shade_hit(rp: RayParams, face: int, u: float, v: float, fallback: wp.vec3, view: wp.vec3) -> wp.vec4:
+        i0 = rp.mesh_indices[face * 3]
+        i1 = rp.mesh_indices[face * 3 + 1]
+        i2 = rp.mesh_indices[face * 3 + 2]
+        n = rp.mesh_normals[i0] * u + rp.mesh_normals[i1] * v + rp.mesh_normals[i2] * (1.0 - u - v)
+        if wp.length(n) > 1.0e-12:
+            n = wp.normalize(n)
+        else:
+            n = fallback
+        light = rp.mesh_light
+        if rp.mesh_headlight != 0:
+            light = view
+        h = wp.normalize(light + view)
+        m = rp.mesh_material[face]
+        spec = m[2] * wp.pow(wp.abs(wp.dot(n, h)), m[3])
+        c = rp.mesh_rgb[face] * (m[0] + m[1] * wp.abs(wp.dot(n, light))) + wp.vec3(spec, spec, spec)
+        c = wp.min(wp.max(c, wp.vec3(0.0)), wp.vec3(1.0))
+        return wp.vec4(c[0], c[1], c[2], 1.0)
+
+    @wp.func
+    def hit(o: wp.vec3d, d: wp.vec3d, rp: RayParams, t: wp.vec2d):
+        back = wp.float64(0.0)
+        if rp.parallel != 0:  # parallel rays: start behind every mesh
+            back = wp.length(o - rp.mesh_centre) + rp.mesh_radius + wp.float64(1.0)
+        q = wp.mesh_query_ray(rp.mesh_id, wp.vec3(o - d * back), wp.vec3(d), 1.0e30)
+        under = wp.vec4(0.0)
+        if q.result:
+            t = wp.vec2d(t[0], wp.min(t[1], wp.float64(q.t) - back))
+            under = shade_hit(rp, q.face, q.u, q.v, q.normal, -wp.vec3(d))
+        return t, under
+
+    _FUNCS.append(hit)
+    return hit

@@ -10,7 +10,8 @@ import numpy as np
 import warp as wp
 
 from ..conventions import MAX_ISOVALUES
-from .clip import ClipParams, fill_clip
+from .clip import CLIP_FIELDS, fill_clip
+from .mesh import MESH_FIELDS
 
 
 @wp.struct
@@ -30,7 +31,9 @@ class RayParams:
     step: wp.float64  # mm
     seed: int
     max_samples: int
-    clip: ClipParams  # clip planes and crop box (read only by kernels that clip)
+    # Clip planes, crop box and meshes (march/clip.py, march/mesh.py): read only by kernels that use them.
+    __annotations__.update(CLIP_FIELDS)
+    __annotations__.update(MESH_FIELDS)
 
 
 @wp.struct
@@ -85,7 +88,7 @@ def ray_params(camera, width: int, height: int, geometry, step: float, seed: int
         rp.step = wp.float64(step)
         rp.seed = int(seed)
         rp.max_samples = int(max_samples)
-        fill_clip(rp.clip, *clip)
+        fill_clip(rp, *clip)
         object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples, clip))
     eye, du, dv, corner, parallel = camera.kernel_params(width, height)
     rp.eye, rp.du, rp.dv, rp.corner = eye, du, dv, corner
