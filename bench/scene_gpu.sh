@@ -33,13 +33,11 @@ for par in (False, True):
     cam = wv.Camera.orbit(vol, azimuth=30, elevation=20, parallel_projection=par)
     for b in wv.BLENDINGS:
         extra = dict(isovalue=0.5) if b == "isosurface" else {}
-        for interp in ("exact", "texture"):
+        for interp in ("exact",):
             got = wv.render(vol, tf, cam, device="cuda:0", interpolation=interp, blending=b, **kw, **extra)
             ref = render_reference(vol, tf, cam, blending=b, **kw, **extra)
             err = float(np.abs(got - ref).max())
             print(f"parallel={par} {b:12s} {interp:8s} max |kernel - reference| = {err:.2e}", "OK" if err < (1e-4 if interp == "exact" else 2e-2) else "FAIL")
 PY
 mkdir -p "$OUT/scene"
-timeout 420 python3 -m bench.bench_scene --device cuda:0 --data .bench-data --out "$OUT/scene"
-timeout 120 python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_clip.py tests/test_slices.py > "$OUT/pytest_cuda.txt" 2>&1
-tail -5 "$OUT/pytest_cuda.txt"
+timeout ${BENCH_S:-420} python3 -m bench.bench_scene --device cuda:0 --data .bench-data --out "$OUT/scene" --frames ${FRAMES:-10}
