@@ -66,3 +66,47 @@ def test_stream_dicom_converges_and_ends_sharp(tmp_path):
     assert last.std() > 2
     if frames > 1:
         assert np.abs(strip[:, :W] - last).mean() > 0.5
+
+
+def test_clip_example_cuts_the_right_half_away(tmp_path):
+    """examples/clip.py: [plain | plane keeping x <= centre | box]. The plane removes the patient's
+    left, the image's right: that half of the second tile goes (nearly) dark, the other stays."""
+    script = next(p for p in EXAMPLES if p.stem == "clip")
+    img = run_example(script, tmp_path / "clip.png").mean(axis=-1)
+    plain, cut, box = (img[:, i * W:(i + 1) * W] for i in range(3))
+    half = W // 2
+    assert plain[:, half + 4:].mean() > 5 and cut[:, half + 4:].mean() < 0.2 * plain[:, half + 4:].mean()
+    assert cut[:, :half - 4].mean() > 0.5 * plain[:, :half - 4].mean()
+    assert box.std() > 2 and np.abs(box - plain).mean() > 2
+
+
+@pytest.mark.slow
+def test_slices_example_shows_four_views_two_ways(tmp_path):
+    """examples/slices.py: a row of grey (window) slices over a row through the transfer function."""
+    script = next(p for p in EXAMPLES if p.stem == "slices")
+    img = run_example(script, tmp_path / "slices.png")
+    assert img.shape == (2 * H, 4 * W, 3)
+    tiles = [img[r * H:(r + 1) * H, c * W:(c + 1) * W] for r in range(2) for c in range(4)]
+    for i, t in enumerate(tiles):
+        assert t.std() > 2, f"tile {i} is blank"
+    grey, colour = np.concatenate(tiles[:4], axis=1), np.concatenate(tiles[4:], axis=1)
+    assert np.abs(grey[..., 0] - grey[..., 2]).max() <= 1  # grey levels
+    assert np.abs(colour[..., 0] - colour[..., 2]).mean() > 5  # the ct-bone colours
+
+
+@pytest.mark.slow
+def test_mesh_example_shows_the_meshes_in_the_volume(tmp_path):
+    """examples/mesh.py: [volume | + red target and blue path | skull mesh + path]."""
+    script = next(p for p in EXAMPLES if p.stem == "mesh")
+    img = run_example(script, tmp_path / "mesh.png")
+    plain, meshes, skull = (img[:, i * W:(i + 1) * W] for i in range(3))
+
+    def red(t):
+        return int(np.sum((t[..., 0] > 2 * t[..., 1] + 20) & (t[..., 0] > 60)))
+
+    def blue(t):
+        return int(np.sum((t[..., 2] > t[..., 0] + 40) & (t[..., 2] > 80)))
+
+    assert red(meshes) > 3 and red(plain) == 0, (red(meshes), red(plain))
+    assert blue(meshes) > 3 and blue(skull) > 3 and blue(plain) == 0
+    assert np.abs(skull - plain).mean() > 5  # the opaque skull mesh

@@ -116,6 +116,12 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
     pixel = pixel_type(cfg.output)
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
     RaysT = wp.array(dtype=RayParams) if batched else RayParams
+    setup = ray_setup
+    meshes = cfg.meshes
+    if cfg.clip_planes or cfg.crop_box or meshes:  # otherwise no clipping or mesh code (march/clip.py)
+        from .clip import clipped_setup  # noqa: PLC0415
+
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, meshes)
 
     @wp.kernel(enable_backward=False, module="unique")
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
@@ -130,7 +136,10 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
-        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        if wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
+            p0, dstep, n, view, t_first, under = wp.static(setup)(r, c, rp, jit)
+        else:
+            p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
         i_first = int(0)
         if wp.static(cfg.slab):  # only the lattice steps this slab owns (march/slab.py)
             i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
@@ -173,6 +182,8 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                     break
             i += 1
         rgba = wp.static(bf.finish)(st, n, pp, lut)
+        if wp.static(meshes):
+            rgba = rgba + under * (1.0 - rgba[3])
         if wp.static(uint8 and batched):
             out[k, r, c] = encode_rgba8(rgba, pp)
         elif wp.static(uint8):

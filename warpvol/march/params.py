@@ -10,6 +10,8 @@ import numpy as np
 import warp as wp
 
 from ..conventions import MAX_ISOVALUES
+from .clip import CLIP_FIELDS, fill_clip
+from .mesh import MESH_FIELDS
 
 
 @wp.struct
@@ -29,6 +31,9 @@ class RayParams:
     step: wp.float64  # mm
     seed: int
     max_samples: int
+    # Clip planes, crop box and meshes (march/clip.py, march/mesh.py): read only by kernels that use them.
+    __annotations__.update(CLIP_FIELDS)
+    __annotations__.update(MESH_FIELDS)
 
 
 @wp.struct
@@ -69,20 +74,22 @@ ShadeParams = PropertyParams
 
 
 def ray_params(camera, width: int, height: int, geometry, step: float, seed: int, max_samples: int,
-               rp: RayParams | None = None) -> RayParams:
+               rp: RayParams | None = None, clip=((), None)) -> RayParams:
     """Fill a RayParams for ``camera``; ``geometry`` is the renderer's per-volume (w2i, origin, box).
 
     Passing the ``rp`` of the previous frame with the same step, seed and sample cap refills only
     the camera's fields (host time per frame counts at hundreds of frames per second); a launch
-    copies its arguments, so refilling after a launch never changes a frame in flight.
+    copies its arguments, so refilling after a launch never changes a frame in flight. ``clip``:
+    the settings' ``(clip_planes, crop_box)``.
     """
-    if rp is None or rp._frame_key != (id(geometry), step, seed, max_samples):
+    if rp is None or rp._frame_key != (id(geometry), step, seed, max_samples, clip):
         rp = RayParams()
         rp.w2i, rp.origin, (rp.box_lo, rp.box_hi) = geometry.w2i, geometry.origin, geometry.box
         rp.step = wp.float64(step)
         rp.seed = int(seed)
         rp.max_samples = int(max_samples)
-        object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples))
+        fill_clip(rp, *clip)
+        object.__setattr__(rp, "_frame_key", (id(geometry), step, seed, max_samples, clip))
     eye, du, dv, corner, parallel = camera.kernel_params(width, height)
     rp.eye, rp.du, rp.dv, rp.corner = eye, du, dv, corner
     rp.forward = wp.vec3d(*camera.direction)
