@@ -140,6 +140,11 @@ class DistributedRenderer:
                              f"indices), got {s.interpolation!r}; leave it out or pass interpolation='exact'")
         if s.stats or s.depth:
             raise ValueError("a DistributedRenderer records no stats or depth; use a Renderer for those frames")
+        scene = [name for name, on in (("clip_planes", s.clip_planes), ("crop_box", s.crop_box),
+                                       ("meshes", s.meshes)) if on]
+        if scene:  # slab.py re-derives each ray's lattice without them; not checked against them yet
+            raise ValueError(f"sort-last slabs do not take {', '.join(scene)} yet; render them frame-parallel "
+                             "(write_orbit(..., client=client, parallel='frames')) or with a Renderer")
 
     def _check_budget(self) -> None:
         for addr, info in self.reports.items():

@@ -316,6 +316,11 @@ class StreamingRenderer(Renderer):
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
+        scene = [name for name, on in (("clip_planes", cfg.clip_planes), ("crop_box", cfg.crop_box),
+                                       ("meshes", cfg.meshes)) if on]
+        if scene:  # the streamed kernel (streaming/kernel.py) has no clipping or mesh code yet
+            raise ValueError(f"streamed volumes do not take {', '.join(scene)} yet; render a level that fits "
+                             "in memory (ms.to_volume(level)) with a Renderer for those")
         if cfg.interpolation != "exact":
             # No texture pool yet: the pool is sampled by exact trilinear interpolation (never
             # worse than the texture path, which filters with 8-bit weights on CUDA).
