@@ -60,6 +60,9 @@ want stream && mkdir -p "$OUT/stream" && timeout $(cap 240) python3 -m bench.ben
 # The Dask path against one Renderer on one GPU (issue #21): 1 worker, sort-last with 1 and 2 slabs.
 want distributed && mkdir -p "$OUT/distributed" && timeout $(cap 120) python3 -m bench.bench_distributed \
     --device cuda:0 --size 256 --image 1024 --workers 1 --out "$OUT/distributed" | tail -12
+# Clip planes, crop boxes and meshes against the plain frame (issue #23), phantom, 1024².
+want scene && mkdir -p "$OUT/scene" && timeout $(cap 150) python3 -m bench.bench_scene --device cuda:0 --data .bench-data \
+    --out "$OUT/scene" --frames 10 | tail -14
 # What each feature costs on the phantom at 1024² (bench_features: shading, isosurface, MIP, ...).
 want features && timeout $(cap 120) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" \
     --only "features"
