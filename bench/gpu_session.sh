@@ -71,7 +71,7 @@ want tests && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cache
     tests/test_render.py tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
 # Every test file's cuda:0 cases (new code first runs on a GPU here), with what is left.
 want tests_all && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/ \
-    --ignore=tests/test_viewer_browser.py > "$OUT/pytest_cuda.txt" 2>&1
+    --ignore=tests/test_viewer_browser.py --continue-on-collection-errors > "$OUT/pytest_cuda.txt" 2>&1
 tail -5 "$OUT/pytest_cuda.txt" 2>/dev/null
 # The device tool returns at most 8 files: everything goes back as one archive.
 (cd "$OUT" && tar czf /root/results.tgz . && find . -mindepth 1 -delete && mv /root/results.tgz .)
