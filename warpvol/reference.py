@@ -23,6 +23,7 @@ import numpy as np
 
 from .camera import Camera
 from .conventions import GRADIENT_NOISE, index_box
+from .labels import scene_inputs
 from .modes.registry import BLEND_MODES
 from .settings import RenderSettings
 from .transfer import TransferFunction
@@ -180,7 +181,8 @@ class RayMarch:
         data: The volume's (z, y, x) array.
     """
 
-    def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None):
+    def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None, *,
+                 labels=None, channels=None):
         self.step = s.step_for(volume.spacing)
         self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter)
         self.shape = self.n.shape
@@ -191,6 +193,12 @@ class RayMarch:
         self._m = volume.world_to_index[:3, :3]
         # The kernels hold the window in float32: a voxel at a float32-rounded edge stays inside it.
         self.window = tuple(float(np.float32(w)) for w in (tf.domain if s.window is None else s.window))
+        # Scene layers: a label map (warpvol.LabelMap) and channels 1 … 3 (warpvol.Channels).
+        self.labels = labels
+        self.channel_data = [] if channels is None else [np.ascontiguousarray(v.data) for v in channels.volumes[1:]]
+        self.channel_tfs = [] if channels is None else list(channels.tfs[1:])
+        self.combine = None if channels is None else channels.combine
+        self.channels = 1 + len(self.channel_data)
 
     def positions(self, i: int, live) -> np.ndarray:
         """(k, 3) index positions of sample ``i`` of the rays where ``live`` (H, W) is True."""
@@ -207,6 +215,47 @@ class RayMarch:
     def corrected(self, alpha) -> np.ndarray:
         """Opacity over one step: ``1 - (1 - alpha) ** (step / opacity_unit_distance)``."""
         return _corrected(alpha, self.step / self.tf.opacity_unit_distance)
+
+    def classify(self, p) -> np.ndarray:
+        """(k, 4) colour (straight RGB) and step-corrected opacity of the samples at ``p``: the
+        table's, or the channels' combined and the label map's over them (:mod:`warpvol.labels`)."""
+        rgba = self.rgba(self.value(p))
+        a = self.corrected(rgba[..., 3])
+        if self.channels == 1 and self.labels is None:
+            return np.concatenate([rgba[..., :3], a[..., None]], axis=-1)
+        P, A = rgba[..., :3] * a[..., None], a
+        for data, tf in zip(self.channel_data, self.channel_tfs):
+            ck = evaluate(tf, trilinear(data, p))
+            ak = _corrected(ck[..., 3], self.step / tf.opacity_unit_distance)
+            P, A = _fold(self.combine, P, A, ck[..., :3] * ak[..., None], ak)
+        if self.labels is not None:
+            cl = self.labels.table[_nearest(self.labels.data, p)]
+            al = _corrected(cl[..., 3], self.step / self.labels.opacity_unit_distance)
+            P, A = cl[..., :3] * al[..., None] + (1.0 - al[..., None]) * P, al + (1.0 - al) * A
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rgb = np.where(A[..., None] > 0, P / A[..., None], 0.0)
+        return np.concatenate([rgb, A[..., None]], axis=-1)
+
+    def channel_projection(self, largest: bool) -> np.ndarray:
+        """(H, W, 4) maximum (``largest``) or minimum projection of each channel through its own
+        table and window (the settings' for channel 0, its table's domain for the others), combined."""
+        datas, tfs = [self.data] + self.channel_data, [self.tf] + self.channel_tfs
+        acc = np.full((len(datas),) + self.shape, -np.inf if largest else np.inf)
+        for i in range(self.steps):
+            live = i < self.n
+            p = self.positions(i, live)
+            for k, data in enumerate(datas):
+                v = trilinear(data, p)
+                acc[k][live] = np.maximum(acc[k][live], v) if largest else np.minimum(acc[k][live], v)
+        hit = self.n > 0
+        P, A = np.zeros(self.shape + (3,)), np.zeros(self.shape)
+        for k, tf in enumerate(tfs):
+            lo, hi = self.window if k == 0 else tuple(float(np.float32(w)) for w in tf.domain)
+            v = np.maximum(acc[k], lo) if largest else np.minimum(acc[k], hi)
+            rgba = evaluate(tf, np.where(hit, v, lo))
+            a = np.clip(rgba[..., 3], 0.0, 1.0) * hit
+            P, A = _fold(self.combine, P, A, rgba[..., :3] * a[..., None], a)
+        return np.concatenate([P, A[..., None]], axis=-1)
 
     def gradient(self, p) -> np.ndarray:
         """World-space gradient per mm at index positions ``p`` (central differences)."""
@@ -225,8 +274,24 @@ class RayMarch:
         return out
 
 
+def _fold(combine, P, A, p, a):
+    """One more channel's premultiplied colour ``p`` and opacity ``a`` into (P, A) (warpvol.channels)."""
+    if combine == "additive":
+        return P + p, 1.0 - (1.0 - A) * (1.0 - a)
+    if combine == "over":
+        return P + (1.0 - A)[..., None] * p, A + (1.0 - A) * a
+    return np.maximum(P, p), np.maximum(A, a)
+
+
+def _nearest(data, p):
+    """Values of the voxels nearest index positions ``p`` (..., 3) = (x, y, z): round half up, clamped."""
+    idx = [np.clip(np.floor(p[..., a] + 0.5).astype(np.int64), 0, n - 1)
+           for a, n in enumerate(data.shape[::-1])]
+    return data[idx[2], idx[1], idx[0]]
+
+
 def render_reference(volume: Volume, tf: TransferFunction | None = None, camera: Camera | None = None,
-                     settings: RenderSettings | None = None, *, jitter=None, **kwargs) -> np.ndarray:
+                     settings: RenderSettings | None = None, *, jitter=None, labels=None, **kwargs) -> np.ndarray:
     """Reference render of ``volume``: (height, width, 4) float64 premultiplied RGBA.
 
     Args:
@@ -241,6 +306,9 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
         jitter: (height, width) lattice offsets in [0, 1) (see
             :func:`warpvol.march.jitter_offsets` for a jittered kernel's); needed when the
             settings ask for ``jitter``. A bool is taken as the ``jitter`` setting.
+        labels: A :class:`~warpvol.LabelMap` (or integer array on the volume's grid) drawn over
+            the volume; ``volume`` may also be a LabelMap (labels alone) or a
+            :class:`~warpvol.Channels`.
 
     Settings that only change how the kernels reach the image or encode it (``interpolation``,
     ``skip``, ``block_size``, ``pixel``, ``background``, ``stats``, ``depth``,
@@ -259,9 +327,15 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
                          "jitter=warpvol.march.jitter_offsets(seed, height, width)")
     if jitter is not None and np.shape(jitter) != shape:
         raise ValueError(f"jitter must be an array of shape (height, width) = {shape}, got {np.shape(jitter)}")
+    volume, tf, labels, channels = scene_inputs(volume, tf, labels)
     if tf is None:
         tf = TransferFunction.default_for(volume)
     elif isinstance(tf, str):
         tf = TransferFunction.preset(tf, value_range=volume.value_range)
     camera = Camera.orbit(volume) if camera is None else camera
-    return BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter), s)
+    mode = BLEND_MODES[s.blending]
+    if (labels is not None and not mode.labels) or (channels is not None and not mode.channels):
+        what = "a label map" if labels is not None and not mode.labels else "channels"
+        raise ValueError(f"blending={s.blending!r} cannot draw {what}")
+    march = RayMarch(volume, tf, camera, s, jitter, labels=labels, channels=channels)
+    return mode.reference(march, s)

@@ -13,6 +13,8 @@ from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
+from .labels import as_label_map, scene_inputs
+from .layers import Layers
 from .limits import INT32_MAX, check_strides
 from .log import init_warp, logger
 from .march import get_kernel
@@ -130,7 +132,8 @@ class Renderer:
     """
 
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
-                 spacing=None, origin=None, scale=None, translate=None, **defaults):
+                 spacing=None, origin=None, scale=None, translate=None, labels=None, **defaults):
+        volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
         volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
@@ -159,6 +162,7 @@ class Renderer:
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
         self.tf = None
+        self.layers = None if labels is None and channels is None else Layers(volume, labels, channels, self.device)
         self.set_transfer_function(resolve_transfer_function(volume, tf))
         logger.debug("Renderer on %s: %r, transfer function %r", self.device, volume, self.tf)
 
@@ -207,7 +211,7 @@ class Renderer:
         lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
         with self._lock:
             self.tf = tf
-            self._lut = lut
+            self._lut = lut if self.layers is None or self.layers.n_channels == 1 else self.layers.lut(tf)
             self._skip_keys.clear()
             self._property_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
 
@@ -236,7 +240,9 @@ class Renderer:
             needs = mode.needs | (built if built_key == key else frozenset())
             wp.synchronize_device(self.device)
             t0 = time.perf_counter()
-            maps.update(self.tf, rule=key.occupancy, isovalue=key.isovalue, window=key.window, needs=needs)
+            extra = None if self.layers is None else self.layers.occupancy(key)
+            maps.update(self.tf, rule=key.occupancy, isovalue=key.isovalue, window=key.window, needs=needs,
+                        extra=extra)
             wp.synchronize_device(self.device)
             self.last_tf_update_ms = (time.perf_counter() - t0) * 1e3
             self._skip_keys[B] = (key, needs)
@@ -253,12 +259,26 @@ class Renderer:
 
     def config(self, settings: RenderSettings | None = None, **kwargs):
         """The :class:`~warpvol.RenderConfig` (which kernel) a frame with these settings uses."""
-        return self.frame_settings(settings, **kwargs).config()
+        return self._config(self.frame_settings(settings, **kwargs))
+
+    def _config(self, s: RenderSettings):
+        """The settings' kernel configuration with this renderer's label map and channels."""
+        cfg = s.config()
+        return cfg if self.layers is None else self.layers.config(cfg)
+
+    def set_labels(self, labels) -> None:
+        """Swap the label map's table (hide, show, recolour: :class:`LabelMap`'s copies): a
+        table upload, no new kernel; new label data is uploaded too. Skip maps rebuild next frame."""
+        if self.layers is None or self.layers.labels is None:
+            raise ValueError("this renderer has no label map; make it with labels= (or a LabelMap as the volume)")
+        with self._lock:
+            self.layers.set_labels(as_label_map(labels, self.volume))
+            self._skip_keys.clear()
 
     def prepare(self, *configs) -> None:
         """Build every kernel the given configurations (or settings) need before the first frame."""
         for cfg in configs:
-            cfg = cfg.config() if isinstance(cfg, RenderSettings) else cfg
+            cfg = self._config(cfg) if isinstance(cfg, RenderSettings) else cfg
             with self._lock:
                 wp.load_module(get_kernel(cfg).module, device=self.device)
 
@@ -288,6 +308,8 @@ class Renderer:
 
         Reads and rebuilds shared state: call it with the lock held."""
         vol = self.texture if cfg.interpolation == "texture" else self.values
+        if self.layers is not None:  # the label map and channels ride in the volume argument
+            vol = self.layers.struct(cfg, vol, step)
         return self._property(s, step), self._maps(s, cfg.skip), vol
 
     def _property(self, settings: RenderSettings, step: float):
@@ -321,7 +343,7 @@ class Renderer:
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
-        cfg = s.config()
+        cfg = self._config(s)
         step = self._step(s)  # refused before anything is allocated
         shape = s.output.shape
         dtype = pixel_type(cfg.output)
@@ -341,7 +363,7 @@ class Renderer:
     def _launch_kernel(self, cfg, shape, args) -> None:
         """Launch, replaying the recorded launch when only the camera or the output arrays changed
         (less host work). ``args``: volume, rays, shading, skip maps, LUT, image, stats, depth."""
-        key = (cfg, shape, *(id(a) for a in args[2:5]))
+        key = (cfg, shape, id(args[0]), *(id(a) for a in args[2:5]))
         hit = self._launches.get(key)
         if hit is not None:
             launch, kept = hit
@@ -399,7 +421,7 @@ class Renderer:
             raise TypeError(f"cameras must be warpvol.Camera objects, got {type(bad).__name__}")
         if s.stats or s.depth:
             raise ValueError("render_batch records no stats or depth; use render for those frames")
-        cfg = dataclasses.replace(s.config(), batched=True)
+        cfg = dataclasses.replace(self._config(s), batched=True)
         step = self._step(s)
         shape = (len(cams), s.height, s.width)
         check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
@@ -457,8 +479,11 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
     """
+    labels = kwargs.pop("labels", None)
+    volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
     volume = as_volume(volume, "render", spacing=spacing, origin=origin, scale=scale, translate=translate)
     check_volume(volume, "render")  # before the default transfer function scans the values
     tf = resolve_transfer_function(volume, tf, cmap, clim, opacity, opacity_unit_distance)
     s = RenderSettings.from_kwargs(settings, **kwargs)
-    return Renderer(volume, tf, device=device, settings=s).render(camera)
+    scene = volume if channels is None else channels
+    return Renderer(scene, tf, device=device, settings=s, labels=labels).render(camera)

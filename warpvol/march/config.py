@@ -39,6 +39,9 @@ class RenderConfig:
         depth: Write the isosurface hit distance per pixel.
         output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
+        labels: A label map in the ray (:class:`warpvol.LabelMap`): ``"nearest"``, or ``""`` for none.
+        channels: Channels read per sample (:class:`warpvol.Channels`), 1 to 4.
+        combine: How channels combine (:data:`warpvol.channels.COMBINES`); ``""`` for one channel.
     """
 
     blending: str = "composite"
@@ -52,6 +55,10 @@ class RenderConfig:
     depth: bool = False
     output: str = "float32"
     batched: bool = False
+    # -- scene layers (warpvol/layers.py): at their defaults a kernel holds none of their code
+    labels: str = ""
+    channels: int = 1
+    combine: str = ""
 
     def __post_init__(self):
         check_choice("blending", self.blending, tuple(BLEND_MODES))
@@ -65,6 +72,7 @@ class RenderConfig:
                               ("early_termination", mode.early_termination), ("depth", mode.depth)):
             if not allowed:
                 object.__setattr__(self, flag, False)
+        check_layers(self)
 
     @property
     def mode(self):
@@ -98,7 +106,37 @@ class RenderConfig:
             if not getattr(self, flag):
                 out.append(name)
         out.append("8-bit encoding" if self.output == "float32" else "float32 output")
+        if not self.labels:
+            out.append("label maps")
+        if self.channels == 1:
+            out.append("channels")
         return tuple(out)
 
     def key(self) -> str:
-        return ",".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self))
+        # The layer fields only when used: a plain scene's key is what it was before them.
+        return ",".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self)
+                        if f.name not in _LAYER_DEFAULTS or getattr(self, f.name) != _LAYER_DEFAULTS[f.name])
+
+
+_LAYER_DEFAULTS = {"labels": "", "channels": 1, "combine": ""}
+LABEL_SAMPLINGS = ("nearest",)
+COMBINES = ("additive", "max", "over")
+
+
+def check_layers(cfg: RenderConfig) -> None:
+    """ValueError unless the label and channel fields are valid and the blending takes them."""
+    mode = BLEND_MODES[cfg.blending]
+    if cfg.labels:
+        check_choice("label sampling", cfg.labels, LABEL_SAMPLINGS)
+        if not mode.labels:
+            takes = [n for n, m in BLEND_MODES.items() if m.labels]
+            raise ValueError(f"blending={cfg.blending!r} cannot draw a label map; use {' or '.join(takes)}")
+    if isinstance(cfg.channels, bool) or not isinstance(cfg.channels, int) or not 1 <= cfg.channels <= 4:
+        raise ValueError(f"channels must be an int in 1..4, got {cfg.channels!r}")
+    if cfg.channels > 1:
+        check_choice("combine", cfg.combine, COMBINES)
+        if not mode.channels:
+            takes = [n for n, m in BLEND_MODES.items() if m.channels]
+            raise ValueError(f"blending={cfg.blending!r} cannot combine channels; use one of {', '.join(takes)}")
+    elif cfg.combine:
+        raise ValueError(f"combine={cfg.combine!r} needs channels > 1")

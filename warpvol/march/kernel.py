@@ -19,18 +19,32 @@ from ..modes.registry import SKIP_MODES
 from .config import RenderConfig
 from .params import PropertyParams, RayParams
 from .rays import ray_setup
-from .sampling import central_difference, index_to_world_gradient, texture_value, trilinear
+from .sampling import central_difference, corrected_alpha, index_to_world_gradient, lut_rgba, texture_value, trilinear
 from .skipping import block_exit_steps, block_index
 
 
 @dataclass(frozen=True)
 class Parts:
-    """What a blend mode's ``build`` gets: the config, the volume type and its sampling funcs."""
+    """What a blend mode's ``build`` gets: the config, the volume type and its sampling funcs.
+
+    ``classify(v, p, vol, pp, lut) -> vec4`` is a sample's colour and step-corrected opacity
+    (straight RGB): the table's for a plain scene, with the label map and channels folded in for
+    a layered one (:mod:`warpvol.march.layers`, which also sets ``channel_values`` and ``fold``).
+    """
 
     cfg: RenderConfig
     VolT: object
     value: object
     gradient: object
+    classify: object = None
+    channel_values: object = None
+    fold: object = None
+
+
+@wp.func
+def table_classify(v: float, p: wp.vec3, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
+    rgba = lut_rgba(lut, v, pp.lut_lo, pp.lut_scale)
+    return wp.vec4(rgba[0], rgba[1], rgba[2], corrected_alpha(rgba[3], pp.opacity_exponent))
 
 
 def _sampling(cfg: RenderConfig):
@@ -61,7 +75,15 @@ def _sampling(cfg: RenderConfig):
         )
         return index_to_world_gradient(gi, pp)
 
-    return Parts(cfg, VolT, value, gradient)
+    @wp.func
+    def classify(v: float, p: wp.vec3, vol: VolT, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
+        return table_classify(v, p, pp, lut)
+
+    if cfg.labels or cfg.channels > 1:  # a label map or channels in the ray (warpvol/layers.py)
+        from .layers import layer_parts  # noqa: PLC0415
+
+        return Parts(cfg, **layer_parts(cfg, Parts(cfg, VolT, value, gradient)))
+    return Parts(cfg, VolT, value, gradient, classify)
 
 
 @wp.func

@@ -8,7 +8,7 @@ import numpy as np
 import warp as wp
 
 from ..march.params import PropertyParams, RayParams
-from ..march.sampling import blinn_phong, corrected_alpha, lut_rgba
+from ..march.sampling import blinn_phong
 from ..skipmaps.occupancy import OPACITY_RULE
 from .registry import BlendFuncs, BlendMode, register_blend
 
@@ -21,7 +21,7 @@ class CompositeState:
 
 
 def build(parts) -> BlendFuncs:
-    cfg, VolT, gradient = parts.cfg, parts.VolT, parts.gradient
+    cfg, VolT, gradient, classify = parts.cfg, parts.VolT, parts.gradient, parts.classify
 
     @wp.func
     def init() -> CompositeState:
@@ -30,8 +30,8 @@ def build(parts) -> BlendFuncs:
     @wp.func
     def sample(st: CompositeState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64, vol: VolT,
                rp: RayParams, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> CompositeState:
-        rgba = lut_rgba(lut, v, pp.lut_lo, pp.lut_scale)
-        a = corrected_alpha(rgba[3], pp.opacity_exponent)
+        rgba = classify(v, p, vol, pp, lut)  # colour and step-corrected opacity (label map, channels)
+        a = rgba[3]
         if a > 0.0:
             rgb = wp.vec3(rgba[0], rgba[1], rgba[2])
             if wp.static(cfg.samples_gradient):
@@ -68,8 +68,8 @@ def reference(ray, s):
         if not live.any():
             break
         p = ray.positions(i, live)
-        rgba = ray.rgba(ray.value(p))
-        a, rgb = ray.corrected(rgba[:, 3]), rgba[:, :3]
+        rgba = ray.classify(p)  # colour and step-corrected opacity (label map, channels)
+        a, rgb = rgba[:, 3], rgba[:, :3]
         if s.resolved_shade or s.gradient_opacity is not None:
             g = ray.gradient(p)
             if s.gradient_opacity is not None:
@@ -86,4 +86,5 @@ def reference(ray, s):
 
 MODE = register_blend(BlendMode(
     "composite", build, reference, occupancy=OPACITY_RULE, auto_skip="chebyshev", lit=True,
-    early_termination=True, gradient_opacity=True, pyvista="composite", pyvista_same=True, code_path="compositing"))
+    early_termination=True, gradient_opacity=True, pyvista="composite", pyvista_same=True, code_path="compositing",
+    labels=True, channels=True))

@@ -21,6 +21,10 @@ def extreme_build(largest: bool):
     """``build`` of the maximum (``largest``) or minimum projection."""
 
     def build(parts) -> BlendFuncs:
+        if parts.cfg.channels > 1:  # one projection per channel, combined (warpvol/march/layers.py)
+            from ..march.layers import channel_extreme_build  # noqa: PLC0415
+
+            return channel_extreme_build(largest)(parts)
         VolT = parts.VolT
 
         @wp.func
@@ -61,6 +65,8 @@ def extreme_reference(largest: bool):
     """``reference`` of the maximum (``largest``) or minimum projection (NumPy only)."""
 
     def reference(ray, s):
+        if ray.channels > 1:  # one projection per channel, combined (the RayMarch's own code)
+            return ray.channel_projection(largest)
         acc = np.full(ray.shape, -np.inf if largest else np.inf)
         for i in range(ray.steps):
             live = i < ray.n
@@ -73,4 +79,5 @@ def extreme_reference(largest: bool):
 
 
 MODE = register_blend(BlendMode("maximum", extreme_build(True), extreme_reference(True), occupancy=MAXIMUM_RULE,
-                                pyvista="maximum", pyvista_same=True, code_path="maximum projection"))
+                                pyvista="maximum", pyvista_same=True, code_path="maximum projection",
+                                channels=True))

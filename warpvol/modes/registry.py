@@ -100,6 +100,10 @@ class BlendMode:
             ``"isosurface"``), None when VTK has none.
         pyvista_same: VTK's mode means the same thing, so a comparison should agree.
         code_path: What :meth:`RenderConfig.left_out` calls this mode's code in other kernels.
+        labels: Draws a label map (:class:`warpvol.LabelMap`) with the volume: its ``sample``
+            takes each sample's colour from ``parts.classify``, its reference from ``ray.classify``.
+        channels: Combines channels (:class:`warpvol.Channels`): through ``parts.classify`` /
+            ``ray.classify`` too, or its own code for ``parts.cfg.channels > 1``.
     """
 
     name: str
@@ -116,6 +120,8 @@ class BlendMode:
     pyvista: str | None = None
     pyvista_same: bool = False
     code_path: str = ""
+    labels: bool = False
+    channels: bool = False
 
     def __post_init__(self):
         if not self.code_path:

@@ -116,7 +116,7 @@ class SkipMaps:
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def update(self, tf: TransferFunction | None, blending: str = "composite", isovalue=None,
-               anisotropic: bool = False, *, window=None, needs=frozenset({"distance"}), rule=None):
+               anisotropic: bool = False, *, window=None, needs=frozenset({"distance"}), rule=None, extra=None):
         """Recompute occupancy and the asked-for maps for a transfer function and blending.
 
         Args:
@@ -128,6 +128,9 @@ class SkipMaps:
             needs: The maps to build besides occupancy: map-builder names (a skip mode's
                 ``needs``) or :class:`~warpvol.modes.registry.MapBuilder` objects.
             rule: An :class:`OccupancyRule` to use instead of the blending's.
+            extra: ``extra(occupied) -> occupied``: changes the occupancy before the maps are
+                built from it (the scene layers OR in a label map's and other channels',
+                :mod:`warpvol.layers`).
 
         Returns:
             self.
@@ -141,6 +144,8 @@ class SkipMaps:
                 b = MAP_BUILDERS[b]
             builders[b.name] = b
         self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, rule, isovalue, window)
+        if extra is not None:
+            self.occupied = extra(self.occupied)
         self.built = {"occupied": self.occupied}
         for name in sorted(set(builders) - {"occupied"}):
             self.built[name] = builders[name].build(self.occupied)

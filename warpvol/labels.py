@@ -1,0 +1,363 @@
+"""Label maps: an integer volume drawn with one colour and opacity per label.
+
+A :class:`LabelMap` is a segmentation (0 = background) on a grid, with a colour table: one
+RGBA row per label, opacity per ``opacity_unit_distance`` mm as a transfer function's. The
+renderer samples it nearest-neighbour (the label of the voxel whose centre is closest) and
+composites the label's colour over the scalar volume's at each sample (a CT with its
+segmentation in one ray), or alone. The table lives on the device: hiding, showing or
+recolouring labels (:meth:`LabelMap.hide`, :meth:`~LabelMap.show`, :meth:`~LabelMap.recolor`,
+then :meth:`warpvol.Renderer.set_labels`) uploads a few bytes and compiles nothing. Blocks whose
+labels are all hidden are skipped (occupancy from each block's label range).
+
+Default colours are matplotlib's ``tab20`` (the Tableau 20 palette), dark half first, repeated:
+well known and free to ship. Slicer (``.ctbl`` / ``.txt``), ITK-SNAP (label description
+``.txt``) and FreeSurfer (``*ColorLUT.txt``) tables load with :func:`read_label_colors`.
+
+NumPy only (the float64 reference uses it): the device side is :mod:`warpvol.layers`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .volume import Volume
+
+__all__ = ["MAX_LABEL", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
+           "read_label_colors"]
+
+#: Labels are stored as uint16 on the device: 0 … 65535.
+MAX_LABEL = 65535
+
+# matplotlib's tab20 (Tableau 20), dark shades first then light ones; label k >= 1 takes entry (k - 1) % 20.
+_TAB20 = ("1f77b4 ff7f0e 2ca02c d62728 9467bd 8c564b e377c2 7f7f7f bcbd22 17becf "
+          "aec7e8 ffbb78 98df8a ff9896 c5b0d5 c49c94 f7b6d2 c7c7c7 dbdb8d 9edae5").split()
+_PALETTE = np.array([[int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)] for h in _TAB20])
+
+
+@dataclass(frozen=True)
+class LabelColors:
+    """A colour table read from a file (or made in code): label → (r, g, b, a) in 0..1, and names.
+
+    Attributes:
+        colors: ``{label: (r, g, b, a)}``, components in 0..1 (``a`` is the label's opacity).
+        names: ``{label: name}`` where the file names them.
+        source: What it was read from (a path, or ``"default"``).
+    """
+
+    colors: dict
+    names: dict
+    source: str = ""
+
+    def __len__(self) -> int:
+        return len(self.colors)
+
+
+def default_label_colors(n: int) -> np.ndarray:
+    """(n, 4) RGBA for labels 0 … n-1: label 0 transparent, the others ``tab20`` colours, opaque."""
+    out = np.zeros((n, 4))
+    if n > 1:
+        out[1:, :3] = _PALETTE[(np.arange(1, n) - 1) % len(_PALETTE)]
+        out[1:, 3] = 1.0
+    return out
+
+
+def _label(name: str, value) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not 0 <= value <= MAX_LABEL:
+        raise ValueError(f"{name} must be an integer label in 0..{MAX_LABEL}, got {value!r}")
+    return int(value)
+
+
+def _rgba(label: int, value) -> tuple:
+    c = np.asarray(value, dtype=np.float64).reshape(-1)
+    if c.size not in (3, 4) or not np.all(np.isfinite(c)) or np.any(c < 0) or np.any(c > 1):
+        raise ValueError(f"the colour of label {label} must be (r, g, b) or (r, g, b, a) in 0..1, got {value!r}")
+    return tuple(c.tolist()) + ((1.0,) if c.size == 3 else ())
+
+
+def _label_volume(labels, spacing, origin) -> Volume:
+    """``labels`` (a Volume, an integer array (z, y, x) or a path) as a Volume of uint16 labels."""
+    if isinstance(labels, (str, Path)):
+        from .io import load  # noqa: PLC0415  (the readers are only needed for a path)
+
+        labels = load(labels)
+    if isinstance(labels, Volume):
+        vol = labels
+        if spacing is not None or origin is not None:
+            raise ValueError("spacing/origin come from the label Volume itself; give them for an array only")
+    else:
+        data = np.asarray(labels)
+        if data.ndim != 3:
+            raise ValueError(f"a label map must be a 3-D integer array (z, y, x), got shape {data.shape}")
+        vol = Volume(data, spacing=(1.0, 1.0, 1.0) if spacing is None else spacing,
+                     origin=(0.0, 0.0, 0.0) if origin is None else origin)
+    data = vol.data
+    if data.dtype.kind not in "uib":
+        if data.dtype.kind != "f" or not np.all(np.isfinite(data)) or not np.array_equal(data, np.round(data)):
+            raise ValueError(f"a label map holds integer labels; got {data.dtype} values that are not all whole "
+                             "numbers (a scalar volume goes in as the volume, the segmentation as labels=)")
+    lo, hi = (float(data.min()), float(data.max())) if data.size else (0.0, 0.0)
+    if lo < 0 or hi > MAX_LABEL:
+        raise ValueError(f"labels must lie in 0..{MAX_LABEL}, got {lo:g}..{hi:g}; renumber them first, e.g. "
+                         "np.unique(data, return_inverse=True)[1].reshape(data.shape)")
+    if data.dtype != np.uint16:
+        vol = Volume(data.astype(np.uint16), spacing=vol.spacing, origin=vol.origin, direction=vol.direction,
+                     modality=vol.modality)
+    return vol
+
+
+class LabelMap:
+    """A label volume and its per-label colour and opacity.
+
+    Args:
+        labels: A :class:`Volume` of integer labels, an integer array indexed (z, y, x), or a
+            path (NIfTI, NRRD, ... through :func:`warpvol.load`). Labels 0 … 65535; 0 is the
+            background (transparent unless ``colors`` says otherwise).
+        colors: ``None`` (defaults, :func:`default_label_colors`), a :class:`LabelColors`
+            (:func:`read_label_colors`), a dict ``{label: (r, g, b[, a])}`` over the defaults,
+            or an (n, 3 | 4) array of rows for labels 0 … n-1. Components in 0..1.
+        opacity_unit_distance: The mm over which a label's opacity applies (as a
+            :class:`TransferFunction`'s), default 1 mm.
+        spacing, origin: (x, y, z) mm of an array (as :class:`Volume`).
+        names: Optional ``{label: name}`` (a :class:`LabelColors` brings its own).
+
+    A LabelMap is immutable: :meth:`hide`, :meth:`show`, :meth:`only` and :meth:`recolor`
+    return a new one sharing the label data (so :meth:`warpvol.Renderer.set_labels` uploads the
+    table only).
+
+    Attributes:
+        volume: The labels as a uint16 :class:`Volume`.
+        table: (n, 4) float64 RGBA of labels 0 … n-1 (n = 1 + the largest label in the data or
+            the colours) with hidden labels' opacity 0: what the kernels read.
+        hidden: The labels switched off.
+    """
+
+    def __init__(self, labels, colors=None, *, opacity_unit_distance: float = 1.0, spacing=None, origin=None,
+                 names=None):
+        self.volume = labels.volume if isinstance(labels, LabelMap) else _label_volume(labels, spacing, origin)
+        unit = float(opacity_unit_distance)
+        if not np.isfinite(unit) or unit <= 0:
+            raise ValueError(f"opacity_unit_distance must be a positive number of mm, got {opacity_unit_distance!r}")
+        self.opacity_unit_distance = unit
+        present = int(self.volume.data.max()) if self.volume.data.size else 0
+        rows = {}
+        self.names = dict(names or {})
+        if isinstance(colors, LabelColors):
+            rows, self.names = dict(colors.colors), {**colors.names, **self.names}
+        elif isinstance(colors, dict):
+            rows = {_label("label", k): _rgba(k, v) for k, v in colors.items()}
+        elif colors is not None:
+            arr = np.asarray(colors, dtype=np.float64)
+            if arr.ndim != 2 or arr.shape[1] not in (3, 4):
+                raise ValueError(f"colors must be (n, 3) or (n, 4) rows for labels 0..n-1, got shape {arr.shape}")
+            rows = {i: _rgba(i, row) for i, row in enumerate(arr)}
+        n = max([present] + list(rows)) + 1
+        colors_table = default_label_colors(n)
+        for k, v in rows.items():
+            colors_table[k] = v
+        self._colors = colors_table
+        self.hidden = frozenset()
+
+    # -- derived ------------------------------------------------------------------------------
+    @property
+    def table(self) -> np.ndarray:
+        t = self._colors.copy()
+        if self.hidden:
+            t[sorted(self.hidden), 3] = 0.0
+        return t
+
+    @property
+    def labels(self) -> tuple[int, ...]:
+        """The labels present in the data (background included), sorted."""
+        counts = np.bincount(self.volume.data.reshape(-1), minlength=1)
+        return tuple(int(i) for i in np.flatnonzero(counts))
+
+    @property
+    def data(self) -> np.ndarray:
+        return self.volume.data
+
+    def color(self, label: int) -> tuple:
+        """(r, g, b, a) of ``label`` (its own opacity, also while hidden)."""
+        return tuple(self._colors[self._known(label)].tolist())
+
+    def _known(self, label) -> int:
+        label = _label("label", label)
+        if label >= len(self._colors):
+            raise ValueError(f"label {label} is beyond this map's table (labels 0..{len(self._colors) - 1})")
+        return label
+
+    # -- changed copies -----------------------------------------------------------------------
+    def _copy(self, colors=None, hidden=None) -> LabelMap:
+        out = object.__new__(LabelMap)
+        out.__dict__.update(self.__dict__)
+        out._colors = self._colors if colors is None else colors
+        out.hidden = self.hidden if hidden is None else frozenset(hidden)
+        return out
+
+    def hide(self, *labels) -> LabelMap:
+        """A copy with ``labels`` switched off (their opacity 0 in :attr:`table`)."""
+        return self._copy(hidden=self.hidden | {self._known(k) for k in labels})
+
+    def show(self, *labels) -> LabelMap:
+        """A copy with ``labels`` switched back on (all of them when none are named)."""
+        return self._copy(hidden=self.hidden - {self._known(k) for k in labels} if labels else ())
+
+    def only(self, *labels) -> LabelMap:
+        """A copy showing ``labels`` alone."""
+        keep = {self._known(k) for k in labels}
+        return self._copy(hidden=set(range(len(self._colors))) - keep)
+
+    def recolor(self, colors: dict) -> LabelMap:
+        """A copy with ``{label: (r, g, b[, a])}`` changed (a: the label's opacity)."""
+        table = self._colors.copy()
+        for k, v in colors.items():
+            table[self._known(k)] = _rgba(k, v)
+        return self._copy(colors=table)
+
+    def __repr__(self) -> str:
+        nx, ny, nz = self.volume.dims
+        return (f"LabelMap({nx}x{ny}x{nz}, {len(self.labels)} labels present, table of {len(self._colors)}, "
+                f"{len(self.hidden)} hidden)")
+
+
+# -- colour files ---------------------------------------------------------------------------
+_ITKSNAP = re.compile(r'^\s*(\d+)\s+(\d+)\s+(\d+)\s+(\d+)\s+([0-9.eE+-]+)\s+(\d+)\s+(\d+)\s+"(.*)"\s*$')
+
+
+def read_label_colors(path, format: str = "auto") -> LabelColors:  # noqa: A002  (the readers' word)
+    """Read a label colour table.
+
+    Args:
+        path: The file.
+        format: ``"slicer"`` (3D Slicer's ``.ctbl`` / ``.txt``: ``index name r g b a``, 0..255),
+            ``"itksnap"`` (ITK-SNAP's label description file: ``IDX R G B A VIS MSH "LABEL"``,
+            A in 0..1, VIS 0 hides the label), ``"freesurfer"`` (``index name r g b a``, 0..255,
+            ``a`` a transparency: 0 is opaque), or ``"auto"``: ITK-SNAP when the lines end in a
+            quoted name, FreeSurfer when the file says so (its ``$Id: FreeSurferColorLUT`` header
+            or its name), Slicer otherwise.
+
+    Returns:
+        A :class:`LabelColors` for :class:`LabelMap`'s ``colors``.
+
+    Raises:
+        ValueError: A line that is none of these (its number and text are named), a colour out of
+            0..255, a label out of 0..65535, or no entries at all.
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines())]
+    entries = [(i, ln) for i, ln in lines if ln and not ln.startswith("#")]
+    if format == "auto":
+        if entries and all(_ITKSNAP.match(ln) for _, ln in entries):
+            format = "itksnap"  # noqa: A001
+        elif "freesurfercolorlut" in (text[:400] + path.name).lower().replace(" ", ""):
+            format = "freesurfer"  # noqa: A001
+        else:
+            format = "slicer"  # noqa: A001
+    if format not in ("slicer", "itksnap", "freesurfer"):
+        raise ValueError(f"unknown label colour format {format!r}; valid formats are auto, slicer, itksnap, freesurfer")
+    colors, names = {}, {}
+    for i, ln in entries:
+        if format == "itksnap":
+            m = _ITKSNAP.match(ln)
+            if m is None:
+                raise ValueError(f"{path}:{i}: not an ITK-SNAP label line (IDX R G B A VIS MSH \"LABEL\"): {ln!r}")
+            label, r, g, b = (int(m.group(k)) for k in (1, 2, 3, 4))
+            alpha, visible, name = float(m.group(5)), int(m.group(6)), m.group(8)
+            if not 0.0 <= alpha <= 1.0:
+                raise ValueError(f"{path}:{i}: opacity {alpha!r} is not in 0..1")
+            alpha = alpha if visible else 0.0
+        else:
+            parts = ln.split()
+            try:
+                label, (r, g, b, a) = int(parts[0]), (int(float(p)) for p in parts[-4:])
+                name = " ".join(parts[1:-4])
+                if len(parts) < 6:
+                    raise ValueError
+            except ValueError:
+                raise ValueError(f"{path}:{i}: not a {format} colour line (index name r g b a): {ln!r}") from None
+            alpha = (255 - a) / 255.0 if format == "freesurfer" else a / 255.0
+        if not all(0 <= c <= 255 for c in (r, g, b)) or not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"{path}:{i}: colour components must lie in 0..255: {ln!r}")
+        label = _label(f"{path}:{i}: the label", label)
+        colors[label] = (r / 255.0, g / 255.0, b / 255.0, alpha)
+        if name:
+            names[label] = name
+    if not colors:
+        raise ValueError(f"{path} holds no label colours")
+    return LabelColors(colors, names, str(path))
+
+
+def looks_like_labels(volume, max_labels: int = 64, max_samples: int = 1 << 21) -> bool:
+    """True for a volume that is probably a segmentation: integer values, all in 0..65535, with
+    at least 2 and at most ``max_labels`` distinct values (counted on an even subsample of up to
+    ``max_samples`` voxels, so a rare label may be missed but a scan is never read twice).
+
+    The CLI and :func:`warpvol.render` use it to offer the label mode (``labels=``) for such data.
+    """
+    data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
+    if data.dtype.kind not in "ui" or data.size == 0:
+        return False
+    stride = max(1, int(np.ceil((data.size / max_samples) ** (1 / 3))))
+    sub = data[::stride, ::stride, ::stride] if data.ndim == 3 else data.reshape(-1)[::stride]
+    lo, hi = int(sub.min()), int(sub.max())
+    if lo < 0 or hi > MAX_LABEL:
+        return False
+    return 2 <= np.count_nonzero(np.bincount(sub.reshape(-1).astype(np.int64) - lo)) <= max_labels
+
+
+def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
+    """``labels`` as a :class:`LabelMap` on ``volume``'s grid (an array takes that grid).
+
+    Raises:
+        ValueError: The label map's grid (shape, spacing, origin, direction) is not the volume's.
+    """
+    if not isinstance(labels, LabelMap):
+        if volume is not None and not isinstance(labels, (Volume, str, Path)):
+            data = np.asarray(labels)
+            labels = Volume(data, spacing=volume.spacing, origin=volume.origin, direction=volume.direction) \
+                if data.ndim == 3 else data
+        labels = LabelMap(labels)
+    if volume is not None:
+        lv = labels.volume
+        same = (lv.shape == volume.shape and np.allclose(lv.spacing, volume.spacing)
+                and np.allclose(lv.origin, volume.origin) and np.allclose(lv.direction, volume.direction))
+        if not same:
+            raise ValueError(f"the label map ({lv.dims}, spacing {lv.spacing}, origin {lv.origin}) is not on the "
+                             f"volume's grid ({volume.dims}, spacing {volume.spacing}, origin {volume.origin}); "
+                             "resample it onto the volume first")
+    return labels
+
+
+def transparent_tf(volume: Volume):
+    """A transfer function that draws nothing over ``volume``'s range: a label map's own scalar
+    channel when it is rendered alone."""
+    from .transfer import TransferFunction  # noqa: PLC0415
+
+    lo, hi = volume.value_range
+    hi = hi if hi > lo else lo + 1.0
+    return TransferFunction([(lo, (0.0, 0.0, 0.0)), (hi, (0.0, 0.0, 0.0))], [(lo, 0.0), (hi, 0.0)],
+                            name="labels only")
+
+
+def scene_inputs(volume, tf=None, labels=None):
+    """(volume, tf, label map or None, channels or None) from what render / Renderer / the
+    reference were handed: a :class:`LabelMap` alone draws the labels only, a
+    :class:`~warpvol.Channels` brings channel 0 and its transfer function."""
+    from .channels import Channels  # noqa: PLC0415
+
+    channels = None
+    if isinstance(volume, Channels):
+        channels, volume = volume, volume.volumes[0]
+        tf = channels.tfs[0] if tf is None else tf
+    if isinstance(volume, LabelMap):
+        if labels is not None:
+            raise ValueError("a LabelMap given as the volume is the label map: give labels= only with a scalar volume")
+        labels, volume = volume, volume.volume
+        tf = transparent_tf(volume) if tf is None else tf
+    if labels is not None:
+        labels = as_label_map(labels, volume if isinstance(volume, Volume) else None)
+    return volume, tf, labels, channels
