@@ -2,6 +2,8 @@
 
 from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
+from .channels import COMBINES, Channels
+from .labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
@@ -40,6 +42,7 @@ def __getattr__(name):
 
 __all__ = [
     "BLENDINGS",
+    "COMBINES",
     "INTERPOLATIONS",
     "LUT_SIZE",
     "MOVIE_FORMATS",
@@ -48,10 +51,13 @@ __all__ = [
     "SKIPS",
     "SUPPORTED_FORMATS",
     "Camera",
+    "Channels",
     "ComparisonResult",
     "Frame",
     "FrameStats",
     "GeometryError",
+    "LabelColors",
+    "LabelMap",
     "Level",
     "Lighting",
     "MultiscaleVolume",
@@ -70,10 +76,12 @@ __all__ = [
     "describe",
     "euclidean_distance_map",
     "load",
+    "looks_like_labels",
     "occupancy_map",
     "open_multiscale",
     "orbit_cameras",
     "pyvista_render",
+    "read_label_colors",
     "render",
     "sample_path",
     "save_ome_zarr",

@@ -358,6 +358,6 @@ def scene_inputs(volume, tf=None, labels=None):
             raise ValueError("a LabelMap given as the volume is the label map: give labels= only with a scalar volume")
         labels, volume = volume, volume.volume
         tf = transparent_tf(volume) if tf is None else tf
-    if labels is not None:
-        labels = as_label_map(labels, volume if isinstance(volume, Volume) else None)
+    if labels is not None and isinstance(volume, Volume):  # else the caller places it once the volume is made
+        labels = as_label_map(labels, volume)
     return volume, tf, labels, channels

@@ -135,6 +135,7 @@ class Renderer:
                  spacing=None, origin=None, scale=None, translate=None, labels=None, **defaults):
         volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
         volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
+        labels = None if labels is None else as_label_map(labels, volume)  # on the volume's grid
         check_volume(volume, "Renderer")
         if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
             bad = int(np.count_nonzero(~np.isfinite(volume.data)))

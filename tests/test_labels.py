@@ -1,0 +1,237 @@
+"""Label maps: kernels against the float64 reference, lossless skipping of hidden labels, toggles
+that upload a table and compile nothing, colour files, and the label-mode hint."""
+
+import numpy as np
+import pytest
+from conftest import on_lut_grid
+
+import warpvol as wv
+from warpvol.march import built_configs
+from warpvol.modes.registry import SKIP_MODES
+from warpvol.reference import ray_samples, render_reference
+
+W, H = 24, 20
+SKIPPING = tuple(name for name, m in SKIP_MODES.items() if m.build is not None)
+
+
+def label_scene(seed, n_labels=5, shape=None):
+    """A random CT-like volume, blocky random labels on its grid (a random direction matrix too),
+    a transfer function on the table's grid and a random camera."""
+    rng = np.random.default_rng(seed)
+    shape = shape or tuple(int(n) for n in rng.integers(6, 13, size=3))
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    geo = dict(spacing=rng.uniform(0.6, 1.4, 3), origin=rng.uniform(-4, 4, 3), direction=q * np.sign(np.linalg.det(q)))
+    ct = wv.Volume(rng.random(shape).astype(np.float32), **geo)
+    coarse = rng.integers(0, n_labels, size=tuple(-(-n // 3) for n in shape))
+    labels = np.kron(coarse, np.ones((3, 3, 3), dtype=np.int64))[: shape[0], : shape[1], : shape[2]]
+    tf = on_lut_grid(wv.TransferFunction([(0, (1, 0, 0)), (1, (0, 0, 1))], [(0, 0.0), (0.6, 0.0), (1, 0.4)]))
+    cam = wv.Camera.orbit(ct, azimuth=float(rng.uniform(0, 360)), elevation=float(rng.uniform(-60, 60)),
+                          zoom=float(rng.uniform(0.9, 1.5)), parallel_projection=bool(rng.integers(2)))
+    lm = wv.LabelMap(wv.Volume(labels.astype(np.uint8), **geo), opacity_unit_distance=float(rng.uniform(1, 4)))
+    return ct, lm, tf, cam
+
+
+def sampled_labels(lm, cam, step, width=W, height=H):
+    """Per pixel: the set of labels its lattice samples read (nearest voxel), and whether a sample
+    sits within float32 reach of a rounding tie (kernel and reference may then read different voxels)."""
+    p0, dstep, n, _ = ray_samples(lm.volume, cam, width, height, step)
+    size = np.array(lm.volume.dims)
+    seen = np.zeros((height, width, len(lm.table)), dtype=bool)
+    tie = np.zeros((height, width), dtype=bool)
+    for i in range(int(n.max(initial=0))):
+        live = i < n
+        p = p0 + dstep * i
+        frac = np.abs((p + 0.5) - np.round(p + 0.5))
+        tie |= live & np.any((frac < 2e-5) & (p > -0.5) & (p < size - 0.5), axis=-1)
+        idx = np.clip(np.floor(p + 0.5).astype(int), 0, size - 1)
+        lab = lm.data[idx[..., 2], idx[..., 1], idx[..., 0]]
+        r, c = np.nonzero(live)
+        seen[r, c, lab[live]] = True
+    return seen, tie
+
+
+def assert_matches(got, ref, tie, tol=1e-4):
+    assert np.isfinite(got).all()
+    assert tie.mean() < 0.05, "the scene puts too many samples on rounding ties to say anything"
+    err = np.abs(got - ref).max(axis=-1)
+    assert err[~tie].max() <= tol, f"max abs {err[~tie].max()}"
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("interpolation", ["exact", "texture"])
+def test_labels_over_ct_match_reference(device, seed, interpolation):
+    ct, lm, tf, cam = label_scene(seed)
+    lm = lm.hide(int(seed % 4) + 1)  # one label off, so hidden labels are held to the reference too
+    kw = dict(width=W, height=H, shade=bool(seed % 2))
+    ref = render_reference(ct, tf, cam, labels=lm, **kw)
+    assert ref[..., 3].max() > 0.5
+    got = wv.render(ct, tf, cam, labels=lm, device=device, interpolation=interpolation, **kw)
+    _, tie = sampled_labels(lm, cam, min(ct.spacing) / 2)
+    # The texture path differs from exact trilinear by the sampler's weights (test_render's bound).
+    assert_matches(got, ref, tie, 1e-4 if interpolation == "exact" or device == "cpu" else 2e-2)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_labels_alone_match_reference(device, seed):
+    _, lm, _, cam = label_scene(seed + 10)
+    ref = render_reference(lm, None, cam, width=W, height=H)
+    got = wv.render(lm, camera=cam, width=W, height=H, device=device, interpolation="exact")
+    _, tie = sampled_labels(lm, cam, min(lm.volume.spacing) / 2)
+    assert ref[..., 3].max() > 0.5
+    assert_matches(got, ref, tie)
+
+
+def test_labels_alone_look_right_by_hand(device):
+    """A cube of label 2 in an empty box, seen along z in parallel projection: the pixels over
+    the cube are label 2's colour with the closed-form opacity 1 - (1 - a)^(length / unit)."""
+    data = np.zeros((12, 12, 12), np.uint8)
+    data[3:9, 3:9, 3:9] = 2
+    lm = wv.LabelMap(data, colors={2: (0.2, 0.6, 1.0, 0.3)})
+    c = np.asarray(lm.volume.center)
+    cam = wv.Camera(position=tuple(c + (0, 0, 40)), focal_point=tuple(c), view_up=(0, 1, 0),
+                    parallel_projection=True, parallel_scale=6.0)
+    img = wv.render(lm, camera=cam, width=24, height=24, device=device, step=0.5, early_termination=None)
+    mid = img[12, 12]
+    # Samples 0.5 mm apart whose nearest voxel is in 3..8: z in [2.5, 8.5): 12 samples.
+    a = 1 - (1 - 0.3) ** (12 * 0.5)
+    np.testing.assert_allclose(mid, [0.2 * a, 0.6 * a, 1.0 * a, a], atol=1e-5)
+    assert img[1, 1, 3] == 0.0, "outside the cube nothing is drawn"
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_hidden_labels_skip_losslessly(device, seed):
+    """Every skip mode with labels hidden equals skip="none", and hiding labels leaves fewer samples."""
+    ct, lm, _, cam = label_scene(seed + 20, n_labels=6, shape=(20, 22, 18))
+    clear = wv.TransferFunction([(0, (0, 0, 0)), (1, (1, 1, 1))], [(0, 0.0), (1, 0.0)])  # only labels show
+    r = wv.Renderer(ct, clear, labels=lm.only(2), device=device, interpolation="exact", block_size=2)
+    base = r.render(cam, width=W, height=H, skip="none", stats=True)
+    none_steps = r.stats.mean_samples
+    assert base[..., 3].max() > 0.2
+    for skip in SKIPPING:
+        img = r.render(cam, width=W, height=H, skip=skip, stats=True)
+        assert np.abs(img - base).max() <= 1e-5, skip
+        assert r.stats.mean_samples < none_steps, f"{skip}: hidden labels were sampled"
+
+
+def test_toggling_a_label_changes_only_its_pixels_and_compiles_nothing(device):
+    ct, lm, tf, cam = label_scene(3, shape=(12, 12, 12))
+    r = wv.Renderer(ct, tf, labels=lm, device=device, interpolation="exact")
+    before = r.render(cam, width=W, height=H)
+    configs, table = set(built_configs()), r.layers._label_table
+    r.set_labels(lm.hide(2))
+    after = r.render(cam, width=W, height=H)
+    assert set(built_configs()) == configs, "a label toggle builds no kernel"
+    assert r.layers._label_table is table, "the table is uploaded into the same device array"
+    seen, tie = sampled_labels(lm, cam, min(ct.spacing) / 2)
+    touched = seen[..., 2] | tie
+    changed = np.abs(after - before).max(axis=-1) > 1e-6
+    assert changed.sum() >= 10, "hiding a label the rays cross changes the image"
+    np.testing.assert_array_equal(after[~touched], before[~touched])
+    ref = render_reference(ct, tf, cam, labels=lm.hide(2), width=W, height=H)
+    assert_matches(after, ref, tie)
+    r.set_labels(lm.recolor({1: (1.0, 1.0, 0.0, 0.8)}).show())
+    assert set(built_configs()) == configs
+
+
+def test_a_plain_scene_compiles_as_before():
+    cfg = wv.RenderSettings().config()
+    assert "label maps" in cfg.left_out() and "channels" in cfg.left_out()
+    assert "labels" not in cfg.key() and "channels" not in cfg.key()
+    r = wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp", labels=np.ones((4, 4, 4), np.uint8))
+    layered = r.config()
+    assert layered.labels == "nearest" and "label maps" not in layered.left_out() and "labels=nearest" in layered.key()
+    with pytest.raises(ValueError, match="cannot draw a label map; use composite"):
+        r.config(blending="maximum")
+
+
+def test_bad_label_maps_are_refused():
+    with pytest.raises(ValueError, match=r"0\.\.65535"):
+        wv.LabelMap(np.full((2, 2, 2), -1))
+    with pytest.raises(ValueError, match="whole numbers"):
+        wv.LabelMap(np.full((2, 2, 2), 0.5))
+    with pytest.raises(ValueError, match="not on the volume's grid"):
+        wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp", labels=np.ones((4, 4, 5), np.uint8))
+    r = wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp", spacing=(2, 1, 3), labels=np.ones((4, 4, 4), np.uint8))
+    assert r.layers.labels.volume.spacing == r.volume.spacing, "an array takes the volume's grid"
+    with pytest.raises(ValueError, match="beyond this map's table"):
+        wv.LabelMap(np.ones((2, 2, 2), np.uint8)).hide(7)
+    with pytest.raises(ValueError, match="no label map"):
+        wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp").set_labels(np.ones((4, 4, 4), np.uint8))
+
+
+def test_default_colors_are_tab20_with_transparent_background():
+    lm = wv.LabelMap(np.arange(24, dtype=np.uint8).reshape(2, 3, 4))
+    t = lm.table
+    assert t.shape == (24, 4) and t[0, 3] == 0 and np.all(t[1:, 3] == 1)
+    np.testing.assert_allclose(t[1, :3], np.array([0x1F, 0x77, 0xB4]) / 255)  # tab20's first (tab:blue)
+    np.testing.assert_array_equal(t[21], t[1])  # 20 colours, then again
+    assert lm.labels == tuple(range(24))
+
+
+SLICER = """# Color table file labels.ctbl
+# 3 values
+0 background 0 0 0 0
+1 tissue 128 174 128 255
+4 bone with spaces 241 214 145 128
+"""
+
+ITKSNAP = '''################################################
+# ITK-SnAP Label Description File
+# IDX   -R-  -G-  -B-  -A--  VIS MSH  LABEL
+################################################
+    0     0    0    0        0  0  0    "Clear Label"
+    1   255    0    0        1  1  1    "Label 1"
+    2     0  255    0      0.5  0  1    "hidden one"
+'''
+
+FREESURFER = """#$Id: FreeSurferColorLUT.txt,v 1.105 2015/07/29 18:20:54 greve Exp $
+0   Unknown                                 0   0   0   0
+2   Left-Cerebral-White-Matter              245 245 245 0
+3   Left-Cerebral-Cortex                    205 62  78  51
+"""
+
+
+def test_read_label_colors_slicer_itksnap_freesurfer(tmp_path):
+    (tmp_path / "labels.ctbl").write_text(SLICER)
+    (tmp_path / "snap.txt").write_text(ITKSNAP)
+    (tmp_path / "lut.txt").write_text(FREESURFER)
+    s = wv.read_label_colors(tmp_path / "labels.ctbl")
+    assert s.colors == {0: (0, 0, 0, 0), 1: (128 / 255, 174 / 255, 128 / 255, 1.0),
+                        4: (241 / 255, 214 / 255, 145 / 255, 128 / 255)}
+    assert s.names[4] == "bone with spaces"
+    k = wv.read_label_colors(tmp_path / "snap.txt")
+    assert k.colors[1] == (1.0, 0.0, 0.0, 1.0) and k.colors[2] == (0.0, 1.0, 0.0, 0.0)  # VIS 0: hidden
+    assert k.names == {0: "Clear Label", 1: "Label 1", 2: "hidden one"}
+    f = wv.read_label_colors(tmp_path / "lut.txt")
+    assert f.colors[2] == (245 / 255, 245 / 255, 245 / 255, 1.0) and f.colors[3][3] == pytest.approx(204 / 255)
+    lm = wv.LabelMap(np.array([[[0, 1], [4, 4]]], np.uint8), colors=s)
+    np.testing.assert_allclose(lm.table[4], s.colors[4])
+    assert lm.names[1] == "tissue" and lm.table.shape == (5, 4)
+    np.testing.assert_allclose(lm.table[2], wv.LabelMap(np.ones((1, 1, 3), np.uint8) * 2).table[2])  # default
+
+
+def test_read_label_colors_names_the_bad_line(tmp_path):
+    bad = tmp_path / "bad.ctbl"
+    bad.write_text("0 background 0 0 0 0\n1 tissue 128 x 128 255\n")
+    with pytest.raises(ValueError, match=r"bad.ctbl:2: not a slicer colour line"):
+        wv.read_label_colors(bad)
+    bad.write_text("1 tissue 300 0 0 255\n")
+    with pytest.raises(ValueError, match="0..255"):
+        wv.read_label_colors(bad)
+
+
+def test_label_maps_load_from_nifti(tmp_path):
+    nib = pytest.importorskip("nibabel")
+    data = np.zeros((6, 5, 4), np.int16)  # nibabel (x, y, z)
+    data[1:4, 1:3, 1:3] = 3
+    nib.save(nib.Nifti1Image(data, np.diag([2.0, 1.5, 1.0, 1.0])), tmp_path / "seg.nii.gz")
+    lm = wv.LabelMap(tmp_path / "seg.nii.gz")
+    assert lm.volume.data.dtype == np.uint16 and lm.labels == (0, 3) and lm.volume.dims == (6, 5, 4)
+
+
+def test_integer_volumes_with_few_values_look_like_labels():
+    rng = np.random.default_rng(0)
+    assert wv.looks_like_labels(rng.integers(0, 12, (20, 20, 20)).astype(np.uint8))
+    assert not wv.looks_like_labels(rng.integers(0, 4000, (20, 20, 20)).astype(np.int16))  # a CT
+    assert not wv.looks_like_labels(rng.random((20, 20, 20)).astype(np.float32))
+    assert not wv.looks_like_labels(np.zeros((4, 4, 4), np.uint8))  # one value: nothing to label
