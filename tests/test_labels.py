@@ -152,7 +152,7 @@ def test_bad_label_maps_are_refused():
     with pytest.raises(ValueError, match="not on the volume's grid"):
         wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp", labels=np.ones((4, 4, 5), np.uint8))
     r = wv.Renderer(np.zeros((4, 4, 4), np.float32), "gray-ramp", spacing=(2, 1, 3), labels=np.ones((4, 4, 4), np.uint8))
-XX
+    np.testing.assert_array_equal(r.layers.labels.volume.spacing, r.volume.spacing)  # an array takes its grid
     with pytest.raises(ValueError, match="beyond this map's table"):
         wv.LabelMap(np.ones((2, 2, 2), np.uint8)).hide(7)
     with pytest.raises(ValueError, match="no label map"):
