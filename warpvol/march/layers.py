@@ -158,8 +158,9 @@ def layer_parts(cfg, base):
             lab = wp.min(nearest_label(vol.labels, p), vol.label_table.shape[0] - 1)
             cl = vol.label_table[lab]
             al = corrected_alpha(cl[3], vol.label_exponent)
-            k = 1.0 - al
-            acc = wp.vec4(cl[0] * al + k * acc[0], cl[1] * al + k * acc[1], cl[2] * al + k * acc[2], al + k * acc[3])
+            keep = 1.0 - al
+            acc = wp.vec4(cl[0] * al + keep * acc[0], cl[1] * al + keep * acc[1], cl[2] * al + keep * acc[2],
+                          al + keep * acc[3])
         if acc[3] <= 0.0:
             return wp.vec4(0.0)
         return wp.vec4(acc[0] / acc[3], acc[1] / acc[3], acc[2] / acc[3], acc[3])
