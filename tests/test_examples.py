@@ -42,3 +42,29 @@ def test_orbit_contact_sheet_holds_distinct_frames(tmp_path):
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.abs(tiles[i] - tiles[j]).mean() > 0.5, f"frames {i} and {j} are the same image"
+
+
+@pytest.mark.slow
+def test_labels_example_hides_a_label_in_the_right_tile(tmp_path):
+    """Left: the CT with labels 1-3 over it; right: label 2 (soft tissue, red) switched off by a
+    table upload. The right tile holds less red than the left and is otherwise the same scene."""
+    script = next(p for p in EXAMPLES if p.stem == "labels")
+    img = run_example(script, tmp_path / "labels.png")
+    left, right = img[:, :W], img[:, W:]
+    assert left.std() > 2 and right.std() > 2
+
+    def redness(tile):
+        return np.clip(tile[..., 0] - tile[..., 1:].max(axis=-1), 0, None).sum()
+
+    assert redness(right) < 0.8 * redness(left)
+    assert np.abs(left - right).mean() > 0.2
+
+
+@pytest.mark.slow
+def test_channels_example_shows_both_channels(tmp_path):
+    script = next(p for p in EXAMPLES if p.stem == "channels")
+    img = run_example(script, tmp_path / "channels.png")
+    for tile in (img[:, :W], img[:, W:]):
+        r, g, b = tile[..., 0], tile[..., 1], tile[..., 2]
+        assert ((g > r + 20) & (g > b + 20)).sum() > 5, "green channel"
+        assert ((r > g + 20) & (b > g + 20)).sum() > 5, "magenta channel"
