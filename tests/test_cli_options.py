@@ -41,7 +41,7 @@ SHARED = {
     "--verbose": ([], "verbose", None),
 }
 #: Each command's own options (checked by the command's tests, here only required to exist).
-OWN = {"render": {"--output"}, "orbit": {"--output", "--frames", "--fps", "--no-progress"},
+OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors"}, "orbit": {"--output", "--frames", "--fps", "--no-progress"},
        "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless"}}
 #: What the commands' own defaults are where the library's are not theirs.
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}

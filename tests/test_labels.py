@@ -235,3 +235,33 @@ def test_integer_volumes_with_few_values_look_like_labels():
     assert not wv.looks_like_labels(rng.integers(0, 4000, (20, 20, 20)).astype(np.int16))  # a CT
     assert not wv.looks_like_labels(rng.random((20, 20, 20)).astype(np.float32))
     assert not wv.looks_like_labels(np.zeros((4, 4, 4), np.uint8))  # one value: nothing to label
+
+
+def test_cli_offers_and_draws_label_maps(tmp_path, capsys):
+    from PIL import Image
+
+    from warpvol import cli
+
+    seg = np.zeros((10, 10, 10), np.uint8)
+    seg[2:8, 2:8, 2:8] = 1
+    seg[4:6, 4:6, 4:9] = 2
+    np.save(tmp_path / "seg.npy", seg)
+    (tmp_path / "colors.ctbl").write_text("1 skin 255 0 0 255\n2 core 0 0 255 255\n")
+    base = ["--size", "16", "16", "--device", "cpu"]
+    assert cli.main(["render", str(tmp_path / "seg.npy"), "-o", str(tmp_path / "plain.png"), *base]) == 0
+    assert "looks like a label map; --as-labels" in capsys.readouterr().err
+    assert cli.main(["render", str(tmp_path / "seg.npy"), "--as-labels", "--label-colors", str(tmp_path / "colors.ctbl"),
+                     "-o", str(tmp_path / "labels.png"), *base]) == 0
+    assert "looks like" not in capsys.readouterr().err
+    img = np.asarray(Image.open(tmp_path / "labels.png").convert("RGB"), dtype=int)
+    assert img[8, 8, 0] > 200 and img[8, 8, 1:].max() < 30, "label 1 (red) faces the camera"
+    ct = np.full((10, 10, 10), -1000, np.int16)
+    np.save(tmp_path / "ct.npy", ct)
+    assert cli.main(["render", str(tmp_path / "ct.npy"), "--labels", str(tmp_path / "seg.npy"),
+                     "-o", str(tmp_path / "overlay.png"), *base]) == 0
+    over = np.asarray(Image.open(tmp_path / "overlay.png").convert("RGB"), dtype=int)
+    np.testing.assert_array_equal(over[8, 8], wv.to_uint8(wv.render(wv.LabelMap(seg), width=16, height=16,
+                                                                    device="cpu"))[8, 8, :3])
+    assert cli.main(["render", str(tmp_path / "ct.npy"), "--label-colors", str(tmp_path / "colors.ctbl"),
+                     "-o", str(tmp_path / "x.png"), *base]) == 2
+    assert "add --labels PATH or --as-labels" in capsys.readouterr().err
