@@ -265,3 +265,48 @@ def test_cli_offers_and_draws_label_maps(tmp_path, capsys):
     assert cli.main(["render", str(tmp_path / "ct.npy"), "--label-colors", str(tmp_path / "colors.ctbl"),
                      "-o", str(tmp_path / "x.png"), *base]) == 2
     assert "add --labels PATH or --as-labels" in capsys.readouterr().err
+
+
+def smooth_ties(lm, cam, step, width=W, height=H, eps=1e-4):
+    """Pixels with a sample where the two largest interpolated label weights lie within ``eps``
+    (float32 and float64 may pick different labels there)."""
+    p0, dstep, n, _ = ray_samples(lm.volume, cam, width, height, step)
+    data = lm.data.astype(np.int64)
+    nz, ny, nx = data.shape
+    tie = np.zeros((height, width), dtype=bool)
+    for i in range(int(n.max(initial=0))):
+        live = i < n
+        p = (p0 + dstep * i)[live]
+        corners, weights = [], []
+        for c in range(8):
+            d = [(c >> a) & 1 for a in range(3)]
+            idx, w = [], np.ones(len(p))
+            for a, size in enumerate((nx, ny, nz)):
+                x = np.clip(p[:, a], 0, size - 1)
+                i0 = np.minimum(np.floor(x).astype(int), max(size - 2, 0))
+                f = x - i0
+                idx.append(np.minimum(i0 + d[a], size - 1))
+                w = w * (f if d[a] else 1 - f)
+            corners.append(data[idx[2], idx[1], idx[0]])
+            weights.append(w)
+        corners, weights = np.stack(corners), np.stack(weights)
+        totals = np.stack([np.sum(weights * (corners == corners[c]), axis=0) for c in range(8)])
+        winner = corners[np.argmax(totals, axis=0), np.arange(len(p))]
+        best = totals.max(axis=0)
+        other = np.max(np.where(corners != winner, totals, -1), axis=0)  # the runner-up label's weight
+        r, c = np.nonzero(live)
+        tie[r, c] |= (best - other) < eps
+    return tie
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_smooth_labels_match_reference(device, seed):
+    ct, lm, tf, cam = label_scene(seed + 30)
+    lm = lm.with_sampling("smooth")
+    ref = render_reference(ct, tf, cam, labels=lm, width=W, height=H)
+    got = wv.render(ct, tf, cam, labels=lm, width=W, height=H, device=device, interpolation="exact")
+    assert wv.Renderer(ct, tf, labels=lm).config().labels == "smooth"
+    tie = smooth_ties(lm, cam, min(ct.spacing) / 2)
+    assert_matches(got, ref, tie)
+    nearest = render_reference(ct, tf, cam, labels=lm.with_sampling("nearest"), width=W, height=H)
+    assert np.abs(nearest - ref).max() > 0.05, "smooth boundaries are not the voxel faces"

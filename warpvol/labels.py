@@ -26,11 +26,13 @@ import numpy as np
 
 from .volume import Volume
 
-__all__ = ["MAX_LABEL", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
+__all__ = ["MAX_LABEL", "SAMPLINGS", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
            "read_label_colors"]
 
 #: Labels are stored as uint16 on the device: 0 … 65535.
 MAX_LABEL = 65535
+#: How a label map is sampled (:class:`LabelMap`'s ``sampling``).
+SAMPLINGS = ("nearest", "smooth")
 
 # matplotlib's tab20 (Tableau 20), dark shades first then light ones; label k >= 1 takes entry (k - 1) % 20.
 _TAB20 = ("1f77b4 ff7f0e 2ca02c d62728 9467bd 8c564b e377c2 7f7f7f bcbd22 17becf "
@@ -121,6 +123,9 @@ class LabelMap:
             or an (n, 3 | 4) array of rows for labels 0 … n-1. Components in 0..1.
         opacity_unit_distance: The mm over which a label's opacity applies (as a
             :class:`TransferFunction`'s), default 1 mm.
+        sampling: ``"nearest"`` (the label of the nearest voxel: blocky at voxel faces, exact)
+            or ``"smooth"`` (the label whose indicator, interpolated trilinearly from the 8
+            voxels around the sample, is largest: boundaries follow the half-way contour).
         spacing, origin: (x, y, z) mm of an array (as :class:`Volume`).
         names: Optional ``{label: name}`` (a :class:`LabelColors` brings its own).
 
@@ -135,9 +140,12 @@ class LabelMap:
         hidden: The labels switched off.
     """
 
-    def __init__(self, labels, colors=None, *, opacity_unit_distance: float = 1.0, spacing=None, origin=None,
-                 names=None):
+    def __init__(self, labels, colors=None, *, opacity_unit_distance: float = 1.0, sampling: str = "nearest",
+                 spacing=None, origin=None, names=None):
         self.volume = labels.volume if isinstance(labels, LabelMap) else _label_volume(labels, spacing, origin)
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"unknown label sampling {sampling!r}; valid values are {', '.join(SAMPLINGS)}")
+        self.sampling = sampling
         unit = float(opacity_unit_distance)
         if not np.isfinite(unit) or unit <= 0:
             raise ValueError(f"opacity_unit_distance must be a positive number of mm, got {opacity_unit_distance!r}")
@@ -209,6 +217,14 @@ class LabelMap:
         """A copy showing ``labels`` alone."""
         keep = {self._known(k) for k in labels}
         return self._copy(hidden=set(range(len(self._colors))) - keep)
+
+    def with_sampling(self, sampling: str) -> LabelMap:
+        """A copy sampled ``"nearest"`` or ``"smooth"`` (another kernel: the sampling is compiled in)."""
+        if sampling not in SAMPLINGS:
+            raise ValueError(f"unknown label sampling {sampling!r}; valid values are {', '.join(SAMPLINGS)}")
+        out = self._copy()
+        out.sampling = sampling
+        return out
 
     def recolor(self, colors: dict) -> LabelMap:
         """A copy with ``{label: (r, g, b[, a])}`` changed (a: the label's opacity)."""

@@ -100,7 +100,7 @@ class Layers:
     # -- what the kernel is -------------------------------------------------------------------
     def config(self, cfg):
         """``cfg`` with the layers' fields: ``labels``, ``channels``, ``combine``."""
-        return dataclasses.replace(cfg, labels="nearest" if self.labels is not None else "",
+        return dataclasses.replace(cfg, labels=self.labels.sampling if self.labels is not None else "",
                                    channels=self.n_channels,
                                    combine=self.channels.combine if self.channels is not None else "")
 

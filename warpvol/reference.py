@@ -229,7 +229,8 @@ class RayMarch:
             ak = _corrected(ck[..., 3], self.step / tf.opacity_unit_distance)
             P, A = _fold(self.combine, P, A, ck[..., :3] * ak[..., None], ak)
         if self.labels is not None:
-            cl = self.labels.table[_nearest(self.labels.data, p)]
+            pick = _smooth_label if self.labels.sampling == "smooth" else _nearest
+            cl = self.labels.table[pick(self.labels.data, p)]
             al = _corrected(cl[..., 3], self.step / self.labels.opacity_unit_distance)
             P, A = cl[..., :3] * al[..., None] + (1.0 - al[..., None]) * P, al + (1.0 - al) * A
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -281,6 +282,30 @@ def _fold(combine, P, A, p, a):
     if combine == "over":
         return P + (1.0 - A)[..., None] * p, A + (1.0 - A) * a
     return np.maximum(P, p), np.maximum(A, a)
+
+
+def _smooth_label(data, p):
+    """Per position: the label with the largest trilinear weight among the 8 voxels around it,
+    ties to the smaller label; positions clamped as :func:`trilinear`'s."""
+    nz, ny, nx = data.shape
+    p = p.reshape(-1, 3)
+    base, frac = [], []
+    for a, n in enumerate((nx, ny, nz)):
+        x = np.clip(p[:, a], 0.0, n - 1.0)
+        i0 = np.minimum(np.floor(x).astype(np.int64), max(n - 2, 0))
+        base.append((i0, n))
+        frac.append(x - i0)
+    labs, ws = [], []
+    for c in range(8):
+        d = [(c >> a) & 1 for a in range(3)]
+        i = [np.minimum(base[a][0] + d[a], base[a][1] - 1) for a in range(3)]
+        labs.append(data[i[2], i[1], i[0]].astype(np.int64))
+        ws.append(np.prod([frac[a] if d[a] else 1.0 - frac[a] for a in range(3)], axis=0))
+    labs, ws = np.stack(labs), np.stack(ws)  # (8, k)
+    totals = np.stack([np.sum(ws * (labs == labs[c]), axis=0) for c in range(8)])
+    # Largest total, then the smallest label: sort key total desc, label asc.
+    best = np.lexsort((labs, -totals), axis=0)[0]
+    return labs[best, np.arange(labs.shape[1])]
 
 
 def _nearest(data, p):

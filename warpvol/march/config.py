@@ -39,7 +39,8 @@ class RenderConfig:
         depth: Write the isosurface hit distance per pixel.
         output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
-        labels: A label map in the ray (:class:`warpvol.LabelMap`): ``"nearest"``, or ``""`` for none.
+        labels: A label map in the ray (:class:`warpvol.LabelMap`) and how it is sampled:
+            ``"nearest"`` or ``"smooth"``; ``""`` for none.
         channels: Channels read per sample (:class:`warpvol.Channels`), 1 to 4.
         combine: How channels combine (:data:`warpvol.channels.COMBINES`); ``""`` for one channel.
     """
@@ -119,7 +120,7 @@ class RenderConfig:
 
 
 _LAYER_DEFAULTS = {"labels": "", "channels": 1, "combine": ""}
-LABEL_SAMPLINGS = ("nearest",)
+LABEL_SAMPLINGS = ("nearest", "smooth")
 COMBINES = ("additive", "max", "over")
 
 

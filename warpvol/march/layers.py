@@ -10,7 +10,9 @@ tables through it, as it gets no volume.
 
 Conventions (the reference, :mod:`warpvol.reference`, follows them with its own code):
 
-* a label sample is the label of the nearest voxel, ``floor(p + 0.5)`` per axis, clamped;
+* a label sample is the label of the nearest voxel, ``floor(p + 0.5)`` per axis, clamped
+  (``labels="nearest"``), or the label with the largest trilinearly interpolated indicator over
+  the 8 voxels around p, ties to the smaller label (``"smooth"``);
 * a sample's colour: each channel's table colour and step-corrected opacity, premultiplied and
   combined (``combine``), then the label's over it: ``P = a_l c_l + (1 - a_l) P``,
   ``A = a_l + (1 - a_l) A``; what the blend mode gets is ``(P / A, A)``.
@@ -52,6 +54,51 @@ def nearest_label(labels: wp.array3d(dtype=wp.uint16), p: wp.vec3) -> int:
     iy = wp.clamp(int(wp.floor(p[1] + 0.5)), 0, labels.shape[1] - 1)
     iz = wp.clamp(int(wp.floor(p[2] + 0.5)), 0, labels.shape[0] - 1)
     return int(labels[iz, iy, ix])
+
+
+@wp.func
+def smooth_label(labels: wp.array3d(dtype=wp.uint16), p: wp.vec3) -> int:
+    """The label whose indicator, interpolated trilinearly from the 8 voxels around p, is largest
+    (ties: the smaller label): boundaries follow the 0.5 contour between labels instead of voxel
+    faces. Positions and corners are clamped as :func:`~warpvol.march.sampling.trilinear`'s."""
+    nz = labels.shape[0]
+    ny = labels.shape[1]
+    nx = labels.shape[2]
+    x = wp.clamp(p[0], 0.0, float(nx - 1))
+    y = wp.clamp(p[1], 0.0, float(ny - 1))
+    z = wp.clamp(p[2], 0.0, float(nz - 1))
+    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
+    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
+    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
+    f = wp.vec3(x - float(ix), y - float(iy), z - float(iz))
+    lab = wp.vector(dtype=int, length=8)
+    w = wp.vector(dtype=float, length=8)
+    for c in range(8):
+        dx = c & 1
+        dy = (c >> 1) & 1
+        dz = (c >> 2) & 1
+        lab[c] = int(labels[wp.min(iz + dz, nz - 1), wp.min(iy + dy, ny - 1), wp.min(ix + dx, nx - 1)])
+        wx = f[0]
+        if dx == 0:
+            wx = 1.0 - f[0]
+        wy = f[1]
+        if dy == 0:
+            wy = 1.0 - f[1]
+        wz = f[2]
+        if dz == 0:
+            wz = 1.0 - f[2]
+        w[c] = wx * wy * wz
+    best = lab[0]
+    best_w = float(-1.0)
+    for c in range(8):
+        total = float(0.0)
+        for d in range(8):
+            if lab[d] == lab[c]:
+                total += w[d]
+        if total > best_w or (total == best_w and lab[c] < best):
+            best = lab[c]
+            best_w = total
+    return best
 
 
 @wp.func
@@ -128,7 +175,7 @@ def layer_parts(cfg, base):
     around the plain interpolation's ``base`` parts."""
     LayerT = layer_struct(cfg.interpolation, bool(cfg.labels), cfg.channels)
     base_value, base_gradient = base.value, base.gradient
-    C, labels = cfg.channels, bool(cfg.labels)
+    C, labels, smooth = cfg.channels, bool(cfg.labels), cfg.labels == "smooth"
     fold = combine_func(cfg.combine or "over")
     channel_values = channel_value_func(cfg, LayerT)
 
@@ -155,7 +202,10 @@ def layer_parts(cfg, base):
                 ak = corrected_alpha(ck[3], vol.ch_exponent[k])
                 acc = fold(acc, wp.vec3(ck[0], ck[1], ck[2]) * ak, ak)
         if wp.static(labels):
-            lab = wp.min(nearest_label(vol.labels, p), vol.label_table.shape[0] - 1)
+            if wp.static(smooth):
+                lab = wp.min(smooth_label(vol.labels, p), vol.label_table.shape[0] - 1)
+            else:
+                lab = wp.min(nearest_label(vol.labels, p), vol.label_table.shape[0] - 1)
             cl = vol.label_table[lab]
             al = corrected_alpha(cl[3], vol.label_exponent)
             keep = 1.0 - al
