@@ -265,3 +265,17 @@ def test_stage_data_copies_what_it_finds(tmp_path):
     assert "commit" in json.loads((tmp_path / "dst" / "git.json").read_text())
     assert total >= 1000 and sum("missing" in s for s in lines) == 3  # two DICOM series, one volume
     assert "MiB in all" in lines[-1]
+
+
+@pytest.mark.slow
+def test_layers_benchmark_records_every_variant(tmp_path):
+    """bench/bench_layers.py (label maps and channels against the plain frame) runs on the bundled CT."""
+    from bench import bench_layers
+
+    recs = bench_layers.run("cpu", scene="sample128", size=(16, 16), frames=1, log=None)
+    assert [r["variant"] for r in recs][:2] == ["plain", "labels over CT"]
+    assert all(r["kernel_ms"] > 0 and r["relative_to_plain"] > 0 for r in recs)
+    by = {r["variant"]: r for r in recs}
+    assert "label maps" in by["plain"]["left_out"] and "label maps" not in by["labels over CT"]["left_out"]
+    assert "labels=smooth" in by["labels over CT smooth"]["config"]
+    assert "channels=2" in by["2 channels maximum"]["config"]
