@@ -119,3 +119,37 @@ def test_channel_config_and_refusals():
         wv.Channels(vols, tfs, combine="sum")
     with pytest.raises(ValueError, match="one transfer function per channel"):
         wv.Channels(vols, tfs[:2])
+
+
+def test_changing_channel_tables_builds_nothing_and_matches_a_fresh_renderer(device):
+    from warpvol.march import built_configs
+
+    vols, tfs, cam = channel_scene(5, 3, shape=(10, 10, 10))
+    r = wv.Renderer(wv.Channels(vols, tfs), device=device, interpolation="exact")
+    r.render(cam, width=W, height=H)
+    configs = set(built_configs())
+    new = [tfs[2], tfs[0], tfs[1]]
+    r.set_channel_transfer_functions(new)
+    got = r.render(cam, width=W, height=H)
+    assert set(built_configs()) == configs
+    fresh = wv.render(wv.Channels(vols, new), camera=cam, width=W, height=H, device=device, interpolation="exact")
+    np.testing.assert_array_equal(got, fresh)
+    r.set_transfer_function(tfs[0])  # channel 0's alone
+    np.testing.assert_array_equal(r.render(cam, width=W, height=H),
+                                  wv.render(wv.Channels(vols, [tfs[0], tfs[0], tfs[1]]), camera=cam, width=W,
+                                            height=H, device=device, interpolation="exact"))
+    with pytest.raises(ValueError, match="give 3 transfer functions"):
+        r.set_channel_transfer_functions(tfs[:2])
+
+
+def test_layers_in_batches_and_streams(device):
+    vols, tfs, cam = channel_scene(6, 2, shape=(9, 9, 9))
+    labels = (np.indices((9, 9, 9)).sum(axis=0) % 3).astype(np.uint8)
+    r = wv.Renderer(wv.Channels(vols, tfs), labels=labels, device=device)
+    cams = [cam, wv.Camera.orbit(vols[0], azimuth=90)]
+    one = [r.render(c, width=W, height=H) for c in cams]
+    batch = r.render_batch(cams, width=W, height=H)
+    stream = list(r.render_many(cams, width=W, height=H))
+    for k in range(2):
+        np.testing.assert_allclose(batch[k], one[k], atol=1e-6)
+        np.testing.assert_allclose(stream[k], one[k], atol=1e-6)

@@ -3,7 +3,7 @@ that upload a table and compile nothing, colour files, and the label-mode hint."
 
 import numpy as np
 import pytest
-from conftest import on_lut_grid
+from conftest import DATA, on_lut_grid, requires_data
 
 import warpvol as wv
 from warpvol.march import built_configs
@@ -310,3 +310,29 @@ def test_smooth_labels_match_reference(device, seed):
     assert_matches(got, ref, tie)
     nearest = render_reference(ct, tf, cam, labels=lm.with_sampling("nearest"), width=W, height=H)
     assert np.abs(nearest - ref).max() > 0.05, "smooth boundaries are not the voxel faces"
+
+
+def test_label_maps_load_from_nrrd(tmp_path):
+    nrrd = pytest.importorskip("nrrd")
+    data = np.zeros((5, 6, 7), np.uint8)  # pynrrd (x, y, z) with index_order="F"
+    data[1:3, 2:5, 3:6] = 4
+    nrrd.write(str(tmp_path / "seg.nrrd"), data, {"space": "left-posterior-superior",
+                                                  "space directions": np.diag([1.0, 2.0, 0.5]),
+                                                  "space origin": [0.0, 0.0, 0.0]})
+    lm = wv.LabelMap(tmp_path / "seg.nrrd")
+    assert lm.labels == (0, 4) and lm.volume.dims == (5, 6, 7)
+    np.testing.assert_allclose(lm.volume.spacing, (1.0, 2.0, 0.5))
+
+
+FROG = DATA / "volumes" / "frog_tissues.vti"
+
+
+@requires_data(FROG)
+def test_frog_tissues_render_with_labels_and_skip_losslessly(device):
+    """PyVista's frog tissue segmentation (labels 0-29), where the shared data holds it."""
+    lm = wv.LabelMap(FROG)
+    assert 20 <= len(lm.labels) <= 30
+    r = wv.Renderer(lm.hide(1), device=device, interpolation="exact")
+    img = r.render(width=48, height=48)
+    assert img[..., 3].max() > 0.5 and np.unique(np.round(img[..., :3], 2).reshape(-1, 3), axis=0).shape[0] > 5
+    np.testing.assert_allclose(img, r.render(width=48, height=48, skip="none"), atol=1e-5)

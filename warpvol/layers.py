@@ -28,7 +28,7 @@ from .march.layers import layer_struct
 from .skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
 from .transfer import LUT_SIZE, check_float32_domain
 
-__all__ = ["Layers", "channel_lut", "label_occupancy"]
+__all__ = ["Layers", "channel_lut", "label_occupancy", "set_channel_tfs", "set_labels"]
 
 
 @wp.kernel
@@ -208,3 +208,33 @@ class Layers:
             return occupied
 
         return extra
+
+
+# -- the Renderer's methods (renderer.py keeps only their names and docstrings) ----------------
+def set_labels(renderer, labels) -> None:
+    """:meth:`warpvol.Renderer.set_labels`."""
+    from .labels import as_label_map  # noqa: PLC0415
+
+    layers = renderer.layers
+    if layers is None or layers.labels is None:
+        raise ValueError("this renderer has no label map; make it with labels= (or a LabelMap as the volume)")
+    labels = as_label_map(labels, renderer.volume)
+    with renderer._lock:
+        layers.set_labels(labels)
+        renderer._skip_keys.clear()
+
+
+def set_channel_tfs(renderer, tfs) -> None:
+    """:meth:`warpvol.Renderer.set_channel_transfer_functions`."""
+    from .renderer import resolve_transfer_function  # noqa: PLC0415
+
+    layers = renderer.layers
+    if layers is None or layers.n_channels == 1:
+        raise ValueError("this renderer has one channel; use set_transfer_function (or make it with wv.Channels)")
+    tfs = list(tfs)
+    if len(tfs) != layers.n_channels:
+        raise ValueError(f"give {layers.n_channels} transfer functions, one per channel; got {len(tfs)}")
+    tfs = [resolve_transfer_function(v, tf) for v, tf in zip(layers.channels.volumes, tfs)]
+    with renderer._lock:
+        layers.set_channel_tfs(tfs[1:])
+        renderer.set_transfer_function(tfs[0])  # re-bakes the combined table, drops the skip maps

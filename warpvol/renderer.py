@@ -14,7 +14,7 @@ from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
 from .labels import as_label_map, scene_inputs
-from .layers import Layers
+from .layers import Layers, set_channel_tfs, set_labels
 from .limits import INT32_MAX, check_strides
 from .log import init_warp, logger
 from .march import get_kernel
@@ -267,14 +267,15 @@ class Renderer:
         cfg = s.config()
         return cfg if self.layers is None else self.layers.config(cfg)
 
+    def set_channel_transfer_functions(self, tfs) -> None:
+        """Every channel's transfer function (objects or preset names), channel 0's included: the
+        tables are re-baked and the skip maps rebuild next frame; no new kernel."""
+        set_channel_tfs(self, tfs)
+
     def set_labels(self, labels) -> None:
         """Swap the label map's table (hide, show, recolour: :class:`LabelMap`'s copies): a
         table upload, no new kernel; new label data is uploaded too. Skip maps rebuild next frame."""
-        if self.layers is None or self.layers.labels is None:
-            raise ValueError("this renderer has no label map; make it with labels= (or a LabelMap as the volume)")
-        with self._lock:
-            self.layers.set_labels(as_label_map(labels, self.volume))
-            self._skip_keys.clear()
+        set_labels(self, labels)
 
     def prepare(self, *configs) -> None:
         """Build every kernel the given configurations (or settings) need before the first frame."""
