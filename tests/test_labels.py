@@ -1,6 +1,8 @@
 """Label maps: kernels against the float64 reference, lossless skipping of hidden labels, toggles
 that upload a table and compile nothing, colour files, and the label-mode hint."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import DATA, on_lut_grid, requires_data
@@ -324,15 +326,35 @@ def test_label_maps_load_from_nrrd(tmp_path):
     np.testing.assert_allclose(lm.volume.spacing, (1.0, 2.0, 0.5))
 
 
-FROG = DATA / "volumes" / "frog_tissues.vti"
+def _frog():
+    """PyVista's frog tissue segmentation (500×470×136, labels 0-29): the shared data's copy, else
+    the one PyVista ships in ``pyvista/examples``."""
+    shared = DATA / "volumes" / "frog_tissues.vti"
+    if shared.exists():
+        return shared
+    try:
+        import pyvista.examples as pve
+    except ImportError:
+        return shared
+    return Path(pve.__file__).parent / "frog_tissues.vti"
 
 
+FROG = _frog()
+
+
+@pytest.mark.slow
 @requires_data(FROG)
 def test_frog_tissues_render_with_labels_and_skip_losslessly(device):
-    """PyVista's frog tissue segmentation (labels 0-29), where the shared data holds it."""
+    """The issue's example: frog_tissues.vti renders one colour per tissue, not a blur; hiding the
+    skeleton (13) changes the image and skipping stays lossless."""
     lm = wv.LabelMap(FROG)
-    assert 20 <= len(lm.labels) <= 30
-    r = wv.Renderer(lm.hide(1), device=device, interpolation="exact")
-    img = r.render(width=48, height=48)
-    assert img[..., 3].max() > 0.5 and np.unique(np.round(img[..., :3], 2).reshape(-1, 3), axis=0).shape[0] > 5
-    np.testing.assert_allclose(img, r.render(width=48, height=48, skip="none"), atol=1e-5)
+    assert wv.looks_like_labels(lm.volume) and len(lm.labels) == 26 and len(lm.table) == 30
+    cam = wv.Camera.orbit(lm.volume, elevation=89)
+    r = wv.Renderer(lm, device=device)
+    img = r.render(cam, width=48, height=40)
+    colours = {tuple(c) for c in np.round(img[..., :3][img[..., 3] > 0.99] / img[..., 3:][img[..., 3] > 0.99], 1)}
+    assert img[..., 3].max() > 0.99 and len(colours) > 5, "several tissues, each its own colour"
+    r.set_labels(lm.hide(13))
+    hidden = r.render(cam, width=48, height=40)
+    assert np.abs(hidden - img).max() > 0.2
+    np.testing.assert_allclose(hidden, r.render(cam, width=48, height=40, skip="none"), atol=1e-5)
