@@ -358,3 +358,16 @@ def test_frog_tissues_render_with_labels_and_skip_losslessly(device):
     hidden = r.render(cam, width=48, height=40)
     assert np.abs(hidden - img).max() > 0.2
     np.testing.assert_allclose(hidden, r.render(cam, width=48, height=40, skip="none"), atol=1e-5)
+
+
+def test_the_default_transfer_function_offers_the_label_mode(caplog):
+    import logging
+
+    seg = wv.Volume(np.random.default_rng(1).integers(0, 6, (8, 8, 8)).astype(np.uint8))
+    with caplog.at_level(logging.INFO, logger="warpvol"):
+        wv.TransferFunction.default_for(seg)
+    assert any("looks like a label map: wv.LabelMap" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="warpvol"):
+        wv.TransferFunction.default_for(wv.Volume(np.random.default_rng(1).random((8, 8, 8)).astype(np.float32)))
+    assert not any("label map" in r.getMessage() for r in caplog.records)

@@ -274,6 +274,12 @@ def default_preset(volume) -> str:
         evidence = hounsfield_evidence(volume)
         name, why = ("ct-bone", evidence) if evidence.startswith("HU-like") else ("mr-default", evidence)
     logger.debug("default transfer function %s: %s", name, why)
+    if not modality or modality in ("OT", "UNKNOWN", "SEG"):
+        from .labels import looks_like_labels  # noqa: PLC0415  (labels.py imports no transfer code)
+
+        if looks_like_labels(volume):  # the label mode, offered (docs/labels.md)
+            logger.info("the volume holds few integer values and looks like a label map: wv.LabelMap(volume) "
+                        "(warpvol render --as-labels) draws one colour per label")
     return name
 
 
