@@ -43,8 +43,10 @@ class Viewer:
         settings: The :class:`~warpvol.RenderSettings` to start from (blending, step, skip,
             shading, lighting, isovalue, background...); the library's defaults when omitted.
             Frames are 8-bit and their size follows the page.
+        labels: A :class:`~warpvol.LabelMap` (or integer array) on the volume's grid, drawn over it,
+            with a "labels shown" list in the page; ``volume`` may also be a LabelMap itself.
 
-    ``camera``, ``tf`` and ``settings`` are live: reading gives what the page shows, setting
+    ``camera``, ``tf``, ``labels`` and ``settings`` are live: reading gives what the page shows, setting
     re-renders every connected page (``settings`` is a :class:`ViewSettings`: its ``render``
     is a RenderSettings; assign a ViewSettings or a RenderSettings). ``screenshot()`` returns the
     current full-quality frame.
@@ -55,16 +57,22 @@ class Viewer:
 
     def __init__(self, volume, tf=None, device=None, *, max_size: int | None = None, size=(512, 512),
                  still_format: str = "jpeg", allow_open=None, allow_origins=(), spacing=None, origin=None, scale=None,
-                 translate=None, settings=None):
+                 translate=None, settings=None, labels=None):
         from .access import Access  # noqa: PLC0415
         from .app import ViewerApp  # noqa: PLC0415  (trame only when a viewer is made)
         from .session import Session  # noqa: PLC0415
 
         access = Access(allow_origins=tuple(allow_origins), allow_open=allow_open)  # checked before loading
+        from ..labels import scene_inputs  # noqa: PLC0415
+
+        volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # a LabelMap alone, or labels= over
+        if channels is not None:
+            raise ValueError("the viewer shows one channel; render Channels with wv.render or wv.Renderer")
         volume = as_volume(volume, "Viewer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         if still_format not in ("jpeg", "png"):
             raise ValueError(f"still_format must be 'jpeg' or 'png', got {still_format!r}")
-        self.session = Session(volume, tf, device=device, size=size, still_format=still_format, render=settings)
+        self.session = Session(volume, tf, device=device, size=size, still_format=still_format, render=settings,
+                               labels=labels)
         self.app = ViewerApp(self.session, max_size=max_size, access=access)
         self.server = self.app.server
         self._thread = None
@@ -104,6 +112,17 @@ class Viewer:
         if not isinstance(settings, ViewSettings):
             raise TypeError(f"settings must be a ViewSettings or a RenderSettings, got {type(settings).__name__}")
         self.update(**settings.fields())
+
+    @property
+    def labels(self):
+        """The :class:`~warpvol.LabelMap` shown over the volume (None without one); setting a
+        changed copy (``viewer.labels = viewer.labels.hide(3)``) uploads its table only."""
+        return self.session.labels
+
+    @labels.setter
+    def labels(self, labels) -> None:
+        self.session.set_labels(labels)
+        self._refresh(volume_state=True)
 
     @property
     def volume(self) -> Volume:

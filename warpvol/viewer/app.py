@@ -47,6 +47,17 @@ def _histogram(volume, domain, bins: int = 128) -> list:
     return [[float(0.5 * (a + b)), float(c)] for a, b, c in zip(edges[:-1], edges[1:], h)]
 
 
+def _label_state(session) -> dict:
+    """The "labels shown" list: every label present but the background, named and coloured."""
+    lm = session.labels
+    if lm is None:
+        return dict(label_items=[], labels_visible=[])
+    present = [k for k in lm.labels if k != 0][:256]
+    items = [dict(value=k, title=f"{k} {lm.names.get(k, '')}".strip(), props=dict(color=to_hex(lm.color(k)[:3])))
+             for k in present]
+    return dict(label_items=items, labels_visible=[k for k in present if k not in lm.hidden])
+
+
 def _over_data(tf, volume):
     """``tf`` as the editor shows it: over the data's value range (a CT preset spans -1024…3071)."""
     lo, hi = volume.value_range
@@ -157,6 +168,7 @@ class ViewerApp:
         self._syncing = True
         try:
             self.state.update({k: self.session.control(k) for k in SETTING_KEYS})
+            self.state.update(_label_state(self.session), blendings=list(self.session.blendings))
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
                                    volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
@@ -168,6 +180,7 @@ class ViewerApp:
             self.state.change(key)(self._make_setter(key))
         self.state.change("background")(self._make_setter("background"))
         self.state.change("color_nodes", "opacity_nodes")(self._on_nodes)
+        self.state.change("labels_visible")(self._on_labels)
         self.ctrl.trigger("reset_camera")(self.reset_camera)
         self.ctrl.trigger("snapshot_png")(self._snapshot_png)
         self.ctrl.trigger("load_path")(self._load)
@@ -219,6 +232,17 @@ class ViewerApp:
             self._report(f"transfer function refused: {exc}")
             self._push_volume_state()
             return
+        self.render()
+
+    def _on_labels(self, labels_visible, **_):
+        if self._syncing or self.session.labels is None:
+            return
+        try:
+            self.session.show_labels(labels_visible)
+            self.state.error = ""
+        except (TypeError, ValueError) as exc:
+            self._report(str(exc))
+            self.state.labels_visible = _label_state(self.session)["labels_visible"]
         self.render()
 
     def _report(self, message: str):
@@ -358,6 +382,9 @@ class ViewerApp:
                                id="tf-editor")
             html.Div("double-click: add point · drag: move · right-click: remove", classes="text-caption")
             v3.VSelect(label="colour map", v_model=("cmap",), items=("cmaps", list(COLORMAPS)), density="compact")
+            v3.VSelect(v_if="label_items.length", label="labels shown", v_model=("labels_visible",),
+                       items=("label_items",), multiple=True, chips=True, closable_chips=True, density="compact",
+                       id="labels_shown")
             v3.VSelect(label="blending", v_model=("blending",), items=("blendings", list(BLENDINGS)),
                        density="compact", id="blending")
             v3.VSlider(v_if="blending === 'isosurface'", label=("'isovalue ' + Number(isovalue).toFixed(1)",),

@@ -13,8 +13,9 @@ from ..renderer import Renderer
 from ..settings import RenderSettings
 
 
-def make_renderer(volume, tf, device=None, block_size: int = 4) -> Renderer:
-    return Renderer(volume, tf, device=device, block_size=block_size)
+def make_renderer(volume, tf, device=None, block_size: int = 4, labels=None) -> Renderer:
+    extra = {} if labels is None else {"labels": labels}  # a label map over the volume (docs/labels.md)
+    return Renderer(volume, tf, device=device, block_size=block_size, **extra)
 
 
 def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.ndarray:

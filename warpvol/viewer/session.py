@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import transfer
 from ..camera import Camera
-from ..march import BLENDINGS
+from ..march import BLEND_MODES, BLENDINGS
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
 from . import frames
@@ -85,10 +85,13 @@ class Session:
         still_format: ``"jpeg"`` (quality 95, 4:4:4; the default) or ``"png"`` (lossless) for frames at rest.
         max_pixels: Pixel cap of interactive and first still frames (None: none); the last still
             frame and screenshots are at the widget's full size.
+        labels: A :class:`~warpvol.LabelMap` (or integer array) on the volume's grid, drawn over it;
+            the blendings offered are then those that draw label maps.
     """
 
     def __init__(self, volume, tf=None, device=None, size=(512, 512), settings: ViewSettings | None = None,
-                 still_format: str = "jpeg", max_pixels: int | None = None, render: RenderSettings | None = None):
+                 still_format: str = "jpeg", max_pixels: int | None = None, render: RenderSettings | None = None,
+                 labels=None):
         preset = tf if isinstance(tf, str) else default_preset(volume)
         if settings is None:  # the library's settings (or the caller's), an isovalue to start from
             base = RenderSettings() if render is None else render
@@ -100,8 +103,9 @@ class Session:
         self.device = device
         self.volume = volume
         self.renderer = frames.make_renderer(volume, tf if tf is not None else preset, device,
-                                             self.settings.block_size)
+                                             self.settings.block_size, labels)
         self.tf = self.renderer.tf
+        self._set_layers()
         self.trackball = Trackball(Camera.orbit(volume), size)
         self.still_format = still_format
         self.max_pixels = max_pixels
@@ -165,6 +169,8 @@ class Session:
         if "step_factor" in changes:  # the page's step is in voxels: RenderSettings' is in mm
             changes["step"] = in_range("step_factor", changes.pop("step_factor")) * float(min(self.volume.spacing))
         new = self.settings.replace(**changes)
+        if new.blending not in self.blendings:
+            raise ValueError(f"blending={new.blending!r} cannot draw the label map; use {', '.join(self.blendings)}")
         if new.blending == "isosurface" and self.settings.blending != "isosurface" and "shade" not in changes:
             # shading back to "auto": on for the isosurface (a flat silhouette otherwise), off again after
             new = new.replace(render=new.render.replace(shade=None))
@@ -175,6 +181,25 @@ class Session:
         self.settings = new
         self.touch()
         return new
+
+    # -- label maps (docs/labels.md) -------------------------------------------------------------
+    def _set_layers(self) -> None:
+        layers = self.renderer.layers
+        self.labels = None if layers is None else layers.labels
+        self.blendings = tuple(b for b in BLENDINGS if self.labels is None or BLEND_MODES[b].labels)
+
+    def set_labels(self, labels) -> None:
+        """Another table for the label map (hide, show, recolour): a table upload, no new kernel."""
+        with self._lock:
+            self.renderer.set_labels(labels)
+            self.labels = self.renderer.layers.labels
+        self.touch()
+
+    def show_labels(self, visible) -> None:
+        """Show the labels in ``visible`` (label numbers), hide every other one."""
+        if self.labels is None:
+            raise ValueError("this view has no label map")
+        self.set_labels(self.labels.only(*(int(v) for v in visible)))
 
     def _apply_cmap(self, s: ViewSettings) -> None:
         """Colour points from the chosen colour map (or the preset's own), opacity points kept."""
@@ -198,6 +223,7 @@ class Session:
         with self._lock:
             self.volume, self.renderer, self.tf = volume, renderer, renderer.tf
             self._pending_tf = None
+            self._set_layers()  # a new scan comes without the old one's label map
             # the step follows the new voxels (None: half the smallest spacing), as a new Renderer's would
             self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset", step=None)
             self.trackball.home(Camera.orbit(volume))
@@ -275,8 +301,8 @@ class Session:
         """Whether common kernel variants are left to build ahead of use."""
         if self._warm is None:  # the first time: what the menus offer, the current choice first
             s = self.settings
-            combos = [(s.blending, s.shade)] + [(b, False) for b in BLENDINGS] + \
-                     [(b, True) for b in ("composite", "isosurface")]
+            combos = [(s.blending, s.shade)] + [(b, False) for b in self.blendings] + \
+                     [(b, True) for b in ("composite", "isosurface") if b in self.blendings]
             self._warm = list(dict.fromkeys(combos))
         return bool(self._warm)
 
