@@ -384,7 +384,7 @@ class ViewerApp:
             v3.VSelect(label="colour map", v_model=("cmap",), items=("cmaps", list(COLORMAPS)), density="compact")
             v3.VSelect(v_if="label_items.length", label="labels shown", v_model=("labels_visible",),
                        items=("label_items",), multiple=True, chips=True, closable_chips=True, density="compact",
-                       id="labels_shown")
+                       id="labels_shown", classes="labels-shown")
             v3.VSelect(label="blending", v_model=("blending",), items=("blendings", list(BLENDINGS)),
                        density="compact", id="blending")
             v3.VSlider(v_if="blending === 'isosurface'", label=("'isovalue ' + Number(isovalue).toFixed(1)",),
