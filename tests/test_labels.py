@@ -371,3 +371,18 @@ def test_the_default_transfer_function_offers_the_label_mode(caplog):
     with caplog.at_level(logging.INFO, logger="warpvol"):
         wv.TransferFunction.default_for(wv.Volume(np.random.default_rng(1).random((8, 8, 8)).astype(np.float32)))
     assert not any("label map" in r.getMessage() for r in caplog.records)
+
+
+def test_a_new_opacity_unit_reaches_the_kernel_and_copies_keep_colours(device):
+    ct, lm, tf, cam = label_scene(4, shape=(10, 10, 10))
+    lm = lm.recolor({1: (0.3, 0.9, 0.2, 0.4)}).hide(3)
+    copy = wv.LabelMap(lm, opacity_unit_distance=7.0)
+    np.testing.assert_array_equal(copy.table, lm.table)
+    assert copy.hidden == lm.hidden and copy.data is lm.data
+    r = wv.Renderer(ct, tf, labels=lm, device=device, interpolation="exact")
+    r.render(cam, width=W, height=H)
+    r.set_labels(copy)
+    got = r.render(cam, width=W, height=H)
+    ref = render_reference(ct, tf, cam, labels=copy, width=W, height=H)
+    _, tie = sampled_labels(copy, cam, min(ct.spacing) / 2)
+    assert_matches(got, ref, tie)

@@ -115,8 +115,9 @@ class LabelMap:
     """A label volume and its per-label colour and opacity.
 
     Args:
-        labels: A :class:`Volume` of integer labels, an integer array indexed (z, y, x), or a
-            path (NIfTI, NRRD, ... through :func:`warpvol.load`). Labels 0 … 65535; 0 is the
+        labels: A :class:`Volume` of integer labels, an integer array indexed (z, y, x), a
+            path (NIfTI, NRRD, ... through :func:`warpvol.load`), or a LabelMap (its data, and its
+            colours, names and hidden labels unless ``colors`` is given). Labels 0 … 65535; 0 is the
             background (transparent unless ``colors`` says otherwise).
         colors: ``None`` (defaults, :func:`default_label_colors`), a :class:`LabelColors`
             (:func:`read_label_colors`), a dict ``{label: (r, g, b[, a])}`` over the defaults,
@@ -153,6 +154,8 @@ class LabelMap:
         present = int(self.volume.data.max()) if self.volume.data.size else 0
         rows = {}
         self.names = dict(names or {})
+        if isinstance(labels, LabelMap) and colors is None:  # a copy keeps the colours and names
+            colors, self.names = labels._colors, {**labels.names, **self.names}
         if isinstance(colors, LabelColors):
             rows, self.names = dict(colors.colors), {**colors.names, **self.names}
         elif isinstance(colors, dict):
@@ -167,7 +170,7 @@ class LabelMap:
         for k, v in rows.items():
             colors_table[k] = v
         self._colors = colors_table
-        self.hidden = frozenset()
+        self.hidden = labels.hidden if isinstance(labels, LabelMap) else frozenset()
 
     # -- derived ------------------------------------------------------------------------------
     @property

@@ -112,6 +112,8 @@ class Layers:
             labels.data.shape == self.labels.data.shape and np.array_equal(labels.data, self.labels.data)))
         if same_data and self._label_table.shape[0] == len(table):
             self._label_table.assign(table)  # in place: the structs and recorded launches still hold it
+            if labels.opacity_unit_distance != self.labels.opacity_unit_distance:
+                self._structs.clear()  # their per-step label opacity exponent
             self.labels = labels
             return True
         self._label_array = wp.array(np.ascontiguousarray(labels.data), dtype=wp.uint16, device=self.device)
