@@ -42,7 +42,8 @@ SHARED = {
 }
 #: Each command's own options (checked by the command's tests, here only required to exist).
 OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors"}, "orbit": {"--output", "--frames", "--fps", "--no-progress"},
-       "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless"}}
+       "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless",
+                "--labels", "--as-labels", "--label-colors"}}
 #: What the commands' own defaults are where the library's are not theirs.
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
 

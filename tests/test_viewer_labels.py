@@ -63,3 +63,21 @@ def test_viewer_takes_a_label_map_alone_or_over_a_volume():
     assert plain.labels is None and plain.app.state.label_items == []
     with pytest.raises(ValueError, match="one channel"):
         wv.Viewer(wv.Channels([ct, ct]), device="cpu")
+
+
+def test_view_command_takes_the_label_options(tmp_path, monkeypatch):
+    from warpvol import cli
+    from warpvol.viewer import cli as view_cli
+
+    seg = np.zeros((8, 8, 8), np.uint8)
+    seg[2:6, 2:6, 2:6] = 3
+    np.save(tmp_path / "seg.npy", seg)
+    np.save(tmp_path / "ct.npy", np.zeros((8, 8, 8), np.int16))
+    served = []
+    monkeypatch.setattr(view_cli, "_serve", lambda viewer, args: served.append(viewer) or 0)
+    base = ["--no-browser", "--device", "cpu"]
+    assert cli.main(["view", str(tmp_path / "seg.npy"), "--as-labels", *base]) == 0
+    assert served[-1].labels is not None and served[-1].labels.labels == (0, 3)
+    assert cli.main(["view", str(tmp_path / "ct.npy"), "--labels", str(tmp_path / "seg.npy"), *base]) == 0
+    assert served[-1].labels is not None and served[-1].volume.data.dtype == np.int16
+    assert served[-1].app.state.label_items[0]["value"] == 3

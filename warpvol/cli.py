@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from . import convert_cli, movie_cli
+from .labels_cli import add_label_arguments, label_scene
 from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
     add_camera_arguments,
     add_loader_arguments,
@@ -45,12 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_render)
     r.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
     r.add_argument("-o", "--output", default="warpvol.png", help="PNG to write (default: warpvol.png)")
-    r.add_argument("--labels", metavar="PATH", default=None,
-                   help="a label volume on the input's grid (NIfTI, NRRD, ...), drawn over it, one colour per label")
-    r.add_argument("--as-labels", action="store_true",
-                   help="draw the input itself as a label map (an integer segmentation)")
-    r.add_argument("--label-colors", metavar="PATH", default=None,
-                   help="label colours: a 3D Slicer .ctbl/.txt, ITK-SNAP label description or FreeSurfer LUT file")
+    add_label_arguments(r)
     add_render_arguments(r)
     add_camera_arguments(r)
     add_loader_arguments(r)
@@ -102,8 +98,7 @@ def _render(args) -> int:
     from .renderer import Renderer  # noqa: PLC0415
 
     volume = load_from_args(args.input or sample_path(), args, progress=True)
-    scene, labels = _label_scene(volume, args)
-    extra = {} if labels is None else {"labels": labels}
+    scene, extra = label_scene(volume, args)  # --labels, --as-labels, --label-colors
     renderer = Renderer(scene, args.preset, device=args.device, settings=settings, **extra)
     camera = Camera.orbit(volume, **angles)
     renderer.render(camera)  # first frame builds the kernel
@@ -117,29 +112,6 @@ def _render(args) -> int:
     print(f"frame time: {ms:.2f} ms ({settings.width}x{settings.height}, {settings.blending}, tf {renderer.tf.name}, "
           f"device {renderer.device}, incl. copy to host)")
     return 0
-
-
-def _label_scene(volume, args):
-    """(what to render, label map or None) for --labels / --as-labels / --label-colors; offers the
-    label mode (a note on stderr) for an integer input with few values drawn without them."""
-    from .labels import LabelMap, looks_like_labels, read_label_colors  # noqa: PLC0415
-
-    colors = read_label_colors(args.label_colors) if args.label_colors else None
-    if args.as_labels and args.labels:
-        raise ValueError("give --as-labels (the input is the label map) or --labels PATH, not both")
-    if args.as_labels:
-        return LabelMap(volume, colors), None
-    if args.labels:
-        from .io import load  # noqa: PLC0415
-
-        seg = load(args.labels, progress=False)
-        return volume, LabelMap(seg, colors)
-    if colors is not None:
-        raise ValueError("--label-colors colours a label map: add --labels PATH or --as-labels")
-    if args.preset is None and looks_like_labels(volume):
-        print("warpvol: note: the input holds few integer values and looks like a label map; --as-labels draws "
-              "one colour per label", file=sys.stderr)
-    return volume, None
 
 
 def _info(args) -> int:

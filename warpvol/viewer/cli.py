@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import webbrowser
 
+from ..labels_cli import add_label_arguments, label_scene
 
 
 def add_subparser(subparsers) -> None:
@@ -21,6 +22,7 @@ def add_subparser(subparsers) -> None:
     v.add_argument("--allow-open", metavar="FOLDER", default=None,
                    help="let the page open scans under FOLDER (default: the page opens no files)")
     v.add_argument("--no-browser", action="store_true", help="print the URL but do not open a browser")
+    add_label_arguments(v)
     v.add_argument("--max-size", type=int, default=None,
                    help="cap frames while moving (and the first still frame) at this many pixels squared "
                         "(default: 1024 on a GPU, 256 on the CPU); frames at rest reach the widget's resolution")
@@ -78,9 +80,10 @@ def run(args) -> int:
     settings = settings_from_args(args)
     angles = camera_from_args(args)
     volume = load_from_args(args.input or sample_path(), args, progress=True)
-    viewer = Viewer(volume, args.preset, device=args.device, max_size=args.max_size,
+    scene, extra = label_scene(volume, args)  # --labels, --as-labels, --label-colors
+    viewer = Viewer(scene, args.preset, device=args.device, max_size=args.max_size,
                     still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
-                    allow_origins=args.allow_origin, settings=settings)
+                    allow_origins=args.allow_origin, settings=settings, **extra)
     if angles:
         viewer.camera = Camera.orbit(volume, **angles)
     return _serve(viewer, args)
