@@ -3,6 +3,8 @@ by a table upload (no new kernel), and offers only the blendings that draw label
 
 from __future__ import annotations
 
+import asyncio
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,12 @@ def test_page_lists_the_labels_and_its_toggle_reaches_the_frame():
     assert [i["value"] for i in items] == [1, 2] and items[0]["title"] == "1 left"
     assert items[1]["props"]["color"] == wv.viewer.state.to_hex(lm.color(2)[:3])
     assert app.state.labels_visible == [1, 2] and app.state.blendings == ["composite"]
-    app._on_labels(labels_visible=[2])
+
+    async def toggle():  # the page's change arrives on the server's event loop, which schedules the frame
+        app._on_labels(labels_visible=[2])
+        await asyncio.sleep(0)
+
+    asyncio.run(toggle())
     assert app.session.labels.hidden == {0, 1} and app.state.error == ""
 
 
