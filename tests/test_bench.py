@@ -5,8 +5,10 @@ Nothing here asserts a timing; only that times were recorded where they can be m
 """
 
 import dataclasses
+import inspect
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +17,7 @@ pytest.importorskip("pyvista")
 pytest.importorskip("matplotlib")
 
 import warpvol as wv  # noqa: E402
-from bench import bench_skip, report, run_gpu, scenes, timing  # noqa: E402
+from bench import bench_skip, common, report, run_gpu, scenes, timing  # noqa: E402
 
 #: Items that may fail in the smoke test (none: every item must run).
 TOLERATED_FAILURES: tuple[str, ...] = ()
@@ -80,6 +82,11 @@ def test_frame_records_and_checks(run_dir):
     assert {"render_batch(N=3) == render", "captured graph == render"} <= {r["check"] for r in checks}
     assert {r["reuse_buffers"] for r in recs if r["kind"] == "throughput"} == {False, True}
     assert all(r["frames"] == 6 and r["fps"] > 0 for r in recs if r["kind"] == "throughput")
+    # the viewer item: its own handlers, in process, at the smoke run's 64² (32² while dragging)
+    (v,) = [r for r in recs if r["kind"] == "viewer"]
+    assert (v["scene"], v["size"], v["interactive_size"]) == ("sample128", 64, 32)
+    assert v["frames"]["drag_ms"] == 6 and v["frames"]["still_ms"] == v["frames"]["tf_edit_ms"] == 2, v["frames"]
+    assert all(v[k] > 0 for k in v if k.startswith("median_")), v
     pv = next(r for r in recs if r["kind"] == "pyvista")
     assert pv["pyvista_ms"] > 0 and pv["ratio"] > 0 and np.isfinite(pv["psnr"])
 
@@ -157,7 +164,8 @@ def test_measure_records_every_part_on_cpu():
     for key in ("frame_ms_all", "kernel_ms_all", "host_ms_all", "launch_ms_all", "copy_ms_all"):
         assert len(m[key]) == 3, key
     assert m["mean_samples"] > 0
-    assert "_launch_kernel" not in vars(r)  # the launch clock left the renderer as it was
+    # the launch clock (Renderer.last_launch_ms) is a part of each frame's host time
+    assert all(0 < launch <= host for launch, host in zip(m["launch_ms_all"], m["host_ms_all"])), m
     assert len({tuple(np.round(c.position, 6)) for c in cams}) == 3  # three distinct orbit positions
 
 
@@ -173,6 +181,25 @@ def test_stacked_volume_for_the_rebuild_target():
 def test_unknown_scene_lists_the_valid_ones():
     with pytest.raises(ValueError, match="phantom512"):
         scenes.load_scene("nope")
+
+
+def test_the_work_table_measures_every_target_once_per_run():
+    from bench import report_targets
+
+    for small in (False, True):
+        table = run_gpu.items(small)
+        names = [i.name for i in table]
+        assert len(set(names)) == len(names), names  # --only and the log tell items apart by name
+        for item in table:  # the full run's arguments fit their functions too (it only runs on a GPU)
+            inspect.signature(item.fn).bind(common.SMALL, **item.args)
+        named = {t for i in table for t in i.targets}
+        assert named == set(report_targets.TARGETS), named ^ set(report_targets.TARGETS)
+    # every --only prefix of the GPU session (bench/gpu_session.sh) picks at least one item
+    script = (Path(run_gpu.__file__).parent / "gpu_session.sh").read_text()
+    prefixes = [p for only in re.findall(r'--only((?: "[^"]+")+)', script) for p in re.findall(r'"([^"]+)"', only)]
+    assert len(prefixes) >= 5, prefixes
+    full = [i.name for i in run_gpu.items(False)]
+    assert all(any(n.startswith(p) for n in full) for p in prefixes), (prefixes, full)
 
 
 def test_deadline_stops_new_items(tmp_path):

@@ -28,6 +28,8 @@ def run_example(script, out, *extra):
 @pytest.mark.slow
 @pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.stem)
 def test_example_runs_headless(script, tmp_path):
+    if script.stem == "distributed_orbit":
+        pytest.importorskip("distributed", reason="needs the distributed extra")
     img = run_example(script, tmp_path / f"{script.stem}.png")
     assert img.std() > 2, "the image is not blank"
 
@@ -68,3 +70,22 @@ def test_channels_example_shows_both_channels(tmp_path):
         r, g, b = tile[..., 0], tile[..., 1], tile[..., 2]
         assert ((g > r + 20) & (g > b + 20)).sum() > 5, "green channel"
         assert ((r > g + 20) & (b > g + 20)).sum() > 5, "magenta channel"
+def test_stream_dicom_converges_and_ends_sharp(tmp_path):
+    """The streamed example (issue #20): its strip ends with the converged frame, reached in at most
+    three frames, and the first frame (the coarsest level only) is not the last."""
+    pytest.importorskip("zarr")
+    script = next(p for p in EXAMPLES if p.stem == "stream_dicom")
+    out = tmp_path / "stream.png"
+    env = dict(os.environ, PYTHONPATH=str(script.parents[1]) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, str(script), "--headless", "--device", "cpu", "--size", str(W), str(H),
+                           "--output", str(out)], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert str(out.resolve()) in proc.stdout
+    frames = int(proc.stdout.split("converged after ")[1].split()[0])
+    assert 1 <= frames <= 3
+    strip = np.asarray(Image.open(out).convert("RGB"), dtype=np.int16)
+    assert strip.shape[1] == frames * W
+    last = strip[:, -W:]
+    assert last.std() > 2
+    if frames > 1:
+        assert np.abs(strip[:, :W] - last).mean() > 0.5

@@ -4,10 +4,12 @@ from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
 from .channels import COMBINES, Channels
 from .labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
+from .drr import DRR, MU_WATER, DetectorCamera, hu_to_mu
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
 from .frame import Frame, FrameStats
+from .grad import render_grad
 from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
@@ -17,6 +19,7 @@ from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
+from .streaming import StreamingRenderer
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
@@ -45,6 +48,7 @@ __all__ = [
     "COMBINES",
     "INTERPOLATIONS",
     "LUT_SIZE",
+    "MU_WATER",
     "MOVIE_FORMATS",
     "PIXELS",
     "PRESETS",
@@ -52,6 +56,8 @@ __all__ = [
     "SUPPORTED_FORMATS",
     "Camera",
     "Channels",
+    "DRR",
+    "DetectorCamera",
     "ComparisonResult",
     "Frame",
     "FrameStats",
@@ -66,6 +72,7 @@ __all__ = [
     "RenderSettings",
     "Renderer",
     "StoreError",
+    "StreamingRenderer",
     "TransferFunction",
     "Volume",
     "anisotropic_distance_maps",
@@ -75,6 +82,7 @@ __all__ = [
     "composite",
     "describe",
     "euclidean_distance_map",
+    "hu_to_mu",
     "load",
     "looks_like_labels",
     "occupancy_map",
@@ -83,6 +91,7 @@ __all__ = [
     "pyvista_render",
     "read_label_colors",
     "render",
+    "render_grad",
     "sample_path",
     "save_ome_zarr",
     "save_png",

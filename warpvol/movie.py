@@ -316,9 +316,15 @@ def _first_line(exc: BaseException) -> str:
 ORBIT_ELEVATION = 15.0
 
 
+def _streams(volume) -> bool:
+    from .streaming.dispatch import streams  # noqa: PLC0415
+
+    return streams(volume, None)
+
+
 def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, azimuth: float = 0.0,
                 elevation: float = ORBIT_ELEVATION, zoom: float = 1.0, device=None, progress: bool = True,
-                settings=None, **setting_kwargs) -> Path:
+                settings=None, client=None, parallel: str = "auto", **setting_kwargs) -> Path:
     """Render one turn of the camera around ``volume`` and write it as a movie; returns the path.
 
     Frames are 8-bit RGB composited on ``background`` (a render setting, black by default;
@@ -342,6 +348,10 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
         progress: Show a tqdm progress bar.
         settings, **setting_kwargs: :class:`RenderSettings` and fields to change (``width``,
             ``height``, ``blending``, ``background``, ``skip``, ...). ``pixel`` is ``"uint8"``.
+        client: A ``distributed.Client``: render on its workers (docs/distributed.md), whole
+            frames per worker when the volume fits one, sort-last otherwise (``parallel``:
+            ``"auto"``, ``"frames"`` or ``"sort-last"``). ``volume`` may then also be an OME-Zarr
+            path or a dask array, which the workers read themselves.
 
     Raises:
         ValueError: Unknown suffix (the valid ones are listed), odd size for a video, bad
@@ -352,6 +362,14 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
     from .renderer import Renderer, check_volume  # noqa: PLC0415
     from .settings import RenderSettings  # noqa: PLC0415
 
+    if client is not None:  # on a Dask cluster: warpvol/distributed/movie.py
+        from .distributed.movie import write_orbit_distributed  # noqa: PLC0415
+
+        return write_orbit_distributed(client, volume, path, tf, frames=frames, fps=fps, azimuth=azimuth,
+                                       elevation=elevation, zoom=zoom, device=device, progress=progress,
+                                       settings=settings, parallel=parallel, **setting_kwargs)
+    if parallel != "auto":
+        raise ValueError(f"parallel={parallel!r} needs a Dask client (client=...)")
     path = check_movie_path(path)
     fps = _check_fps(fps, path.suffix.lower())
     check_frames(frames)
@@ -365,6 +383,11 @@ def write_orbit(volume, path, tf=None, *, frames: int = 120, fps: float = 30, az
             raise ValueError("give tf and device to the Renderer itself, not to write_orbit")
         renderer = volume
         s = renderer.frame_settings(settings, **setting_kwargs)
+    elif _streams(volume):  # a multiscale volume that does not fit in memory: streamed (issue #20)
+        if settings is not None and not isinstance(settings, RenderSettings):
+            raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
+        s = RenderSettings.from_kwargs(settings, **setting_kwargs)
+        renderer = Renderer(volume, tf, device=device, settings=s)
     else:
         volume = as_volume(volume, "write_orbit")  # a path, an array or a grid, as render takes them
         check_volume(volume, "write_orbit")  # before the cameras need its bounds

@@ -109,12 +109,18 @@ class Renderer:
             ``translate``: the same in napari's (z, y, x) order. See :func:`~warpvol.as_volume`.
         **defaults: Setting fields to change in ``settings`` (e.g. ``skip="anisotropic"``,
             ``block_size=2``, ``interpolation="exact"``); see :class:`RenderSettings`.
+        memory_budget: Bytes (or ``"4 GiB"``) of a brick pool: the volume (a
+            :class:`MultiscaleVolume` or OME-Zarr path) is then streamed, and ``Renderer(...)``
+            returns a :class:`~warpvol.streaming.StreamingRenderer`; it also does, with a default
+            budget, for one whose level 0 does not fit in memory (docs/large-volumes.md).
 
     Attributes:
         settings: The default settings of :meth:`render` and :meth:`render_device`.
         stats, depth: Host copies from the last :meth:`render` with ``stats=True`` /
             ``depth=True`` (None otherwise).
         last_tf_update_ms: Time of the last skip-map rebuild after a transfer-function change.
+        last_launch_ms: Host ms of the last :meth:`render_device`'s launch call alone (the bench's
+            launch clock; on the CPU the march runs inside it).
 
     Threads: one Renderer may be shared between threads. Each call holds the renderer's lock
     (a ``threading.RLock``) while it refills the shared ray parameters, rebuilds skip maps and
@@ -131,8 +137,28 @@ class Renderer:
     not per thread).
     """
 
+    #: The label map and channels (:class:`~warpvol.layers.Layers`), None without; a class default
+    #: so that subclasses with their own ``__init__`` (the streamed renderer) have none.
+    layers = None
+
+    def __new__(cls, volume=None, *args, memory_budget=None, **kwargs):
+        # Streaming (issue #20, warpvol/streaming): a MultiscaleVolume that does not fit, or any
+        # memory_budget, gets a StreamingRenderer; everything else is built exactly as before.
+        if cls is Renderer:
+            from .streaming.dispatch import streams  # noqa: PLC0415
+
+            if streams(volume, memory_budget):
+                from .streaming import StreamingRenderer  # noqa: PLC0415
+
+                return super().__new__(StreamingRenderer)
+        return super().__new__(cls)
+
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
-                 spacing=None, origin=None, scale=None, translate=None, labels=None, **defaults):
+                 spacing=None, origin=None, scale=None, translate=None, labels=None, memory_budget=None,
+                 **defaults):
+        if memory_budget is not None:  # (Renderer(...) itself hands such a call to StreamingRenderer)
+            raise ValueError(f"{type(self).__name__} renders in core; memory_budget is for a streamed "
+                             "MultiscaleVolume: call warpvol.Renderer(multiscale, memory_budget=...)")
         volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
         volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
         labels = None if labels is None else as_label_map(labels, volume)  # on the volume's grid
@@ -162,6 +188,7 @@ class Renderer:
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
         self.last_tf_update_ms: float | None = None
+        self.last_launch_ms: float | None = None
         self.tf = None
         self.layers = None if labels is None and channels is None else Layers(volume, labels, channels, self.device)
         self.set_transfer_function(resolve_transfer_function(volume, tf))
@@ -359,7 +386,9 @@ class Renderer:
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
             pp, maps, vol = self._inputs(s, cfg, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp)
+            t0 = time.perf_counter()
             self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
+            self.last_launch_ms = (time.perf_counter() - t0) * 1e3
         return Frame(out, s, stats, depth)
 
     def _launch_kernel(self, cfg, shape, args) -> None:
@@ -471,7 +500,7 @@ class Renderer:
 
 def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None, cmap=None, clim=None,
            opacity=None, opacity_unit_distance: float | None = None, settings: RenderSettings | None = None,
-           spacing=None, origin=None, scale=None, translate=None, **kwargs) -> np.ndarray:
+           spacing=None, origin=None, scale=None, translate=None, memory_budget=None, **kwargs) -> np.ndarray:
     """Render ``volume`` once and return a (height, width, 4) image (see :meth:`Renderer.render`).
 
     ``volume`` is a :class:`Volume`, a path, a NumPy array indexed (z, y, x) or a
@@ -480,8 +509,29 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
     ``tf`` is a :class:`TransferFunction` or preset name; alternatively give PyVista's ``cmap``,
     ``clim``, ``opacity`` and ``opacity_unit_distance``. Other keyword arguments are
     :class:`RenderSettings` fields. For several frames of one volume, keep a :class:`Renderer`.
+    A :class:`MultiscaleVolume` (or OME-Zarr path) whose level 0 does not fit in memory, or any
+    ``memory_budget`` (bytes or ``"4 GiB"``), is rendered streamed until converged (docs/large-volumes.md).
     """
     labels = kwargs.pop("labels", None)
+    from .streaming.dispatch import streams  # noqa: PLC0415  (issue #20: a volume that does not fit streams)
+
+    if streams(volume, memory_budget):
+        if labels is not None:
+            raise ValueError("a streamed volume takes no label map yet; render the label map with an in-core volume")
+        placed = sorted(k for k, v in dict(spacing=spacing, origin=origin, scale=scale, translate=translate).items()
+                        if v is not None)
+        if placed:
+            raise ValueError(f"{', '.join(placed)} cannot be given with a multiscale volume: it carries its own geometry")
+        s = RenderSettings.from_kwargs(settings, **kwargs)
+        pyvista_style = any(v is not None for v in (cmap, clim, opacity, opacity_unit_distance))
+        r = Renderer(volume, None if pyvista_style else tf, device=device, settings=s, memory_budget=memory_budget)
+        try:
+            if pyvista_style:
+                r.set_transfer_function(resolve_transfer_function(r._proxy, tf, cmap, clim, opacity,
+                                                                  opacity_unit_distance))
+            return r.render(camera)
+        finally:
+            r.close()
     volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
     volume = as_volume(volume, "render", spacing=spacing, origin=origin, scale=scale, translate=translate)
     check_volume(volume, "render")  # before the default transfer function scans the values

@@ -43,6 +43,8 @@ class RenderConfig:
             ``"nearest"`` or ``"smooth"``; ``""`` for none.
         channels: Channels read per sample (:class:`warpvol.Channels`), 1 to 4.
         combine: How channels combine (:data:`warpvol.channels.COMBINES`); ``""`` for one channel.
+        slab: Render one slab of a sort-last decomposition (:mod:`warpvol.march.slab`): the
+            volume argument is a sub-array with its owned box; exact interpolation, no skipping.
     """
 
     blending: str = "composite"
@@ -56,6 +58,7 @@ class RenderConfig:
     depth: bool = False
     output: str = "float32"
     batched: bool = False
+    slab: bool = False
     # -- scene layers (warpvol/layers.py): at their defaults a kernel holds none of their code
     labels: str = ""
     channels: int = 1
@@ -69,6 +72,9 @@ class RenderConfig:
         # Features a blend mode cannot use are switched off, so one scene never builds two
         # kernels that differ only in dead code.
         mode = BLEND_MODES[self.blending]
+        if self.slab and (self.interpolation != "exact" or self.skip != "none" or self.batched):
+            raise ValueError(f"a slab render samples with interpolation='exact', skip='none' and one camera, got "
+                             f"interpolation={self.interpolation!r}, skip={self.skip!r}, batched={self.batched}")
         for flag, allowed in (("shade", mode.lit), ("gradient_opacity", mode.gradient_opacity),
                               ("early_termination", mode.early_termination), ("depth", mode.depth)):
             if not allowed:
@@ -98,6 +104,8 @@ class RenderConfig:
         out += [m.code_path for name, m in BLEND_MODES.items() if name != self.blending]
         if not self.batched:
             out.append("camera batches")
+        if not self.slab:
+            out.append("slab clipping")
         out.append("exact trilinear" if self.interpolation == "texture" else "texture sampling")
         if SKIP_MODES[self.skip].build is None:
             out.append("skip maps")

@@ -21,6 +21,7 @@ from .params import PropertyParams, RayParams
 from .rays import ray_setup
 from .sampling import central_difference, corrected_alpha, index_to_world_gradient, lut_rgba, texture_value, trilinear
 from .skipping import block_exit_steps, block_index
+from .slab import SlabVolume, slab_range, slab_trilinear
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,10 @@ class Parts:
     channel_values: object = None
     fold: object = None
 
+    def __post_init__(self):
+        if self.classify is None:  # the table's (a kernel built elsewhere, e.g. the streamed one, needs no layers)
+            object.__setattr__(self, "classify", plain_classify(self.VolT))
+
 
 @wp.func
 def table_classify(v: float, p: wp.vec3, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
@@ -47,9 +52,25 @@ def table_classify(v: float, p: wp.vec3, pp: PropertyParams, lut: wp.array(dtype
     return wp.vec4(rgba[0], rgba[1], rgba[2], corrected_alpha(rgba[3], pp.opacity_exponent))
 
 
+def plain_classify(VolT):
+    """``classify`` of a scene without layers: the transfer function's colour and corrected opacity."""
+
+    @wp.func
+    def classify(v: float, p: wp.vec3, vol: VolT, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
+        return table_classify(v, p, pp, lut)
+
+    return classify
+
+
 def _sampling(cfg: RenderConfig):
     """The volume argument type and ``value``/``gradient`` funcs for the interpolation."""
-    if cfg.interpolation == "exact":
+    if cfg.slab:  # one part of the volume, sampled at global indices (march/slab.py)
+        VolT = SlabVolume
+
+        @wp.func
+        def value(vol: VolT, p: wp.vec3, pp: PropertyParams) -> float:
+            return slab_trilinear(vol, p)
+    elif cfg.interpolation == "exact":
         VolT = wp.array3d(dtype=wp.float32)
 
         @wp.func
@@ -75,15 +96,11 @@ def _sampling(cfg: RenderConfig):
         )
         return index_to_world_gradient(gi, pp)
 
-    @wp.func
-    def classify(v: float, p: wp.vec3, vol: VolT, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
-        return table_classify(v, p, pp, lut)
-
     if cfg.labels or cfg.channels > 1:  # a label map or channels in the ray (warpvol/layers.py)
         from .layers import layer_parts  # noqa: PLC0415
 
         return Parts(cfg, **layer_parts(cfg, Parts(cfg, VolT, value, gradient)))
-    return Parts(cfg, VolT, value, gradient, classify)
+    return Parts(cfg, VolT, value, gradient)
 
 
 @wp.func
@@ -146,6 +163,9 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
             state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
             jit = wp.float64(wp.randf(state))
         p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
+        i_first = int(0)
+        if wp.static(cfg.slab):  # only the lattice steps this slab owns (march/slab.py)
+            i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
         st = wp.static(bf.init)()
         ctx = int(0)
         if wp.static(skipping):
@@ -154,7 +174,7 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         n_lookups = int(0)
         n_steps = int(0)
         next_lookup = int(0)  # lattice index of the next skip-map lookup
-        i = int(0)
+        i = i_first
         while i < n:
             p = p0 + dstep * float(i)
             if wp.static(stats_on):
