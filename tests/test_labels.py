@@ -386,3 +386,19 @@ def test_a_new_opacity_unit_reaches_the_kernel_and_copies_keep_colours(device):
     ref = render_reference(ct, tf, cam, labels=copy, width=W, height=H)
     _, tie = sampled_labels(copy, cam, min(ct.spacing) / 2)
     assert_matches(got, ref, tie)
+
+
+def test_labels_with_a_clip_plane_and_a_mesh_match_reference(device):
+    """The scene features of issue #23 together: a label map over a CT, cut by a plane, with an
+    opaque tetrahedron inside, against the float64 reference (which clips and meshes its own way)."""
+    ct, lm, tf, cam = label_scene(1)
+    c = np.asarray(ct.center)
+    mesh = wv.Mesh(c + np.array([[0, 0, 0], [3, 0, 0], [0, 3, 0], [0, 0, 3.0]]),
+                   np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]), color=(1, 1, 0))
+    kw = dict(width=W, height=H, clip_planes=[(tuple(c), (-1, 0.2, 0))], meshes=[mesh])
+    ref = render_reference(ct, tf, cam, labels=lm, **kw)
+    got = wv.render(ct, tf, cam, labels=lm, device=device, interpolation="exact", **kw)
+    _, tie = sampled_labels(lm, cam, min(ct.spacing) / 2)
+    assert_matches(got, ref, tie)
+    plain = render_reference(ct, tf, cam, labels=lm, width=W, height=H)
+    assert np.abs(plain - ref).max() > 0.1, "the plane and the mesh change the picture"

@@ -5,6 +5,7 @@ from .camera import Camera, orbit_cameras
 from .channels import COMBINES, Channels
 from .labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
 from .drr import DRR, MU_WATER, DetectorCamera, hu_to_mu
+from .clip import ClipPlane, CropBox
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
@@ -14,10 +15,12 @@ from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
 from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
+from .mesh import Mesh
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
+from .slices import SlicePlane, slice, slice_plane  # noqa: A004  (wv.slice, as the issue asks)
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
 from .streaming import StreamingRenderer
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
@@ -58,7 +61,9 @@ __all__ = [
     "Channels",
     "DRR",
     "DetectorCamera",
+    "ClipPlane",
     "ComparisonResult",
+    "CropBox",
     "Frame",
     "FrameStats",
     "GeometryError",
@@ -66,11 +71,13 @@ __all__ = [
     "LabelMap",
     "Level",
     "Lighting",
+    "Mesh",
     "MultiscaleVolume",
     "PyVistaRenderer",
     "RenderConfig",
     "RenderSettings",
     "Renderer",
+    "SlicePlane",
     "StoreError",
     "StreamingRenderer",
     "TransferFunction",
@@ -96,6 +103,8 @@ __all__ = [
     "save_ome_zarr",
     "save_png",
     "show",
+    "slice",
+    "slice_plane",
     "to_uint8",
     "write_movie",
     "write_orbit",

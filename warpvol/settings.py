@@ -24,7 +24,9 @@ import numpy as np
 from . import limits
 from .conventions import (DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_BLOCK_SIZE, MAX_ISOVALUES,
                           MIN_BLOCK_SIZE, default_step)
+from .clip import clip_planes_from, crop_box_from
 from .march.config import PIXELS, check_choice
+from .mesh import meshes_from
 from .modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
 __all__ = ["PIXELS", "Appearance", "Lighting", "Output", "RenderSettings", "Skipping"]
@@ -131,6 +133,12 @@ class RenderSettings:
         lod_factor: Streamed volumes only (issue #20): a sample is drawn from the coarsest level
             whose voxels are at most ``lod_factor`` times the pixel footprint at its depth; 0 is
             always level 0 (full resolution), larger is coarser and faster. In-core frames ignore it.
+        clip_planes: Up to 6 :class:`~warpvol.ClipPlane`\\ s or ``(point, normal)`` pairs, world
+            mm; each keeps the half-space its normal points into (docs/scene.md).
+        crop_box: A :class:`~warpvol.CropBox` (axis-aligned or oriented) or world bounds
+            ``(xmin, xmax, ymin, ymax, zmin, zmax)`` mm; only what lies inside is drawn.
+        meshes: Opaque :class:`~warpvol.Mesh`\\ es (or ``pyvista.PolyData``) inside the volume: rays
+            stop at them and the volume is composited over their shaded colour (docs/scene.md).
 
     ``dtype=`` is the name ``pixel`` had before 0.3 (it also named the raw-file, volume and Warp
     types): still taken, with a DeprecationWarning, until 0.4.
@@ -160,6 +168,9 @@ class RenderSettings:
     depth: bool = False
     max_samples: int = DEFAULT_MAX_SAMPLES
     lod_factor: float = 1.0  # streaming (warpvol/streaming): not part of config(), appearance or skipping
+    clip_planes: tuple = ()
+    crop_box: object = None
+    meshes: tuple = ()
 
     def __post_init__(self):
         w = limits.int32("width", self.width, lo=1)
@@ -193,6 +204,9 @@ class RenderSettings:
         _set(self, "gradient_opacity", _optional_pair("gradient_opacity", self.gradient_opacity, ordered="<"))
         _set(self, "background", _background(self.background))
         self._check_isovalue()
+        _set(self, "clip_planes", clip_planes_from(self.clip_planes))  # warpvol/clip.py
+        _set(self, "crop_box", crop_box_from(self.crop_box))
+        _set(self, "meshes", meshes_from(self.meshes))  # warpvol/mesh.py
         # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
         w, h, fix = self.width, self.height, "use a smaller width"
         limits.check_strides(f"a {w}x{h} {self.pixel} frame", (h, w), self.pixel_bytes, fix)
@@ -307,6 +321,11 @@ class RenderSettings:
         """The concrete skip mode: ``"auto"`` resolved by the blend mode's measured choice."""
         return self.mode.auto_skip if self.skip == "auto" else self.skip
 
+    @property
+    def clipping(self) -> tuple:
+        """``(clip_planes, crop_box)``: what the ray parameters' clip values are made of."""
+        return (self.clip_planes, self.crop_box)
+
     def step_for(self, spacing) -> float:
         """The step in mm for a volume of this spacing (x, y, z) mm."""
         return default_step(spacing) if self.step is None else self.step
@@ -330,6 +349,9 @@ class RenderSettings:
             stats=self.stats,
             depth=self.depth,
             output=self.pixel,
+            clip_planes=len(self.clip_planes),
+            crop_box=self.crop_box is not None,
+            meshes=bool(self.meshes),
         )
 
 

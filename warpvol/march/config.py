@@ -45,6 +45,9 @@ class RenderConfig:
         combine: How channels combine (:data:`warpvol.channels.COMBINES`); ``""`` for one channel.
         slab: Render one slab of a sort-last decomposition (:mod:`warpvol.march.slab`): the
             volume argument is a sub-array with its owned box; exact interpolation, no skipping.
+        clip_planes: How many clip planes cut the rays (0..6; their values are ray parameters).
+        crop_box: A crop box cuts the rays (its values are ray parameters).
+        meshes: Opaque meshes end the rays and lie under the volume (warpvol/mesh.py).
     """
 
     blending: str = "composite"
@@ -59,6 +62,9 @@ class RenderConfig:
     output: str = "float32"
     batched: bool = False
     slab: bool = False
+    clip_planes: int = 0
+    crop_box: bool = False
+    meshes: bool = False
     # -- scene layers (warpvol/layers.py): at their defaults a kernel holds none of their code
     labels: str = ""
     channels: int = 1
@@ -115,6 +121,12 @@ class RenderConfig:
             if not getattr(self, flag):
                 out.append(name)
         out.append("8-bit encoding" if self.output == "float32" else "float32 output")
+        if self.clip_planes == 0:
+            out.append("clip planes")
+        if not self.crop_box:
+            out.append("crop box")
+        if not self.meshes:
+            out.append("meshes")
         if not self.labels:
             out.append("label maps")
         if self.channels == 1:
