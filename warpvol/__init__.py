@@ -2,6 +2,8 @@
 
 from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
+from .channels import COMBINES, Channels
+from .labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
 from .drr import DRR, MU_WATER, DetectorCamera, hu_to_mu
 from .clip import ClipPlane, CropBox
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
@@ -46,6 +48,7 @@ def __getattr__(name):
 
 __all__ = [
     "BLENDINGS",
+    "COMBINES",
     "INTERPOLATIONS",
     "LUT_SIZE",
     "MU_WATER",
@@ -55,6 +58,7 @@ __all__ = [
     "SKIPS",
     "SUPPORTED_FORMATS",
     "Camera",
+    "Channels",
     "DRR",
     "DetectorCamera",
     "ClipPlane",
@@ -63,6 +67,8 @@ __all__ = [
     "Frame",
     "FrameStats",
     "GeometryError",
+    "LabelColors",
+    "LabelMap",
     "Level",
     "Lighting",
     "Mesh",
@@ -85,10 +91,12 @@ __all__ = [
     "euclidean_distance_map",
     "hu_to_mu",
     "load",
+    "looks_like_labels",
     "occupancy_map",
     "open_multiscale",
     "orbit_cameras",
     "pyvista_render",
+    "read_label_colors",
     "render",
     "render_grad",
     "sample_path",

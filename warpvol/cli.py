@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from . import convert_cli, movie_cli
+from .labels_cli import add_label_arguments, label_scene
 from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
     add_camera_arguments,
     add_loader_arguments,
@@ -45,6 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_render)
     r.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
     r.add_argument("-o", "--output", default="warpvol.png", help="PNG to write (default: warpvol.png)")
+    add_label_arguments(r)
     add_render_arguments(r)
     add_camera_arguments(r)
     add_loader_arguments(r)
@@ -96,7 +98,8 @@ def _render(args) -> int:
     from .renderer import Renderer  # noqa: PLC0415
 
     volume = load_from_args(args.input or sample_path(), args, progress=True)
-    renderer = Renderer(volume, args.preset, device=args.device, settings=settings)
+    scene, extra = label_scene(volume, args)  # --labels, --as-labels, --label-colors
+    renderer = Renderer(scene, args.preset, device=args.device, settings=settings, **extra)
     camera = Camera.orbit(volume, **angles)
     renderer.render(camera)  # first frame builds the kernel
     wp.synchronize_device(renderer.device)

@@ -25,6 +25,7 @@ import numpy as np
 
 from .camera import Camera
 from .conventions import GRADIENT_NOISE, index_box
+from .labels import scene_inputs
 from .modes.registry import BLEND_MODES
 from .settings import RenderSettings
 from .transfer import TransferFunction
@@ -268,7 +269,7 @@ class RayMarch:
     """
 
     def __init__(self, volume: Volume, tf: TransferFunction, camera: Camera, s: RenderSettings, jitter=None,
-                 t_max=None):
+                 t_max=None, *, labels=None, channels=None):
         self.step = s.step_for(volume.spacing)
         self.p0, self.dstep, self.n, self.view = ray_samples(volume, camera, s.width, s.height, self.step, jitter,
                                                              s.clipping, t_max)
@@ -280,6 +281,12 @@ class RayMarch:
         self._m = volume.world_to_index[:3, :3]
         # The kernels hold the window in float32: a voxel at a float32-rounded edge stays inside it.
         self.window = tuple(float(np.float32(w)) for w in (tf.domain if s.window is None else s.window))
+        # Scene layers: a label map (warpvol.LabelMap) and channels 1 … 3 (warpvol.Channels).
+        self.labels = labels
+        self.channel_data = [] if channels is None else [np.ascontiguousarray(v.data) for v in channels.volumes[1:]]
+        self.channel_tfs = [] if channels is None else list(channels.tfs[1:])
+        self.combine = None if channels is None else channels.combine
+        self.channels = 1 + len(self.channel_data)
 
     def positions(self, i: int, live) -> np.ndarray:
         """(k, 3) index positions of sample ``i`` of the rays where ``live`` (H, W) is True."""
@@ -296,6 +303,48 @@ class RayMarch:
     def corrected(self, alpha) -> np.ndarray:
         """Opacity over one step: ``1 - (1 - alpha) ** (step / opacity_unit_distance)``."""
         return _corrected(alpha, self.step / self.tf.opacity_unit_distance)
+
+    def classify(self, p) -> np.ndarray:
+        """(k, 4) colour (straight RGB) and step-corrected opacity of the samples at ``p``: the
+        table's, or the channels' combined and the label map's over them (:mod:`warpvol.labels`)."""
+        rgba = self.rgba(self.value(p))
+        a = self.corrected(rgba[..., 3])
+        if self.channels == 1 and self.labels is None:
+            return np.concatenate([rgba[..., :3], a[..., None]], axis=-1)
+        P, A = rgba[..., :3] * a[..., None], a
+        for data, tf in zip(self.channel_data, self.channel_tfs):
+            ck = evaluate(tf, trilinear(data, p))
+            ak = _corrected(ck[..., 3], self.step / tf.opacity_unit_distance)
+            P, A = _fold(self.combine, P, A, ck[..., :3] * ak[..., None], ak)
+        if self.labels is not None:
+            pick = _smooth_label if self.labels.sampling == "smooth" else _nearest
+            cl = self.labels.table[pick(self.labels.data, p)]
+            al = _corrected(cl[..., 3], self.step / self.labels.opacity_unit_distance)
+            P, A = cl[..., :3] * al[..., None] + (1.0 - al[..., None]) * P, al + (1.0 - al) * A
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rgb = np.where(A[..., None] > 0, P / A[..., None], 0.0)
+        return np.concatenate([rgb, A[..., None]], axis=-1)
+
+    def channel_projection(self, largest: bool) -> np.ndarray:
+        """(H, W, 4) maximum (``largest``) or minimum projection of each channel through its own
+        table and window (the settings' for channel 0, its table's domain for the others), combined."""
+        datas, tfs = [self.data] + self.channel_data, [self.tf] + self.channel_tfs
+        acc = np.full((len(datas),) + self.shape, -np.inf if largest else np.inf)
+        for i in range(self.steps):
+            live = i < self.n
+            p = self.positions(i, live)
+            for k, data in enumerate(datas):
+                v = trilinear(data, p)
+                acc[k][live] = np.maximum(acc[k][live], v) if largest else np.minimum(acc[k][live], v)
+        hit = self.n > 0
+        P, A = np.zeros(self.shape + (3,)), np.zeros(self.shape)
+        for k, tf in enumerate(tfs):
+            lo, hi = self.window if k == 0 else tuple(float(np.float32(w)) for w in tf.domain)
+            v = np.maximum(acc[k], lo) if largest else np.minimum(acc[k], hi)
+            rgba = evaluate(tf, np.where(hit, v, lo))
+            a = np.clip(rgba[..., 3], 0.0, 1.0) * hit
+            P, A = _fold(self.combine, P, A, rgba[..., :3] * a[..., None], a)
+        return np.concatenate([P, A[..., None]], axis=-1)
 
     def gradient(self, p) -> np.ndarray:
         """World-space gradient per mm at index positions ``p`` (central differences)."""
@@ -314,8 +363,48 @@ class RayMarch:
         return out
 
 
+def _fold(combine, P, A, p, a):
+    """One more channel's premultiplied colour ``p`` and opacity ``a`` into (P, A) (warpvol.channels)."""
+    if combine == "additive":
+        return P + p, 1.0 - (1.0 - A) * (1.0 - a)
+    if combine == "over":
+        return P + (1.0 - A)[..., None] * p, A + (1.0 - A) * a
+    return np.maximum(P, p), np.maximum(A, a)
+
+
+def _smooth_label(data, p):
+    """Per position: the label with the largest trilinear weight among the 8 voxels around it,
+    ties to the smaller label; positions clamped as :func:`trilinear`'s."""
+    nz, ny, nx = data.shape
+    p = p.reshape(-1, 3)
+    base, frac = [], []
+    for a, n in enumerate((nx, ny, nz)):
+        x = np.clip(p[:, a], 0.0, n - 1.0)
+        i0 = np.minimum(np.floor(x).astype(np.int64), max(n - 2, 0))
+        base.append((i0, n))
+        frac.append(x - i0)
+    labs, ws = [], []
+    for c in range(8):
+        d = [(c >> a) & 1 for a in range(3)]
+        i = [np.minimum(base[a][0] + d[a], base[a][1] - 1) for a in range(3)]
+        labs.append(data[i[2], i[1], i[0]].astype(np.int64))
+        ws.append(np.prod([frac[a] if d[a] else 1.0 - frac[a] for a in range(3)], axis=0))
+    labs, ws = np.stack(labs), np.stack(ws)  # (8, k)
+    totals = np.stack([np.sum(ws * (labs == labs[c]), axis=0) for c in range(8)])
+    # Largest total, then the smallest label: sort key total desc, label asc.
+    best = np.lexsort((labs, -totals), axis=0)[0]
+    return labs[best, np.arange(labs.shape[1])]
+
+
+def _nearest(data, p):
+    """Values of the voxels nearest index positions ``p`` (..., 3) = (x, y, z): round half up, clamped."""
+    idx = [np.clip(np.floor(p[..., a] + 0.5).astype(np.int64), 0, n - 1)
+           for a, n in enumerate(data.shape[::-1])]
+    return data[idx[2], idx[1], idx[0]]
+
+
 def render_reference(volume: Volume, tf: TransferFunction | None = None, camera: Camera | None = None,
-                     settings: RenderSettings | None = None, *, jitter=None, **kwargs) -> np.ndarray:
+                     settings: RenderSettings | None = None, *, jitter=None, labels=None, **kwargs) -> np.ndarray:
     """Reference render of ``volume``: (height, width, 4) float64 premultiplied RGBA.
 
     Args:
@@ -330,6 +419,9 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
         jitter: (height, width) lattice offsets in [0, 1) (see
             :func:`warpvol.march.jitter_offsets` for a jittered kernel's); needed when the
             settings ask for ``jitter``. A bool is taken as the ``jitter`` setting.
+        labels: A :class:`~warpvol.LabelMap` (or integer array on the volume's grid) drawn over
+            the volume; ``volume`` may also be a LabelMap (labels alone) or a
+            :class:`~warpvol.Channels`.
 
     Settings that only change how the kernels reach the image or encode it (``interpolation``,
     ``skip``, ``block_size``, ``pixel``, ``background``, ``stats``, ``depth``,
@@ -348,14 +440,19 @@ def render_reference(volume: Volume, tf: TransferFunction | None = None, camera:
                          "jitter=warpvol.march.jitter_offsets(seed, height, width)")
     if jitter is not None and np.shape(jitter) != shape:
         raise ValueError(f"jitter must be an array of shape (height, width) = {shape}, got {np.shape(jitter)}")
+    volume, tf, labels, channels = scene_inputs(volume, tf, labels)
     if tf is None:
         tf = TransferFunction.default_for(volume)
     elif isinstance(tf, str):
         tf = TransferFunction.preset(tf, value_range=volume.value_range)
     camera = Camera.orbit(volume) if camera is None else camera
+    mode = BLEND_MODES[s.blending]
+    if (labels is not None and not mode.labels) or (channels is not None and not mode.channels):
+        what = "a label map" if labels is not None and not mode.labels else "channels"
+        raise ValueError(f"blending={s.blending!r} cannot draw {what}")
     if not s.meshes:
-        return BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter), s)
+        return mode.reference(RayMarch(volume, tf, camera, s, jitter, labels=labels, channels=channels), s)
     # Meshes: the rays end at the nearest triangle and the volume's pixel lies over its colour.
     t_mesh, under = mesh_hits(*camera.rays(s.width, s.height), s.meshes, camera.parallel_projection, s.lighting)
-    img = BLEND_MODES[s.blending].reference(RayMarch(volume, tf, camera, s, jitter, t_mesh), s)
+    img = mode.reference(RayMarch(volume, tf, camera, s, jitter, t_mesh, labels=labels, channels=channels), s)
     return img + (1.0 - img[..., 3:]) * under
