@@ -431,13 +431,18 @@ def test_render_error_is_reported_and_the_next_frame_works(app, monkeypatch):
     monkeypatch.setattr(frames, "render_frame", flaky)
     pushed = []
 
+    async def until(condition, seconds=60.0):  # a busy 2-core machine renders slowly: wait for the event
+        t0 = time.monotonic()
+        while not condition() and time.monotonic() - t0 < seconds:
+            await asyncio.sleep(0.05)
+
     async def scenario():
         app.scheduler.set_push_callback(lambda c, m: pushed.append(m))
         app.scheduler.schedule_render()
-        await asyncio.sleep(0.5)
+        await until(lambda: "render failed" in app.state.error)
         assert "render failed: device lost" in app.state.error and not pushed
         app.scheduler.schedule_render()
-        await asyncio.sleep(1.0)
+        await until(lambda: any(m.get("quality") == 100 for m in pushed))
         await app.scheduler.close()
 
     asyncio.run(scenario())
@@ -665,14 +670,18 @@ def test_annotations_follow_the_camera_and_the_transfer_function(app):
                                                                                    * (10 if "cm" in st.scale_label else 1),
                                                                                    rel=1e-4)  # rounded for the page
     session.camera = wv.Camera.orbit(session.volume, azimuth=90)
-    app._on_frame({})
+
+    async def on_loop(fn, *args):  # the page's handlers run on the server's event loop
+        fn(*args)
+
+    asyncio.run(on_loop(app._on_frame, {}))
     side = {a["label"]: a for a in st.triad}
     assert abs(side["L"]["dx"]) < 1e-6 and abs(abs(side["P"]["dx"]) - 1) < 1e-6  # turned: P now across
     before = st.cbar_color
     from warpvol.viewer.state import tf_to_nodes
 
     color, opacity = tf_to_nodes(_over_data_for(app))
-    app._on_nodes([[color[0][0], [1.0, 0.0, 0.0]], *color[1:]], opacity)
+    asyncio.run(on_loop(app._on_nodes, [[color[0][0], [1.0, 0.0, 0.0]], *color[1:]], opacity))
     assert st.cbar_color != before and st.cbar_color.startswith("linear-gradient(to right, rgba(255,0,0,")
 
 
