@@ -46,6 +46,38 @@ def test_module_pose_gradients(output):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7 * np.abs(want).max())
 
 
+def test_module_diffdrr_frame():
+    """frame="diffdrr": DiffDRR's pose numbers give from_diffdrr's camera (held to DiffDRR's own rays in
+    test_drr_diffdrr_frame.py), and the gradient w.r.t. them is central differences of the float64 reference."""
+    from warpvol.drr import from_diffdrr  # noqa: PLC0415
+
+    rng = np.random.default_rng(3)
+    v, kw = make(rng)
+    geo = dict(sdd=120.0, height=12, width=14, delx=2.4, dely=2.0, x0=1.5, y0=-2.0)
+    m = wvt.DRR(v.astype(np.float32), frame="diffdrr", **geo, **kw)
+    r = m.renderer
+    rot = torch.tensor([[0.2, -0.3, 0.1]], dtype=torch.float64, requires_grad=True)
+    trans = torch.tensor([[1.0, 60.0, -0.5]], dtype=torch.float64, requires_grad=True)
+    img = m(rot, trans, parameterization="euler_angles", convention="ZXY")
+    w = rng.normal(size=(12, 14))
+    (img[0, 0] * torch.tensor(w, dtype=torch.float32)).sum().backward()
+
+    def ref(p):
+        cam = from_diffdrr(p[:3], p[3:], center=r.volume.center, **geo)
+        return drr_reference(v, cam, r.step, r.volume.world_to_index, r.volume.origin)
+
+    p0 = np.concatenate([rot[0].detach().numpy(), trans[0].detach().numpy()])
+    np.testing.assert_allclose(img[0, 0].detach().numpy(), ref(p0), rtol=1e-5, atol=1e-6)
+    h = np.array([1e-8] * 3 + [1e-7] * 3)  # as test_drr.py: small enough that no sample crosses a voxel plane
+    fd = np.array([((ref(p0 + h[j] * e) - ref(p0 - h[j] * e)) * w).sum() / (2 * h[j]) for j, e in enumerate(np.eye(6))])
+    got = np.concatenate([rot.grad[0].numpy(), trans.grad[0].numpy()])
+    np.testing.assert_allclose(got, fd, atol=1e-3 * np.abs(fd).max())
+    with pytest.raises(ValueError, match="frame='diffdrr' has DiffDRR's cone beam"):
+        wvt.DRR(v.astype(np.float32), frame="diffdrr", pivot=60.0, **geo, **kw)
+    with pytest.raises(ValueError, match="frame must be"):
+        wvt.DRR(v.astype(np.float32), frame="itk", **geo, **kw)
+
+
 def test_volume_gradient_through_torch():
     rng = np.random.default_rng(1)
     v, kw = make(rng, skip="none")

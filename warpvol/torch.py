@@ -18,11 +18,13 @@ the kernels' parameters.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import warp as wp
 
 from .drr import DRR as _DRR
 from .drr import DetectorCamera
+from .drr.diffdrr import frame_matrix, from_diffdrr
 
 __all__ = ["DRR", "composite_tf", "drr", "euler_zxy"]
 
@@ -111,6 +113,13 @@ class DRR(torch.nn.Module):
         volume: A :class:`warpvol.Volume` (or a path or array; HU unless ``units="mu"``).
         sdd, height, delx, width, dely, x0, y0: As :class:`warpvol.DetectorCamera` (DiffDRR's names).
         parallel, pivot: As :class:`warpvol.DetectorCamera`.
+        frame: ``"warpvol"`` (default): poses as :class:`warpvol.DetectorCamera` takes them
+            (``x = R (p - pivot e_z) + t``, rows towards camera +y). ``"diffdrr"``: the same
+            numbers as DiffDRR's ``DRR(...)`` with those arguments takes, and the same picture
+            (:func:`warpvol.drr.from_diffdrr`: ``x = R (A p + t)`` about DiffDRR's origin, the
+            volume's centre; ``x0``, ``y0`` and the pixel axes as DiffDRR has them).
+        orientation, reverse_x_axis: With ``frame="diffdrr"``: DiffDRR's ``read(...,
+            orientation=)`` and ``DRR(..., reverse_x_axis=)``.
         **kwargs: For :class:`warpvol.DRR` (``units``, ``mu_water``, ``step``, ``skip``,
             ``output``, ``device``, ``spacing``, ...).
 
@@ -122,9 +131,22 @@ class DRR(torch.nn.Module):
 
     def __init__(self, volume, sdd: float, height: int, delx: float, width: int | None = None,
                  dely: float | None = None, x0: float = 0.0, y0: float = 0.0, parallel: bool = False,
-                 pivot: float = 0.0, **kwargs):
+                 pivot: float = 0.0, frame: str = "warpvol", orientation="AP", reverse_x_axis: bool = True,
+                 **kwargs):
         super().__init__()
+        if frame not in ("warpvol", "diffdrr"):
+            raise ValueError(f"frame must be 'warpvol' or 'diffdrr', got {frame!r}")
         self.renderer = _DRR(volume, **kwargs)
+        self.frame, self._frame, self._center = frame, None, None
+        if frame == "diffdrr":
+            if pivot != 0.0 or parallel:
+                raise ValueError("frame='diffdrr' has DiffDRR's cone beam and pose about the source: leave pivot=0 "
+                                 "and parallel=False (or use frame='warpvol')")
+            cam = from_diffdrr((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), sdd=sdd, height=height, delx=delx, width=width,
+                               dely=dely, x0=x0, y0=y0, orientation=orientation, reverse_x_axis=reverse_x_axis)
+            x0, y0 = cam.x0, cam.y0
+            self._frame = torch.from_numpy(frame_matrix(orientation, reverse_x_axis))
+            self._center = torch.from_numpy(np.asarray(self.renderer.volume.center, dtype=np.float64))
         self.camera = DetectorCamera(sdd=sdd, height=height, delx=delx, width=width, dely=dely, x0=x0, y0=y0,
                                      parallel=parallel, pivot=pivot)
 
@@ -141,6 +163,9 @@ class DRR(torch.nn.Module):
         t = translations.reshape(-1, 3)
         if t.shape[0] != R.shape[0]:
             raise ValueError(f"{R.shape[0]} rotations but {t.shape[0]} translations")
+        if self._frame is not None:  # DiffDRR's x = R (A M q + t) + centre, warpvol's q: R_w = R A M, t_w = R t + c
+            t = (R @ t.to(R.dtype).unsqueeze(-1)).squeeze(-1) + self._center.to(R)
+            R = R @ self._frame.to(R)
         cams = [self.camera] * R.shape[0]
         return drr(self.renderer, cams, R, t.to(R.dtype), mu).unsqueeze(1)
 
