@@ -2,17 +2,27 @@
 
     python -m bench.bench_drr --device cuda:0 --out bench/results/drr-h100      # GPU, 512² of phantom512
     python -m bench.bench_drr --device cpu --small --out /tmp/drr-smoke          # CPU smoke test
+    python -m bench.bench_drr --device cpu --size 128 --repeats 3 --isolate --scene sample128 --out ...
 
 Rows: (library, settings, batch, detector): median ms of a forward DRR and of forward + backward
-w.r.t. the pose, and peak device memory during forward + backward (warpvol: Warp's mempool high
-water mark; DiffDRR: torch.cuda.max_memory_allocated; None on CPU). DiffDRR rows come only where
-``import diffdrr`` works (its default renderer, siddon, and trilinear, its faster documented one);
-otherwise the meta says why. Nothing here asserts timings.
+w.r.t. the pose, and peak memory during forward + backward (GPU: warpvol's Warp mempool high-water
+mark, DiffDRR's torch.cuda.max_memory_allocated; CPU: the process's RSS before and its high-water
+mark after one forward + backward, ``ru_maxrss``, which is the row's own only with ``--isolate``,
+one process per row). DiffDRR rows come only where ``import diffdrr`` works (its default renderer,
+siddon, and trilinear, its faster documented one, at its default 500 points a ray); otherwise the
+meta says why. Both render the same picture: the same mu (``hu_to_mu`` of the HU, written into
+DiffDRR's density buffer) along the same rays (DiffDRR's poses, warpvol's cameras by
+``from_diffdrr``); tests/test_diffdrr_compare.py holds the images equal. Nothing here asserts
+timings.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +30,7 @@ import numpy as np
 import warp as wp
 
 import warpvol as wv
+from warpvol.drr import from_diffdrr
 
 from . import scenes
 from . import common
@@ -37,13 +48,38 @@ def _median_ms(fn, repeats, sync):
     return float(np.median(out))
 
 
-def _cameras(volume, size, batch, sdd=1020.0, sod=600.0):
+def _poses(volume, size, batch, sdd=1020.0, sod=600.0):
+    """DiffDRR poses (rotation, translation), its AP view from ``sod`` mm, a little different per view,
+    and the detector that covers the volume: the same rays for both libraries (``from_diffdrr``)."""
     extent = float(np.max(volume.index_to_world[:3, :3] @ (np.asarray(volume.dims) - 1.0)))
-    delx = 1.1 * extent * sdd / sod / size
-    base = wv.DetectorCamera.facing(volume.center, sod=sod, sdd=sdd, height=size, delx=delx,
-                                    rotation=(0.0, -np.pi / 2, 0.0))
-    return [base.with_pose(base.pose + np.array([0.05 * k, 0.02 * k, -0.03 * k, 2.0 * k, -1.0 * k, 0.5 * k]))
-            for k in range(batch)]
+    geo = dict(sdd=sdd, height=size, delx=1.1 * extent * sdd / sod / size)
+    poses = [((0.05 * k, 0.02 * k, -0.03 * k), (2.0 * k, sod - 1.0 * k, 0.5 * k)) for k in range(batch)]
+    return geo, poses
+
+
+def _cameras(volume, size, batch):
+    geo, poses = _poses(volume, size, batch)
+    return [from_diffdrr(r, t, center=volume.center, **geo) for r, t in poses]
+
+
+def _rss_mib():
+    """(current RSS, the process's high-water mark) in MiB (Linux)."""
+    import resource  # noqa: PLC0415
+
+    with open("/proc/self/statm") as f:
+        cur = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    return cur / 2**20, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
+
+
+def _peak(run_once, dev_is_cuda):
+    """Peak memory of one forward + backward: on CPU the process's RSS (only meaningful when the row
+    has a process to itself: --isolate), as (rss before, high-water mark before, after)."""
+    if dev_is_cuda:
+        return None
+    cur, hw0 = _rss_mib()
+    run_once()
+    _, hw1 = _rss_mib()
+    return dict(rss_before_mib=cur, maxrss_before_mib=hw0, maxrss_after_mib=hw1)
 
 
 def bench_warpvol(volume, size, batch, skip, device, repeats):
@@ -64,6 +100,9 @@ def bench_warpvol(volume, size, batch, skip, device, repeats):
         drr.backward_device(drr.views(cams), shape, grad, out, grad_pose=gpose)
         gpose.numpy()  # the pose gradient reaches the host, as an optimiser needs it
 
+    forward()  # compile (or load) the kernels before the memory is read
+    forward_backward()
+    rss = _peak(forward_backward, dev.is_cuda)
     fwd = _median_ms(forward, repeats, sync)
     peak = None
     if dev.is_cuda and wp.is_mempool_enabled(dev):
@@ -75,28 +114,31 @@ def bench_warpvol(volume, size, batch, skip, device, repeats):
         peak = wp.get_mempool_used_mem_high(dev) / 2**20
         peak_note = f"mempool high-water mark of the process (in use before this row: {base / 2**20:.1f} MiB)"
     else:
-        peak_note = "not measured on this device"
+        peak_note = "CPU: see rss" if rss else "not measured on this device"
     fb = _median_ms(forward_backward, repeats, sync)
+    samples = int(np.ceil(float(np.linalg.norm(volume.extent_mm)) / drr.step))
     return dict(library="warpvol", settings=f"skip={skip}, step={drr.step:g} mm", batch=batch, size=size,
-                forward_ms=fwd, forward_backward_ms=fb, peak_mib=peak, peak_note=peak_note)
+                forward_ms=fwd, forward_backward_ms=fb, peak_mib=peak, peak_note=peak_note, rss=rss,
+                samples_per_ray_max=samples)
 
 
 def bench_diffdrr(volume, size, batch, renderer, device, repeats):
+    """DiffDRR on the same mu (written into its density buffer: its own HU rescaling would integrate
+    another function), the same rays (from_diffdrr's cameras for its poses)."""
     import torch  # noqa: PLC0415
     from diffdrr.data import read  # noqa: PLC0415
     from diffdrr.drr import DRR  # noqa: PLC0415
     from torchio import ScalarImage  # noqa: PLC0415
 
     tdev = torch.device("cuda" if str(device).startswith("cuda") else "cpu")
-    affine = np.eye(4)
-    affine[:3, :3] = np.diag(volume.spacing)
-    image = ScalarImage(tensor=torch.tensor(volume.data.transpose(2, 1, 0)[None].astype(np.float32)), affine=affine)
-    subject = read(image)
-    extent = float(np.max(np.asarray(volume.spacing) * (np.asarray(volume.dims) - 1.0)))
-    drr = DRR(subject, sdd=1020.0, height=size, delx=1.1 * extent * 1020.0 / 600.0 / size,
-              renderer=renderer).to(tdev)
-    rot = torch.zeros(batch, 3, device=tdev)
-    trans = torch.tensor([[0.0, 600.0, 0.0]] * batch, device=tdev)
+    mu = torch.from_numpy(np.ascontiguousarray(wv.hu_to_mu(volume.data).transpose(2, 1, 0)))
+    subject = read(ScalarImage(tensor=mu[None], affine=volume.index_to_world), orientation="AP")
+    geo, poses = _poses(volume, size, batch)
+    drr = DRR(subject, renderer=renderer, **geo)
+    drr.density = mu
+    drr = drr.to(tdev)
+    rot = torch.tensor([r for r, _ in poses], dtype=torch.float32, device=tdev)
+    trans = torch.tensor([t for _, t in poses], dtype=torch.float32, device=tdev)
     sync = (lambda: torch.cuda.synchronize()) if tdev.type == "cuda" else (lambda: None)
 
     def forward():
@@ -109,6 +151,7 @@ def bench_diffdrr(volume, size, batch, renderer, device, repeats):
         drr(r, t, parameterization="euler_angles", convention="ZXY").mean().backward()
         r.grad.cpu()
 
+    rss = _peak(forward_backward, tdev.type == "cuda")
     fwd = _median_ms(forward, repeats, sync)
     peak = None
     if tdev.type == "cuda":
@@ -116,9 +159,39 @@ def bench_diffdrr(volume, size, batch, renderer, device, repeats):
         forward_backward()
         sync()
         peak = torch.cuda.max_memory_allocated() / 2**20
-    fb = _median_ms(forward_backward, repeats, sync)
+    dims = np.asarray(volume.dims)
+    samples = int(dims.sum() + 3) if renderer == "siddon" else 500
     return dict(library="diffdrr", settings=f"renderer={renderer}", batch=batch, size=size, forward_ms=fwd,
-                forward_backward_ms=fb, peak_mib=peak, peak_note="torch.cuda.max_memory_allocated")
+                forward_backward_ms=_median_ms(forward_backward, repeats, sync), peak_mib=peak,
+                peak_note="torch.cuda.max_memory_allocated" if peak is not None else "CPU: see rss", rss=rss,
+                samples_per_ray_max=samples, torch_threads=torch.get_num_threads())
+
+
+def _row(spec: dict, volume, device, repeats) -> dict:
+    if spec["library"] == "warpvol":
+        return bench_warpvol(volume, spec["size"], spec["batch"], spec["skip"], device, repeats)
+    return bench_diffdrr(volume, spec["size"], spec["batch"], spec["renderer"], device or "cpu", repeats)
+
+
+def _isolated(spec: dict, args) -> dict:
+    """Run one row in a fresh interpreter, so its RSS high-water mark is its own."""
+    cmd = [sys.executable, "-m", "bench.bench_drr", "--row", json.dumps(spec), "--scene", args.scene, "--data",
+           args.data, "--repeats", str(args.repeats)] + (["--device", args.device] if args.device else [])
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+                         timeout=args.row_timeout)
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("ROW ")]
+    if res.returncode != 0 or not lines:
+        raise RuntimeError(f"row process failed (rc {res.returncode}): {res.stderr.strip()[-800:]}")
+    return json.loads(lines[-1][4:])
+
+
+def _load(args):
+    try:
+        volume, _ = scenes.load_scene(args.scene, args.data)
+        return volume, args.scene
+    except scenes.MissingData:
+        volume, _ = scenes.load_scene("sample128", args.data)
+        return volume, "sample128"
 
 
 def main(argv=None) -> int:
@@ -129,36 +202,59 @@ def main(argv=None) -> int:
     p.add_argument("--small", action="store_true", help="tiny sizes for a CPU smoke test")
     p.add_argument("--size", type=int, default=None, help="detector edge in pixels (default 512; 32 with --small)")
     p.add_argument("--repeats", type=int, default=None)
+    p.add_argument("--batches", default=None, help="comma-separated batch sizes (default 1,8; 1,2 with --small)")
     p.add_argument("--scene", default="phantom512", choices=("phantom512", "sample128"),
                    help="phantom512 falls back to sample128 when its data is missing")
+    p.add_argument("--isolate", action="store_true",
+                   help="each row in its own process (CPU: its peak RSS is then its own)")
+    p.add_argument("--row-timeout", type=float, default=1800.0, help="seconds per isolated row")
+    p.add_argument("--no-diffdrr", action="store_true", help="warpvol rows only")
+    p.add_argument("--row", default=None, help=argparse.SUPPRESS)  # internal: one row, printed as JSON
     args = p.parse_args(argv)
+    args.repeats = args.repeats or (3 if args.small else 20)
+    if args.row is not None:
+        volume, _ = _load(args)
+        print("ROW " + json.dumps(common._json_safe(_row(json.loads(args.row), volume, args.device, args.repeats))))
+        return 0
     size = args.size or (32 if args.small else 512)
-    repeats = args.repeats or (3 if args.small else 20)
-    try:
-        volume, _ = scenes.load_scene(args.scene, args.data)
-        scene = args.scene
-    except scenes.MissingData:
-        volume, _ = scenes.load_scene("sample128", args.data)
-        scene = "sample128"
+    batches = [int(b) for b in args.batches.split(",")] if args.batches else ([1, 2] if args.small else [1, 8])
+    volume, scene = _load(args)
     records, notes = [], {}
-    for batch in (1, 8) if not args.small else (1, 2):
-        for skip in ("chebyshev", "none"):
-            records.append(bench_warpvol(volume, size, batch, skip, args.device, repeats))
+    try:
+        import diffdrr  # noqa: PLC0415
+
+        notes["diffdrr_version"] = diffdrr.__version__
+        renderers = () if args.no_diffdrr else ("siddon", "trilinear")
+    except ImportError as exc:
+        notes["diffdrr"] = f"not measured: {exc}"
+        renderers = ()
+    specs = []
+    for batch in batches:
+        specs += [dict(library="warpvol", skip=skip, batch=batch, size=size) for skip in ("chebyshev", "none")]
+        specs += [dict(library="diffdrr", renderer=r, batch=batch, size=size) for r in renderers]
+    for spec in specs:
         try:
-            import diffdrr  # noqa: F401, PLC0415
-        except ImportError as exc:
-            notes["diffdrr"] = f"not measured: {exc}"
-            continue
-        for renderer in ("siddon", "trilinear"):
-            try:
-                records.append(bench_diffdrr(volume, size, batch, renderer, args.device or "cpu", repeats))
-            except Exception as exc:  # noqa: BLE001 - a failed comparison is reported, not hidden
-                notes[f"diffdrr {renderer} batch {batch}"] = f"failed: {type(exc).__name__}: {exc}"
-    cols = ["library", "settings", "batch", "size", "forward_ms", "forward_backward_ms", "peak_mib"]
-    meta = dict(common.environment(args.device), scene=scene, notes=notes)
-    print(common.table(records, cols))
+            rec = _isolated(spec, args) if args.isolate else _row(spec, volume, args.device, args.repeats)
+            records.append(rec)
+            print(common.table([rec], COLS), flush=True)
+        except Exception as exc:  # noqa: BLE001 - a failed comparison is reported, not hidden
+            if spec["library"] == "warpvol":
+                raise
+            notes[f"diffdrr {spec['renderer']} batch {spec['batch']}"] = f"failed: {type(exc).__name__}: {exc}"
+    for r in records:
+        if r.get("rss"):
+            r["peak_rss_mib"] = r["rss"]["maxrss_after_mib"]
+            # what one forward + backward took above the RSS it started from; 0: less than the set-up's
+            # own transient peak (maxrss_before - rss_before bounds it then)
+            r["fb_rss_growth_mib"] = max(0.0, r["rss"]["maxrss_after_mib"] - r["rss"]["rss_before_mib"])
+    meta = dict(common.environment(args.device), scene=scene, notes=notes, isolated=args.isolate,
+                cpu_count=os.cpu_count())
+    print(common.table(records, COLS + ["peak_rss_mib", "fb_rss_growth_mib"]))
     print(f"wrote {common.write_json(Path(args.out) / 'drr.json', records, meta)}")
     return 0
+
+
+COLS = ["library", "settings", "batch", "size", "forward_ms", "forward_backward_ms", "peak_mib"]
 
 
 if __name__ == "__main__":
