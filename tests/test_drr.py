@@ -313,18 +313,19 @@ def test_render_grad_dispatch_and_refusal():
 
 def test_docs_page_examples_run():
     """Every python block of docs/drr.md runs (the torch one only where torch is installed):
-    the DRR's, the composite DVR gradients', the torch module's."""
+    the DRR's, from_diffdrr's, the composite DVR gradients', the torch module's."""
     import importlib.util
     import re
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "drr.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 3
+    assert len(blocks) == 4
     ns = {}
     for b in blocks:
         if "import torch" in b and importlib.util.find_spec("torch") is None:
             continue
         exec(compile(b, "docs/drr.md", "exec"), ns)  # noqa: S102
     assert ns["grads"]["pose"].shape == (1, 6)
+    assert ns["img_d"].shape == (32, 32) and ns["img_d"].max() > 0  # from_diffdrr's AP view sees the head
     assert ns["vgrads"]["opacity"].shape == (5,) and ns["vgrads"]["pose"].shape == (6,)
