@@ -72,14 +72,34 @@ def _rss_mib():
 
 
 def _peak(run_once, dev_is_cuda):
-    """Peak memory of one forward + backward: on CPU the process's RSS (only meaningful when the row
-    has a process to itself: --isolate), as (rss before, high-water mark before, after)."""
+    """CPU memory of one forward + backward: the RSS before it, the process's high-water mark
+    (``ru_maxrss``) before and after, and the largest RSS a thread polling ``/proc/self/statm``
+    every 0.5 ms saw during it (the high-water mark alone hides a run below the set-up's own peak).
+    Meaningful only with a process to the row (--isolate)."""
     if dev_is_cuda:
         return None
+    import threading  # noqa: PLC0415
+
     cur, hw0 = _rss_mib()
-    run_once()
+    seen, stop = [cur], threading.Event()
+
+    def poll():
+        while not stop.is_set():
+            seen.append(_rss_mib()[0])
+            time.sleep(0.0005)
+
+    th = threading.Thread(target=poll, daemon=True)
+    th.start()
+    try:
+        run_once()
+    finally:
+        stop.set()
+        th.join()
     _, hw1 = _rss_mib()
-    return dict(rss_before_mib=cur, maxrss_before_mib=hw0, maxrss_after_mib=hw1)
+    polled = max(seen)
+    growth = max(polled, hw1 if hw1 > hw0 else cur) - cur
+    return dict(rss_before_mib=cur, maxrss_before_mib=hw0, maxrss_after_mib=hw1, polled_peak_mib=polled,
+                growth_mib=growth)
 
 
 def bench_warpvol(volume, size, batch, skip, device, repeats):
@@ -223,7 +243,11 @@ def main(argv=None) -> int:
     try:
         import diffdrr  # noqa: PLC0415
 
-        notes["diffdrr_version"] = diffdrr.__version__
+        import torch  # noqa: PLC0415
+        import torchio  # noqa: PLC0415
+
+        notes.update(diffdrr_version=diffdrr.__version__, torch_version=torch.__version__,
+                     torchio_version=torchio.__version__, torch_threads=torch.get_num_threads())
         renderers = () if args.no_diffdrr else ("siddon", "trilinear")
     except ImportError as exc:
         notes["diffdrr"] = f"not measured: {exc}"
@@ -243,10 +267,10 @@ def main(argv=None) -> int:
             notes[f"diffdrr {spec['renderer']} batch {spec['batch']}"] = f"failed: {type(exc).__name__}: {exc}"
     for r in records:
         if r.get("rss"):
-            r["peak_rss_mib"] = r["rss"]["maxrss_after_mib"]
-            # what one forward + backward took above the RSS it started from; 0: less than the set-up's
-            # own transient peak (maxrss_before - rss_before bounds it then)
-            r["fb_rss_growth_mib"] = max(0.0, r["rss"]["maxrss_after_mib"] - r["rss"]["rss_before_mib"])
+            # what one forward + backward took above the RSS it started from (polled, or the
+            # high-water mark where it rose), and the process's peak
+            r["peak_rss_mib"] = max(r["rss"]["maxrss_after_mib"], r["rss"]["polled_peak_mib"])
+            r["fb_rss_growth_mib"] = r["rss"]["growth_mib"]
     meta = dict(common.environment(args.device), scene=scene, notes=notes, isolated=args.isolate,
                 cpu_count=os.cpu_count())
     print(common.table(records, COLS + ["peak_rss_mib", "fb_rss_growth_mib"]))
