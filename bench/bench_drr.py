@@ -269,7 +269,8 @@ def main(argv=None) -> int:
         if r.get("rss"):
             # what one forward + backward took above the RSS it started from (polled, or the
             # high-water mark where it rose), and the process's peak
-            r["peak_rss_mib"] = max(r["rss"]["maxrss_after_mib"], r["rss"]["polled_peak_mib"])
+            # (not ru_maxrss itself: a child's starts at its parent's RSS at fork on Linux)
+            r["peak_rss_mib"] = r["rss"]["rss_before_mib"] + r["rss"]["growth_mib"]
             r["fb_rss_growth_mib"] = r["rss"]["growth_mib"]
     meta = dict(common.environment(args.device), scene=scene, notes=notes, isolated=args.isolate,
                 cpu_count=os.cpu_count())
