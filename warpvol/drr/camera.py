@@ -1,9 +1,9 @@
 """The :class:`DetectorCamera`: an X-ray source and a flat detector with a 6-DoF pose.
 
 Parameters are named as DiffDRR names them (``sdd``, ``height``, ``width``, ``delx``, ``dely``,
-``x0``, ``y0``; rotations as Euler angles, ``convention="ZXY"``), so a DiffDRR user can carry
-a geometry over; the frame conventions are warpvol's own and are stated here (docs/drr.md has a
-picture).
+``x0``, ``y0``; rotations as Euler angles, ``convention="ZXY"``); the frame conventions are
+warpvol's own and are stated here (docs/drr.md has a picture): a DiffDRR geometry and pose carry
+over through :func:`warpvol.drr.from_diffdrr`, not number for number.
 
 Camera frame (mm): the source sits at the origin and looks along +z; the detector is the
 plane ``z = sdd``. Pixel (row r, column c) has its centre at
@@ -17,7 +17,7 @@ starts at ``(u, v, 0)`` and runs along +z.
 Pose: a camera-frame point ``p`` is at ``R (p - (0, 0, pivot)) + t`` in world mm, with
 ``R = Rz(rz) @ Rx(rx) @ Ry(ry)`` for ``rotation = (rz, rx, ry)`` in radians (intrinsic
 Z-X-Y, PyTorch3D's ``euler_angles_to_matrix(..., "ZXY")``, DiffDRR's default convention) and
-``translation = t``. With ``pivot = 0`` (the default, DiffDRR's pose) ``t`` is the source
+``translation = t``. With ``pivot = 0`` (the default) ``t`` is the source
 position and rotations turn about the source; with ``pivot = sod`` ``t`` is the point on the
 principal ray ``sod`` mm from the source (the isocentre) and rotations turn about it, which is
 the better-conditioned choice for registration.
@@ -112,7 +112,8 @@ class DetectorCamera:
         rotation: (rz, rx, ry) radians, intrinsic Z-X-Y Euler angles (module docstring).
         translation: (tx, ty, tz) mm: where the pivot lands in world coordinates.
         pivot: Distance (mm) along the principal ray from the source to the point the pose
-            rotates about and ``translation`` places (0: the source, DiffDRR's pose).
+            rotates about and ``translation`` places (0: the source). DiffDRR's pose is
+            another map of the same numbers: :func:`warpvol.drr.from_diffdrr` converts.
         convention: The Euler convention; only ``"ZXY"``.
     """
 
