@@ -25,6 +25,7 @@ import warp as wp
 
 from .labels import LabelMap
 from .march.layers import layer_struct
+from .resources import _TEXTURE_SCALE
 from .skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
 from .transfer import LUT_SIZE, check_float32_domain
 
@@ -142,8 +143,6 @@ class Layers:
 
     def _channel_arrays(self, interpolation: str):
         if interpolation not in self._channel_data:
-            from .renderer import _TEXTURE_SCALE  # noqa: PLC0415  (the renderer imports this module)
-
             out = []
             for v in self.channels.volumes[1:]:
                 data = np.ascontiguousarray(v.data)
