@@ -22,7 +22,7 @@ gradients) and cached.
 import warp as wp
 
 from ..march.rays import slab
-from ..march.sampling import trilinear
+from ..march.sampling import trilinear, trilinear_cell
 from ..march.skipping import BlockMaps, block_exit_steps, block_index, cube_steps
 
 
@@ -95,18 +95,7 @@ def trilinear_gradient(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> wp.vec3
     nz = vol.shape[0]
     ny = vol.shape[1]
     nx = vol.shape[2]
-    x = wp.clamp(p[0], 0.0, float(nx - 1))
-    y = wp.clamp(p[1], 0.0, float(ny - 1))
-    z = wp.clamp(p[2], 0.0, float(nz - 1))
-    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
-    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
-    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
-    fx = x - float(ix)
-    fy = y - float(iy)
-    fz = z - float(iz)
-    jx = wp.min(ix + 1, nx - 1)
-    jy = wp.min(iy + 1, ny - 1)
-    jz = wp.min(iz + 1, nz - 1)
+    ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(nz, ny, nx, p)
     v000 = vol[iz, iy, ix]
     v001 = vol[iz, iy, jx]
     v010 = vol[iz, jy, ix]
@@ -133,21 +122,7 @@ def trilinear_gradient(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> wp.vec3
 @wp.func
 def scatter_trilinear(grad: wp.array3d(dtype=wp.float32), p: wp.vec3, w: float):
     """grad[voxel] += w * (the voxel's trilinear weight at p): the adjoint of one sample."""
-    nz = grad.shape[0]
-    ny = grad.shape[1]
-    nx = grad.shape[2]
-    x = wp.clamp(p[0], 0.0, float(nx - 1))
-    y = wp.clamp(p[1], 0.0, float(ny - 1))
-    z = wp.clamp(p[2], 0.0, float(nz - 1))
-    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
-    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
-    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
-    fx = x - float(ix)
-    fy = y - float(iy)
-    fz = z - float(iz)
-    jx = wp.min(ix + 1, nx - 1)
-    jy = wp.min(iy + 1, ny - 1)
-    jz = wp.min(iz + 1, nz - 1)
+    ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(grad.shape[0], grad.shape[1], grad.shape[2], p)
     gx = 1.0 - fx
     gy = 1.0 - fy
     gz = 1.0 - fz

@@ -21,11 +21,11 @@ def lerp_(a: float, b: float, t: float) -> float:
 
 
 @wp.func
-def trilinear(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> float:
-    """Float32 trilinear interpolation at index position p = (x, y, z), clamped to the grid."""
-    nz = vol.shape[0]
-    ny = vol.shape[1]
-    nx = vol.shape[2]
+def trilinear_cell(nz: int, ny: int, nx: int, p: wp.vec3):
+    """(ix, iy, iz, jx, jy, jz, fx, fy, fz): the cell of index position p = (x, y, z) clamped to an
+    (nz, ny, nx) grid: its low and high corners (equal on an axis one voxel thick) and p's fraction
+    across it. The one place :func:`trilinear` and its derivatives (warpvol.drr.kernels) locate a
+    sample, so the three agree to the bit."""
     x = wp.clamp(p[0], 0.0, float(nx - 1))
     y = wp.clamp(p[1], 0.0, float(ny - 1))
     z = wp.clamp(p[2], 0.0, float(nz - 1))
@@ -38,6 +38,13 @@ def trilinear(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> float:
     jx = wp.min(ix + 1, nx - 1)
     jy = wp.min(iy + 1, ny - 1)
     jz = wp.min(iz + 1, nz - 1)
+    return ix, iy, iz, jx, jy, jz, fx, fy, fz
+
+
+@wp.func
+def trilinear(vol: wp.array3d(dtype=wp.float32), p: wp.vec3) -> float:
+    """Float32 trilinear interpolation at index position p = (x, y, z), clamped to the grid."""
+    ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(vol.shape[0], vol.shape[1], vol.shape[2], p)
     c00 = lerp_(vol[iz, iy, ix], vol[iz, iy, jx], fx)
     c10 = lerp_(vol[iz, jy, ix], vol[iz, jy, jx], fx)
     c01 = lerp_(vol[jz, iy, ix], vol[jz, iy, jx], fx)
