@@ -8,7 +8,7 @@ without empty-space skipping. Memory: what the backward pass allocates, by size.
 
 import numpy as np
 import pytest
-import warp as wp
+from alloc_count import count_allocations
 
 from warpvol.drr import DRR, DetectorCamera, euler_derivatives, euler_matrix, hu_to_mu
 from warpvol.drr.reference import drr_reference
@@ -219,15 +219,7 @@ def test_backward_memory_is_pixels_not_samples(device, monkeypatch):
     v, d, cam = scene(rng, False, device, "chebyshev", "transmission")
     w = rng.normal(size=(cam.height, cam.width))
     d.backward(cam, w, wrt=("pose", "volume"))  # kernels and skip map built outside the count
-    sizes = []
-    real_init = wp.array.__init__
-
-    def counting_init(self, *args, **kwargs):  # every wp.array made, by any route (empty, zeros, ...)
-        real_init(self, *args, **kwargs)
-        if kwargs.get("ptr") is None:  # views and wrappers of existing memory allocate nothing
-            sizes.append(self.capacity)
-
-    monkeypatch.setattr(wp.array, "__init__", counting_init)
+    sizes = count_allocations(monkeypatch)  # every wp.array made from here on, by size
 
     def allocated(step, wrt):
         sizes.clear()

@@ -10,7 +10,7 @@ Memory: every array the backward allocates, by size.
 
 import numpy as np
 import pytest
-import warp as wp
+from alloc_count import count_allocations
 
 import warpvol as wv
 from warpvol.dvr_grad import composite_backward, hat_basis, move_camera, with_values
@@ -268,15 +268,7 @@ def test_backward_memory_is_pixels_not_samples(device, monkeypatch):
     W = loss_weights(rng, kw)
     for step in (0.45, 0.045):  # kernels built and the volume uploaded outside the count
         composite_backward(r, cam, W, wrt=("tf", "volume", "pose"), step=step)
-    sizes = []
-    real_init = wp.array.__init__
-
-    def counting_init(self, *args, **kwargs):  # every wp.array made, by any route (empty, zeros, ...)
-        real_init(self, *args, **kwargs)
-        if kwargs.get("ptr") is None:  # views and wrappers of existing memory allocate nothing
-            sizes.append(self.capacity)
-
-    monkeypatch.setattr(wp.array, "__init__", counting_init)
+    sizes = count_allocations(monkeypatch)  # every wp.array made from here on, by size
 
     def allocated(step, wrt):
         sizes.clear()
