@@ -201,6 +201,9 @@ def test_every_page_control_reaches_the_frame(session):
     changes = dict(blending="isosurface", isovalue=123.0, shade=False, ambient=0.35, diffuse=0.45, specular=0.55,
                    specular_power=33.0, step_factor=1.5, interpolation="exact", skip="block", block_size=8,
                    background="#336699", cmap="gray", preset="ct-skin")
+    b = session.volume.bounds
+    crop = {f"crop_{a}": [b[2 * i] + 1.0, b[2 * i + 1] - 1.0] for i, a in enumerate("xyz")}
+    changes.update(crop)
     assert set(changes) >= set(SETTING_KEYS), set(SETTING_KEYS) - set(changes)
     for key, value in changes.items():
         session.update(**{key: value})
@@ -211,6 +214,7 @@ def test_every_page_control_reaches_the_frame(session):
     assert f.step == pytest.approx(1.5 * min(session.volume.spacing)) and session.control("step_factor") == 1.5
     assert f.background == pytest.approx((0x33 / 255, 0x66 / 255, 0x99 / 255))
     assert session.settings.cmap == "gray" and session.tf.name == "ct-skin"
+    assert f.crop_box.bounds == pytest.approx(tuple(v for k in ("crop_x", "crop_y", "crop_z") for v in crop[k]))
 
 
 def test_viewer_takes_the_librarys_render_settings(volume):
@@ -670,22 +674,49 @@ def test_annotations_follow_the_camera_and_the_transfer_function(app):
                                                                                    * (10 if "cm" in st.scale_label else 1),
                                                                                    rel=1e-4)  # rounded for the page
     session.camera = wv.Camera.orbit(session.volume, azimuth=90)
-
-    async def on_loop(fn, *args):  # the page's handlers run on the server's event loop
-        fn(*args)
-
-    asyncio.run(on_loop(app._on_frame, {}))
+    on_loop(app._on_frame, {})
     side = {a["label"]: a for a in st.triad}
     assert abs(side["L"]["dx"]) < 1e-6 and abs(abs(side["P"]["dx"]) - 1) < 1e-6  # turned: P now across
     before = st.cbar_color
     from warpvol.viewer.state import tf_to_nodes
 
     color, opacity = tf_to_nodes(_over_data_for(app))
-    asyncio.run(on_loop(app._on_nodes, [[color[0][0], [1.0, 0.0, 0.0]], *color[1:]], opacity))
+    on_loop(app._on_nodes, [[color[0][0], [1.0, 0.0, 0.0]], *color[1:]], opacity)
     assert st.cbar_color != before and st.cbar_color.startswith("linear-gradient(to right, rgba(255,0,0,")
+
+
+def on_loop(fn, *args, **kwargs):
+    """Call a page handler as the server does, on a running event loop (it schedules a frame)."""
+    async def call():
+        fn(*args, **kwargs)
+
+    asyncio.run(call())
 
 
 def _over_data_for(app):
     from warpvol.viewer.app import _over_data
 
     return _over_data(app.session.tf, app.session.volume)
+
+
+def test_crop_sliders_set_the_crop_box_and_the_whole_range_is_no_crop(app):
+    """The page's three crop ranges become RenderSettings.crop_box (world mm); the whole volume
+    again is None (no clipping code); a bad range is refused and the control goes back."""
+    session = app.session
+    (x0, x1, y0, y1, z0, z1) = session.volume.bounds
+    before = session.render("still")
+    xmid = (x0 + x1) / 2
+    on_loop(app._make_setter("crop_x"), crop_x=[x0, xmid])
+    box = session.settings.render.crop_box
+    assert box is not None and box.bounds == pytest.approx((x0, xmid, y0, y1, z0, z1))
+    assert session.settings.render.config().crop_box
+    cut = session.render("still")
+    assert np.abs(cut.astype(int) - before).mean() > 1.0
+    on_loop(app._make_setter("crop_x"), crop_x=[x0 - 50, x1 + 50])  # past the volume: clamped, so the whole range
+    assert session.settings.render.crop_box is None and not session.settings.render.config().crop_box
+    assert np.array_equal(session.render("still"), before)
+    for bad in ([xmid, x0], [float("nan"), x1], "left", [x1 + 10, x1 + 20]):
+        app.state.error = ""
+        on_loop(app._make_setter("crop_x"), crop_x=bad)
+        assert "crop_x" in app.state.error and session.settings.render.crop_box is None, bad
+        assert app.state.crop_x == [x0, x1]

@@ -264,6 +264,18 @@ def test_viewer_in_browser(driver, downloads):
     assert 0.05 * img["width"] < line["width"] <= 0.21 * img["width"], (line, img)
     assert d.find_element("id", "color-bar").is_displayed()
 
+    # the crop box: the x range cut to its lower half takes the patient's left (the image's right)
+    # away; the whole range again is the first picture
+    assert d.find_element("id", "crop-x").is_displayed()
+    b = d.execute_script("return window.trame.state.get('crop_range')")
+    d.execute_script(f"window.trame.state.set('crop_x', [{b[0]}, {(b[0] + b[1]) / 2}])")
+    cropped = _settled(d, timeout=240)  # the first cropped frame builds the crop-box kernels
+    half = cropped.shape[1] // 2
+    assert cropped[:, half + 8:].mean() < 0.5 * reset[:, half + 8:].mean(), "the cropped half still shows"
+    assert _changed(cropped[:, :half - 8], reset[:, :half - 8]) < 2.0  # the kept half is unchanged
+    d.execute_script(f"window.trame.state.set('crop_x', [{b[0]}, {b[1]}])")
+    assert _changed(_settled(d), reset) < 1.0
+
     # a new opacity point, by double-clicking the editor's opacity canvas high up in the middle
     canvas = d.find_elements("css selector", "#tf-editor canvas.controls-canvas")[0]
     n_opacity = len(d.execute_script("return window.trame.state.get('opacity_nodes')"))
@@ -426,9 +438,12 @@ def test_an_array_opened_directly_in_the_browser(driver):
     try:
         d.switch_to.new_window("tab")
         d.get(url)
-        _wait(lambda: d.find_element("css selector", "#view img").is_displayed() and _frames(d) > 0, 90,
-              "a frame of the array")
-        px = _settled(d)
+        # the still may already be at full quality when the tab is looked at: wait for that state,
+        # not for a frame newer than now (none comes to a page that is left alone)
+        _wait(lambda: d.find_element("css selector", "#view img").is_displayed()
+              and "full quality" in d.find_element("id", "readout").text, 120, "a full-quality frame of the array")
+        time.sleep(0.5)  # the <img> swaps its source asynchronously
+        px = _view_pixels(d)
         assert px.std() > 1.0 and px.max() > 50, "the cube is not on screen"
         assert "24" in d.execute_script("return window.trame.state.get('volume_info')")  # (40, 32, 24) dims
         d.close()

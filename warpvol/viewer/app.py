@@ -32,7 +32,7 @@ from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
 
 #: The controls (state key == name): Session.control reads each, Session.update sets it.
 SETTING_KEYS = ("preset", "cmap", "blending", "isovalue", "shade", "ambient", "diffuse", "specular",
-                "specular_power", "step_factor", "interpolation", "skip", "block_size")
+                "specular_power", "step_factor", "interpolation", "skip", "block_size", "crop_x", "crop_y", "crop_z")
 _ids = itertools.count()
 log = logging.getLogger("warpvol.viewer")
 
@@ -172,6 +172,7 @@ class ViewerApp:
             self.state.update(_label_state(self.session), blendings=list(self.session.blendings))
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
+                                   crop_range=[round(float(b), 3) for b in vol.bounds],
                                    volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
             self.state.update({**overlays.tf_state(shown), **overlays.camera_state(self.session)})
         finally:
@@ -408,6 +409,11 @@ class ViewerApp:
             v3.VSelect(label="skip", v_model=("skip",), items=("skips", ["auto", *SKIPS]), density="compact")
             v3.VSlider(label=("'block size ' + block_size",), v_model=("block_size",), min=2, max=16, step=1,
                        **slider)
+            # Crop box: one range per world axis (mm); the whole range is no crop (no clipping compiled in).
+            for i, axis in enumerate("xyz"):
+                with html.Div(id=f"crop-{axis}"):  # Vuetify gives a range slider's inputs ids of their own
+                    v3.VRangeSlider(label=f"crop {axis}", v_model=(f"crop_{axis}",), min=(f"crop_range[{2 * i}]",),
+                                    max=(f"crop_range[{2 * i + 1}]",), step=0.5, **slider)
             v3.VSelect(label="interpolation", v_model=("interpolation",), items=("interps", list(INTERPOLATIONS)),
                        density="compact", hint=("interpolation_hint",), persistent_hint=True, id="interpolation")
             with html.Div(classes="d-flex align-center my-2"):

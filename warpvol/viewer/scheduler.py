@@ -49,7 +49,13 @@ class FrameScheduler:
         self._push = callback
 
     def schedule_render(self) -> None:
-        loop = asyncio.get_event_loop()
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            try:  # a loop set for this thread but not running yet: the server's, which will run the task
+                loop = asyncio.get_event_loop()
+            except RuntimeError:
+                return  # no loop at all (a handler called from a script): no page to draw for yet
         if self._event is None:
             self._event = asyncio.Event()
         self._event.set()

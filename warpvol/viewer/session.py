@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import logging
+import math
 import threading
 import time
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from .. import transfer
 from ..camera import Camera
+from ..clip import CropBox
 from ..march import BLEND_MODES, BLENDINGS
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
@@ -32,6 +34,8 @@ log = logging.getLogger("warpvol.viewer")
 SETTLE_S = 0.25
 #: Frame qualities, coarse to fine.
 QUALITIES = ("interactive", "still", "full")
+#: The crop box's page controls and their world axis.
+CROP_AXES = {"crop_x": 0, "crop_y": 1, "crop_z": 2}
 #: Pixel cap of "full" frames, whatever size a page claims its widget has: a 4K screen's worth on a
 #: GPU, 1920×1200 on the CPU (about 4 µs a pixel on two cores: 10 s for such a frame).
 FULL_PIXELS = {"cuda": 3840 * 2160, "cpu": 1920 * 1200}
@@ -156,8 +160,11 @@ class Session:
         self.touch()
 
     def control(self, name: str):
-        """The value a page control shows: a ViewSettings field or control, or ``step_factor``
-        (the step in units of the smallest voxel spacing)."""
+        """The value a page control shows: a ViewSettings field or control, ``step_factor``
+        (the step in units of the smallest voxel spacing) or ``crop_x``/``crop_y``/``crop_z`` (the
+        crop box's [min, max] along that world axis, mm; the volume's bounds when not cropped)."""
+        if name in CROP_AXES:
+            return self._crop_bounds()[CROP_AXES[name]]
         if name == "step_factor":
             # rounded: the mm step is float32, and the page's slider moves in 0.05 voxels
             return round(self.settings.render.step_for(self.volume.spacing) / float(min(self.volume.spacing)), 6)
@@ -168,6 +175,8 @@ class Session:
         also replaces the transfer function; switching to isosurface turns shading on."""
         if "step_factor" in changes:  # the page's step is in voxels: RenderSettings' is in mm
             changes["step"] = in_range("step_factor", changes.pop("step_factor")) * float(min(self.volume.spacing))
+        if any(k in changes for k in CROP_AXES):
+            changes["crop_box"] = self._crop_box({k: changes.pop(k) for k in list(changes) if k in CROP_AXES})
         new = self.settings.replace(**changes)
         if new.blending not in self.blendings:
             raise ValueError(f"blending={new.blending!r} cannot draw the label map; use {', '.join(self.blendings)}")
@@ -181,6 +190,33 @@ class Session:
         self.settings = new
         self.touch()
         return new
+
+    # -- the crop box's sliders (docs/scene.md) --------------------------------------------------
+    def _crop_bounds(self) -> list:
+        box = self.settings.render.crop_box
+        b = self.volume.bounds if box is None else box.bounds
+        return [[float(b[2 * i]), float(b[2 * i + 1])] for i in range(3)]
+
+    def _crop_box(self, axes: dict):
+        """The crop box with the page's ranges for ``axes`` ({"crop_x": [lo, hi], ...}), clamped to the
+        volume; None (no clipping compiled in) when it covers the whole volume."""
+        bounds = self._crop_bounds()
+        whole = self.volume.bounds
+        for key, value in axes.items():
+            i = CROP_AXES[key]
+            try:
+                lo, hi = (float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{key} must be [min, max] in mm, got {value!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"{key} must be two finite numbers with min < max (mm), got {value!r}")
+            bounds[i] = [max(lo, whole[2 * i]), min(hi, whole[2 * i + 1])]
+            if not bounds[i][0] < bounds[i][1]:
+                raise ValueError(f"{key} {value!r} lies outside the volume's [{whole[2 * i]:g}, {whole[2 * i + 1]:g}] mm")
+        eps = 1e-6 * max(whole[1] - whole[0], whole[3] - whole[2], whole[5] - whole[4])  # box centre ± half rounds
+        if all(lo <= whole[2 * i] + eps and hi >= whole[2 * i + 1] - eps for i, (lo, hi) in enumerate(bounds)):
+            return None
+        return CropBox.from_bounds([v for pair in bounds for v in pair])
 
     # -- label maps (docs/labels.md) -------------------------------------------------------------
     def _set_layers(self) -> None:

@@ -37,7 +37,7 @@ LIMITS = {
 }
 #: Controls that are RenderSettings fields (or its flat lighting names), read and set through it.
 RENDER_CONTROLS = ("blending", "interpolation", "skip", "block_size", "shade", "isovalue", "background",
-                   "ambient", "diffuse", "specular", "specular_power", "step")
+                   "ambient", "diffuse", "specular", "specular_power", "step", "crop_box")
 _LIGHT = ("ambient", "diffuse", "specular", "specular_power")
 
 
