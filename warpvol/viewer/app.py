@@ -24,7 +24,7 @@ from ..march import BLENDINGS, INTERPOLATIONS, SKIPS
 from ..march.registry import BLEND_MODES
 from ..transfer import PRESETS
 from .access import Access, AccessDenied
-from . import overlays
+from . import overlays, slicepanes
 from .messages import CheckedViewAdapter
 from .scheduler import FrameScheduler
 from .session import Session, encode
@@ -85,6 +85,7 @@ class ViewerApp:
         self._use_token()
         self._frame_times: list[float] = []
         self._syncing = False
+        self.panes = slicepanes.SlicePanes()
         self.scheduler = FrameScheduler(session, on_frame=self._on_frame, on_error=self._on_error,
                                         on_samples=self._on_samples, on_compiling=self._on_compiling)
         self.adapter = CheckedViewAdapter(session, "view", scheduler=self.scheduler)
@@ -147,7 +148,7 @@ class ViewerApp:
         st.update(dict(error="", info="", loading=False, load_path="", load_progress=0, fps=0.0, render_ms=0.0,
                        allow_open=str(self.access.allow_open or ""),
                        encode_ms=0.0, transport_ms=0.0, tf_ms=0.0, samples=0.0, frame_size="", camera_json="",
-                       frames=0, quality_mode="", compiling=""))
+                       frames=0, quality_mode="", compiling="", slices=True, **self.panes.reset()))
         cpu = self.session.renderer.device.is_cpu
         st.update(dict(
             trame__title=self._title(),
@@ -184,6 +185,7 @@ class ViewerApp:
         self.state.change("background")(self._make_setter("background"))
         self.state.change("color_nodes", "opacity_nodes")(self._on_nodes)
         self.state.change("labels_visible")(self._on_labels)
+        self.state.change("slices")(self._on_slices)
         self.ctrl.trigger("reset_camera")(self.reset_camera)
         self.ctrl.trigger("snapshot_png")(self._snapshot_png)
         self.ctrl.trigger("load_path")(self._load)
@@ -276,6 +278,16 @@ class ViewerApp:
             self.state.update(overlays.camera_state(self.session))
             self.state.camera_json = json.dumps(dict(position=[round(x, 3) for x in cam.position],
                                                      view_up=[round(x, 4) for x in cam.view_up]))
+            if q != "interactive":  # the slice panes follow still frames only
+                self._update_slices()
+
+    def _update_slices(self):
+        if self.state.slices:  # off: nothing computed
+            self.state.update(self.panes.update(self.session) or {})
+
+    def _on_slices(self, slices, **_):
+        with self.state:
+            self._update_slices() if slices else self.state.update(self.panes.reset())
 
     def _on_compiling(self, what: str):
         """Before a frame that compiles kernels: the page says so and keeps its last frame."""
@@ -355,7 +367,8 @@ class ViewerApp:
                 drawer.width = 340
                 self._controls()
             with layout.content:
-                with html.Div(style="position: relative; width: 100%; height: calc(100vh - 64px);"):
+                with html.Div(style=("{ position: 'relative', width: '100%', height: slices ? "
+                                     f"'calc(100vh - {slicepanes.MAX_EDGE + 90}px)' : 'calc(100vh - 64px)' }}",)):
                     v3.VAlert(v_if="error", text=("error",), type="error", closable=True, density="compact",
                               id="error", style="position: absolute; z-index: 10; left: 8px; right: 8px; top: 8px;",
                               click_close="error = ''")
@@ -374,6 +387,7 @@ class ViewerApp:
                     overlays.widgets()
                     html.Pre("{{ camera_json }}", id="camera", style="position: absolute; bottom: 0; left: 4px; "
                              "margin: 0; font-size: 10px; color: #888; pointer-events: none;")
+                slicepanes.widgets()
         return layout
 
     def _controls(self):
@@ -414,6 +428,8 @@ class ViewerApp:
                 with html.Div(id=f"crop-{axis}"):  # Vuetify gives a range slider's inputs ids of their own
                     v3.VRangeSlider(label=f"crop {axis}", v_model=(f"crop_{axis}",), min=(f"crop_range[{2 * i}]",),
                                     max=(f"crop_range[{2 * i + 1}]",), step=0.5, **slider)
+            v3.VSwitch(label="slices", v_model=("slices",), density="compact", hide_details=True, id="slices",
+                       title="axial, coronal and sagittal slices through the focal point, below the view")
             v3.VSelect(label="interpolation", v_model=("interpolation",), items=("interps", list(INTERPOLATIONS)),
                        density="compact", hint=("interpolation_hint",), persistent_hint=True, id="interpolation")
             with html.Div(classes="d-flex align-center my-2"):
