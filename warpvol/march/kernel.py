@@ -31,6 +31,11 @@ class Parts:
     ``classify(v, p, vol, pp, lut) -> vec4`` is a sample's colour and step-corrected opacity
     (straight RGB): the table's for a plain scene, with the label map and channels folded in for
     a layered one (:mod:`warpvol.march.layers`, which also sets ``channel_values`` and ``fold``).
+
+    ``sampler`` (None: the loop calls ``value``) is a kernel built elsewhere's per-ray sampler, for
+    state carried from sample to sample (the streamed kernel's brick runs, warpvol/streaming):
+    ``init() -> S``, ``sample(S, vol, p, i, dstep) -> S`` (``S.v``: the value at lattice index ``i``)
+    and ``finish(S, vol, r, c)`` after the loop.
     """
 
     cfg: RenderConfig
@@ -40,6 +45,7 @@ class Parts:
     classify: object = None
     channel_values: object = None
     fold: object = None
+    sampler: object = None
 
     def __post_init__(self):
         if self.classify is None:  # the table's (a kernel built elsewhere, e.g. the streamed one, needs no layers)
@@ -134,8 +140,12 @@ def get_kernel(cfg: RenderConfig) -> wp.Kernel:
 
 
 def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
-    parts = _sampling(cfg)
-    VolT, value = parts.VolT, parts.value
+    return march_kernel(cfg, _sampling(cfg))
+
+
+def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
+    """The skeleton for ``cfg`` over ``parts``' volume type and sampling (uncached: see :func:`get_kernel`)."""
+    VolT, value, sampler = parts.VolT, parts.value, parts.sampler
     blend = cfg.mode
     bf = blend.build(parts)
     skip_mode = SKIP_MODES[cfg.skip]
@@ -179,6 +189,8 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
         ctx = int(0)
         if wp.static(skipping):
             ctx = wp.static(sf.setup)(maps, dstep)
+        if wp.static(sampler is not None):
+            ss = wp.static(sampler.init)()
         n_samples = int(0)
         n_lookups = int(0)
         n_steps = int(0)
@@ -205,7 +217,11 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
                         if take != 0:
                             i = i + jump
                             continue
-            v = value(vol, p, pp)
+            if wp.static(sampler is None):
+                v = value(vol, p, pp)
+            else:
+                ss = wp.static(sampler.sample)(ss, vol, p, i, dstep)
+                v = ss.v
             if wp.static(stats_on):
                 n_samples += 1
             st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)
@@ -224,6 +240,8 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
             out[k, r, c] = rgba
         else:
             out[r, c] = rgba
+        if wp.static(sampler is not None):
+            wp.static(sampler.finish)(ss, vol, r, c)
         if wp.static(cfg.depth):
             depth[r, c] = st.t_hit
         if wp.static(stats_on):

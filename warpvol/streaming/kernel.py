@@ -15,8 +15,9 @@ and samples the nearest resident coarser level), :data:`EMPTY` (the brick cannot
 pixel under the transfer function: the brick's representative value, inside its range, stands
 in for every sample; never loaded).
 
-This file is a copy of the in-core skeleton's loop plus the streaming hooks; a non-streamed scene
-never builds it (the in-core kernels are exactly as before).
+The kernel is the in-core skeleton (:func:`warpvol.march.kernel.march_kernel`) with a ``Parts``
+whose ``sampler`` walks the pool a brick run at a time (:func:`stream_sampler`); a non-streamed
+scene has no sampler, so its kernel has none of this code.
 """
 
 # No ``from __future__ import annotations``: Warp reads the closures' annotations.
@@ -25,13 +26,9 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from ..frame import pixel_type
-from ..march.kernel import Parts, encode_rgba8
-from ..march.params import PropertyParams, RayParams
-from ..march.rays import ray_setup
+from ..march.kernel import Parts, march_kernel
+from ..march.params import PropertyParams
 from ..march.sampling import central_difference, index_to_world_gradient, lerp_
-from ..march.skipping import block_exit_steps, block_index
-from ..modes.registry import SKIP_MODES
 
 #: Voxels around each brick in its slot: trilinear reads floor(p) + 1 and a gradient reads p ± 1.
 APRON = 2
@@ -70,6 +67,7 @@ def stream_struct(wdtype):
         i2w: wp.mat33  # level-0 index → world, linear part
         footprint: float  # parallel: pixel size (mm); perspective: mm per mm of distance
         parallel: int
+        coarse: wp.array2d(dtype=wp.int32)  # (H, W) out: samples per ray taken from a coarser level than wanted
 
     _STRUCTS[wdtype] = StreamVol
     return StreamVol
@@ -239,6 +237,76 @@ def stream_funcs(SV):
     return lookup, value, gradient, resolve_run, slot_trilinear
 
 
+@wp.struct
+class RunState:
+    """A ray's current run of samples inside one brick (what the streamed sampler carries)."""
+
+    last_slot: int  # the slot last marked used (one write per brick a ray enters)
+    run_end: int  # lattice index where the run ends
+    rlvl: int
+    ridx: int
+    re: int
+    ro: wp.vec3i
+    run_coarse: int
+    n_coarse: int
+    v: float  # the value at the last sample
+
+
+@dataclass(frozen=True)
+class Sampler:
+    """The skeleton's ``Parts.sampler`` hook (:class:`warpvol.march.kernel.Parts`)."""
+
+    init: object
+    sample: object
+    finish: object
+
+
+def stream_sampler(SV, resolve_run, slot_trilinear):
+    """The pool sampler over ``SV``: resolves the brick once per run of samples inside it."""
+
+    @wp.func
+    def init() -> RunState:
+        s = RunState()
+        s.last_slot = -1
+        s.run_end = 0
+        s.rlvl = 0
+        s.ridx = -1
+        s.re = -1
+        s.ro = wp.vec3i(0)
+        s.run_coarse = 0
+        s.n_coarse = 0
+        s.v = 0.0
+        return s
+
+    @wp.func
+    def sample(s: RunState, vol: SV, p: wp.vec3, i: int, dstep: wp.vec3) -> RunState:
+        if i >= s.run_end:
+            rk, rlvl, ridx, re, ro, rsteps = resolve_run(vol, p, dstep)
+            s.run_end = i + rsteps
+            s.rlvl = rlvl
+            s.ridx = ridx
+            s.re = re
+            s.ro = ro
+            s.run_coarse = int(rlvl > rk)
+            if re >= 0 and re != s.last_slot:  # one write per brick a ray enters (LRU)
+                vol.used[re] = vol.frame
+                s.last_slot = re
+        v = float(0.0)
+        if s.re >= 0:
+            v = slot_trilinear(vol, s.rlvl, s.re, s.ro, wp.cw_mul(vol.lv_mul[s.rlvl], p) + vol.lv_add[s.rlvl])
+        elif s.ridx >= 0:
+            v = vol.rep[s.ridx]
+        s.n_coarse += s.run_coarse
+        s.v = v
+        return s
+
+    @wp.func
+    def finish(s: RunState, vol: SV, r: int, c: int):
+        vol.coarse[r, c] = s.n_coarse
+
+    return Sampler(init, sample, finish)
+
+
 @dataclass(frozen=True)
 class _Key:
     cfg: object
@@ -260,100 +328,9 @@ def _make_kernel(cfg, wdtype):
     if cfg.interpolation != "exact" or cfg.batched:
         raise ValueError("the streamed kernel samples its brick pool by exact trilinear interpolation, one camera "
                          "per launch")
+    scene = [name for name in ("clip_planes", "crop_box", "meshes", "slab") if getattr(cfg, name)]
+    if scene:  # the skeleton would build them in, and the pool sampler has no part or clipping support
+        raise ValueError(f"the streamed kernel takes no {', '.join(scene)}; render an in-memory level for those")
     SV = stream_struct(wdtype)
     lookup, value, gradient, resolve_run, slot_trilinear = stream_funcs(SV)
-    parts = Parts(cfg, SV, value, gradient)
-    blend = cfg.mode
-    bf = blend.build(parts)
-    skip_mode = SKIP_MODES[cfg.skip]
-    MapsT = skip_mode.maps
-    skipping = skip_mode.build is not None
-    sf = skip_mode.build(cfg) if skipping else None
-    stats_on, jitter, uint8 = cfg.stats, cfg.jitter, cfg.output == "uint8"
-    OutT = wp.array2d(dtype=pixel_type(cfg.output))
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def march_streamed(vol: SV, rp: RayParams, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4),
-                       out: OutT, stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32),
-                       coarse: wp.array2d(dtype=wp.int32)):
-        r, c = wp.tid()
-        jit = wp.float64(0.0)
-        if wp.static(jitter):
-            state = wp.rand_init(rp.seed, r * out.shape[1] + c)
-            jit = wp.float64(wp.randf(state))
-        p0, dstep, n, view, t_first = ray_setup(r, c, rp, jit)
-        st = wp.static(bf.init)()
-        ctx = int(0)
-        if wp.static(skipping):
-            ctx = wp.static(sf.setup)(maps, dstep)
-        n_samples = int(0)
-        n_lookups = int(0)
-        n_steps = int(0)
-        n_coarse = int(0)
-        last_slot = int(-1)
-        run_end = int(0)  # lattice index where the current run of samples in one brick ends
-        rk = int(0)
-        rlvl = int(0)
-        ridx = int(-1)
-        re = int(-1)
-        ro = wp.vec3i(0)
-        run_coarse = int(0)
-        next_lookup = int(0)
-        i = int(0)
-        while i < n:
-            p = p0 + dstep * float(i)
-            if wp.static(stats_on):
-                n_steps += 1
-            if wp.static(skipping):
-                if i >= next_lookup:
-                    blk = block_index(p, maps.block_size, maps.nblocks)
-                    jump = wp.static(sf.lookup)(maps, p, dstep, blk, ctx)
-                    if wp.static(stats_on):
-                        n_lookups += 1
-                    if jump == 0:
-                        next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
-                    else:
-                        take = int(1)
-                        if wp.static(blend.inspects_empty):
-                            last = wp.min(i + jump, n) - 1
-                            st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, pp)
-                            take = 1 - st.refuse
-                        if take != 0:
-                            i = i + jump
-                            continue
-            if i >= run_end:  # resolve the brick once per run of samples inside it
-                rk, rlvl, ridx, re, ro, rsteps = resolve_run(vol, p, dstep)
-                run_end = i + rsteps
-                run_coarse = int(rlvl > rk)
-                if re >= 0 and re != last_slot:  # one write per brick a ray enters (LRU)
-                    vol.used[re] = vol.frame
-                    last_slot = re
-            v = float(0.0)
-            if re >= 0:
-                v = slot_trilinear(vol, rlvl, re, ro, wp.cw_mul(vol.lv_mul[rlvl], p) + vol.lv_add[rlvl])
-            elif ridx >= 0:
-                v = vol.rep[ridx]
-            n_coarse += run_coarse
-            if wp.static(stats_on):
-                n_samples += 1
-            st = wp.static(bf.sample)(st, v, p, dstep, view, t_first + wp.float64(i) * rp.step, vol, rp, pp, lut)
-            if wp.static(blend.early_termination or blend.inspects_empty):
-                if st.done != 0:
-                    break
-            i += 1
-        rgba = wp.static(bf.finish)(st, n, pp, lut)
-        if wp.static(uint8):
-            out[r, c] = encode_rgba8(rgba, pp)
-        else:
-            out[r, c] = rgba
-        coarse[r, c] = n_coarse
-        if wp.static(cfg.depth):
-            depth[r, c] = st.t_hit
-        if wp.static(stats_on):
-            if wp.static(blend.inspects_empty):
-                n_samples += st.extra
-            stats[r, c, 0] = n_samples
-            stats[r, c, 1] = n_lookups
-            stats[r, c, 2] = n_steps
-
-    return march_streamed
+    return march_kernel(cfg, Parts(cfg, SV, value, gradient, sampler=stream_sampler(SV, resolve_run, slot_trilinear)))

@@ -347,9 +347,10 @@ class StreamingRenderer(Renderer):
             pp = self._property(s, step)
             maps = self._skip_struct(s, cfg.skip)
             sv = self._stream_arg(cam, s)
+            sv.coarse = coarse
             rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
             wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=shape,
-                      inputs=[sv, rp, pp, maps, self._lut, out, stats, depth, coarse], device=self.device)
+                      inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
             self._scheduled = self._schedule(self.table.take_requests())
         return StreamFrame(out, s, stats, depth, coarse)
