@@ -26,7 +26,7 @@ import warp as wp
 
 from ..transfer import LUT_SIZE
 from .params import PropertyParams, RayParams
-from .sampling import corrected_alpha, lut_rgba, texture_value, trilinear
+from .sampling import corrected_alpha, lut_rgba, texture_value, trilinear, trilinear_cell
 
 TABLE = wp.constant(LUT_SIZE)
 
@@ -64,13 +64,8 @@ def smooth_label(labels: wp.array3d(dtype=wp.uint16), p: wp.vec3) -> int:
     nz = labels.shape[0]
     ny = labels.shape[1]
     nx = labels.shape[2]
-    x = wp.clamp(p[0], 0.0, float(nx - 1))
-    y = wp.clamp(p[1], 0.0, float(ny - 1))
-    z = wp.clamp(p[2], 0.0, float(nz - 1))
-    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
-    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
-    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
-    f = wp.vec3(x - float(ix), y - float(iy), z - float(iz))
+    ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(nz, ny, nx, p)
+    f = wp.vec3(fx, fy, fz)
     lab = wp.vector(dtype=int, length=8)
     w = wp.vector(dtype=float, length=8)
     for c in range(8):

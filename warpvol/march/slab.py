@@ -21,6 +21,7 @@ from __future__ import annotations
 import warp as wp
 
 from .params import RayParams
+from .sampling import lerp_, trilinear_cell
 
 #: An owned-box face that is the volume's own boundary: no slab clip on that side.
 OPEN_FACE = 1.0e300
@@ -48,35 +49,15 @@ def _read(vol: SlabVolume, x: int, y: int, z: int) -> float:
 
 
 @wp.func
-def _lerp(a: float, b: float, t: float) -> float:
-    # sampling.lerp_, repeated so the arithmetic stays the same if that file changes shape
-    return wp.clamp(wp.lerp(a, b, t), wp.min(a, b), wp.max(a, b))
-
-
-@wp.func
 def slab_trilinear(vol: SlabVolume, p: wp.vec3) -> float:
     """:func:`~warpvol.march.sampling.trilinear` of the whole volume at global index position p,
     with the same float32 arithmetic (clamp, cell, weights), reading from the slab's sub-array."""
-    nx = vol.dims[0]
-    ny = vol.dims[1]
-    nz = vol.dims[2]
-    x = wp.clamp(p[0], 0.0, float(nx - 1))
-    y = wp.clamp(p[1], 0.0, float(ny - 1))
-    z = wp.clamp(p[2], 0.0, float(nz - 1))
-    ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
-    iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
-    iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
-    fx = x - float(ix)
-    fy = y - float(iy)
-    fz = z - float(iz)
-    jx = wp.min(ix + 1, nx - 1)
-    jy = wp.min(iy + 1, ny - 1)
-    jz = wp.min(iz + 1, nz - 1)
-    c00 = _lerp(_read(vol, ix, iy, iz), _read(vol, jx, iy, iz), fx)
-    c10 = _lerp(_read(vol, ix, jy, iz), _read(vol, jx, jy, iz), fx)
-    c01 = _lerp(_read(vol, ix, iy, jz), _read(vol, jx, iy, jz), fx)
-    c11 = _lerp(_read(vol, ix, jy, jz), _read(vol, jx, jy, jz), fx)
-    return _lerp(_lerp(c00, c10, fy), _lerp(c01, c11, fy), fz)
+    ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(vol.dims[2], vol.dims[1], vol.dims[0], p)
+    c00 = lerp_(_read(vol, ix, iy, iz), _read(vol, jx, iy, iz), fx)
+    c10 = lerp_(_read(vol, ix, jy, iz), _read(vol, jx, jy, iz), fx)
+    c01 = lerp_(_read(vol, ix, iy, jz), _read(vol, jx, iy, jz), fx)
+    c11 = lerp_(_read(vol, ix, jy, jz), _read(vol, jx, jy, jz), fx)
+    return lerp_(lerp_(c00, c10, fy), lerp_(c01, c11, fy), fz)
 
 
 @wp.func

@@ -28,7 +28,7 @@ import warp as wp
 
 from ..march.kernel import Parts, march_kernel
 from ..march.params import PropertyParams
-from ..march.sampling import central_difference, index_to_world_gradient, lerp_
+from ..march.sampling import central_difference, index_to_world_gradient, lerp_, trilinear_cell
 
 #: Voxels around each brick in its slot: trilinear reads floor(p) + 1 and a gradient reads p ± 1.
 APRON = 2
@@ -113,21 +113,10 @@ def stream_funcs(SV):
     def slot_trilinear(sv: SV, lvl: int, slot: int, o: wp.vec3i, q: wp.vec3) -> float:
         # The arithmetic of march.sampling.trilinear on the level's global index, then the slot.
         dims = sv.lv_dims[lvl]
-        nx = dims[0]
-        ny = dims[1]
-        nz = dims[2]
-        x = wp.clamp(q[0], 0.0, float(nx - 1))
-        y = wp.clamp(q[1], 0.0, float(ny - 1))
-        z = wp.clamp(q[2], 0.0, float(nz - 1))
-        ix = wp.min(int(wp.floor(x)), wp.max(nx - 2, 0))
-        iy = wp.min(int(wp.floor(y)), wp.max(ny - 2, 0))
-        iz = wp.min(int(wp.floor(z)), wp.max(nz - 2, 0))
-        fx = x - float(ix)
-        fy = y - float(iy)
-        fz = z - float(iz)
-        jx = wp.min(ix + 1, nx - 1) - o[0]
-        jy = wp.min(iy + 1, ny - 1) - o[1]
-        jz = wp.min(iz + 1, nz - 1) - o[2]
+        ix, iy, iz, jx, jy, jz, fx, fy, fz = trilinear_cell(dims[2], dims[1], dims[0], q)
+        jx = jx - o[0]
+        jy = jy - o[1]
+        jz = jz - o[2]
         ix = ix - o[0]
         iy = iy - o[1]
         iz = iz - o[2]
