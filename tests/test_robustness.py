@@ -402,11 +402,9 @@ def test_all_transparent_transfer_function_skips_every_ray(device):
             assert np.all((s.samples > 0) == hit), "every ray that crosses the box samples it"
             continue
         assert s.samples.max() == 0, f"skip={mode}: every sample is skipped"
-        assert np.all((s.lookups > 0) == hit), mode
-        if mode == "block":
-            assert s.steps.max() <= sum(r._skipmaps[r.block_size].shape), "one jump per empty block crossed"
-        else:
-            assert np.all(s.steps[hit] == 1), f"skip={mode}: one jump over the whole volume"
+        # No block is occupied, so the occupied blocks' box is empty and every ray leaves before
+        # its loop (march.skipping.occupied_range): no step, no lookup (before 0.3: one jump each).
+        assert s.lookups.max() == 0 and s.steps.max() == 0, f"skip={mode}: rays leave before the loop"
 
 
 def test_all_opaque_transfer_function(device):

@@ -6,7 +6,7 @@ only the occupied blocks ahead of the ray (longer jumps near surfaces behind it)
 import numpy as np
 import warp as wp
 
-from ..march.skipping import cube_steps
+from ..march.skipping import jump_steps
 from ..skipmaps.distance import anisotropic_distance_device
 from .registry import MapBuilder, SkipFuncs, SkipMode, register_skip
 
@@ -18,6 +18,8 @@ class OctantMaps:
     map: wp.array4d(dtype=wp.uint8)
     block_size: int
     nblocks: wp.vec3i
+    inv_block: float  # as warpvol.march.skipping.BlockMaps
+    occ_box: wp.array(dtype=wp.int32)
 
 
 def anisotropic_reference(occupied) -> np.ndarray:
@@ -52,11 +54,12 @@ def octant(maps: OctantMaps, dstep: wp.vec3) -> int:
 
 def build(cfg) -> SkipFuncs:
     @wp.func
-    def lookup(maps: OctantMaps, p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, ctx: int) -> int:
+    def lookup(maps: OctantMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i,
+               ctx: int) -> int:
         d = int(maps.map[ctx, blk[2], blk[1], blk[0]])
         if d == 0:
             return 0
-        return cube_steps(p, dstep, blk, d, maps.block_size)
+        return jump_steps(p, inv, blk, d, maps.block_size)
 
     return SkipFuncs(octant, lookup)
 

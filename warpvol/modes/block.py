@@ -5,7 +5,7 @@
 import numpy as np
 import warp as wp
 
-from ..march.skipping import BlockMaps, cube_steps, no_context
+from ..march.skipping import BlockMaps, jump_steps, no_context
 from .registry import MapBuilder, SkipFuncs, SkipMode, register_skip
 
 
@@ -19,10 +19,11 @@ OCCUPANCY_MAP = MapBuilder("occupied", _occupied, lambda occ: np.asarray(occ, dt
 
 def build(cfg) -> SkipFuncs:
     @wp.func
-    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, ctx: int) -> int:
+    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i,
+               ctx: int) -> int:
         if maps.map[blk[2], blk[1], blk[0]] != wp.uint8(0):
             return 0
-        return cube_steps(p, dstep, blk, 1, maps.block_size)
+        return jump_steps(p, inv, blk, 1, maps.block_size)
 
     return SkipFuncs(no_context, lookup)
 

@@ -6,7 +6,7 @@ ray jumps as far as the ball of empty blocks around it reaches."""
 import numpy as np
 import warp as wp
 
-from ..march.skipping import BlockMaps, cube_steps, no_context
+from ..march.skipping import BlockMaps, jump_steps, no_context
 from ..skipmaps.distance import euclidean_distance_device
 from .registry import MapBuilder, SkipFuncs, SkipMode, register_skip
 
@@ -32,7 +32,8 @@ EUCLIDEAN_MAP = MapBuilder("euclidean", euclidean_distance_device, euclidean_ref
 
 def build(cfg) -> SkipFuncs:
     @wp.func
-    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, ctx: int) -> int:
+    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i,
+               ctx: int) -> int:
         d = int(maps.map[blk[2], blk[1], blk[0]])
         if d == 0:
             return 0
@@ -45,7 +46,7 @@ def build(cfg) -> SkipFuncs:
         length = wp.length(dstep)
         if reach > 0.0 and length > 0.0:
             ball = int(wp.floor(wp.min(reach / length, 1.0e9)))
-        return wp.max(ball, cube_steps(p, dstep, blk, 1, maps.block_size))
+        return wp.max(ball, jump_steps(p, inv, blk, 1, maps.block_size))
 
     return SkipFuncs(no_context, lookup)
 

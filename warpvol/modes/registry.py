@@ -48,8 +48,10 @@ class SkipFuncs:
     """What a skip mode's ``build(cfg)`` returns.
 
     * ``setup(maps, dstep) -> int``: per-ray context (the octant, for the anisotropic maps);
-    * ``lookup(maps, p, dstep, blk, ctx) -> int``: whole lattice steps from ``p`` (in block
-      ``blk``) that are certainly empty, at least 1; 0 when the block is occupied.
+    * ``lookup(maps, p, dstep, inv, blk, ctx) -> int``: whole lattice steps from ``p`` (in block
+      ``blk``) that are certainly empty, at least 1; 0 when the block is occupied (``inv``: the
+      ray's reciprocal step, :func:`warpvol.march.skipping.reciprocal_step`, for
+      :func:`~warpvol.march.skipping.jump_steps`).
     """
 
     setup: object
@@ -136,8 +138,10 @@ class SkipMode:
         name: The name users pass.
         build: ``build(cfg) -> SkipFuncs``, or None for no skipping.
         maps: The ``wp.struct`` type of the kernel argument holding its map: fields ``map`` (the
-            array ``map_builder`` builds), ``block_size`` (int) and ``nblocks`` (``wp.vec3i``,
-            x, y, z); any struct for a mode with no map.
+            array ``map_builder`` builds), ``block_size`` (int), ``nblocks`` (``wp.vec3i``,
+            x, y, z), ``inv_block`` (float, 1 / block_size) and ``occ_box`` (the occupied
+            blocks' box, :func:`warpvol.march.skipping.fill_block_fields`); any struct for a
+            mode with no map.
         map_builder: The :class:`MapBuilder` of its map, None for no map.
         code_path: What :meth:`RenderConfig.left_out` calls this mode's code in other kernels.
     """

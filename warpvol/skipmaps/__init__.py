@@ -38,6 +38,8 @@ import warp as wp
 from warpvol.modes.registry import MAP_BUILDERS, SKIP_MODES
 from warpvol.transfer import TransferFunction
 
+from warpvol.march.skipping import fill_block_fields
+
 from .distance import anisotropic_distance_device, chebyshev_distance_device, euclidean_distance_device
 from .occupancy import (
     DISTANCE_CAP,
@@ -60,6 +62,7 @@ from .occupancy import (
     isovalue_vec4,
     mask_to_device,
     occupancy_from_minmax,
+    occupied_box,
     occupancy_mode,
     occupancy_rule,
     upload_values,
@@ -106,6 +109,7 @@ class SkipMaps:
         self.shape = tuple(int(n) for n in self.bmin.shape)
         self.device = self.bmin.device
         self.occupied = None
+        self.occ_box = None  # the occupied blocks' bounding box (occupied_box), made by update
         self.built = {}
         self._structs = {}
 
@@ -146,6 +150,7 @@ class SkipMaps:
         self.occupied = occupancy_from_minmax(self.bmin, self.bmax, tf, rule, isovalue, window)
         if extra is not None:
             self.occupied = extra(self.occupied)
+        self.occ_box = occupied_box(self.occupied, self.occ_box)
         self.built = {"occupied": self.occupied}
         for name in sorted(set(builders) - {"occupied"}):
             self.built[name] = builders[name].build(self.occupied)
@@ -161,9 +166,7 @@ class SkipMaps:
                 raise RuntimeError(f"skip maps for {skip!r} were not built; call update(..., needs=...) first")
             st = mode.maps()
             st.map = arr
-            st.block_size = self.block_size
-            bz, by, bx = self.shape
-            st.nblocks = wp.vec3i(bx, by, bz)
+            fill_block_fields(st, self.block_size, self.shape, self.occ_box)
             self._structs[skip] = st
         return self._structs[skip]
 

@@ -351,3 +351,38 @@ def occupancy_from_minmax(
         device=device,
     )
     return occ
+
+
+_BOX_EMPTY = np.array([INT32_MAX, INT32_MAX, INT32_MAX, -1, -1, -1], dtype=np.int32)
+
+
+@wp.kernel(enable_backward=False)
+def _occupied_box_kernel(occ: wp.array3d(dtype=wp.uint8), box: wp.array(dtype=wp.int32)):
+    z, y, x = wp.tid()
+    if occ[z, y, x] != wp.uint8(0):
+        wp.atomic_min(box, 0, x)
+        wp.atomic_min(box, 1, y)
+        wp.atomic_min(box, 2, z)
+        wp.atomic_max(box, 3, x)
+        wp.atomic_max(box, 4, y)
+        wp.atomic_max(box, 5, z)
+
+
+def occupied_box(occupied: wp.array, out: wp.array | None = None) -> wp.array:
+    """The occupied blocks' bounding box, on the device: int32 (x0, y0, z0, x1, y1, z1), inclusive,
+    with x1 < x0 when no block is occupied. The march clips every ray to it before its loop
+    (:func:`warpvol.march.skipping.occupied_range`). ``out`` (6 int32 on the same device) is reused:
+    a recorded launch keeps its address."""
+    if out is None or out.device != occupied.device:
+        out = wp.empty(6, dtype=wp.int32, device=occupied.device)
+    out.assign(_BOX_EMPTY)
+    wp.launch(_occupied_box_kernel, dim=occupied.shape, inputs=[occupied, out], device=occupied.device)
+    return out
+
+
+def occupied_box_reference(occupied) -> np.ndarray:
+    """:func:`occupied_box` from a bool NumPy mask (z, y, x), in NumPy only."""
+    idx = np.argwhere(np.asarray(occupied, dtype=bool))
+    if idx.size == 0:
+        return _BOX_EMPTY.copy()
+    return np.concatenate([idx.min(axis=0)[::-1], idx.max(axis=0)[::-1]]).astype(np.int32)

@@ -21,10 +21,13 @@ import warp as wp
 from ..camera import Camera
 from ..frame import Frame, FrameStats, pixel_type
 from ..log import logger
+from ..march.kernel import launch_dim
 from ..march.params import VolumeGeometry, ray_params
+from ..march.skipping import fill_block_fields
 from ..modes.registry import SKIP_MODES
 from ..renderer import Renderer, _device, resolve_transfer_function
 from ..settings import RenderSettings
+from ..skipmaps.occupancy import occupied_box
 from ..transfer import LUT_SIZE, check_float32_domain
 from .dispatch import StreamedVolume
 from .kernel import get_stream_kernel, stream_struct
@@ -279,8 +282,7 @@ class StreamingRenderer(Renderer):
             occ_d = wp.array(occ, dtype=wp.uint8, device=self.device)
             st = mode.maps()
             st.map = mode.map_builder.build(occ_d)
-            st.block_size = B
-            st.nblocks = wp.vec3i(nb[2], nb[1], nb[0])
+            fill_block_fields(st, B, nb, occupied_box(occ_d))
             self._skip_structs[skip] = st
         return self._skip_structs[skip]
 
@@ -349,7 +351,7 @@ class StreamingRenderer(Renderer):
             sv = self._stream_arg(cam, s)
             sv.coarse = coarse
             rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
-            wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=shape,
+            wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=launch_dim(shape),
                       inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
             self._scheduled = self._schedule(self.table.take_requests())
