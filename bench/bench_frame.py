@@ -38,7 +38,7 @@ import warp as wp
 
 import warpvol as wv
 from warpvol.frame import pixel_type, rgba_view
-from warpvol.march.kernel import get_kernel
+from warpvol.march.kernel import get_kernel, launch_dim
 from warpvol.march.params import RayParams, ray_params
 from warpvol.metrics import metrics
 
@@ -167,11 +167,11 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     host_out = wp.empty(out.shape, dtype=pixel, device="cpu", pinned=dev.is_cuda)
     kernel, args = get_kernel(cfg), [vol, dev_rays, sp, maps, r._lut, out, None, None]
     wp.copy(dev_rays, host_rays)  # wp.empty memory is stale on CUDA: never march from it
-    wp.launch(kernel, dim=out.shape, inputs=args, device=dev)  # loads the module outside the capture
+    wp.launch(kernel, dim=launch_dim(out.shape), inputs=args, device=dev)  # loads the module outside the capture
     wp.synchronize_device(dev)
     with wp.ScopedCapture(device=dev) as cap:
         wp.copy(dev_rays, host_rays)
-        wp.launch(kernel, dim=out.shape, inputs=args, device=dev)
+        wp.launch(kernel, dim=launch_dim(out.shape), inputs=args, device=dev)
         wp.copy(host_out, out)
     slot, pixels = host_rays.numpy(), host_out.numpy()
     frame, host, kept = [], [], []

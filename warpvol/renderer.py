@@ -21,7 +21,7 @@ from .labels import as_label_map, scene_inputs
 from .layers import Layers, set_channel_tfs, set_labels
 from .limits import INT32_MAX, check_strides
 from .log import logger
-from .march import get_kernel
+from .march import get_kernel, launch_dim
 from .march.kernel import built_configs
 from .march.params import RayParams, VolumeGeometry, property_params, ray_params
 from .resources import _TEXTURE_SCALE, DeviceResources, _device
@@ -366,7 +366,7 @@ class Renderer(DeviceResources):
             rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=clip)
                     for c in cams]
             rays = wp.array(rays, dtype=RayParams, device=self.device)
-            wp.launch(get_kernel(cfg), dim=shape, inputs=[vol, rays, pp, maps, self._lut, out, None, None],
+            wp.launch(get_kernel(cfg), dim=launch_dim(shape), inputs=[vol, rays, pp, maps, self._lut, out, None, None],
                       device=self.device)
         return Frame(out, s).numpy()
 

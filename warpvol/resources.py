@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .log import init_warp, logger
-from .march import get_kernel
+from .march import get_kernel, launch_dim
 from .modes.registry import SKIP_MODES
 from .settings import RenderSettings
 
@@ -140,7 +140,7 @@ class DeviceResources:
                     kept[i] = args[i]
             launch.launch()
             return
-        launch = wp.launch(get_kernel(cfg), dim=shape, inputs=args, device=self.device, record_cmd=True)
+        launch = wp.launch(get_kernel(cfg), dim=launch_dim(shape), inputs=args, device=self.device, record_cmd=True)
         launch.launch()
         if len(self._launches) >= 4:  # a few configurations (sizes, blendings) in turn
             self._launches.pop(next(iter(self._launches)))

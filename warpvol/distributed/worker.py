@@ -119,7 +119,7 @@ class SlabRenderer:
         ``stats=True`` also returns the (H, W, 3) counts (samples, lookups, lattice steps marched)."""
         import warp as wp  # noqa: PLC0415
 
-        from ..march import get_kernel  # noqa: PLC0415
+        from ..march import get_kernel, launch_dim  # noqa: PLC0415
         from ..march.params import property_params, ray_params  # noqa: PLC0415
         from ..modes.registry import SKIP_MODES  # noqa: PLC0415
         from ..transfer import LUT_SIZE  # noqa: PLC0415
@@ -140,7 +140,7 @@ class SlabRenderer:
                             settings.max_samples)
             out = wp.empty((settings.height, settings.width), dtype=wp.vec4, device=self.device)
             counts = wp.empty((*out.shape, 3), dtype=wp.int32, device=self.device) if stats else None
-            wp.launch(get_kernel(cfg), dim=out.shape, device=self.device,
+            wp.launch(get_kernel(cfg), dim=launch_dim(out.shape), device=self.device,
                       inputs=[self.volume, rp, pp, SKIP_MODES["none"].maps(), self._lut, out, counts, None])
         image = out.numpy().reshape(settings.height, settings.width, 4)
         return (image, counts.numpy()) if stats else image

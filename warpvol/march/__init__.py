@@ -11,7 +11,7 @@ conventions the kernels follow are in :mod:`warpvol.conventions`.
 from ..conventions import MAX_ISOVALUES
 from ..modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES, BlendMode, SkipMode
 from .config import RenderConfig
-from .kernel import built_configs, get_kernel, jitter_offsets
+from .kernel import built_configs, get_kernel, jitter_offsets, launch_dim
 from .params import PropertyParams, RayParams, ShadeParams
 from .sampling import GRADIENT_NOISE
 
@@ -27,4 +27,4 @@ def __getattr__(name):
 
 __all__ = ["BLENDINGS", "BLEND_MODES", "GRADIENT_NOISE", "INTERPOLATIONS", "MAX_ISOVALUES", "SKIPS",
            "SKIP_MODES", "BlendMode", "PropertyParams", "RayParams", "RenderConfig", "ShadeParams", "SkipMode",
-           "built_configs", "get_kernel", "jitter_offsets"]
+           "built_configs", "get_kernel", "jitter_offsets", "launch_dim"]

@@ -10,6 +10,7 @@ from the registry, :mod:`warpvol.modes`). Everything a configuration does not us
 # (``VolT``, ``MapsT``) of the closures below from their evaluated annotations.
 
 
+import os
 from dataclasses import dataclass
 
 import warp as wp
@@ -20,7 +21,7 @@ from .config import RenderConfig
 from .params import PropertyParams, RayParams
 from .rays import ray_setup
 from .sampling import central_difference, corrected_alpha, index_to_world_gradient, lut_rgba, texture_value, trilinear
-from .skipping import block_exit_steps, block_index
+from .skipping import block_of, exit_steps, occupied_range, reciprocal_step
 from .slab import SlabVolume, slab_range, slab_trilinear
 
 
@@ -124,6 +125,34 @@ def encode_rgba8(rgba: wp.vec4, pp: PropertyParams) -> wp.uint32:
     return r | (g << wp.uint32(8)) | (b << wp.uint32(16)) | (a << wp.uint32(24))
 
 
+def _tile(text: str) -> tuple[int, int]:
+    try:
+        th, tw = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        th = tw = 0
+    if th * tw != 32 or th < 1 or tw < 1:
+        raise ValueError(f"WARPVOL_TILE={text!r}: give rows x columns of one warp, e.g. 8x4 (their product is 32)")
+    return th, tw
+
+
+#: Pixels a warp of 32 threads marches: TILE[0] rows by TILE[1] columns. Neighbouring rays
+#: cross the same blocks, so a square-ish tile keeps a warp's lanes on one path through the skip
+#: maps (a row of 32 pixels diverged: 9 of 32 lanes active, issue #28). WARPVOL_TILE="HxW"
+#: (H * W == 32) is for the benchmarks' sweep (bench/bench_march.py); read once, at import.
+TILE = _tile(os.environ.get("WARPVOL_TILE", "8x4"))
+#: Rays clip to the occupied blocks' box before the loop (skip modes only). WARPVOL_OCC_BOX=0
+#: turns it off, for the benchmarks' before/after.
+OCC_BOX = os.environ.get("WARPVOL_OCC_BOX", "1") != "0"
+
+
+def launch_dim(shape) -> tuple[int, ...]:
+    """The launch dimension of an image ``(H, W)`` or batch ``(N, H, W)``: tiles of 32 lanes
+    (every march kernel's ``wp.tid()`` is ``(tile, lane)`` or ``(k, tile, lane)``)."""
+    *lead, h, w = shape
+    tiles = -(-int(h) // TILE[0]) * -(-int(w) // TILE[1])
+    return (*lead, tiles, 32)
+
+
 _KERNELS: dict[RenderConfig, wp.Kernel] = {}
 
 
@@ -144,7 +173,10 @@ def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
 
 
 def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
-    """The skeleton for ``cfg`` over ``parts``' volume type and sampling (uncached: see :func:`get_kernel`)."""
+    """The skeleton for ``cfg`` over ``parts``' volume type and sampling (uncached: see :func:`get_kernel`).
+
+    Launched over :func:`launch_dim` of the image: each warp marches one :data:`TILE` of pixels.
+    """
     VolT, value, sampler = parts.VolT, parts.value, parts.sampler
     blend = cfg.mode
     bf = blend.build(parts)
@@ -152,6 +184,9 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
     MapsT = skip_mode.maps
     skipping = skip_mode.build is not None
     sf = skip_mode.build(cfg) if skipping else None
+    # Starting and ending a ray at its occupied range takes the same samples (occupied_range),
+    # unless the mode looks at what a jump passes over (an isosurface between two samples).
+    occ_box = skipping and OCC_BOX and not blend.inspects_empty
     stats_on, jitter, uint8, batched = cfg.stats, cfg.jitter, cfg.output == "uint8", cfg.batched
     if batched and (stats_on or cfg.depth):
         raise ValueError("a camera batch records no stats or depth; render those frames one at a time")
@@ -164,19 +199,27 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         from .clip import clipped_setup  # noqa: PLC0415
 
         setup = clipped_setup(cfg.clip_planes, cfg.crop_box, meshes)
+    TH, TW = TILE
 
     @wp.kernel(enable_backward=False, module="unique")
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
               stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32)):
         if wp.static(batched):
-            k, r, c = wp.tid()
+            k, tile, lane = wp.tid()
             rp = rays[k]
         else:
-            r, c = wp.tid()
+            tile, lane = wp.tid()
             rp = rays
+        H = out.shape[wp.static(1 if batched else 0)]
+        W = out.shape[wp.static(2 if batched else 1)]
+        tiles_x = (W + wp.static(TW - 1)) // wp.static(TW)
+        r = (tile // tiles_x) * wp.static(TH) + lane // wp.static(TW)
+        c = (tile % tiles_x) * wp.static(TW) + lane % wp.static(TW)
+        if r >= H or c >= W:
+            return
         jit = wp.float64(0.0)
         if wp.static(jitter):
-            state = wp.rand_init(rp.seed, r * out.shape[wp.static(2 if batched else 1)] + c)
+            state = wp.rand_init(rp.seed, r * W + c)
             jit = wp.float64(wp.randf(state))
         if wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
             p0, dstep, n, view, t_first, under = wp.static(setup)(r, c, rp, jit)
@@ -187,8 +230,15 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
             i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
         st = wp.static(bf.init)()
         ctx = int(0)
+        inv = wp.vec3(0.0)
+        i_end = n
         if wp.static(skipping):
             ctx = wp.static(sf.setup)(maps, dstep)
+            inv = reciprocal_step(dstep)
+            if wp.static(occ_box):
+                span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
+                i_first = span[0]
+                i_end = span[1]
         if wp.static(sampler is not None):
             ss = wp.static(sampler.init)()
         n_samples = int(0)
@@ -196,22 +246,22 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         n_steps = int(0)
         next_lookup = int(0)  # lattice index of the next skip-map lookup
         i = i_first
-        while i < n:
+        while i < i_end:
             p = p0 + dstep * float(i)
             if wp.static(stats_on):
                 n_steps += 1
             if wp.static(skipping):
                 if i >= next_lookup:
-                    blk = block_index(p, maps.block_size, maps.nblocks)
-                    jump = wp.static(sf.lookup)(maps, p, dstep, blk, ctx)
+                    blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
+                    jump = wp.static(sf.lookup)(maps, p, dstep, inv, blk, ctx)
                     if wp.static(stats_on):
                         n_lookups += 1
                     if jump == 0:
-                        next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                        next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
                     else:
                         take = int(1)
                         if wp.static(blend.inspects_empty):
-                            last = wp.min(i + jump, n) - 1
+                            last = wp.min(i + jump, i_end) - 1
                             st = wp.static(bf.empty)(st, p, p0 + dstep * float(last), int(last > i), vol, pp)
                             take = 1 - st.refuse
                         if take != 0:
