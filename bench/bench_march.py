@@ -42,6 +42,8 @@ VARIANTS = {
     "row32-box": {"WARPVOL_TILE": "1x32", "WARPVOL_OCC_BOX": "1"},
     "tile8x4-box": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1"},
     "tile4x8-box": {"WARPVOL_TILE": "4x8", "WARPVOL_OCC_BOX": "1"},
+    "tile8x4-box-r40": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_MAX_REGS": "40"},
+    "tile8x4-box-nogs": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_GRID_STRIDE": "0"},
 }
 
 

@@ -143,6 +143,12 @@ TILE = _tile(os.environ.get("WARPVOL_TILE", "8x4"))
 #: Rays clip to the occupied blocks' box before the loop (skip modes only). WARPVOL_OCC_BOX=0
 #: turns it off, for the benchmarks' before/after.
 OCC_BOX = os.environ.get("WARPVOL_OCC_BOX", "1") != "0"
+#: Code-generation options of the march kernels. WARPVOL_MAX_REGS=N caps the registers a thread
+#: may use (more warps resident, issue #28's profile: 50 registers, 50 % occupancy) and
+#: WARPVOL_GRID_STRIDE=0 drops Warp's grid-stride loop; both only for the benchmarks' sweep.
+KERNEL_OPTIONS = {k: v for k, v in (("cuda_max_registers", int(os.environ.get("WARPVOL_MAX_REGS", "0")) or None),
+                                    ("grid_stride", None if os.environ.get("WARPVOL_GRID_STRIDE", "1") != "0"
+                                     else False)) if v is not None}
 
 
 def launch_dim(shape) -> tuple[int, ...]:
@@ -201,7 +207,7 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         setup = clipped_setup(cfg.clip_planes, cfg.crop_box, meshes)
     TH, TW = TILE
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(enable_backward=False, module="unique", **KERNEL_OPTIONS)
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
               stats: wp.array3d(dtype=wp.int32), depth: wp.array2d(dtype=wp.float32)):
         if wp.static(batched):
