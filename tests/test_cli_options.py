@@ -49,10 +49,10 @@ SHARED = {
     "--verbose": ([], "verbose", None),
 }
 #: Each command's own options (checked by the command's tests, here only required to exist).
-OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors"},
+OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors", "--label-colors-format"},
        "orbit": {"--output", "--frames", "--fps", "--no-progress", "--scheduler"},
        "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless",
-                "--labels", "--as-labels", "--label-colors"}}
+                "--labels", "--as-labels", "--label-colors", "--label-colors-format"}}
 #: What the commands' own defaults are where the library's are not theirs.
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
 

@@ -215,11 +215,73 @@ def test_read_label_colors_slicer_itksnap_freesurfer(tmp_path):
 def test_read_label_colors_names_the_bad_line(tmp_path):
     bad = tmp_path / "bad.ctbl"
     bad.write_text("0 background 0 0 0 0\n1 tissue 128 x 128 255\n")
-    with pytest.raises(ValueError, match=r"bad.ctbl:2: not a slicer colour line"):
+    with pytest.raises(ValueError, match=r"bad.ctbl:2: green must be a whole number in 0..255, got .x."):
+        wv.read_label_colors(bad)
+    bad.write_text("0 background 0 0 0\n")
+    with pytest.raises(ValueError, match=r"bad.ctbl:1: not a slicer colour line"):
         wv.read_label_colors(bad)
     bad.write_text("1 tissue 300 0 0 255\n")
     with pytest.raises(ValueError, match="0..255"):
         wv.read_label_colors(bad)
+
+
+FS_BODY = """0   Unknown                      0   0   0   0
+2   Left-Cerebral-White-Matter   245 245 245 0
+3   Left-Cerebral-Cortex         205 62  78  51  1
+"""
+
+
+def test_freesurfer_tables_follow_freesurfers_reading_and_the_background_is_transparent(tmp_path):
+    """Issue 29 item 2: FreeSurfer's 4th column is a transparency (alpha = 255 - t, its
+    CTABreadASCII), an optional 7th a tissue type; label 0 is transparent in every format."""
+    for header in ("#$Id: FreeSurferColorLUT.txt,v 1.105 2015/07/29 18:20:54 greve Exp $\n",
+                   "#No. Label Name:                R   G   B   A\n"):
+        (tmp_path / "lut.txt").write_text(header + FS_BODY)
+        f = wv.read_label_colors(tmp_path / "lut.txt")
+        assert f.colors[0][3] == 0.0, "the background (FreeSurfer's 'Unknown', t = 0) is not an opaque black box"
+        assert f.format == "freesurfer"
+        assert f.colors[2] == (245 / 255, 245 / 255, 245 / 255, 1.0)
+        assert f.colors[3] == (205 / 255, 62 / 255, 78 / 255, pytest.approx(1 - 51 / 255))  # tissue type ignored
+        assert f.names[3] == "Left-Cerebral-Cortex"
+    assert wv.read_label_colors(tmp_path / "lut.txt", background=None).colors[0][3] == 1.0  # FreeSurfer's own reading
+    (tmp_path / "FreeSurferColorLUT.txt").write_text(FS_BODY)  # no header: its name says it
+    assert wv.read_label_colors(tmp_path / "FreeSurferColorLUT.txt").colors[2][3] == 1.0
+    (tmp_path / "s.ctbl").write_text("0 Background 10 20 30 255\n1 bone 241 214 145 255\n")  # Slicer: opacity
+    s = wv.read_label_colors(tmp_path / "s.ctbl")
+    assert s.format == "slicer" and s.colors[0] == (10 / 255, 20 / 255, 30 / 255, 0.0) and s.colors[1][3] == 1.0
+    (tmp_path / "k.txt").write_text('0 0 0 0 1 1 1 "Clear Label"\n1 255 0 0 1 1 1 "L"\n')
+    assert wv.read_label_colors(tmp_path / "k.txt").colors[0][3] == 0.0
+
+
+def test_a_colour_table_of_unknown_format_is_refused_not_guessed(tmp_path):
+    """Issue 29 item 2: without a header or a telling name, Slicer (opacity) and FreeSurfer
+    (transparency) read opposite; the file, the line and the fix are named."""
+    (tmp_path / "lut.txt").write_text("# my labels\n" + FS_BODY.replace("  1\n", "\n"))
+    with pytest.raises(ValueError, match=r"lut.txt:2: cannot tell whether this colour table is 3D Slicer's or "
+                                         r"FreeSurfer's.*format='freesurfer'.*--label-colors-format"):
+        wv.read_label_colors(tmp_path / "lut.txt")
+    assert wv.read_label_colors(tmp_path / "lut.txt", "freesurfer").colors[2][3] == 1.0
+    assert wv.read_label_colors(tmp_path / "lut.txt", "slicer").colors[2][3] == 0.0
+    from warpvol import cli
+
+    np.save(tmp_path / "seg.npy", np.ones((4, 4, 4), np.uint8))
+    base = [str(tmp_path / "seg.npy"), "--as-labels", "--label-colors", str(tmp_path / "lut.txt"), "--size", "8", "8",
+            "--device", "cpu", "-o", str(tmp_path / "o.png")]
+    assert cli.main(["render", *base]) == 2
+    assert cli.main(["render", *base, "--label-colors-format", "freesurfer"]) == 0
+
+
+@pytest.mark.parametrize("line, what", [("1 a inf 0 0 255", "red"), ("1 a 0 0 0 1e999", "the opacity"),
+                                        ("1 a nan 0 0 255", "red"), ("1 a 12.5 0 0 255", "red"),
+                                        ("99999999999999999999999 a 0 0 0 255", "the label")])
+def test_a_bad_number_in_a_colour_file_names_the_file_and_line(tmp_path, line, what):
+    """Issue 29 item 11: inf, NaN or a fraction gave a bare OverflowError or was truncated."""
+    (tmp_path / "c.ctbl").write_text("0 background 0 0 0 0\n" + line + "\n")
+    with pytest.raises(ValueError, match=rf"c.ctbl:2: {what} must be a whole number in 0\.\.\d+, got"):
+        wv.read_label_colors(tmp_path / "c.ctbl")
+    (tmp_path / "k.txt").write_text('1 255 0 0 1e5e5 1 1 "L"\n')
+    with pytest.raises(ValueError, match=r"k.txt:1: the opacity A must be a number in 0..1, got '1e5e5'"):
+        wv.read_label_colors(tmp_path / "k.txt")
 
 
 def test_label_maps_load_from_nifti(tmp_path):

@@ -18,19 +18,16 @@ NumPy only (the float64 reference uses it): the device side is :mod:`warpvol.lay
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .label_colors import MAX_LABEL, LabelColors, read_label_colors
 from .volume import Volume
 
 __all__ = ["MAX_LABEL", "SAMPLINGS", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
            "read_label_colors"]
 
-#: Labels are stored as uint16 on the device: 0 … 65535.
-MAX_LABEL = 65535
 #: How a label map is sampled (:class:`LabelMap`'s ``sampling``).
 SAMPLINGS = ("nearest", "smooth")
 
@@ -38,24 +35,6 @@ SAMPLINGS = ("nearest", "smooth")
 _TAB20 = ("1f77b4 ff7f0e 2ca02c d62728 9467bd 8c564b e377c2 7f7f7f bcbd22 17becf "
           "aec7e8 ffbb78 98df8a ff9896 c5b0d5 c49c94 f7b6d2 c7c7c7 dbdb8d 9edae5").split()
 _PALETTE = np.array([[int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4)] for h in _TAB20])
-
-
-@dataclass(frozen=True)
-class LabelColors:
-    """A colour table read from a file (or made in code): label → (r, g, b, a) in 0..1, and names.
-
-    Attributes:
-        colors: ``{label: (r, g, b, a)}``, components in 0..1 (``a`` is the label's opacity).
-        names: ``{label: name}`` where the file names them.
-        source: What it was read from (a path, or ``"default"``).
-    """
-
-    colors: dict
-    names: dict
-    source: str = ""
-
-    def __len__(self) -> int:
-        return len(self.colors)
 
 
 def default_label_colors(n: int) -> np.ndarray:
@@ -240,74 +219,6 @@ class LabelMap:
         nx, ny, nz = self.volume.dims
         return (f"LabelMap({nx}x{ny}x{nz}, {len(self.labels)} labels present, table of {len(self._colors)}, "
                 f"{len(self.hidden)} hidden)")
-
-
-# -- colour files ---------------------------------------------------------------------------
-_ITKSNAP = re.compile(r'^\s*(\d+)\s+(\d+)\s+(\d+)\s+(\d+)\s+([0-9.eE+-]+)\s+(\d+)\s+(\d+)\s+"(.*)"\s*$')
-
-
-def read_label_colors(path, format: str = "auto") -> LabelColors:  # noqa: A002  (the readers' word)
-    """Read a label colour table.
-
-    Args:
-        path: The file.
-        format: ``"slicer"`` (3D Slicer's ``.ctbl`` / ``.txt``: ``index name r g b a``, 0..255),
-            ``"itksnap"`` (ITK-SNAP's label description file: ``IDX R G B A VIS MSH "LABEL"``,
-            A in 0..1, VIS 0 hides the label), ``"freesurfer"`` (``index name r g b a``, 0..255,
-            ``a`` a transparency: 0 is opaque), or ``"auto"``: ITK-SNAP when the lines end in a
-            quoted name, FreeSurfer when the file says so (its ``$Id: FreeSurferColorLUT`` header
-            or its name), Slicer otherwise.
-
-    Returns:
-        A :class:`LabelColors` for :class:`LabelMap`'s ``colors``.
-
-    Raises:
-        ValueError: A line that is none of these (its number and text are named), a colour out of
-            0..255, a label out of 0..65535, or no entries at all.
-    """
-    path = Path(path)
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines())]
-    entries = [(i, ln) for i, ln in lines if ln and not ln.startswith("#")]
-    if format == "auto":
-        if entries and all(_ITKSNAP.match(ln) for _, ln in entries):
-            format = "itksnap"  # noqa: A001
-        elif "freesurfercolorlut" in (text[:400] + path.name).lower().replace(" ", ""):
-            format = "freesurfer"  # noqa: A001
-        else:
-            format = "slicer"  # noqa: A001
-    if format not in ("slicer", "itksnap", "freesurfer"):
-        raise ValueError(f"unknown label colour format {format!r}; valid formats are auto, slicer, itksnap, freesurfer")
-    colors, names = {}, {}
-    for i, ln in entries:
-        if format == "itksnap":
-            m = _ITKSNAP.match(ln)
-            if m is None:
-                raise ValueError(f"{path}:{i}: not an ITK-SNAP label line (IDX R G B A VIS MSH \"LABEL\"): {ln!r}")
-            label, r, g, b = (int(m.group(k)) for k in (1, 2, 3, 4))
-            alpha, visible, name = float(m.group(5)), int(m.group(6)), m.group(8)
-            if not 0.0 <= alpha <= 1.0:
-                raise ValueError(f"{path}:{i}: opacity {alpha!r} is not in 0..1")
-            alpha = alpha if visible else 0.0
-        else:
-            parts = ln.split()
-            try:
-                label, (r, g, b, a) = int(parts[0]), (int(float(p)) for p in parts[-4:])
-                name = " ".join(parts[1:-4])
-                if len(parts) < 6:
-                    raise ValueError
-            except ValueError:
-                raise ValueError(f"{path}:{i}: not a {format} colour line (index name r g b a): {ln!r}") from None
-            alpha = (255 - a) / 255.0 if format == "freesurfer" else a / 255.0
-        if not all(0 <= c <= 255 for c in (r, g, b)) or not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"{path}:{i}: colour components must lie in 0..255: {ln!r}")
-        label = _label(f"{path}:{i}: the label", label)
-        colors[label] = (r / 255.0, g / 255.0, b / 255.0, alpha)
-        if name:
-            names[label] = name
-    if not colors:
-        raise ValueError(f"{path} holds no label colours")
-    return LabelColors(colors, names, str(path))
 
 
 def looks_like_labels(volume, max_labels: int = 64, max_samples: int = 1 << 21) -> bool:

@@ -1,6 +1,6 @@
 """The label-map options of ``warpvol render`` and ``warpvol view`` (docs/labels.md):
-``--labels PATH``, ``--as-labels``, ``--label-colors PATH``, and the note that offers the label
-mode for segmentation-like input."""
+``--labels PATH``, ``--as-labels``, ``--label-colors PATH`` (``--label-colors-format``), and the
+note that offers the label mode for segmentation-like input."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ def add_label_arguments(parser) -> None:
                         help="draw the input itself as a label map (an integer segmentation)")
     parser.add_argument("--label-colors", metavar="PATH", default=None,
                         help="label colours: a 3D Slicer .ctbl/.txt, ITK-SNAP label description or FreeSurfer LUT file")
+    parser.add_argument("--label-colors-format", choices=("auto", "slicer", "itksnap", "freesurfer"), default="auto",
+                        help="the --label-colors file's format when its header and name do not say (default: auto)")
 
 
 def label_scene(volume, args):
@@ -24,7 +26,7 @@ def label_scene(volume, args):
     label mode (a note on stderr) for an integer input with few values drawn without them."""
     from .labels import LabelMap, looks_like_labels, read_label_colors  # noqa: PLC0415
 
-    colors = read_label_colors(args.label_colors) if args.label_colors else None
+    colors = read_label_colors(args.label_colors, args.label_colors_format) if args.label_colors else None
     if args.as_labels and args.labels:
         raise ValueError("give --as-labels (the input is the label map) or --labels PATH, not both")
     if args.as_labels:
