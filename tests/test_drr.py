@@ -105,6 +105,77 @@ def test_box_closed_form(device, parallel):
     assert np.abs(img[sel] - chord[sel]).max() < 0.01 * chord[sel].max()
 
 
+@pytest.mark.parametrize("parallel", [False, True], ids=["cone", "parallel"])
+def test_a_ray_ends_at_its_detector_pixel(device, parallel):
+    """Issue 29 item 5: a uniform 20³ box of mu = 0.02 (1 mm voxels), the principal ray along
+    +z, the detector plane half-way through the box: the line integral runs from the box's face
+    to the detector (mu * 9.5 mm = 0.19), not through the whole chord (0.38). Exact up to the
+    lattice's end points (a sample at each end): within 2 mu step."""
+    mu, step = 0.02, 0.01
+    d = DRR(np.full((20, 20, 20), mu, np.float32), units="mu", spacing=(1.0, 1.0, 1.0), step=step, device=device)
+    # source (or source plane) 30.25 mm before the face z = 0, detector plane at z = 9.5
+    cam = DetectorCamera(sdd=39.75, height=3, width=3, delx=0.5, parallel=parallel, translation=(9.5, 9.5, -30.25))
+    img = d.render(cam)
+    np.testing.assert_allclose(img[1, 1], 0.19, atol=2 * mu * step)
+    o, dirs = cam.rays()
+    ends = o + dirs * cam.ray_lengths()[..., None]
+    np.testing.assert_allclose(ends[..., 2], 9.5)  # every ray ends on the detector plane
+    exact = mu * np.linalg.norm(ends - (o - dirs * (o[..., 2:] + 0.0) / dirs[..., 2:]), axis=-1)  # face z=0 → pixel
+    np.testing.assert_allclose(img, exact, atol=2 * mu * step)
+    # The adjoint marches the same samples: dL/dmu for L = I (one pixel) sums to I / mu, nothing
+    # past the detector (voxel planes z >= 11 lie beyond the last sample's trilinear reach).
+    w = np.zeros((3, 3))
+    w[1, 1] = 1.0
+    g = d.backward(cam, w, wrt="volume")["volume"]
+    np.testing.assert_allclose(g.sum(), img[1, 1] / mu, rtol=1e-4)  # float32 sums of ~950 samples
+    assert np.all(g[11:] == 0.0) and g[:10].min() >= 0.0 and g[9].sum() > 0
+    np.testing.assert_allclose(reference(d, d.mu.numpy(), cam), img, rtol=1e-4)
+    tr = DRR(d.volume, units="mu", step=step, output="transmission", device=device).render(cam)
+    np.testing.assert_allclose(tr, np.exp(-img), rtol=1e-5)
+
+
+def test_the_attenuation_blend_mode_integrates_what_lies_ahead_of_the_eye(device):
+    """The Renderer's ``attenuation`` mode has no detector: a ray runs from the eye to where it
+    leaves the volume. The same uniform box (alpha 0.02 per mm), the eye outside (the whole
+    chord, 19 mm) and at its centre (9.5 mm ahead): exact within the lattice's two end samples."""
+    import warpvol as wv
+
+    mu, step = 0.02, 0.01
+    vol = wv.Volume(np.ones((20, 20, 20), np.float32))
+    tf = wv.TransferFunction([(0, (1, 1, 1)), (2, (1, 1, 1))], [(0, mu), (2, mu)], opacity_unit_distance=1.0)
+    r = wv.Renderer(vol, tf, device=device, settings=wv.RenderSettings(blending="attenuation", step=step, width=3,
+                                                                        height=3))
+    for eye_z, length in ((-30.0, 19.0), (9.5, 9.5)):
+        img = r.render(wv.Camera(position=(9.5, 9.5, eye_z), focal_point=(9.5, 9.5, 40.0), view_up=(0, 1, 0),
+                                 view_angle=5.0))
+        line = -np.log1p(-img[1, 1, 0].astype(np.float64))
+        assert abs(line - mu * length) <= 2 * mu * step + 1e-5, (eye_z, line)
+
+
+def test_detector_inside_the_volume_gradients_match_the_reference(device):
+    """The pose and volume adjoints with the detector cutting the object: against float64
+    central differences of the reference (which ends each ray at its pixel too)."""
+    rng = np.random.default_rng(31)
+    v = random_volume(rng)
+    d = DRR(v.astype(np.float32), units="mu", spacing=(1.1, 0.9, 1.0), origin=(-3.0, 2.0, 1.0), step=0.4,
+            device=device)
+    cam = DetectorCamera.facing(d.volume.center + rng.uniform(-1, 1, 3), sod=60.0, sdd=60.0, height=12, width=14,
+                                delx=1.0, rotation=tuple(rng.uniform(-0.3, 0.3, 3)))
+    far = DetectorCamera.facing(d.volume.center, sod=60.0, sdd=120.0, height=12, width=14, delx=2.0,
+                                rotation=cam.rotation)  # the same rays through the whole object
+    img, whole = d.render(cam), d.render(far)
+    assert 0.3 * whole.max() < img.max() and np.mean(img) < 0.8 * np.mean(whole)  # the detector cuts it
+    np.testing.assert_allclose(img, reference(d, v, cam), atol=2e-6 * img.max(), rtol=1e-5)
+    w = rng.normal(size=(cam.height, cam.width))
+    assert_rel(d.backward(cam, w, wrt="pose")["pose"][0], pose_fd(d, v, cam, w, "line_integral"))
+    gv = d.backward(cam, w, wrt="volume")["volume"]
+    L = lambda vol: float((w * reference(d, vol, cam)).sum())  # noqa: E731
+    for _ in range(3):
+        dv = rng.normal(size=v.shape)
+        fd = (L(v + 1e-4 * dv) - L(v - 1e-4 * dv)) / 2e-4
+        assert abs(float((gv * dv).sum()) - fd) <= 1e-3 * abs(fd)
+
+
 def ball_mu(n, radius, mu, sub=4):
     """Partial-volume ball: each voxel holds mu times the fraction of it inside (sub³ samples)."""
     c = (n - 1) / 2.0

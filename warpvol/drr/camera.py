@@ -101,8 +101,9 @@ class DetectorCamera:
     """An X-ray source and a flat detector (cone beam) or a parallel beam, with a 6-DoF pose.
 
     Args:
-        sdd: Source-to-detector distance, mm (cone beam; for parallel beam it only places the
-            detector, which does not change the image).
+        sdd: Source-to-detector distance, mm (for a parallel beam: from the source plane to the
+            detector). Every ray ends at its detector pixel: a detector inside the volume cuts
+            the line integral there.
         height: Detector rows (pixels).
         delx: Pixel spacing along a row (image x), mm.
         width: Detector columns; ``height`` when omitted.
@@ -203,6 +204,14 @@ class DetectorCamera:
             d /= np.linalg.norm(d, axis=-1, keepdims=True)
             o = np.zeros_like(d)
         return o, d
+
+    def ray_lengths(self) -> np.ndarray:
+        """(height, width) mm from each ray's start to its detector pixel, where the ray ends:
+        ``|(u, v, sdd)|`` for a cone beam, ``sdd`` for a parallel beam."""
+        if self.parallel:
+            return np.full((self.height, self.width), self.sdd)
+        u, v = self.detector_uv()
+        return np.sqrt(u * u + v * v + self.sdd * self.sdd)
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
         """World ray origins and unit directions, float64, each (height, width, 3)."""

@@ -1,7 +1,7 @@
 """The DRR kernels: the forward line integral and its hand-written adjoint.
 
 Both march the same lattice (``tau_k = k * step`` mm from the source, or from the source plane
-for a parallel beam) through the same float32 sample positions, so the adjoint is the exact
+for a parallel beam, up to the ray's detector pixel) through the same float32 sample positions, so the adjoint is the exact
 derivative of the forward's discrete sum (up to float32 rounding), not of some other
 discretisation. The sum is linear in the samples, so nothing of the forward has to be stored:
 the backward re-marches each ray and accumulates, per pixel,
@@ -53,20 +53,24 @@ class DetectorParams:
 @wp.func
 def drr_ray(r: int, c: int, dp: DetectorParams):
     """(p0, dstep, n, c0, cstep): index-space first sample and step, sample count, and the same
-    two in camera coordinates about the pivot (float32)."""
+    two in camera coordinates about the pivot (float32). The samples lie between the ray's start
+    (the source, or the source plane for a parallel beam) and its detector pixel, inside the box
+    of voxel centres: the forward and the adjoint both march this lattice."""
     half = wp.float64(0.5)
     u = (wp.float64(c) + half - wp.float64(dp.width) * half) * dp.delx + dp.x0
     v = (wp.float64(r) + half - wp.float64(dp.height) * half) * dp.dely + dp.y0
     oc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), -dp.pivot)
     dc = wp.normalize(wp.vec3d(u, v, dp.sdd))
+    t_detector = wp.length(wp.vec3d(u, v, dp.sdd))  # the ray ends at its pixel (a detector inside the volume)
     if dp.parallel != 0:
         oc = wp.vec3d(u, v, -dp.pivot)
         dc = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(1.0))
+        t_detector = dp.sdd
     o = dp.R * oc + dp.t
     d = dp.R * dc
     oi = dp.w2i * (o - dp.origin)
     di = dp.w2i * d
-    t = wp.vec2d(wp.float64(0.0), wp.float64(1.0e300))
+    t = wp.vec2d(wp.float64(0.0), t_detector)
     t = slab(oi[0], di[0], dp.box_lo[0], dp.box_hi[0], t)
     t = slab(oi[1], di[1], dp.box_lo[1], dp.box_hi[1], t)
     t = slab(oi[2], di[2], dp.box_lo[2], dp.box_hi[2], t)

@@ -36,8 +36,8 @@ def drr_reference(mu, camera, step: float, world_to_index: np.ndarray, origin, o
     """(height, width) float64 DRR of ``mu`` (1/mm, (nz, ny, nx)) for a :class:`DetectorCamera`.
 
     ``world_to_index``: the volume's 4x4 (or its 3x3 linear part); ``origin``: world mm of voxel
-    (0, 0, 0). Samples at ``k * step`` mm from each ray's start, k integer, inside the box of
-    voxel centres; the line integral is ``step`` times their sum.
+    (0, 0, 0). Samples at ``k * step`` mm from each ray's start, k integer, up to its detector
+    pixel and inside the box of voxel centres; the line integral is ``step`` times their sum.
     """
     mu = np.asarray(mu, dtype=np.float64)
     w2i = np.asarray(world_to_index, dtype=np.float64)[:3, :3]
@@ -46,7 +46,7 @@ def drr_reference(mu, camera, step: float, world_to_index: np.ndarray, origin, o
     di = d @ w2i.T
     hi = np.array(mu.shape[::-1], dtype=np.float64) - 1.0
     t0 = np.zeros(o.shape[:-1])
-    t1 = np.full(o.shape[:-1], np.inf)
+    t1 = camera.ray_lengths().copy()  # each ray ends at its detector pixel
     for a in range(3):
         with np.errstate(divide="ignore", invalid="ignore"):
             ta = (0.0 - oi[..., a]) / di[..., a]

@@ -61,7 +61,8 @@ class DRR:
         device: Warp device.
 
     The line integral of a ray is ``step * sum_k mu(x_k)`` over ``x_k = o + k * step * d``
-    (k integer, ``o`` the source or the ray's start on the source plane) inside the box of voxel
+    (k integer, ``o`` the source or the ray's start on the source plane) from ``o`` to the ray's
+    detector pixel (a detector inside the volume ends the ray there), inside the box of voxel
     centres, ``mu`` trilinear between voxel centres: exact for linear ``mu``, and for a
     piecewise-linear one within O(step²) per kink crossed.
     """
