@@ -142,6 +142,24 @@ def test_settings_check_clip_values():
         wv.CropBox((0, 0, 0), (1, 0, 1))
 
 
+@pytest.mark.parametrize("normal, unit", [((1e300, 0, 0), (1, 0, 0)), ((1e-300, 0, 0), (1, 0, 0)),
+                                          ((-1e300, 1e300, 0), (-2 ** -0.5, 2 ** -0.5, 0)),
+                                          ((0, 5e-324, 0), (0, 1, 0)), ((1e-300, 0, 1e300), (0, 0, 1))])
+def test_extreme_clip_normals_keep_their_direction(normal, unit):
+    """Issue 29 item 7: (1e300, 0, 0) squared to inf and became (0, 0, 0), clipping nothing;
+    (1e-300, 0, 0) squared to 0 and was refused. Both are directions: normalised safely."""
+    plane = wv.ClipPlane((0, 0, 0), normal)
+    np.testing.assert_allclose(plane.normal, unit, atol=1e-15)
+    pts = np.array([unit, np.negative(unit)], dtype=np.float64)
+    assert plane.keeps(pts).tolist() == [True, False]  # it clips
+    box = wv.CropBox((0, 0, 0), (1, 1, 1), axes=((1e300, 0, 0), (0, 1e-300, 0), (0, 0, -1e300)))
+    np.testing.assert_array_equal(box.axes, ((1, 0, 0), (0, 1, 0), (0, 0, -1)))
+    with pytest.raises(ValueError, match=r"clip plane normal must be a non-zero vector, got \(0.0, -0.0, 0\)"):
+        wv.ClipPlane((0, 0, 0), (0.0, -0.0, 0))
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        wv.ClipPlane((0, 0, 0), (1e309, 0, 0))  # inf itself stays refused
+
+
 def test_box_planes_and_contains_agree():
     rng = np.random.default_rng(3)
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))

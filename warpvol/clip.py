@@ -40,6 +40,17 @@ def _vec3(name: str, value) -> tuple[float, float, float]:
     return tuple(float(x) for x in arr)
 
 
+def _unit(name: str, v, given) -> tuple[float, float, float]:
+    """``v`` scaled to length 1. Divided by its largest component first, so neither 1e300 (whose
+    square overflows to inf, and v / inf is 0) nor 1e-300 (whose square underflows to 0) is lost."""
+    big = max(abs(x) for x in v)
+    if not big > 0:
+        raise ValueError(f"{name} must be a non-zero vector, got {given!r}")
+    w = [x / big for x in v]
+    length = math.sqrt(sum(x * x for x in w))  # in 1 .. sqrt(3)
+    return tuple(x / length for x in w)
+
+
 @dataclass(frozen=True)
 class ClipPlane:
     """A plane that keeps the half-space its normal points into.
@@ -55,10 +66,7 @@ class ClipPlane:
     def __post_init__(self):
         object.__setattr__(self, "point", _vec3("clip plane point", self.point))
         n = _vec3("clip plane normal", self.normal)
-        length = math.sqrt(sum(x * x for x in n))
-        if not length > 0:
-            raise ValueError(f"clip plane normal must be a non-zero vector, got {self.normal!r}")
-        object.__setattr__(self, "normal", tuple(x / length for x in n))
+        object.__setattr__(self, "normal", _unit("clip plane normal", n, self.normal))
 
     def keeps(self, points) -> np.ndarray:
         """Which world points (..., 3) the plane keeps (bool)."""
@@ -92,10 +100,7 @@ class CropBox:
             a = np.zeros(0)
         if a.shape != (3, 3) or not np.all(np.isfinite(a)):
             raise ValueError(f"crop box axes must be three (x, y, z) vectors (a 3x3 array), got {self.axes!r}")
-        norms = np.linalg.norm(a, axis=1)
-        if not np.all(norms > 0):
-            raise ValueError(f"crop box axes must be non-zero vectors, got {self.axes!r}")
-        a = a / norms[:, None]
+        a = np.array([_unit("crop box axes", row, self.axes) for row in a.tolist()])
         if np.max(np.abs(a @ a.T - np.eye(3))) > 1e-6:
             raise ValueError(f"crop box axes must be orthogonal (an oriented box), got {self.axes!r}; "
                              "for a sheared region use clip planes")
