@@ -178,6 +178,18 @@ def test_every_shared_option_reaches_its_place(recorded, command):
             logging.getLogger("warpvol").setLevel(logging.NOTSET)  # as it was for the next option
 
 
+@pytest.mark.parametrize("command", ["render", "orbit", "view"])
+def test_negative_numbers_in_any_notation_are_values(recorded, command, capsys):
+    """Issue 29 item 11: argparse took -1e6 for an option ("expected 6 arguments")."""
+    got = recorded(command, "--crop", "-1e6", "1e6", "-1E+3", "1e3", "-.5", "0.5", "--clip-plane", "0", "0", "0",
+                   "-1e-3", "0", "0", "--azimuth", "-1e2")
+    assert got["settings"].crop_box == wv.CropBox.from_bounds((-1e6, 1e6, -1e3, 1e3, -0.5, 0.5))
+    assert got["settings"].clip_planes == (wv.ClipPlane((0, 0, 0), (-1, 0, 0)),)
+    assert got["camera"] == wv.Camera.orbit(got["volume"], **dict(CAMERA_DEFAULTS[command], azimuth=-100.0))
+    assert cli.main([command, "--crop", "-inf", "1", "0", "1", "0", "1"]) == 2
+    assert "crop box bounds must be 6 finite numbers" in capsys.readouterr().err
+
+
 def _documented_flags():
     """(file, command, flag) for every ``warpvol <command> ... --flag`` in the README and docs, and
     every option row of the viewer page's table."""

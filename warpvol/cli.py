@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -29,7 +30,15 @@ from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the nam
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports a usage error as one line, like every other error here."""
+    """argparse that reports a usage error as one line, like every other error here, and reads
+    every negative number as a value (``--crop -1e6 ...``)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # Python 3.11's argparse takes only -12 and -1.5 for numbers: -1e6, -1E+3 and -inf looked like
+        # options ("expected 6 arguments"). Python 3.13 reads "-digit" and "-.digit" as numbers; so
+        # do we (no option here starts with a digit), and -inf / -nan, which the settings then refuse by name.
+        self._negative_number_matcher = re.compile(r"^-\.?\d|^-(inf|infinity|nan)$", re.IGNORECASE)
 
     def error(self, message):
         self.exit(2, f"warpvol: error: {message} (see {self.prog} --help)\n")
