@@ -284,6 +284,28 @@ def test_a_bad_number_in_a_colour_file_names_the_file_and_line(tmp_path, line, w
         wv.read_label_colors(tmp_path / "k.txt")
 
 
+@pytest.mark.parametrize("origin", [0.0, 1e5, -3e6])
+def test_the_grid_check_is_in_voxels_whatever_the_origin(origin):
+    """Issue 29 item 8: np.allclose's relative tolerance let a label map 0.9 voxel off pass at an
+    origin of 1e5 mm. The tolerance is 1e-3 voxel, absolute, whatever the origin."""
+    from warpvol.labels import as_label_map
+
+    sp = np.array([0.5, 0.8, 1.2])
+    ct = wv.Volume(np.zeros((6, 5, 4), np.float32), spacing=sp, origin=(origin, origin, origin))
+    seg = lambda **kw: wv.Volume(np.ones((6, 5, 4), np.uint8), **{"spacing": sp, "origin": ct.origin, **kw})  # noqa: E731
+    for shift in (0.9, 0.01):
+        with pytest.raises(ValueError, match=rf"not on the volume's grid.*up to {shift:g} voxel apart"):
+            as_label_map(seg(origin=ct.origin + np.array([0.0, shift * sp[1], 0.0])), ct)
+    with pytest.raises(ValueError, match="up to 0.0[0-9]+ voxel apart"):  # 1 % more spacing: 3 voxels * 1 %
+        as_label_map(seg(spacing=sp * np.array([1.0, 1.0, 1.01])), ct)
+    a = np.radians(2.0)  # a 2° turn about z moves the far corner by about 0.25 voxel
+    rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    with pytest.raises(ValueError, match="voxel apart"):
+        as_label_map(seg(direction=rot), ct)
+    ok = as_label_map(seg(origin=ct.origin + sp * 1e-4), ct)  # float32 rounding of a header: accepted
+    assert ok.volume.shape == ct.shape
+
+
 def test_label_maps_load_from_nifti(tmp_path):
     nib = pytest.importorskip("nibabel")
     data = np.zeros((6, 5, 4), np.int16)  # nibabel (x, y, z)

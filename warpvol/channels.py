@@ -23,7 +23,7 @@ import numpy as np
 
 from .inputs import as_volume
 from .march.config import COMBINES  # how channels combine per sample (or per ray for the projections)
-from .volume import Volume
+from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
 __all__ = ["COMBINES", "MAX_CHANNELS", "Channels"]
 
@@ -59,11 +59,12 @@ class Channels:
                              "without Channels")
         first = vols[0]
         for k, v in enumerate(vols[1:], 1):
-            same = (v.shape == first.shape and np.allclose(v.spacing, first.spacing) and
-                    np.allclose(v.origin, first.origin) and np.allclose(v.direction, first.direction))
-            if not same:
+            off = grid_offset_voxels(first, v)
+            if not off <= GRID_TOLERANCE_VOXELS:
+                apart = "" if off == float("inf") else f"; voxel centres up to {off:.3g} voxel apart"
                 raise ValueError(f"channel {k} is not on channel 0's grid ({v.dims} at spacing {v.spacing}, origin "
-                                 f"{v.origin} vs {first.dims}, {first.spacing}, {first.origin}); resample it first")
+                                 f"{v.origin} vs {first.dims}, {first.spacing}, {first.origin}{apart}, the tolerance "
+                                 f"is {GRID_TOLERANCE_VOXELS:g} voxel); resample it first")
         if combine not in COMBINES:
             raise ValueError(f"unknown combine {combine!r}; valid values are {', '.join(COMBINES)}")
         tfs = [None] * len(vols) if tfs is None else list(tfs)

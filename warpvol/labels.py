@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .label_colors import MAX_LABEL, LabelColors, read_label_colors
-from .volume import Volume
+from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
 __all__ = ["MAX_LABEL", "SAMPLINGS", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
            "read_label_colors"]
@@ -253,12 +253,13 @@ def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
         labels = LabelMap(labels)
     if volume is not None:
         lv = labels.volume
-        same = (lv.shape == volume.shape and np.allclose(lv.spacing, volume.spacing)
-                and np.allclose(lv.origin, volume.origin) and np.allclose(lv.direction, volume.direction))
-        if not same:
+        off = grid_offset_voxels(volume, lv)
+        if not off <= GRID_TOLERANCE_VOXELS:
+            apart = "" if off == float("inf") else f", voxel centres up to {off:.3g} voxel apart"
             raise ValueError(f"the label map ({lv.dims}, spacing {lv.spacing}, origin {lv.origin}) is not on the "
-                             f"volume's grid ({volume.dims}, spacing {volume.spacing}, origin {volume.origin}); "
-                             "resample it onto the volume first")
+                             f"volume's grid ({volume.dims}, spacing {volume.spacing}, origin {volume.origin}"
+                             f"{apart}; the tolerance is {GRID_TOLERANCE_VOXELS:g} voxel); resample it onto the "
+                             "volume first")
     return labels
 
 

@@ -126,6 +126,27 @@ def check_world_geometry(vol) -> None:
         )
 
 
+#: How far (in voxels of the first grid) two grids' voxel centres may lie apart and still be one
+#: grid: absolute in voxels, so it does not grow with the origin (np.allclose's relative tolerance
+#: let 0.9 voxel pass at an origin of 1e5 mm). Looser than ITK's 1e-6 spacing, as a NIfTI header's
+#: float32 origin is rounded by up to 2.4e-4 mm at 4000 mm.
+GRID_TOLERANCE_VOXELS = 1e-3
+
+
+def grid_offset_voxels(a, b) -> float:
+    """The largest distance, in voxels of ``a`` along each of its index axes, between a voxel
+    centre of ``b`` and the same-index voxel centre of ``a`` (spacing, origin and direction all
+    count; the maps are affine, so the grid's corners bound it). ``inf`` for another shape."""
+    if tuple(a.shape) != tuple(b.shape):
+        return float("inf")
+    la, lb = a.direction @ np.diag(a.spacing), b.direction @ np.diag(b.spacing)
+    n = np.asarray(a.dims, dtype=np.float64) - 1.0
+    corners = np.array([[x, y, z] for x in (0.0, n[0]) for y in (0.0, n[1]) for z in (0.0, n[2])])
+    # the world difference first (origins subtracted before anything meets their size), then into a's voxels
+    diff = (np.asarray(b.origin) - np.asarray(a.origin))[None, :] + corners @ (lb - la).T
+    return float(np.max(np.abs(np.linalg.solve(la, diff.T))))
+
+
 def _writable_somewhere(data: np.ndarray) -> bool:
     """True when ``data`` or any array it is a view of can be written to."""
     while isinstance(data, np.ndarray):
