@@ -145,3 +145,23 @@ def test_render_cli_checks_background_and_camera_before_loading(tmp_path, capsys
         assert len(err.splitlines()) == 1 and err.startswith("warpvol: error: "), err
         assert all(f in err for f in fragments), (fragments, err)
     assert loaded == [] and list(tmp_path.iterdir()) == []
+
+
+# -- issue 29 item 11 ---------------------------------------------------------------------
+def test_render_batch_over_2_31_pixels_is_refused_before_allocating(monkeypatch):
+    """9 uint8 frames of 16384²: each frame's strides fit int32, but the batch is 2.4e9 pixels
+    (at least 9.7 GB of output), over the 2**31 - 1 one frame is held to; refused, not launched."""
+    import warp as wp
+
+    vol = small_volume()
+    r = wv.Renderer(vol, wv.TransferFunction.preset("gray-ramp"), device="cpu")
+    cam = wv.Camera.orbit(vol)
+
+    def no_alloc(*a, **k):
+        raise AssertionError("allocated before refusing")
+
+    monkeypatch.setattr(wp, "empty", no_alloc)
+    monkeypatch.setattr(wp, "zeros", no_alloc)
+    with pytest.raises(ValueError, match=r"render_batch of 9 16384x16384 frames is 2415919104 pixels, over the "
+                                         r"2\*\*31 - 1 .*at most 7 cameras a batch, or use render_many"):
+        r.render_batch([cam] * 9, width=16384, height=16384, pixel="uint8")

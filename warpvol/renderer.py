@@ -356,6 +356,10 @@ class Renderer(DeviceResources):
         cfg = dataclasses.replace(self._config(s), batched=True)
         step = self._step(s)
         shape = (len(cams), s.height, s.width)
+        if len(cams) * s.height * s.width > INT32_MAX:  # as width * height for one frame (RenderSettings)
+            raise ValueError(f"render_batch of {len(cams)} {s.width}x{s.height} frames is {len(cams) * s.height * s.width} "
+                             f"pixels, over the 2**31 - 1 one launch may index; give at most "
+                             f"{INT32_MAX // (s.height * s.width)} cameras a batch, or use render_many (one frame at a time)")
         check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
                       "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
                       "pixel), or render_many (one frame at a time)")
