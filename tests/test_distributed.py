@@ -329,6 +329,47 @@ def test_cli_orbit_scheduler(client, volume, tmp_path):
     assert (tmp_path / "dist.gif").read_bytes() == (tmp_path / "local.gif").read_bytes()
 
 
+def test_cli_orbit_of_a_store_on_a_cluster_asks_for_the_preset_option(client, volume, tmp_path, capsys):
+    """Issue 29 item 11: without --preset it asked for "tf (a TransferFunction ...)", a Python
+    argument; the command line names its own option, and with it the movie is made."""
+    from warpvol import cli
+
+    store = tmp_path / "v.zarr"
+    wv.save_ome_zarr(volume, store, chunks=16)
+    args = ["orbit", str(store), "--frames", "2", "--size", "16", "16", "--no-progress", "--device", "cpu",
+            "-o", str(tmp_path / "s.gif"), "--scheduler", client.scheduler.address]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert "needs --preset for a store" in err and "--preset ct-bone" in err and "TransferFunction" not in err, err
+    assert cli.main(args + ["--preset", "gray-ramp"]) == 0, capsys.readouterr().err
+    assert (tmp_path / "s.gif").stat().st_size > 0
+
+
+def test_an_unreachable_scheduler_is_said_in_seconds(tmp_path, capsys):
+    """Issue 29 item 11: an address nobody listens on took Dask's 30 s connect timeout; now a
+    short one, naming the address and how to start a scheduler, before the volume is loaded."""
+    import socket
+    import time
+
+    from warpvol import cli, movie_cli
+
+    with socket.socket() as s:  # a free port: connections are refused
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    np.save(tmp_path / "v.npy", np.zeros((4, 4, 4), np.float32))
+    t0 = time.perf_counter()
+    code = cli.main(["orbit", str(tmp_path / "v.npy"), "--frames", "2", "--size", "8", "8", "--no-progress",
+                     "-o", str(tmp_path / "o.gif"), "--scheduler", f"tcp://127.0.0.1:{port}"])
+    seconds = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert code == 2 and not (tmp_path / "o.gif").exists()
+    assert f"cannot reach a Dask scheduler at tcp://127.0.0.1:{port} within 5 s" in err, err
+    assert "`dask scheduler`" in err and "`dask worker tcp://HOST:8786`" in err
+    assert movie_cli.CONNECT_TIMEOUT_S <= 5 and seconds < 15, seconds
+    assert cli.main(["orbit", str(tmp_path / "v.npy"), "-o", str(tmp_path / "o.gif"), "--scheduler", "a:::b"]) == 2
+    assert "is not a Dask scheduler address" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_killed_worker_mid_orbit_gives_the_same_frames(volume):
     from warpvol.distributed import orbit_frames

@@ -33,6 +33,15 @@ def add_subparser(subparsers) -> None:
     add_loader_arguments(o)
 
 
+#: Seconds ``--scheduler`` waits to connect. Dask's default (30 s) is for a scheduler still starting;
+#: one that runs answers in milliseconds, so an unreachable address is said in seconds, not half a minute.
+CONNECT_TIMEOUT_S = 5.0
+
+_START_ONE = ("start one with `dask scheduler` (it prints its address, tcp://HOST:8786) and workers with "
+              "`dask worker tcp://HOST:8786`, or pass the .json that `dask scheduler --scheduler-file` writes "
+              "(docs/distributed.md)")
+
+
 def _client(address: str):
     """A ``distributed.Client`` for ``--scheduler``: a scheduler file (.json) or an address."""
     import os  # noqa: PLC0415
@@ -45,25 +54,47 @@ def _client(address: str):
     if is_file and not os.path.isfile(address):
         raise FileNotFoundError(f"scheduler file {address!r} does not exist (dask-jobqueue and `dask scheduler "
                                 "--scheduler-file` write it once the scheduler runs)")
+    where = f"the Dask scheduler named in {address}" if is_file else f"a Dask scheduler at {address}"
     try:
-        return Client(scheduler_file=address, timeout=30) if is_file else Client(address, timeout=30)
-    except OSError as e:
-        raise RuntimeError(f"cannot reach the Dask scheduler at {address}: {e}") from e
+        if is_file:
+            return Client(scheduler_file=address, timeout=CONNECT_TIMEOUT_S)
+        return Client(address, timeout=CONNECT_TIMEOUT_S)
+    except OSError as e:  # refused, unreachable, timed out
+        raise RuntimeError(f"cannot reach {where} within {CONNECT_TIMEOUT_S:g} s ({e}); {_START_ONE}") from e
+    except ValueError as e:  # Dask's own words for an address it cannot parse
+        raise RuntimeError(f"--scheduler {address!r} is not a Dask scheduler address ({e}); give tcp://HOST:8786 "
+                           "or a scheduler file (.json)") from e
+    except Exception as e:  # something answered, but not as a scheduler does (its reply did not decode)
+        raise RuntimeError(f"what answered at {address} is not a Dask scheduler ({type(e).__name__} reading its "
+                           f"reply); check the host and port (a scheduler listens on 8786 by default); "
+                           f"{_START_ONE}") from e
 
 
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
     from .cli import load_from_args, sample_path  # noqa: PLC0415  (cli imports this module)
     from .cli_options import camera_from_args, settings_from_args  # noqa: PLC0415
+    from .io import is_zarr_path  # noqa: PLC0415
     from .movie import check_movie, write_orbit  # noqa: PLC0415
+    from .transfer import PRESETS  # noqa: PLC0415
 
     # Refuse a bad output, frame count, fps, size, setting or angle before the (possibly slow) load.
     settings = settings_from_args(args, pixel="uint8")
     angles = camera_from_args(args)
     width, height = settings.width, settings.height
     path = check_movie(args.output, width, height, args.frames, args.fps)
-    volume = load_from_args(args.input or sample_path(), args, progress=not args.no_progress)
+    if args.scheduler and args.preset is None and args.input and is_zarr_path(args.input):
+        raise ValueError(f"warpvol orbit {args.input} --scheduler needs --preset for a store: the default transfer "
+                         "function would read the whole store on this machine first; e.g. --preset ct-bone "
+                         f"(choices: {', '.join(PRESETS)})")
+    # Connect before the (possibly slow) load: an unreachable scheduler is said at once.
     client = _client(args.scheduler) if args.scheduler else None
+    try:
+        volume = load_from_args(args.input or sample_path(), args, progress=not args.no_progress)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     t0 = time.perf_counter()
     try:
         write_orbit(volume, path, args.preset, frames=args.frames, fps=args.fps, device=args.device,
