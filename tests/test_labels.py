@@ -251,6 +251,9 @@ def test_freesurfer_tables_follow_freesurfers_reading_and_the_background_is_tran
     assert s.format == "slicer" and s.colors[0] == (10 / 255, 20 / 255, 30 / 255, 0.0) and s.colors[1][3] == 1.0
     (tmp_path / "k.txt").write_text('0 0 0 0 1 1 1 "Clear Label"\n1 255 0 0 1 1 1 "L"\n')
     assert wv.read_label_colors(tmp_path / "k.txt").colors[0][3] == 0.0
+    (tmp_path / "k.txt").write_text(ITKSNAP + "    3   9 9 9   1 1 1  unquoted\n")  # its header names the format
+    with pytest.raises(ValueError, match=r"k.txt:8: not an ITK-SNAP label line"):
+        wv.read_label_colors(tmp_path / "k.txt")
 
 
 def test_a_colour_table_of_unknown_format_is_refused_not_guessed(tmp_path):

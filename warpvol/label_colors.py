@@ -54,6 +54,8 @@ def _tell_format(path: Path, header: list[str], entries: list) -> str | None:
     if entries and all(_ITKSNAP.match(ln) for _, ln in entries):
         return "itksnap"  # quoted names: no other format has them
     squeezed = [h.lower().replace(" ", "").replace("\t", "") for h in header]
+    if any(h.startswith("#itk-snaplabeldescriptionfile") for h in squeezed):
+        return "itksnap"  # its header, with a line that is not its shape: that line is named
     slicer = any(h.startswith("#colortablefile") for h in squeezed)  # Slicer's writer's first line (and path)
     freesurfer = any(("freesurfercolorlut" in h or h.startswith("#no.labelname")) and not h.startswith("#colortablefile")
                      for h in squeezed)
@@ -131,7 +133,8 @@ def read_label_colors(path, format: str = "auto", *, background: int | None = 0)
             ``IDX R G B A VIS MSH "LABEL"``, A in 0..1, VIS 0 hides the label), ``"freesurfer"``
             (``index name r g b t [tissue type]``, 0..255, ``t`` a transparency: opacity is
             ``1 - t / 255``), or ``"auto"``: ITK-SNAP when the lines end in a quoted name, else what
-            the file's header says (Slicer's ``# Color table file``; FreeSurfer's
+            the file's header says (ITK-SNAP's ``# ITK-SnAP Label Description File``; Slicer's
+            ``# Color table file``; FreeSurfer's
             ``$Id: FreeSurferColorLUT`` or ``#No. Label Name:``), else its name (``.ctbl``: Slicer;
             ``*ColorLUT*`` or ``.ctab``: FreeSurfer). A file that says none of these is refused.
         background: The label drawn transparent whatever the file gives it (0, as Slicer,
