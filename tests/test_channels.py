@@ -126,7 +126,9 @@ def test_channels_0_9_voxel_apart_are_refused_at_any_origin(origin):
     """Issue 29 item 8: the grid check is 1e-3 voxel, absolute, not relative to the origin."""
     sp = (0.4, 0.4, 2.0)
     a = wv.Volume(np.zeros((4, 4, 4), np.float32), spacing=sp, origin=(origin, origin, origin))
-    shifted = lambda d: wv.Volume(np.ones((4, 4, 4), np.float32), spacing=sp, origin=(origin, origin, origin + d))  # noqa: E731
+    def shifted(d):
+        return wv.Volume(np.ones((4, 4, 4), np.float32), spacing=sp, origin=(origin, origin, origin + d))
+
     with pytest.raises(ValueError, match=r"not on channel 0's grid.*up to 0.9 voxel apart"):
         wv.Channels([a, shifted(0.9 * sp[2])])
     assert len(wv.Channels([a, shifted(1e-4 * sp[2])])) == 2

@@ -295,7 +295,9 @@ def test_the_grid_check_is_in_voxels_whatever_the_origin(origin):
 
     sp = np.array([0.5, 0.8, 1.2])
     ct = wv.Volume(np.zeros((6, 5, 4), np.float32), spacing=sp, origin=(origin, origin, origin))
-    seg = lambda **kw: wv.Volume(np.ones((6, 5, 4), np.uint8), **{"spacing": sp, "origin": ct.origin, **kw})  # noqa: E731
+    def seg(**kw):
+        return wv.Volume(np.ones((6, 5, 4), np.uint8), **{"spacing": sp, "origin": ct.origin, **kw})
+
     for shift in (0.9, 0.01):
         with pytest.raises(ValueError, match=rf"not on the volume's grid.*up to {shift:g} voxel apart"):
             as_label_map(seg(origin=ct.origin + np.array([0.0, shift * sp[1], 0.0])), ct)

@@ -57,8 +57,8 @@ def _tell_format(path: Path, header: list[str], entries: list) -> str | None:
     if any(h.startswith("#itk-snaplabeldescriptionfile") for h in squeezed):
         return "itksnap"  # its header, with a line that is not its shape: that line is named
     slicer = any(h.startswith("#colortablefile") for h in squeezed)  # Slicer's writer's first line (and path)
-    freesurfer = any(("freesurfercolorlut" in h or h.startswith("#no.labelname")) and not h.startswith("#colortablefile")
-                     for h in squeezed)
+    freesurfer = any(("freesurfercolorlut" in h or h.startswith("#no.labelname"))
+                     and not h.startswith("#colortablefile") for h in squeezed)
     if slicer != freesurfer:
         return "slicer" if slicer else "freesurfer"
     if slicer:

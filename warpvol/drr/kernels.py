@@ -1,9 +1,9 @@
 """The DRR kernels: the forward line integral and its hand-written adjoint.
 
 Both march the same lattice (``tau_k = k * step`` mm from the source, or from the source plane
-for a parallel beam, up to the ray's detector pixel) through the same float32 sample positions, so the adjoint is the exact
-derivative of the forward's discrete sum (up to float32 rounding), not of some other
-discretisation. The sum is linear in the samples, so nothing of the forward has to be stored:
+for a parallel beam, up to the ray's detector pixel) through the same float32 sample positions,
+so the adjoint is the exact derivative of the forward's discrete sum (up to float32 rounding),
+not of some other discretisation. The sum is linear in the samples, so nothing of the forward has to be stored:
 the backward re-marches each ray and accumulates, per pixel,
 
 * into ``grad_volume`` the trilinear weights of every sample times ``dL/dI * step`` (a scatter,
