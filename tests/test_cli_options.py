@@ -49,10 +49,10 @@ SHARED = {
     "--verbose": ([], "verbose", None),
 }
 #: Each command's own options (checked by the command's tests, here only required to exist).
-OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors"},
+OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors", "--label-colors-format"},
        "orbit": {"--output", "--frames", "--fps", "--no-progress", "--scheduler"},
        "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless",
-                "--labels", "--as-labels", "--label-colors"}}
+                "--labels", "--as-labels", "--label-colors", "--label-colors-format"}}
 #: What the commands' own defaults are where the library's are not theirs.
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
 
@@ -176,6 +176,18 @@ def test_every_shared_option_reaches_its_place(recorded, command):
             assert logging.getLogger("warpvol").isEnabledFor(logging.DEBUG), (command, flag)
             assert got["settings"] == plain["settings"], (command, flag)
             logging.getLogger("warpvol").setLevel(logging.NOTSET)  # as it was for the next option
+
+
+@pytest.mark.parametrize("command", ["render", "orbit", "view"])
+def test_negative_numbers_in_any_notation_are_values(recorded, command, capsys):
+    """Issue 29 item 11: argparse took -1e6 for an option ("expected 6 arguments")."""
+    got = recorded(command, "--crop", "-1e6", "1e6", "-1E+3", "1e3", "-.5", "0.5", "--clip-plane", "0", "0", "0",
+                   "-1e-3", "0", "0", "--azimuth", "-1e2")
+    assert got["settings"].crop_box == wv.CropBox.from_bounds((-1e6, 1e6, -1e3, 1e3, -0.5, 0.5))
+    assert got["settings"].clip_planes == (wv.ClipPlane((0, 0, 0), (-1, 0, 0)),)
+    assert got["camera"] == wv.Camera.orbit(got["volume"], **dict(CAMERA_DEFAULTS[command], azimuth=-100.0))
+    assert cli.main([command, "--crop", "-inf", "1", "0", "1", "0", "1"]) == 2
+    assert "crop box bounds must be 6 finite numbers" in capsys.readouterr().err
 
 
 def _documented_flags():
