@@ -124,6 +124,9 @@ class _BrickList:
     stored: dict = field(default_factory=dict)  # level -> {"range": path, "written": path}
     arrays: dict = field(default_factory=dict)  # level -> (range (gz, gy, gx, 2) float64, written bool)
     computed: dict = field(default_factory=dict)  # (level, brick) -> (lo, hi)
+    records: dict = field(default_factory=dict)  # level -> io.store_record.StoreRecord (or None)
+    local_root: Any = None  # the store's folder on a local disk (its files are stat'ed against the record)
+    lead: int = 0  # leading length-1 axes of the store's arrays
 
 
 class MultiscaleVolume:
@@ -190,9 +193,12 @@ class MultiscaleVolume:
         if len(start) != 3 or len(stop) != 3 or any(not 0 <= a < b <= n for a, b, n in zip(start, stop, lev.shape)):
             raise IndexError(f"region {start}..{stop} is not a non-empty box inside level {lev.index}'s shape "
                              f"{lev.shape} (z, y, x)")
+        written = self.brick_written(lev.index)  # (the store's record is checked here, once per level)
+        record = self._bricks.records.get(lev.index)
+        if record is not None:
+            self._verify(lev, record, start, stop)
         if self.strict is False:  # Zarr's reading: the fill value for whatever is missing
             return self._reader.read(lev, [(start, stop, False)])[0]
-        written = self.brick_written(lev.index)
         if written is None:
             # No brick list: required means "every chunk present", for strict=True only.
             return self._reader.read(lev, [(start, stop, self.strict is True)], listed=False)[0]
@@ -217,24 +223,15 @@ class MultiscaleVolume:
             out[tuple(slice(a - o, b - o) for a, b, o in zip(s, e, start))] = piece
         return out
 
+    def _verify(self, lev: Level, record, start, stop) -> None:
+        from .io.brick_checks import verify_record  # noqa: PLC0415
+
+        verify_record(self, lev, record, start, stop)
+
     def _check_lost(self, lev: Level, boxes, pieces, written) -> None:
-        """A whole chunk listed as written that reads back as nothing but the fill value was lost
-        (a writer skips only chunks that are all fill value): what a reader without per-chunk
-        existence checks (an inner chunk of a shard, read through zarr-python) would not see."""
-        for (s, e, required), piece in zip(boxes, pieces):
-            if not required:
-                continue
-            for b in product(*(range(a // c, -(-z // c)) for a, z, c in zip(s, e, lev.chunk_shape))):
-                cs, ce = lev.brick_bounds(b)
-                if all(a <= x and y <= z for a, x, y, z in zip(s, cs, ce, e)):
-                    chunk = piece[tuple(slice(x - a, y - a) for a, x, y in zip(s, cs, ce))]
-                    if np.all(chunk == lev.fill_value):
-                        key = self._reader.chunk_key(lev, b)
-                        raise _store_error()(
-                            f"{self.metadata.get('source')}: level {lev.index} (array {lev.path!r}), chunk {key}: "
-                            f"the store's brick list says it holds data, but it reads back as the fill value "
-                            f"{lev.fill_value!r} everywhere: the chunk is lost (copy the store again or re-convert)",
-                            array_path=lev.path, chunk_key=key)
+        from .io.brick_checks import check_lost  # noqa: PLC0415
+
+        check_lost(self, lev, boxes, pieces)
 
     def read_brick(self, level: int, index, *, apron: int = 0, pad: bool = False) -> np.ndarray:
         """The voxels of brick ``index`` (its (z, y, x) position in :attr:`Level.grid_shape`).
@@ -263,20 +260,9 @@ class MultiscaleVolume:
         return np.pad(data, widths, mode="edge") if any(map(any, widths)) else data
 
     def _check_range(self, lev: Level, index, data: np.ndarray, apron: int) -> None:
-        ranges = self._stored_ranges(lev.index)
-        if ranges is None:
-            return
-        start, stop = lev.brick_bounds(index, apron)
-        cs, ce = lev.brick_bounds(index)
-        own = data[tuple(slice(a - o, b - o) for a, b, o in zip(cs, ce, start))]
-        got = _range_of(own)
-        want = tuple(ranges[0][index])
-        if not all(g == w or (np.isnan(g) and np.isnan(w)) for g, w in zip(got, want)):
-            key = self._reader.chunk_key(lev, index)
-            raise _store_error()(
-                f"{self.metadata.get('source')}: level {lev.index} (array {lev.path!r}), chunk {key}: values "
-                f"{got[0]:g}..{got[1]:g}, but the store's brick list says {want[0]:g}..{want[1]:g}: the chunk was "
-                "changed or damaged after conversion", array_path=lev.path, chunk_key=key)
+        from .io.brick_checks import check_range  # noqa: PLC0415
+
+        check_range(self, lev, index, data, apron)
 
     def to_volume(self, level: int = 0) -> Volume:
         """Level ``level`` read whole into a :class:`~warpvol.Volume` (in-core rendering of any level).
@@ -319,9 +305,21 @@ class MultiscaleVolume:
             return None
         from .io.zarr_chunks import read_brick_arrays  # noqa: PLC0415
 
-        got = read_brick_arrays(self._store, self.levels[level], entry, self.metadata.get("source"))
-        self._bricks.arrays[level] = got
-        return got
+        ranges, written, record = read_brick_arrays(
+            self._store, self.levels[level], entry, self.metadata.get("source"), strict=self.strict,
+            local_root=self._bricks.local_root, lead=self._bricks.lead)
+        self._bricks.records[level] = record
+        self._bricks.arrays[level] = (ranges, written)
+        return ranges, written
+
+    def stale_bricks(self, level: int) -> np.ndarray | None:
+        """(gz, gy, gx) bool: bricks in files changed since conversion (their stored min/max is not
+        trusted: computed from the data when asked for); None when the store keeps no record."""
+        lev = self.level(level)
+        if self._stored_arrays(lev.index) is None:
+            return None
+        record = self._bricks.records.get(lev.index)
+        return None if record is None else record.stale
 
     def has_stored_ranges(self, level: int) -> bool:
         """True when the store holds ``level``'s per-brick min/max (written at conversion)."""
@@ -333,7 +331,8 @@ class MultiscaleVolume:
         lev = self.level(level)
         index = lev._brick_index(index)
         stored = self._stored_arrays(lev.index)
-        if stored is not None:
+        stale = self.stale_bricks(lev.index)
+        if stored is not None and (stale is None or not stale[index]):
             lo, hi = stored[0][index]
             return float(lo), float(hi)
         key = (lev.index, index)
@@ -344,15 +343,25 @@ class MultiscaleVolume:
     def brick_ranges(self, level: int) -> np.ndarray:
         """(gz, gy, gx, 2) float64 min/max of every brick of ``level`` (stored, or computed: that
         reads the whole level once, a brick at a time)."""
+        ranges, known = self.known_brick_ranges(level, compute=True)
+        return ranges
+
+    def known_brick_ranges(self, level: int, *, compute: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(ranges as :meth:`brick_ranges`, known (gz, gy, gx) bool). Stored ranges are known except
+        for stale bricks (:meth:`stale_bricks`); the others are computed from the data with
+        ``compute`` (reading those bricks), else NaN and not known."""
         lev = self.level(level)
         stored = self._stored_arrays(lev.index)
-        if stored is not None:
-            return stored[0]
-        out = np.empty(lev.grid_shape + (2,), dtype=np.float64)
-        for b in product(*(range(g) for g in lev.grid_shape)):
-            out[b] = self.brick_range(lev.index, b)
+        stale = self.stale_bricks(lev.index)
+        if stored is not None and (stale is None or not stale.any()):
+            return stored[0], np.ones(lev.grid_shape, dtype=bool)
+        out = np.full(lev.grid_shape + (2,), np.nan) if stored is None else np.array(stored[0])
+        todo = np.ones(lev.grid_shape, dtype=bool) if stored is None else stale
+        if compute:
+            for b in zip(*np.nonzero(todo)):
+                out[b] = self.brick_range(lev.index, b)
         out.flags.writeable = False
-        return out
+        return out, ~todo if not compute else np.ones(lev.grid_shape, dtype=bool)
 
     @property
     def value_range(self) -> tuple[float, float]:

@@ -13,8 +13,8 @@ so a store written by warpvol keeps the volume's direction matrix in its ``warpv
 
 Refused, with the store, array path and field named: groups that are not OME-Zarr images,
 versions other than 0.4 / 0.5, time or channel axes longer than 1 (length-1 ones are dropped),
-anything but three space axes in (z, y, x) order, levels whose dtype, shape or scale do not fit
-level 0, and a ``warpvol`` attribute that does not parse.
+anything but three space axes in (z, y, x) order, levels whose dtype, shape, scale or position do
+not fit level 0, and a ``warpvol`` attribute that does not parse.
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ class StoreInfo:
     squeeze: int = 0  # leading length-1 (time / channel) axes indexed away
     modality: str | None = None
     metadata: dict = field(default_factory=dict)
-    bricks: dict = field(default_factory=dict)  # level index -> {"range": path, "written": path}
+    bricks: dict = field(default_factory=dict)  # level index -> {"range": path, "written": path, "files": ...}
 
 
 def _open_group(source):
@@ -246,6 +246,9 @@ def _warpvol_attr(attrs: dict, location: str, nlevels: int) -> dict:
                 and isinstance(entry.get("range"), str) and isinstance(entry.get("written"), str)):
             raise StoreError(f"{where}: bricks[{key!r}] must name a level below {nlevels} and its 'range' and "
                              f"'written' arrays, got {entry!r}")
+        if not (isinstance(entry.get("files", ""), str) and entry.get("checksum", "crc32c") in ("crc32c", "record")):
+            raise StoreError(f"{where}: bricks[{key!r}]: 'files' must name an array and 'checksum' be 'crc32c' or "
+                             f"'record', got {entry!r}")
         out["bricks"][int(key)] = entry
     return out
 
@@ -316,8 +319,11 @@ def check_levels(levels: list, location: str) -> None:
     """Refuse a pyramid whose levels do not describe the same box as level 0.
 
     Per axis, each level's scale is at least the one before, its shape at most the one before,
-    and its extent (shape × scale) within one of its own voxels of level 0's: what any 2×
-    (or n×) pyramid with floor or ceiling sizes satisfies.
+    its extent (shape × scale) within one of its own voxels of level 0's: what any 2×
+    (or n×) pyramid with floor or ceiling sizes satisfies; and its place: the first voxel's
+    lower face (``translation - scale / 2``) within half of its own voxel of level 0's (a mean
+    pyramid keeps it, decimation or a writer that keeps translation 0 moves it by
+    ``(scale_k - scale_0) / 2``), so a level moved off level 0's box is refused, not drawn there.
     """
     base = levels[0]
     for prev, lev in zip(levels, levels[1:]):
@@ -335,3 +341,11 @@ def check_levels(levels: list, location: str) -> None:
                     f"{m} at scale {p:g} and level 0 spans {e0:g} mm. Each level must cover level 0's box with "
                     "voxels no smaller and no more numerous than the level before: the store's shapes or scales "
                     "are inconsistent", array_path=lev.path)
+            lo, lo0 = lev.translation[axis] - s / 2, base.translation[axis] - base.scale[axis] / 2
+            if not abs(lo - lo0) <= s / 2 * (1 + 1e-9) + 1e-12 * max(abs(lo0), 1.0):
+                raise StoreError(
+                    f"{where}: on axis {name}, its first voxel's lower face is at {lo:g} mm (translation "
+                    f"{lev.translation[axis]:g}, scale {s:g}), level 0's at {lo0:g} mm: {lo - lo0:+g} mm, more than "
+                    f"half a level-{lev.index} voxel ({s / 2:g} mm) off. Each level must lie on level 0's box: the "
+                    "store's translations are inconsistent (fix the level's translation, or re-convert)",
+                    array_path=lev.path)

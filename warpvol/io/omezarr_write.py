@@ -6,6 +6,10 @@ Layout (0.5, zarr v3; 0.4 is the same on zarr v2, without shards)::
       0/ 1/ 2/ ...            and "warpvol" (direction, modality, metadata, pyramid, brick arrays)
       warpvol/levels/K/range    (gz, gy, gx, 2) min/max of each chunk's finite values (float64)
       warpvol/levels/K/written  (gz, gy, gx) bool: the chunk holds data (False: all fill value, not stored)
+      warpvol/levels/K/files    per shard (or chunk) file: size, mtime_ns, CRC-32 (warpvol.io.store_record)
+
+Every chunk of a 0.5 store ends in zarr v3's ``crc32c`` checksum; a 0.4 store's chunks are checked
+against the ``files`` record instead (zarr v2 has no checksum tensorstore reads).
 
 The pyramid: each level halves (by the mean of each 2-voxel pair, ``pyramid="mean"``, or by
 keeping every other voxel, ``"decimate"``) the axes whose spacing is under twice the level's
@@ -28,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .omezarr import WARPVOL_KEY, WARPVOL_LAYOUT, is_zarr_path, read_store, require_zarr
+from .store_record import CODEC, RECORD, record_level
 
 __all__ = ["PYRAMIDS", "pyramid_factors", "save_ome_zarr"]
 
@@ -219,6 +224,10 @@ def _write(zarr, vol, root: Path, version, chunks, shards, factors, how, progres
                 {"chunk_key_encoding": {"name": "v2", "separator": "/"}}
             if shards is not None:
                 kw["shards"] = lev_units[k]
+            if fmt == 3:  # a CRC-32C in every chunk: tensorstore and zarr-python refuse one that changed on disk
+                from zarr.codecs import Crc32cCodec, ZstdCodec  # noqa: PLC0415
+
+                kw["compressors"] = [ZstdCodec(), Crc32cCodec()]
             arr = group.create_array(str(k), shape=shape, chunks=lev_chunks[k], dtype=data.dtype, fill_value=0, **kw)
             grid = tuple(-(-n // c) for n, c in zip(shape, lev_chunks[k]))
             ranges = np.full(grid + (2,), np.nan)
@@ -232,10 +241,12 @@ def _write(zarr, vol, root: Path, version, chunks, shards, factors, how, progres
                 done += 1
                 bar(done, total, f"level {k}")
             sub = group.require_group(f"warpvol/levels/{k}")
-            for name, values in (("range", ranges), ("written", written)):
+            files = record_level(arr, root / str(k), shape, unit)  # the level's files are complete now
+            for name, values in (("range", ranges), ("written", written), ("files", files)):
                 sub.create_array(name, shape=values.shape, chunks=values.shape, dtype=values.dtype,
-                                 fill_value=False if values.dtype == bool else np.nan)[...] = values
-            bricks[str(k)] = {"range": f"warpvol/levels/{k}/range", "written": f"warpvol/levels/{k}/written"}
+                                 fill_value={"b": False, "f": np.nan}.get(values.dtype.kind, -1))[...] = values
+            bricks[str(k)] = {name: f"warpvol/levels/{k}/{name}" for name in ("range", "written", "files")}
+            bricks[str(k)]["checksum"] = CODEC if fmt == 3 else RECORD
     finally:
         bar(None, total, "done")
     extra = {"layout": WARPVOL_LAYOUT, "direction": np.asarray(vol.direction).tolist(), "modality": vol.modality,

@@ -13,6 +13,7 @@ level, array path and chunk key. tensorstore reads bricks about twice as fast as
 from __future__ import annotations
 
 from itertools import product
+from pathlib import Path
 
 import numpy as np
 
@@ -190,28 +191,87 @@ def open_store(source, *, strict, cache_bytes: int):
     else:
         group = info.group
         reader = ZarrReader(lambda lev: group[lev.path], info.location, info.squeeze)
-    return MultiscaleVolume(info.levels, reader, modality=info.modality, metadata=info.metadata, strict=strict,
-                            bricks=info.bricks, store=info.group)
+    ms = MultiscaleVolume(info.levels, reader, modality=info.modality, metadata=info.metadata, strict=strict,
+                          bricks=info.bricks, store=info.group)
+    ms._bricks.local_root, ms._bricks.lead = info.local_root, info.squeeze  # where the record's files are
+    return ms
 
 
-def read_brick_arrays(group, lev, entry: dict, location: str):
-    """(range (gz, gy, gx, 2) float64, written (gz, gy, gx) bool) of a level, from the arrays the
-    ``warpvol`` attribute names; both read-only. Their shape must be the level's brick grid."""
+def read_brick_arrays(group, lev, entry: dict, location: str, *, strict=None, local_root=None, lead: int = 0):
+    """(range (gz, gy, gx, 2) float64, written (gz, gy, gx) bool, StoreRecord or None) of a level,
+    from the arrays the ``warpvol`` attribute names; read-only. Their shape must be the level's
+    brick grid. With a ``files`` record, the level's files are compared with it first
+    (:mod:`warpvol.io.store_record`): bricks in a changed file are *stale* (``record.stale``), not
+    written as far as the list knows (so never required), and their ranges are not to be trusted;
+    with ``strict=True`` a changed file is refused."""
     out = []
     for name, tail, dtype in (("range", (2,), np.float64), ("written", (), np.bool_)):
-        path = entry[name]
-        try:
-            values = np.asarray(group[path][...])
-        except Exception as exc:  # noqa: BLE001
-            raise StoreError(f"{location}: the brick {name} array {path!r} of level {lev.index} cannot be read: "
-                             f"{exc}", array_path=path) from exc
-        if values.shape != lev.grid_shape + tail:
-            raise StoreError(f"{location}: the brick {name} array {path!r} has shape {values.shape}; level "
-                             f"{lev.index}'s brick grid needs {lev.grid_shape + tail}", array_path=path)
-        values = values.astype(dtype)
-        values.flags.writeable = False
-        out.append(values)
-    return tuple(out)
+        out.append(_brick_array(group, lev, entry[name], name, lev.grid_shape + tail, dtype, location))
+    record = None
+    if entry.get("files"):
+        record = _record(group, lev, entry, location, strict, local_root, lead)
+        if record.stale.any():
+            written = out[1] & ~record.stale
+            written.flags.writeable = False
+            out[1] = written
+    return out[0], out[1], record
+
+
+def _brick_array(group, lev, path, name, shape, dtype, location):
+    try:
+        values = np.asarray(group[path][...])
+    except Exception as exc:  # noqa: BLE001
+        raise StoreError(f"{location}: the brick {name} array {path!r} of level {lev.index} cannot be read: "
+                         f"{exc}", array_path=path) from exc
+    if values.shape != shape:
+        what = "level's storage-unit grid" if name == "files" else "level's brick grid"
+        raise StoreError(f"{location}: the brick {name} array {path!r} has shape {values.shape}; level "
+                         f"{lev.index}'s {what} needs {shape}", array_path=path)
+    values = values.astype(dtype)
+    values.flags.writeable = False
+    return values
+
+
+def _record(group, lev, entry, location, strict, local_root, lead):
+    """The level's StoreRecord, its files compared with it (a stat each: no chunk is read)."""
+    import warnings  # noqa: PLC0415
+
+    from zarr.core.buffer import default_buffer_prototype  # noqa: PLC0415
+    from zarr.core.sync import sync  # noqa: PLC0415
+
+    from .store_record import StoreRecord, changed_units, unit_shape  # noqa: PLC0415
+
+    arr = group[lev.path]
+    grid = tuple(-(-n // u) for n, u in zip(lev.shape, unit_shape(lev)))
+    files = _brick_array(group, lev, entry["files"], "files", grid + (3,), np.int64, location)
+    local = None if local_root is None else Path(local_root) / lev.path
+    changed, _ = changed_units(arr, local, lev, files, lead)
+
+    def key_of(u):
+        return arr.metadata.encode_chunk_key((0,) * lead + tuple(u))
+
+    def read_bytes(key):
+        if local is not None:
+            try:
+                return (local / key).read_bytes()
+            except FileNotFoundError:
+                return None
+        got = sync((arr.store_path / key).get(prototype=default_buffer_prototype()))
+        return None if got is None else got.to_bytes()
+
+    record = StoreRecord(lev, files, changed, entry.get("checksum", "crc32c"), read_bytes, key_of)
+    if changed.any():
+        keys = [f"{lev.path}/{key_of(u)}" for u in zip(*np.nonzero(changed))]
+        text = (f"{location}: level {lev.index} (array {lev.path!r}): {len(keys)} of {changed.size} chunk files "
+                f"changed or damaged after conversion (size or modification time differs from the store's record, "
+                f"e.g. {', '.join(keys[:3])}): the stored min/max of their {int(record.stale.sum())} bricks may be "
+                "stale. Re-run warpvol convert (wv.save_ome_zarr) on the source to rebuild the store")
+        if strict is True:
+            raise StoreError(text + "; strict=None reads those bricks as unknown (never skipped as empty)",
+                             array_path=lev.path, chunk_key=keys[0])
+        warnings.warn(text + "; until then those bricks are read, never skipped as empty (strict=True refuses "
+                      "the store)", stacklevel=4)
+    return record
 
 
 def is_chunked_array(obj) -> bool:

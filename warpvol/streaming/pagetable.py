@@ -72,11 +72,15 @@ class PageTable:
         hi = np.full(self.size, np.inf)
         self.known = np.zeros(self.size, dtype=bool)
         for k, lev in enumerate(self.levels):
-            if ms.has_stored_ranges(k) or lev.nbytes <= compute_ranges_below:
-                wlo, whi = widened_ranges(np.asarray(ms.brick_ranges(k), dtype=np.float64))
+            small = lev.nbytes <= compute_ranges_below
+            if ms.has_stored_ranges(k) or small:
+                # Stale bricks (files changed since conversion) are computed on a small level, else
+                # unknown; a brick next to an unknown one is unknown too (its samples read across).
+                ranges, known = ms.known_brick_ranges(k, compute=small)
+                wlo, whi = widened_ranges(np.asarray(ranges, dtype=np.float64))
                 a, b = self.offsets[k], self.offsets[k + 1]
                 lo[a:b], hi[a:b] = wlo.reshape(-1), whi.reshape(-1)
-                self.known[a:b] = True
+                self.known[a:b] = ~_neighbourhood(~known, np.maximum).reshape(-1)
         self.lo32, self.hi32 = _float32_outward(lo, hi)
         # A value inside the range: what an empty brick reads as (any value in it leaves the pixel as it is).
         rep = np.where(np.isfinite(self.lo32), self.lo32, np.where(np.isfinite(self.hi32), self.hi32, 0.0))
