@@ -85,3 +85,22 @@ def chunk_files(store: Path, level: str = "0") -> list[Path]:
     """The chunk (or shard) files of a level, in sorted order."""
     root = store / level
     return sorted(p for p in root.rglob("*") if p.is_file() and p.name not in ("zarr.json", ".zarray", ".zattrs"))
+
+
+def declared_store(path: Path, shape=(65536,) * 3, chunks=(64, 64, 64), levels=10, dtype="uint16") -> Path:
+    """An OME-Zarr 0.5 image whose metadata declares ``shape`` voxels and a 2x pyramid, with no chunk
+    written: a few hundred bytes on disk."""
+    import zarr
+
+    group = zarr.open_group(str(path), mode="w", zarr_format=3)
+    datasets = []
+    for k in range(levels):
+        lev_shape = tuple(max(n >> k, 1) for n in shape)
+        group.create_array(str(k), shape=lev_shape, chunks=tuple(min(c, n) for c, n in zip(chunks, lev_shape)),
+                           dtype=dtype, fill_value=0, dimension_names=["z", "y", "x"])
+        datasets.append({"path": str(k), "coordinateTransformations": [
+            {"type": "scale", "scale": [float(2**k)] * 3},
+            {"type": "translation", "translation": [0.5 * (2**k - 1)] * 3}]})
+    axes = [{"name": a, "type": "space", "unit": "millimeter"} for a in "zyx"]
+    group.attrs["ome"] = {"version": "0.5", "multiscales": [{"axes": axes, "datasets": datasets, "name": "declared"}]}
+    return path

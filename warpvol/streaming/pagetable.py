@@ -18,6 +18,12 @@ import warp as wp
 from .kernel import APRON, EMPTY, MAX_LEVELS, NOT_RESIDENT
 
 
+#: Bytes per table entry: on the device (slot, request, representative, min, max: 4 each) and on
+#: the host at its peak while the table is built (ranges, flags, parents and their temporaries).
+DEVICE_BYTES_PER_ENTRY = 20
+HOST_BYTES_PER_ENTRY = 256
+
+
 def _neighbourhood(a: np.ndarray, op) -> np.ndarray:
     """``op`` (np.minimum / np.maximum) over each cell and its 26 neighbours, edges repeated:
     separable, one axis at a time."""
@@ -192,6 +198,29 @@ class PageTable:
             "lv_voxel": wp.array(np.array([min(lev.spacing) for lev in self.levels], dtype=np.float32),
                                  dtype=wp.float32, device=dev),
         }
+
+    @staticmethod
+    def check_size(levels, budget: int, location) -> None:
+        """Refuse, before anything is allocated, a table larger than the pool's ``budget`` on the
+        device (one dense entry per brick of every level: a few hundred bytes of metadata can
+        declare 10^9 bricks) or than half the memory available on the host."""
+        from ..limits import _available_memory  # noqa: PLC0415
+        from ..multiscale import _nbytes_text as text  # noqa: PLC0415
+
+        entries = sum(lev.nbricks for lev in levels)
+        dev, host = entries * DEVICE_BYTES_PER_ENTRY, entries * HOST_BYTES_PER_ENTRY
+        available = _available_memory()
+        too_big = ("memory_budget" if dev > budget else
+                   "half the memory available" if available is not None and host > available // 2 else None)
+        if too_big:
+            base = levels[0]
+            raise ValueError(
+                f"{location}: the page table of this store needs {entries:.4g} entries (one per brick of every "
+                f"level; level 0 alone has {base.nbricks:.4g} bricks of {'x'.join(map(str, base.chunk_shape[::-1]))} "
+                f"voxels): {text(dev)} on the device and about {text(host)} on the host, more than {too_big} "
+                f"(memory_budget {text(budget)}). Give a memory_budget of at least {text(dev)} plus the bricks, or "
+                "convert with larger bricks (warpvol convert --chunks 128: 8x fewer entries), or render a level "
+                "that fits in core (ms.to_volume(level))")
 
     @staticmethod
     def slot_shape(levels) -> tuple[int, int, int]:

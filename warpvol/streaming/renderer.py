@@ -127,7 +127,7 @@ class StreamingRenderer(Renderer):
         self._skip_structs = {}
         self.stats = self.depth = None
         self.last_tf_update_ms = None
-        self.table = PageTable(ms, self.device)
+        # Every size is checked from the levels' metadata before the table or pool is allocated.
         budget = default_budget(self.device) if memory_budget is None else parse_bytes(memory_budget)
         slot_shape = PageTable.slot_shape(ms.levels)
         probe = BrickPool(0, slot_shape, ms.dtype, self.device)
@@ -138,6 +138,8 @@ class StreamingRenderer(Renderer):
                 f"memory_budget {budget} bytes holds {nslots} bricks of {probe.slot_bytes} bytes; the coarsest level "
                 f"alone has {coarsest} (kept resident) and a frame needs a few more: give at least "
                 f"{(coarsest + 8) * probe.slot_bytes} bytes, or a store with more levels (warpvol convert --levels)")
+        PageTable.check_size(ms.levels, budget, ms.metadata.get("source") or repr(ms))
+        self.table = PageTable(ms, self.device)
         nslots = min(nslots, self.table.size)  # never more slots than bricks
         self.pool = BrickPool(nslots, slot_shape, ms.dtype, self.device)
         self.memory_budget = budget
