@@ -1,11 +1,12 @@
 """Convert a DICOM series (the bundled CT head phantom by default) to OME-Zarr and render it streamed.
 
-    python examples/stream_dicom.py [FOLDER] --store head.ome.zarr --budget "64 MiB" --device cuda:0
+    python examples/stream_dicom.py [FOLDER] --store head.ome.zarr --budget "2 MiB" --device cuda:0
 
 Needs the zarr extra (pip install 'warpvol[zarr]'). The store is read a brick at a time through a
 pool of ``--budget`` bytes on the device (``wv.Renderer(store, memory_budget=...)``): the PNG shows,
 left to right, the frames as the bricks arrive (the first from the coarsest level only) and the
-converged one. See docs/large-volumes.md.
+converged one. A budget too small for the view's bricks at full detail is reported (with the
+budget it needs) and the script exits with an error. See docs/large-volumes.md.
 """
 
 import argparse
@@ -21,8 +22,9 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("input", nargs="?", default=None, help="DICOM folder or volume file (default: bundled sample)")
     p.add_argument("--store", default=None, help="OME-Zarr store to write (default: a temporary folder)")
-    p.add_argument("--budget", default="512 KiB",
-                   help="bytes of the brick pool on the device (default 512 KiB: less than level 0 of the sample)")
+    p.add_argument("--budget", default="2 MiB",
+                   help="bytes of the brick pool on the device (default 2 MiB: 131 bricks with their aprons, of the "
+                        "sample pyramid's 165: enough for this view at full detail)")
     p.add_argument("--size", type=int, nargs=2, default=(384, 384), metavar=("W", "H"), help="size of each view")
     p.add_argument("--device", default=None)
     p.add_argument("--output", default="stream_dicom.png")
@@ -46,9 +48,12 @@ def main():
             if not r.refining:
                 break
             r.wait_for_bricks()  # a viewer would draw on and take them as they come
-        print(f"converged after {len(views)} frames; pool {r.pool.nbytes} bytes for a "
-              f"{ms.levels[0].nbytes}-byte level 0")
+        short = r.shortfall(frame)  # not at full detail: the budget is too small for this view
         r.close()
+        if short:
+            raise SystemExit(f"not converged at full detail after {len(views)} frames: {short}")
+        print(f"converged after {len(views)} frames at full detail; pool {r.pool.nbytes} bytes "
+              f"({r.pool.nslots} bricks of {ms.levels[0].nbricks} at level 0)")
     strip = np.concatenate(views, axis=1)
     path = wv.save_png(args.output, strip)
     print(f"wrote {path.resolve()}")

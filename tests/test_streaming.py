@@ -105,13 +105,15 @@ def test_converges_in_three_frames_and_respects_the_budget(vol, stores):
     slots = max(level0 // 2, 1) + 9
     budget = slots * full.pool.slot_bytes
     half = StreamingRenderer(ms, TF, device="cpu", memory_budget=budget, **kw)
-    img = half.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):  # and says so (issue #29 item 10)
+        img = half.render(cam)
     assert half.pool.nbytes <= budget and half.pool.resident <= half.pool.nslots
     assert half.coarse_pixels > 0  # some pixels drawn from coarser levels
     assert half.frames_to_converge <= 3
     # A still camera: the next frame is the same image and reads nothing.
     before = half.loader.bytes_read
-    again = half.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):
+        again = half.render(cam)
     assert half.frames_to_converge == 1 and half.loader.bytes_read == before
     assert np.array_equal(again, img)
     # coarser, not garbage: close to the full-resolution image

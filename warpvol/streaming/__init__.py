@@ -10,6 +10,6 @@
 """
 
 from .pool import parse_bytes
-from .renderer import StreamFrame, StreamingRenderer, StreamStats
+from .renderer import StreamBudgetError, StreamFrame, StreamingRenderer, StreamStats
 
-__all__ = ["StreamFrame", "StreamStats", "StreamingRenderer", "parse_bytes"]
+__all__ = ["StreamBudgetError", "StreamFrame", "StreamStats", "StreamingRenderer", "parse_bytes"]

@@ -69,6 +69,15 @@ class StreamFrame(Frame):
         return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
 
 
+class StreamBudgetError(RuntimeError):
+    """A streamed frame that cannot be drawn at the wanted level of detail within its memory budget
+    (``render(..., strict=True)``); the message gives the budget that would hold it."""
+
+
+def _mib(n: int) -> str:
+    return f"{n / (1 << 20):.3g} MiB"
+
+
 def default_budget(device) -> int:
     """Pool bytes when none is given: half the device's free memory (CUDA) or a quarter of the
     available memory (CPU), at most 4 GiB."""
@@ -152,6 +161,7 @@ class StreamingRenderer(Renderer):
         self.bias = 0
         self._last_camera = None
         self.unserved = 0
+        self._wanted = 0  # most bricks the view wanted at once (bias 0) since the camera last moved
         self.frames_to_converge = None
         self.coarse_pixels = None
         self._proxy = StreamedVolume(ms)  # what tf defaults read: a sample of the values
@@ -244,6 +254,9 @@ class StreamingRenderer(Renderer):
         if not direct.size:
             return 0
         capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
+        if self.bias == 0:  # what the view wants at the level it asks for: the bricks used and those missing
+            used = int(np.count_nonzero((self.pool.last_used == self._frame_no) & ~self.pool.pinned))
+            self._wanted = max(self._wanted, used + int(direct.size))
         order = direct.tolist()
         if direct.size > capacity and self.bias < len(t.levels) - 1:
             # The view wants more bricks than the pool holds besides those it uses: from the next
@@ -343,6 +356,7 @@ class StreamingRenderer(Renderer):
             if cam != self._last_camera:
                 self._relax_bias()
                 self._last_camera = cam
+                self._wanted = 0
             self._place(self.loader.collect(wait=False))
             self.table.upload()
             self._frame_no += 1
@@ -379,11 +393,14 @@ class StreamingRenderer(Renderer):
         return self._scheduled > 0 or self.loader.pending > 0
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
-               max_frames: int = 16, **kwargs) -> np.ndarray:
+               max_frames: int = 16, strict: bool = False, **kwargs) -> np.ndarray:
         """Render until converged (a frame that asks for nothing the pool can take) and return it.
 
-        :attr:`frames_to_converge` and :attr:`coarse_pixels` describe the result (coarse pixels
-        remain when the pool cannot hold every wanted brick); see :meth:`Renderer.render`.
+        :attr:`frames_to_converge` and :attr:`coarse_pixels` describe the result; see
+        :meth:`Renderer.render`. When the result is not the full-detail frame (the wanted bricks do
+        not fit in the pool, so ``coarse_pixels > 0``, or ``max_frames`` ran out while refining) a
+        warning says so and which ``memory_budget`` would hold them; ``strict=True`` raises
+        :class:`StreamBudgetError` instead.
         """
         for i in range(max_frames):
             frame = self.render_device(camera, settings, **kwargs)
@@ -396,7 +413,38 @@ class StreamingRenderer(Renderer):
         with self._lock:
             self.stats = st if frame.stats_array is not None else None
             self.depth = frame.depth
+        problem = self.shortfall()
+        if problem:
+            if strict:
+                raise StreamBudgetError(problem)
+            import warnings  # noqa: PLC0415
+
+            warnings.warn(problem, stacklevel=2)
         return frame.numpy()
+
+    def shortfall(self, frame: StreamFrame | None = None) -> str | None:
+        """Why the last frame (of :meth:`render`, or ``frame``, the last :meth:`render_device`) is not
+        the full-detail one, with the budget it needs; None when it is."""
+        source = self.multiscale.metadata.get("source") or "the volume"
+        coarse = self.coarse_pixels if frame is None else frame.coarse_pixels
+        if self.refining:
+            return (f"{source}: not converged (bricks are still being read): {coarse} pixels are drawn from coarser "
+                    "levels than wanted; render more frames (render(..., max_frames=...))")
+        if not coarse or not (self.bias > 0 or self.unserved > 0):
+            return None
+        pinned = int(self.pool.pinned.sum())
+        used = int(np.count_nonzero((self.pool.last_used == self._frame_no) & ~self.pool.pinned))
+        # Counted at bias 0 where it was seen, else the bricks in use times 8 a level of bias (an
+        # estimate: empty children are not read), never more than the finer levels hold.
+        finer = self.table.size - self.multiscale.levels[-1].nbricks
+        wanted = min(max(self._wanted, used * 8 ** self.bias, self.pool.nslots - pinned + 1), finer)
+        need = (wanted + pinned + 8) * self.pool.slot_bytes
+        need_text = f"{-(-need // (1 << 20))} MiB" if need > 1 << 20 else f"{-(-need // 1024)} KiB"
+        return (f"{source}: the frame is not at full detail: {coarse} pixels are drawn from coarser "
+                f"levels than wanted, because memory_budget {_mib(self.memory_budget)} holds {self.pool.nslots} "
+                f"bricks ({pinned} of them the coarsest level) and the view wants about {wanted} others at the "
+                f"level of detail it asks for: try memory_budget=\"{need_text}\" to draw it in full (or a larger "
+                "lod_factor: coarser levels wanted)")
 
     def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
         """Each camera rendered to convergence (one launch per camera), stacked (N, H, W, 4)."""
