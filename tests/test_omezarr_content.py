@@ -66,6 +66,8 @@ def test_an_edit_after_conversion_streams_what_the_store_holds(tmp_path, layout,
     assert np.array_equal(got, want)  # (ad0571d: alpha sum 0, the edited bricks skipped as empty)
     assert any(re.search(r"changed or damaged after conversion.*Re-run warpvol convert", str(w.message))
                for w in caught)
+    if not small_level:  # nothing was read to recompute ranges: only the bricks the rays wanted
+        assert not ms._bricks.computed
     stale = ms.stale_bricks(0)
     if ms.levels[0].shard_shape is None:  # one file per chunk: only the four chunks written are stale
         assert sorted(zip(*np.nonzero(stale))) == [(2, 1, 1), (2, 1, 2), (2, 2, 1), (2, 2, 2)]

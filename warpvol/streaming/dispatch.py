@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..multiscale import MultiscaleVolume
 
 
@@ -34,7 +36,17 @@ class StreamedVolume:
         self.multiscale = ms
         coarse = ms.to_volume(len(ms.levels) - 1)
         self.data = coarse.data
-        self.value_range = ms.value_range if ms.has_stored_ranges(0) else coarse.value_range
+        self.value_range = coarse.value_range
+        if ms.has_stored_ranges(0):
+            # Stale bricks (files changed since conversion) are not read here: the known ranges and
+            # the coarsest level's values together.
+            ranges, known = ms.known_brick_ranges(0, compute=False)
+            r = ranges[known]
+            if r.size and not np.all(np.isnan(r)):
+                lo, hi = float(np.nanmin(r[:, 0])), float(np.nanmax(r[:, 1]))
+                if not known.all():
+                    lo, hi = min(lo, coarse.value_range[0]), max(hi, coarse.value_range[1])
+                self.value_range = (lo, hi)
 
     def __getattr__(self, name):
         return getattr(self.__dict__["multiscale"], name)
