@@ -244,7 +244,8 @@ def test_a_volume_larger_than_memory_renders_without_reading_it_all(tmp_path, mo
     kw = dict(width=48, height=48, skip="block", lod_factor=0)
     r = wv.Renderer(ms, tf, device="cpu", memory_budget="16 MiB", **kw)
     assert isinstance(r, StreamingRenderer)
-    img = r.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):
+        img = r.render(cam)
     level0 = ms.levels[0].nbytes
     assert r.pool.nbytes <= 16 << 20
     assert 0 < r.loader.bytes_read < level0 / 4
