@@ -6,10 +6,12 @@
 * :mod:`.loader`: the prefetch thread;
 * :mod:`.lod`: which level a sample wants;
 * :mod:`.kernel`: the streamed march kernel (the in-core skeleton with a pool sampler);
+* :mod:`.budget`: the default budget, and what a frame short of its budget says;
 * :mod:`.renderer`: :class:`StreamingRenderer`.
 """
 
+from .budget import StreamBudgetError
 from .pool import parse_bytes
-from .renderer import StreamBudgetError, StreamFrame, StreamingRenderer, StreamStats
+from .renderer import StreamFrame, StreamingRenderer, StreamStats
 
 __all__ = ["StreamBudgetError", "StreamFrame", "StreamStats", "StreamingRenderer", "parse_bytes"]

@@ -26,6 +26,7 @@ from ..modes.registry import SKIP_MODES
 from ..renderer import Renderer, _device, resolve_transfer_function
 from ..settings import RenderSettings
 from ..transfer import LUT_SIZE, check_float32_domain
+from .budget import StreamBudgetError, default_budget, shortfall_text
 from .dispatch import StreamedVolume
 from .kernel import get_stream_kernel, stream_struct
 from .lod import camera_footprint
@@ -67,26 +68,6 @@ class StreamFrame(Frame):
             return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
         s = self.stats_array.numpy().copy()
         return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
-
-
-class StreamBudgetError(RuntimeError):
-    """A streamed frame that cannot be drawn at the wanted level of detail within its memory budget
-    (``render(..., strict=True)``); the message gives the budget that would hold it."""
-
-
-def _mib(n: int) -> str:
-    return f"{n / (1 << 20):.3g} MiB"
-
-
-def default_budget(device) -> int:
-    """Pool bytes when none is given: half the device's free memory (CUDA) or a quarter of the
-    available memory (CPU), at most 4 GiB."""
-    if device.is_cuda:
-        free = int(getattr(device, "free_memory", 0) or device.total_memory)
-        return min(free // 2, 4 << 30)
-    from ..limits import _available_memory  # noqa: PLC0415
-
-    return min((_available_memory() or 4 << 30) // 4, 4 << 30)
 
 
 class StreamingRenderer(Renderer):
@@ -432,19 +413,7 @@ class StreamingRenderer(Renderer):
                     "levels than wanted; render more frames (render(..., max_frames=...))")
         if not coarse or not (self.bias > 0 or self.unserved > 0):
             return None
-        pinned = int(self.pool.pinned.sum())
-        used = int(np.count_nonzero((self.pool.last_used == self._frame_no) & ~self.pool.pinned))
-        # Counted at bias 0 where it was seen, else the bricks in use times 8 a level of bias (an
-        # estimate: empty children are not read), never more than the finer levels hold.
-        finer = self.table.size - self.multiscale.levels[-1].nbricks
-        wanted = min(max(self._wanted, used * 8 ** self.bias, self.pool.nslots - pinned + 1), finer)
-        need = (wanted + pinned + 8) * self.pool.slot_bytes
-        need_text = f"{-(-need // (1 << 20))} MiB" if need > 1 << 20 else f"{-(-need // 1024)} KiB"
-        return (f"{source}: the frame is not at full detail: {coarse} pixels are drawn from coarser "
-                f"levels than wanted, because memory_budget {_mib(self.memory_budget)} holds {self.pool.nslots} "
-                f"bricks ({pinned} of them the coarsest level) and the view wants about {wanted} others at the "
-                f"level of detail it asks for: try memory_budget=\"{need_text}\" to draw it in full (or a larger "
-                "lod_factor: coarser levels wanted)")
+        return shortfall_text(self, coarse)
 
     def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
         """Each camera rendered to convergence (one launch per camera), stacked (N, H, W, 4)."""
