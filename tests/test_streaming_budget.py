@@ -47,7 +47,9 @@ def test_a_store_declaring_a_billion_bricks_is_refused_before_allocation(tmp_pat
         else:
             print("BUILT")
     """)
-    env = dict(os.environ, PYTHONPATH=str(TESTS.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # (no GPU in the child: a CUDA context reserves more address space than the cap)
+    env = dict(os.environ, PYTHONPATH=str(TESTS.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               CUDA_VISIBLE_DEVICES="")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.startswith("REFUSED"), proc.stdout
