@@ -290,7 +290,8 @@ class MultiscaleVolume:
     # -- per-brick min / max ----------------------------------------------------------------------
     def brick_written(self, level: int) -> np.ndarray | None:
         """The store's brick list for ``level``: (gz, gy, gx) bool, True where the chunk holds data
-        (False: never written, reads as the fill value); None when the store has none."""
+        (False: never written, reads as the fill value, or stale: :meth:`stale_bricks`, read as it
+        is); None when the store has none."""
         got = self._stored_arrays(self.level(level).index)
         return None if got is None else got[1]
 
