@@ -105,13 +105,15 @@ def test_converges_in_three_frames_and_respects_the_budget(vol, stores):
     slots = max(level0 // 2, 1) + 9
     budget = slots * full.pool.slot_bytes
     half = StreamingRenderer(ms, TF, device="cpu", memory_budget=budget, **kw)
-    img = half.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):  # and says so (issue #29 item 10)
+        img = half.render(cam)
     assert half.pool.nbytes <= budget and half.pool.resident <= half.pool.nslots
     assert half.coarse_pixels > 0  # some pixels drawn from coarser levels
     assert half.frames_to_converge <= 3
     # A still camera: the next frame is the same image and reads nothing.
     before = half.loader.bytes_read
-    again = half.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):
+        again = half.render(cam)
     assert half.frames_to_converge == 1 and half.loader.bytes_read == before
     assert np.array_equal(again, img)
     # coarser, not garbage: close to the full-resolution image
@@ -242,7 +244,8 @@ def test_a_volume_larger_than_memory_renders_without_reading_it_all(tmp_path, mo
     kw = dict(width=48, height=48, skip="block", lod_factor=0)
     r = wv.Renderer(ms, tf, device="cpu", memory_budget="16 MiB", **kw)
     assert isinstance(r, StreamingRenderer)
-    img = r.render(cam)
+    with pytest.warns(UserWarning, match="not at full detail"):
+        img = r.render(cam)
     level0 = ms.levels[0].nbytes
     assert r.pool.nbytes <= 16 << 20
     assert 0 < r.loader.bytes_read < level0 / 4

@@ -18,6 +18,12 @@ import warp as wp
 from .kernel import APRON, EMPTY, MAX_LEVELS, NOT_RESIDENT
 
 
+#: Bytes per table entry: on the device (slot, request, representative, min, max: 4 each) and on
+#: the host at its peak while the table is built (ranges, flags, parents and their temporaries).
+DEVICE_BYTES_PER_ENTRY = 20
+HOST_BYTES_PER_ENTRY = 256
+
+
 def _neighbourhood(a: np.ndarray, op) -> np.ndarray:
     """``op`` (np.minimum / np.maximum) over each cell and its 26 neighbours, edges repeated:
     separable, one axis at a time."""
@@ -72,11 +78,15 @@ class PageTable:
         hi = np.full(self.size, np.inf)
         self.known = np.zeros(self.size, dtype=bool)
         for k, lev in enumerate(self.levels):
-            if ms.has_stored_ranges(k) or lev.nbytes <= compute_ranges_below:
-                wlo, whi = widened_ranges(np.asarray(ms.brick_ranges(k), dtype=np.float64))
+            small = lev.nbytes <= compute_ranges_below
+            if ms.has_stored_ranges(k) or small:
+                # Stale bricks (files changed since conversion) are computed on a small level, else
+                # unknown; a brick next to an unknown one is unknown too (its samples read across).
+                ranges, known = ms.known_brick_ranges(k, compute=small)
+                wlo, whi = widened_ranges(np.asarray(ranges, dtype=np.float64))
                 a, b = self.offsets[k], self.offsets[k + 1]
                 lo[a:b], hi[a:b] = wlo.reshape(-1), whi.reshape(-1)
-                self.known[a:b] = True
+                self.known[a:b] = ~_neighbourhood(~known, np.maximum).reshape(-1)
         self.lo32, self.hi32 = _float32_outward(lo, hi)
         # A value inside the range: what an empty brick reads as (any value in it leaves the pixel as it is).
         rep = np.where(np.isfinite(self.lo32), self.lo32, np.where(np.isfinite(self.hi32), self.hi32, 0.0))
@@ -188,6 +198,29 @@ class PageTable:
             "lv_voxel": wp.array(np.array([min(lev.spacing) for lev in self.levels], dtype=np.float32),
                                  dtype=wp.float32, device=dev),
         }
+
+    @staticmethod
+    def check_size(levels, budget: int, location) -> None:
+        """Refuse, before anything is allocated, a table larger than the pool's ``budget`` on the
+        device (one dense entry per brick of every level: a few hundred bytes of metadata can
+        declare 10^9 bricks) or than half the memory available on the host."""
+        from ..limits import _available_memory  # noqa: PLC0415
+        from ..multiscale import _nbytes_text as text  # noqa: PLC0415
+
+        entries = sum(lev.nbricks for lev in levels)
+        dev, host = entries * DEVICE_BYTES_PER_ENTRY, entries * HOST_BYTES_PER_ENTRY
+        available = _available_memory()
+        too_big = ("memory_budget" if dev > budget else
+                   "half the memory available" if available is not None and host > available // 2 else None)
+        if too_big:
+            base = levels[0]
+            raise ValueError(
+                f"{location}: the page table of this store needs {entries:.4g} entries (one per brick of every "
+                f"level; level 0 alone has {base.nbricks:.4g} bricks of {'x'.join(map(str, base.chunk_shape[::-1]))} "
+                f"voxels): {text(dev)} on the device and about {text(host)} on the host, more than {too_big} "
+                f"(memory_budget {text(budget)}). Give a memory_budget of at least {text(dev)} plus the bricks, or "
+                "convert with larger bricks (warpvol convert --chunks 128: 8x fewer entries), or render a level "
+                "that fits in core (ms.to_volume(level))")
 
     @staticmethod
     def slot_shape(levels) -> tuple[int, int, int]:

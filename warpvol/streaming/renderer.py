@@ -29,6 +29,7 @@ from ..renderer import Renderer, _device, resolve_transfer_function
 from ..settings import RenderSettings
 from ..skipmaps.occupancy import occupied_box
 from ..transfer import LUT_SIZE, check_float32_domain
+from .budget import StreamBudgetError, default_budget, shortfall_text
 from .dispatch import StreamedVolume
 from .kernel import get_stream_kernel, stream_struct
 from .lod import camera_footprint
@@ -70,17 +71,6 @@ class StreamFrame(Frame):
             return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
         s = self.stats_array.numpy().copy()
         return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
-
-
-def default_budget(device) -> int:
-    """Pool bytes when none is given: half the device's free memory (CUDA) or a quarter of the
-    available memory (CPU), at most 4 GiB."""
-    if device.is_cuda:
-        free = int(getattr(device, "free_memory", 0) or device.total_memory)
-        return min(free // 2, 4 << 30)
-    from ..limits import _available_memory  # noqa: PLC0415
-
-    return min((_available_memory() or 4 << 30) // 4, 4 << 30)
 
 
 class StreamingRenderer(Renderer):
@@ -130,7 +120,7 @@ class StreamingRenderer(Renderer):
         self._skip_structs = {}
         self.stats = self.depth = None
         self.last_tf_update_ms = None
-        self.table = PageTable(ms, self.device)
+        # Every size is checked from the levels' metadata before the table or pool is allocated.
         budget = default_budget(self.device) if memory_budget is None else parse_bytes(memory_budget)
         slot_shape = PageTable.slot_shape(ms.levels)
         probe = BrickPool(0, slot_shape, ms.dtype, self.device)
@@ -141,6 +131,8 @@ class StreamingRenderer(Renderer):
                 f"memory_budget {budget} bytes holds {nslots} bricks of {probe.slot_bytes} bytes; the coarsest level "
                 f"alone has {coarsest} (kept resident) and a frame needs a few more: give at least "
                 f"{(coarsest + 8) * probe.slot_bytes} bytes, or a store with more levels (warpvol convert --levels)")
+        PageTable.check_size(ms.levels, budget, ms.metadata.get("source") or repr(ms))
+        self.table = PageTable(ms, self.device)
         nslots = min(nslots, self.table.size)  # never more slots than bricks
         self.pool = BrickPool(nslots, slot_shape, ms.dtype, self.device)
         self.memory_budget = budget
@@ -153,6 +145,7 @@ class StreamingRenderer(Renderer):
         self.bias = 0
         self._last_camera = None
         self.unserved = 0
+        self._wanted = 0  # most bricks the view wanted at once (bias 0) since the camera last moved
         self.frames_to_converge = None
         self.coarse_pixels = None
         self._proxy = StreamedVolume(ms)  # what tf defaults read: a sample of the values
@@ -245,6 +238,9 @@ class StreamingRenderer(Renderer):
         if not direct.size:
             return 0
         capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
+        if self.bias == 0:  # what the view wants at the level it asks for: the bricks used and those missing
+            used = int(np.count_nonzero((self.pool.last_used == self._frame_no) & ~self.pool.pinned))
+            self._wanted = max(self._wanted, used + int(direct.size))
         order = direct.tolist()
         if direct.size > capacity and self.bias < len(t.levels) - 1:
             # The view wants more bricks than the pool holds besides those it uses: from the next
@@ -343,6 +339,7 @@ class StreamingRenderer(Renderer):
             if cam != self._last_camera:
                 self._relax_bias()
                 self._last_camera = cam
+                self._wanted = 0
             self._place(self.loader.collect(wait=False))
             self.table.upload()
             self._frame_no += 1
@@ -379,11 +376,14 @@ class StreamingRenderer(Renderer):
         return self._scheduled > 0 or self.loader.pending > 0
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
-               max_frames: int = 16, **kwargs) -> np.ndarray:
+               max_frames: int = 16, strict: bool = False, **kwargs) -> np.ndarray:
         """Render until converged (a frame that asks for nothing the pool can take) and return it.
 
-        :attr:`frames_to_converge` and :attr:`coarse_pixels` describe the result (coarse pixels
-        remain when the pool cannot hold every wanted brick); see :meth:`Renderer.render`.
+        :attr:`frames_to_converge` and :attr:`coarse_pixels` describe the result; see
+        :meth:`Renderer.render`. When the result is not the full-detail frame (the wanted bricks do
+        not fit in the pool, so ``coarse_pixels > 0``, or ``max_frames`` ran out while refining) a
+        warning says so and which ``memory_budget`` would hold them; ``strict=True`` raises
+        :class:`StreamBudgetError` instead.
         """
         for i in range(max_frames):
             frame = self.render_device(camera, settings, **kwargs)
@@ -396,7 +396,26 @@ class StreamingRenderer(Renderer):
         with self._lock:
             self.stats = st if frame.stats_array is not None else None
             self.depth = frame.depth
+        problem = self.shortfall()
+        if problem:
+            if strict:
+                raise StreamBudgetError(problem)
+            import warnings  # noqa: PLC0415
+
+            warnings.warn(problem, stacklevel=2)
         return frame.numpy()
+
+    def shortfall(self, frame: StreamFrame | None = None) -> str | None:
+        """Why the last frame (of :meth:`render`, or ``frame``, the last :meth:`render_device`) is not
+        the full-detail one, with the budget it needs; None when it is."""
+        source = self.multiscale.metadata.get("source") or "the volume"
+        coarse = self.coarse_pixels if frame is None else frame.coarse_pixels
+        if self.refining:
+            return (f"{source}: not converged (bricks are still being read): {coarse} pixels are drawn from coarser "
+                    "levels than wanted; render more frames (render(..., max_frames=...))")
+        if not coarse or not (self.bias > 0 or self.unserved > 0):
+            return None
+        return shortfall_text(self, coarse)
 
     def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
         """Each camera rendered to convergence (one launch per camera), stacked (N, H, W, 4)."""
