@@ -288,3 +288,191 @@ def test_cli_access_options(capsys, tmp_path):
     assert "--allow-open must name an existing folder" in capsys.readouterr().err
     assert main(["view", "--no-browser", "--allow-origin", "evil.example"]) == 2
     assert "origin looks like" in capsys.readouterr().err
+
+
+# -- issue #29 item 9: every spelling of the page, framing, tracebacks, the browser's command line ---
+@pytest.mark.parametrize("path", ["/index.html/", "//index.html", "/./index.html", "/index.html/.", "/x/../index.html",
+                                  "/assets/../index.html", "/index.html%2f", "/%69ndex.html", "/no-such-page",
+                                  "/index.htm", "/index.html\\", "/ws/"])
+def test_every_spelling_of_the_page_needs_the_token(path):
+    acc = Access()
+    with pytest.raises(AccessDenied, match=r"\?secret="):
+        acc.check_request(path, _headers(), None, PORT)
+    assert acc.check_request(path, _headers(), acc.token, PORT) is True
+
+
+@pytest.mark.parametrize("path", ["/assets/index.js", "/assets/vue.css", "/fonts/mdi.woff2", "/favicon.ico", "/ws"])
+def test_public_files_and_the_websocket_need_no_token(path):
+    assert Access().check_request(path, _headers(), None, PORT) is False  # the WebSocket checks `hello`
+
+
+def _get(http, url, **kw):
+    return http.get(url, allow_redirects=False, **kw)
+
+
+def test_live_server_every_reply_forbids_framing_and_every_page_path_needs_the_token(served):
+    import aiohttp
+
+    v, url = served
+    base = url.split("?")[0]
+    token = f"?secret={v.app.access.token}"
+
+    async def scenario():
+        replies = {}
+        async with aiohttp.ClientSession() as http:
+            for name, u in [("page", base + "index.html" + token), ("root", base + token), ("no token", base), ("asset", None),
+                            ("slash variant", base + "index.html/"), ("double slash", base + "/index.html"),
+                            ("missing", base + "no/such/file")]:
+                if u is None:  # one of trame's public scripts, named in the page
+                    async with _get(http, base + "index.html" + token) as r:
+                        html = await r.text()
+                    src = html.split('<script src="', 1)[1].split('"', 1)[0].lstrip("./")
+                    u = base + src
+                async with _get(http, u) as r:
+                    replies[name] = (r.status, dict(r.headers), await r.text())
+        return replies
+
+    replies = _run(scenario())
+    assert replies["page"][0] == 200 and replies["asset"][0] == 200 and replies["root"][0] in (301, 302)
+    for name in ("no token", "slash variant", "double slash", "missing"):
+        status, _, text = replies[name]
+        assert status == 403 and "access token" in text and "<html" not in text.lower(), (name, status, text[:200])
+    for name, (status, headers, _) in replies.items():
+        assert headers.get("X-Frame-Options") == "DENY", (name, status, headers)
+        assert headers.get("Content-Security-Policy") == "frame-ancestors 'none'", (name, status, headers)
+
+
+def test_jupyter_iframe_may_be_framed_by_local_notebooks_only():
+    from warpvol.viewer import JUPYTER_FRAME_ANCESTORS
+    from warpvol.viewer.access import frame_headers
+
+    h = frame_headers(JUPYTER_FRAME_ANCESTORS + ("https://hub.example",))
+    assert "X-Frame-Options" not in h and h["Content-Security-Policy"].startswith("frame-ancestors 'self' ")
+    assert "https://hub.example" in h["Content-Security-Policy"] and "*" not in h["Content-Security-Policy"].split(
+        "frame-ancestors", 1)[1].replace(":*", "")  # no wildcard host: only loopback pages and the named ones
+
+
+def test_live_server_rpc_errors_carry_no_traceback(served, caplog):
+    import logging
+
+    import aiohttp
+
+    v, url = served
+    ws_url = url.split("?")[0].replace("http://", "ws://") + "ws"
+    Client = _wslink_client()
+
+    async def scenario():
+        async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as ws:
+            c = Client(ws)
+            await c.call("wslink.hello", [{"secret": v.app.access.token}], "system:c0:0")
+            # a trigger called with arguments it does not take: it raises inside the server
+            return await c.call("trame.trigger", ["snapshot_png", ["/etc/passwd", 1, 2], {"bad": True}])
+
+    with caplog.at_level(logging.ERROR, logger="warpvol"):
+        reply = _run(scenario())
+    err = reply["error"]
+    text = repr(err)
+    assert "Traceback" not in text and "File \"" not in text and ".py" not in text and "TypeError" not in text, err
+    assert "data" not in err and "log" in err["message"] and len(err["message"]) < 200
+    logged = "\n".join(r.getMessage() for r in caplog.records if r.name.startswith("warpvol"))
+    assert "Traceback" in logged and "TypeError" in logged  # the server keeps the whole story
+
+
+def test_the_browser_is_opened_on_a_private_file_not_on_the_url(volume, monkeypatch):
+    import stat
+    import webbrowser
+    from pathlib import Path
+    from urllib.parse import unquote, urlsplit
+
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", lambda u, *a, **k: opened.append(u) or True)
+    v = wv.Viewer(volume, device="cpu", max_size=32)
+    try:
+        url = v.show()  # outside Jupyter: a browser tab
+        assert len(opened) == 1 and v.app.access.token not in opened[0], opened  # not on its command line
+        path = Path(unquote(urlsplit(opened[0]).path))
+        assert opened[0].startswith("file://") and path.is_file()
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600 and stat.S_IMODE(path.parent.stat().st_mode) == 0o700
+        assert url in path.read_text().replace("&amp;", "&")  # the file sends the browser on to the URL
+    finally:
+        v.stop()
+    assert not path.exists()  # removed with the server
+
+
+def test_cli_opens_the_browser_on_a_private_file(volume, monkeypatch, capsys):
+    import webbrowser
+
+    from warpvol.cli import main
+    from warpvol.viewer import Viewer
+
+    from trame_server.core import Server
+
+    from warpvol.viewer.app import ViewerApp
+
+    opened = []
+    monkeypatch.setattr(webbrowser, "open", lambda u, *a, **k: opened.append(u) or True)
+
+    def start(self, port=None, **_):  # "listens" at once and returns: what warpvol view does once it listens
+        self._running_port = port
+        self.controller.on_server_ready()
+
+    monkeypatch.setattr(Server, "start", start)
+    monkeypatch.setattr(ViewerApp, "_on_ready", lambda self, **_: None)  # trame-rca's view needs a real start
+    monkeypatch.setattr(Server, "protocol_call", lambda self, *a, **k: None)  # ... and so do its widgets
+    assert main(["view", str(sample_path()), "--device", "cpu"]) == 0
+    printed = capsys.readouterr().out
+    assert "?secret=" in printed  # the user still gets the URL on the terminal
+    assert len(opened) == 1 and "secret" not in opened[0] and opened[0].startswith("file://"), opened
+
+
+# -- issue #29 item 11: errors that name the problem; page messages without file contents -----------
+@pytest.fixture
+def no_serving(monkeypatch):
+    """``warpvol view`` returns as soon as it would listen (an option accepted by mistake must not
+    serve for ever in a test)."""
+    from trame_server.core import Server
+
+    monkeypatch.setattr(Server, "start", lambda self, **_: None)
+
+
+@pytest.mark.parametrize("host", ["8.8.8.8", "no-such-host.invalid"])
+def test_cli_host_this_machine_cannot_listen_on(capsys, no_serving, host):
+    from warpvol.cli import main
+
+    assert main(["view", "--no-browser", "--device", "cpu", "--host", host]) == 2
+    err = capsys.readouterr().err
+    assert f"--host {host}" in err.replace("'", "") and "127.0.0.1" in err and "ssh -L" in err, err
+    with pytest.raises(ValueError, match=f"host '?{host}"):
+        wv.Viewer(np.zeros((4, 4, 4), np.float32), device="cpu").serve(host=host, block=False)
+
+
+@pytest.mark.parametrize("value", ["-5", "0", "3", "100000"])
+def test_cli_max_size_out_of_range_is_refused(capsys, no_serving, value):
+    from warpvol.cli import main
+
+    assert main(["view", "--no-browser", "--device", "cpu", "--max-size", value]) == 2
+    err = capsys.readouterr().err
+    assert "--max-size" in err and "16 to 8192" in err and value in err, err
+    with pytest.raises(ValueError, match="max_size must be a whole number of pixels from 16 to 8192"):
+        wv.Viewer(np.zeros((4, 4, 4), np.float32), device="cpu", max_size=int(value))
+
+
+def test_page_messages_echo_no_header_values(tmp_path, caplog):
+    import logging
+
+    from warpvol.viewer.app import ViewerApp
+    from warpvol.viewer.session import Session
+
+    secret = "hunter2-private-words"
+    (tmp_path / "bad.nrrd").write_bytes(f"NRRD0004\ntype: {secret}\ndimension: 3\nsizes: 2 2 2\n"
+                                        "encoding: raw\n\n12345678".encode())
+    (tmp_path / "bad.raw").write_bytes(b"root:x:0:0:" + secret.encode())
+    app = ViewerApp(Session(wv.Volume(np.zeros((4, 4, 4), np.float32)), device="cpu", size=(16, 16)),
+                    access=Access(allow_open=tmp_path))
+    for name in ("bad.nrrd", "bad.raw"):
+        with caplog.at_level(logging.WARNING, logger="warpvol"):
+            asyncio.run(app._load(name))
+        assert app.state.error.startswith(f"could not open {name}:"), app.state.error
+        assert secret not in app.state.error and "root:x" not in app.state.error, app.state.error
+        assert str(tmp_path) not in app.state.error  # nor where the folder is
+    assert secret in caplog.text  # the server's log keeps the reader's message

@@ -17,6 +17,11 @@ from .state import ViewSettings
 
 __all__ = ["Viewer", "ViewSettings"]
 
+#: Pages that may frame the viewer when it is shown inline in Jupyter: a notebook on this machine
+#: (``allow_origins`` add a proxy's).
+JUPYTER_FRAME_ANCESTORS = ("'self'", "http://localhost:*", "http://127.0.0.1:*", "http://[::1]:*",
+                           "https://localhost:*", "https://127.0.0.1:*")
+
 
 def _in_jupyter() -> bool:
     ip = sys.modules.get("IPython")
@@ -78,6 +83,7 @@ class Viewer:
         self.app = ViewerApp(self.session, max_size=max_size, access=access)
         self.server = self.app.server
         self._thread = None
+        self._browser_file = None  # the redirect file a browser was opened on (browser.py)
 
     # -- live properties -------------------------------------------------------------------------
     @property
@@ -172,9 +178,16 @@ class Viewer:
         """Serve the page on ``host:port`` (0: a free port). Blocks unless ``block=False``, in
         which case the server runs in a background thread and this returns the URL (with the
         access token). ``host="0.0.0.0"`` listens on every interface: anyone who can reach the port
-        and has the URL can use the viewer (an ssh tunnel to 127.0.0.1 is safer, docs/viewer.md)."""
+        and has the URL can use the viewer (an ssh tunnel to 127.0.0.1 is safer, docs/viewer.md).
+        ``open_browser``: open a browser on the page, through a file only you can read (the token
+        stays off the browser's command line)."""
+        from .cli import check_listen  # noqa: PLC0415
+
+        check_listen(host, port, ("host", "port"))  # an address of another machine: say so, before trame's bare errno
         self.app.access = dataclasses.replace(self.app.access, host=host)  # the same token
-        kwargs = dict(port=port, host=host, open_browser=open_browser, timeout=0, show_connection_info=False,
+        if open_browser:
+            self.server.controller.on_server_ready.add(lambda **_: self._open_browser())
+        kwargs = dict(port=port, host=host, open_browser=False, timeout=0, show_connection_info=False,
                       disable_logging=True)
         if block:
             self.server.start(**kwargs)
@@ -205,6 +218,15 @@ class Viewer:
         asyncio.run_coroutine_threadsafe(self.server.stop(), loop).result(timeout)
         self._thread.join(timeout)
         self._thread = None
+        from . import browser  # noqa: PLC0415
+
+        browser.remove(self._browser_file)
+        self._browser_file = None
+
+    def _open_browser(self) -> None:
+        from . import browser  # noqa: PLC0415
+
+        self._browser_file = browser.open_browser(self.app.access.url(self.server.port))  # the browser gets a file, not the token
 
     def show(self, port: int = 0):
         """Inline in a Jupyter notebook (an iframe of the page); elsewhere a browser tab.
@@ -216,13 +238,14 @@ class Viewer:
         if _in_jupyter():
             return self._show_jupyter()
         url = self.serve(port=port, block=False)
-        import webbrowser  # noqa: PLC0415
-
-        webbrowser.open(url)
+        self._open_browser()
         return url
 
     def _show_jupyter(self):
         import asyncio  # noqa: PLC0415
+
+        # the notebook's page (on this machine) frames the viewer; other sites' pages still may not
+        self.app.access = dataclasses.replace(self.app.access, frame_ancestors=JUPYTER_FRAME_ANCESTORS)
 
         async def display():
             await self.app.ui.ready

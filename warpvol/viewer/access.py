@@ -8,9 +8,13 @@ every web page the user visits can try to reach it. So, as in Jupyter:
   before it runs any call or sends any state. trame-server sets an HttpOnly, SameSite=Strict cookie
   on the page that came with the right token, so a reload still connects (trame-server checks the
   cookie's Origin itself).
-* **Pages need the token.** The page (``/``, ``/index.html``) is served only to a request with the
-  token or that cookie; anything else gets 403 and a line saying which URL to open. The JavaScript
-  and CSS files are trame's public files and are served as they are.
+* **Pages need the token.** Every path but trame's public files (JavaScript, CSS, fonts, images:
+  :data:`PUBLIC_SUFFIXES`) and the WebSocket is served only to a request with the token or that
+  cookie, whatever its spelling (``/index.html/``, ``//index.html``, ``/./``): anything else gets
+  403 and a line saying which URL to open.
+* **No framing.** Every reply says ``X-Frame-Options: DENY`` and ``Content-Security-Policy:
+  frame-ancestors 'none'``, so another site's page cannot show the viewer in a frame (and trick
+  clicks into it); only the origins in ``frame_ancestors`` may (a notebook's, for Jupyter's iframe).
 * **Origin and Host are always checked,** whatever the request carries, the token included: a
   request with an ``Origin`` header (every WebSocket a browser opens, every cross-site fetch) must
   come from the server's own page or from an ``--allow-origin``. On a loopback address the ``Host``
@@ -29,18 +33,31 @@ from __future__ import annotations
 import hashlib
 import hmac
 import ipaddress
-import re
+import posixpath
 import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import urlencode, urlsplit
+from urllib.parse import unquote, urlencode, urlsplit
 
 #: The URL query parameter the token travels in: trame's page reads it and sends it in ``hello``.
 TOKEN_PARAM = "secret"
-#: Paths that serve the page itself (the rest of trame's static files are public code).
+#: Paths that serve the page itself; every path not a public file needs the token as they do.
 PAGE_PATHS = ("/", "/index.html")
+#: Endings of trame's public files (its JavaScript, CSS, fonts, images), served without the token.
+PUBLIC_SUFFIXES = frozenset((".js", ".mjs", ".cjs", ".css", ".map", ".woff", ".woff2", ".ttf", ".eot", ".otf",
+                             ".svg", ".png", ".ico", ".gif", ".jpg", ".jpeg", ".webp"))
+#: Endpoints that prove the token themselves: the WebSocket (wslink's ``hello``), the session URL.
+SELF_CHECKED = ("/ws", "/paraview/")
 _LOOPBACK_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
-_BYTES_REPR = re.compile(r"""b(['"]).*?(?<!\\)\1""")
+#: (exception type, what the page says) for a scan that fails to load, first match wins.
+PAGE_REASONS = (
+    (FileNotFoundError, "a file it needs does not exist"),
+    (PermissionError, "the server may not read it"),
+    ((IsADirectoryError, NotADirectoryError), "it is not a scan file or a DICOM folder"),
+    (MemoryError, "it does not fit in the server's memory (open it as an OME-Zarr pyramid to stream it)"),
+    (ImportError, "reading this format needs a package the server lacks"),
+)
+_OTHER_REASON = "it is not a scan warpvol reads, or it is damaged"
 
 
 class AccessDenied(PermissionError):
@@ -66,6 +83,26 @@ def _split_host(host_header: str) -> tuple[str, int | None]:
         return "", None
 
 
+def needs_token(path: str) -> bool:
+    """Whether a request for ``path`` must prove the token: every path but a public file's or an
+    endpoint in :data:`SELF_CHECKED`, however it is spelled (the static handler maps
+    ``/index.html/`` and ``//index.html`` to the page too, so the rule goes by what is public)."""
+    raw = unquote(path or "/")
+    if raw in SELF_CHECKED:
+        return False
+    norm = posixpath.normpath("/" + raw.lstrip("/"))
+    name = posixpath.basename(norm)
+    return raw.endswith("/") or "\\" in raw or posixpath.splitext(name)[1].lower() not in PUBLIC_SUFFIXES
+
+
+def frame_headers(ancestors: tuple[str, ...] = ()) -> dict:
+    """Headers that forbid framing by any page but ``ancestors`` (CSP source expressions)."""
+    if not ancestors:
+        return {"X-Frame-Options": "DENY", "Content-Security-Policy": "frame-ancestors 'none'"}
+    # CSP frame-ancestors supersedes X-Frame-Options in every current browser; DENY would win in old ones
+    return {"Content-Security-Policy": "frame-ancestors " + " ".join(ancestors)}
+
+
 def normalize_origin(origin: str) -> str:
     """``scheme://host[:port]`` in lower case, as browsers send it; ValueError if it is not one."""
     u = urlsplit(origin.strip().rstrip("/").lower())
@@ -85,11 +122,14 @@ class Access:
             for a reverse proxy or a notebook server proxy. The server's own origin is always allowed.
         allow_open: Folder the page's "open" box may read scans from; None: the box is off.
         token: The access token; a random one by default (never choose a guessable one).
+        frame_ancestors: Pages (CSP sources, e.g. ``"http://localhost:*"``) that may show the viewer
+            in a frame, besides the ``allow_origins``; none by default (Jupyter's iframe sets them).
     """
 
     host: str = "127.0.0.1"
     allow_origins: tuple[str, ...] = ()
     allow_open: Path | None = None
+    frame_ancestors: tuple[str, ...] = ()
     token: str = field(default_factory=lambda: secrets.token_urlsafe(32), repr=False)
 
     def __post_init__(self):
@@ -158,7 +198,7 @@ class Access:
         self.check_origin(headers.get("Origin"), headers.get("Host"))
         if self.token_ok(query_token):
             return True
-        if path in PAGE_PATHS and not self._cookie_ok(headers.get("Cookie"), port):
+        if needs_token(path) and not self._cookie_ok(headers.get("Cookie"), port):
             raise AccessDenied("this page needs the viewer's access token: open the URL that `warpvol view` "
                                "(or Viewer.url) printed, which ends in ?secret=…")
         return False
@@ -175,23 +215,34 @@ class Access:
         return (f"{self.cookie_name(port)}={self.cookie_value()}; Path=/; HttpOnly; SameSite=Strict"
                 + ("; Secure" if secure else ""))
 
-    def middleware(self, get_port):
-        """An aiohttp middleware applying :meth:`check_request` to every request."""
+    def middleware(self, get_port, get_access=None):
+        """An aiohttp middleware applying :meth:`check_request` to every request and the framing
+        headers to every reply; ``get_access()``: the rules in force (a viewer may swap them), else
+        this object's."""
         from aiohttp import web  # noqa: PLC0415  (the viewer extra's web server)
 
         @web.middleware
         async def warpvol_access(request, handler):
-            port = get_port()
+            acc, port = (get_access() if get_access else self), get_port()
+            framing = frame_headers(tuple(dict.fromkeys(acc.allow_origins + acc.frame_ancestors)))
             try:
-                proved = self.check_request(request.path, request.headers, request.query.get(TOKEN_PARAM), port)
+                proved = acc.check_request(request.path, request.headers, request.query.get(TOKEN_PARAM), port)
             except AccessDenied as exc:
-                return web.Response(status=403, text=f"warpvol viewer: {exc}\n", content_type="text/plain")
-            response = await handler(request)
-            if (proved or request.path in PAGE_PATHS) and not response.prepared:
+                return web.Response(status=403, text=f"warpvol viewer: {exc}\n", content_type="text/plain",
+                                    headers=framing)
+            try:
+                response = await handler(request)
+            except web.HTTPException as exc:  # a redirect or a 404: a reply too
+                exc.headers.update(framing)
+                raise
+            if response.prepared:  # a WebSocket's upgrade has gone out already
+                return response
+            response.headers.update(framing)
+            if proved or needs_token(request.path):
                 # Not from a cache: a cached page would skip its Set-Cookie and the token check.
                 response.headers["Cache-Control"] = "no-store"
                 if proved:
-                    response.headers.add("Set-Cookie", self.set_cookie_header(port, request.secure))
+                    response.headers.add("Set-Cookie", acc.set_cookie_header(port, request.secure))
             return response
 
         return warpvol_access
@@ -212,11 +263,11 @@ class Access:
         return full
 
     def page_message(self, full: Path, exc: BaseException) -> str:
-        """What the page says when a scan under the allowed folder fails to load: the reader's first
-        line, with any bytes it quotes removed, so no file contents reach the page."""
-        rel = full.relative_to(self.allow_open) if self.allow_open else full.name
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        first = _BYTES_REPR.sub("b'…'", first)
-        if len(first) > 240:
-            first = first[:240] + "…"
-        return f"could not open {rel}: {first}"
+        """What the page says when a scan under the allowed folder fails to load: its path under
+        the folder and what kind of failure, from a fixed list (:data:`PAGE_REASONS`). Readers'
+        messages quote the file (a header's ``type:`` value, bytes, DICOM tags), so none of their
+        words reach the page; the server logs them (``warpvol.viewer``)."""
+        rel = full.relative_to(self.allow_open) if self.allow_open else Path(full.name)
+        reason = next((text for kind, text in PAGE_REASONS if isinstance(exc, kind)), _OTHER_REASON)
+        return (f"could not open {rel}: {reason} ({type(exc).__name__}); the reader's message is in the "
+                "server's log (the terminal running warpvol view)")

@@ -25,7 +25,7 @@ from ..march.registry import BLEND_MODES
 from ..transfer import PRESETS
 from .access import Access, AccessDenied
 from . import overlays, slicepanes
-from .messages import CheckedViewAdapter
+from .messages import CheckedViewAdapter, check_max_size, short_rpc_errors
 from .scheduler import FrameScheduler
 from .session import Session, encode
 from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
@@ -104,7 +104,8 @@ class ViewerApp:
 
     @max_size.setter
     def max_size(self, edge: int | None) -> None:
-        self.session.max_pixels = int(edge) ** 2 if edge else None
+        check_max_size(edge, "max_size")  # -5 would square to a 25-pixel cap
+        self.session.max_pixels = None if edge is None else int(edge) ** 2
 
     # -- access ----------------------------------------------------------------------------------
     def _use_token(self):
@@ -133,7 +134,9 @@ class ViewerApp:
             scheme = "wss" if request.secure else "ws"
             return web.json_response({"sessionURL": f"{scheme}://{request.host}/ws"})
 
-        wslink_server.app.middlewares.insert(0, self.access.middleware(lambda: self.server.port))
+        wslink_server.app.middlewares.insert(0, self.access.middleware(lambda: self.server.port,
+                                                                       lambda: self.access))
+        short_rpc_errors(wslink_server)  # no tracebacks to the page
         wslink_server.app.router.add_post("/paraview/", session_url)
 
     def _iframe(self, layout):
@@ -334,6 +337,7 @@ class ViewerApp:
             volume = await asyncio.to_thread(load, full, progress=progress)
             await asyncio.to_thread(self.session.swap_volume, volume)
         except Exception as exc:  # noqa: BLE001  (any failure: message, keep the old volume)
+            log.warning("could not open %s: %s: %s", full, type(exc).__name__, exc)  # the page gets no file text
             with self.state:
                 self.state.loading, self.state.info = False, ""
                 self._report(self.access.page_message(full, exc))

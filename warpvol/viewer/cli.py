@@ -3,10 +3,11 @@ the server's access token)."""
 
 from __future__ import annotations
 
+import errno
 import socket
-import webbrowser
 
 from ..labels_cli import add_label_arguments, label_scene
+from .messages import MAX_SIZE_RANGE, check_max_size
 
 
 def add_subparser(subparsers) -> None:
@@ -24,8 +25,9 @@ def add_subparser(subparsers) -> None:
     v.add_argument("--no-browser", action="store_true", help="print the URL but do not open a browser")
     add_label_arguments(v)
     v.add_argument("--max-size", type=int, default=None,
-                   help="cap frames while moving (and the first still frame) at this many pixels squared "
-                        "(default: 1024 on a GPU, 256 on the CPU); frames at rest reach the widget's resolution")
+                   help=f"cap frames while moving (and the first still frame) at this many pixels squared, "
+                        f"{MAX_SIZE_RANGE[0]} to {MAX_SIZE_RANGE[1]} (default: 1024 on a GPU, 256 on the CPU); "
+                        "frames at rest reach the widget's resolution")
     v.add_argument("--lossless", action="store_true",
                    help="send frames at rest as PNG (default: JPEG quality 95, which is faster at 1024²)")
     from ..cli_options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
@@ -46,6 +48,33 @@ def _say_compiles() -> None:
         log.addHandler(handler)
         log.setLevel(logging.INFO)
         log.propagate = False
+
+
+def check_listen(host: str, port: int = 0, options=("--host", "--port")) -> None:
+    """Refuse, with the fix, an address this machine cannot listen on (``[Errno 99]`` alone names
+    neither the host nor what to do) or a port that is taken; ValueError naming ``options``."""
+    h, p = options
+    tunnel = ("listen on 127.0.0.1 (the default) and reach it from another machine through an ssh tunnel "
+              "(ssh -L 8080:127.0.0.1:8080 THIS-MACHINE), or --host 0.0.0.0 to listen on every interface")
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise ValueError(f"{h} {host!r} is not an address or a name this machine can resolve ({exc}); "
+                         f"{tunnel}") from None
+    family, _, _, _, address = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(address)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise ValueError(f"{p} {port} is in use on {host}; choose another port, or 0 for a free one") from None
+            if exc.errno == errno.EACCES:
+                raise ValueError(f"{p} {port} needs administrator rights on this machine; use a port above 1023, "
+                                 "or 0 for a free one") from None
+            if exc.errno == errno.EADDRNOTAVAIL:
+                raise ValueError(f"{h} {host} cannot be listened on: it is not an address of this machine "
+                                 f"({exc.strerror}); {tunnel}") from None
+            raise ValueError(f"cannot listen on {h} {host} {p} {port} ({exc.strerror}); {tunnel}") from None
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -72,8 +101,10 @@ def run(args) -> int:
     from ..camera import Camera  # noqa: PLC0415
     from ..cli_options import camera_from_args, settings_from_args  # noqa: PLC0415
 
-    try:  # access options, settings and angles are checked before the scan is read
+    try:  # access options, address, settings and angles are checked before the scan is read
         Access(allow_origins=tuple(args.allow_origin), allow_open=args.allow_open)
+        check_max_size(args.max_size)
+        check_listen(args.host, args.port)
     except ValueError as exc:
         print(f"warpvol: error: {exc}", file=sys.stderr)
         return 2
@@ -102,7 +133,6 @@ def _serve(viewer, args) -> int:
         info += f"; listening on {args.host}: anyone with this URL who can reach the port can use the viewer"
     # Printed once the server listens: scripts (and the browser test) wait for this line.
     viewer.server.controller.on_server_ready.add(lambda **_: print(f"warpvol viewer: {url}  {info}", flush=True))
-    if not args.no_browser:
-        viewer.server.controller.on_server_ready.add(lambda **_: webbrowser.open(url))
-    viewer.serve(port=port, host=args.host, open_browser=False, block=True)
+    # the browser opens a file only this user can read, not the URL: the token stays off its command line
+    viewer.serve(port=port, host=args.host, open_browser=not args.no_browser, block=True)
     return 0

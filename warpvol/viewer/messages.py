@@ -4,6 +4,8 @@ trame-rca hands the size and mouse events a page sends straight to the "window" 
 raises, a NaN pixel ratio poisons every later event, a 40000² size allocates gigabytes).
 :class:`CheckedViewAdapter` checks each message on its own and drops a bad one (logged, nothing
 changed), so one bad message never breaks the view for anyone, the sender included.
+
+The other way, :func:`short_rpc_errors` keeps server tracebacks out of wslink's error replies.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ log = logging.getLogger("warpvol.viewer")
 
 #: Largest frame edge a page may ask for, in pixels, whatever its widget size (an 8K screen).
 MAX_EDGE = 8192
+#: Valid ``--max-size`` / ``Viewer(max_size=)`` edges, pixels: a frame of at least 16², at most a page's largest.
+MAX_SIZE_RANGE = (16, MAX_EDGE)
 #: Largest device-pixel ratio accepted from a page.
 MAX_PIXEL_RATIO = 8.0
 #: The events trame-rca's page sends (vtk-js names); anything else is dropped.
@@ -68,6 +72,14 @@ def check_event(event) -> dict:
     return out
 
 
+def check_max_size(value, name: str = "--max-size") -> None:
+    """Refuse a frame edge cap outside :data:`MAX_SIZE_RANGE` (None: the default)."""
+    lo, hi = MAX_SIZE_RANGE
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi):
+        raise ValueError(f"{name} must be a whole number of pixels from {lo} to {hi} (the frame edge cap), "
+                         f"got {value!r}")
+
+
 class CheckedViewAdapter(RcaViewAdapter):
     """trame-rca's adapter with every message from a page checked first; bad ones are dropped."""
 
@@ -89,3 +101,30 @@ class CheckedViewAdapter(RcaViewAdapter):
             super().on_interaction(origin, event)
         except ValueError as exc:  # the session refused it (e.g. a zoom past the limits): nothing changed
             log.warning("interaction event dropped: %s", exc)
+
+
+def short_rpc_errors(wslink_server) -> None:
+    """Make wslink's replies to a call that raised say only that it failed, and which call.
+
+    wslink sends the exception's repr and the whole traceback to the page (paths, code, values
+    from files); here the reply keeps its code and a short message, and the traceback goes to the
+    ``warpvol.viewer`` logger on the server. Called when trame binds its web server."""
+    from wslink.protocol import EXCEPTION_ERROR  # noqa: PLC0415
+
+    handlers = getattr(wslink_server, "_ws_handlers", None)
+    if not handlers:  # wslink changed: refuse to serve rather than leak tracebacks
+        raise RuntimeError("warpvol's viewer cannot find wslink's WebSocket handlers to keep tracebacks out of "
+                           "its replies (wslink 2.x has them: `pip install 'wslink>=2,<3'`)")
+    for handler in handlers:
+        send = handler.sendWrappedError
+
+        async def short_error(rpcid, code, message, data=None, client_id=None, _send=send):
+            if code == EXCEPTION_ERROR:
+                info = data if isinstance(data, dict) else {}
+                method = str(info.get("method", "?"))[:80]
+                log.error("the page's call %s failed: %s\n%s", method, info.get("exception", ""),
+                          info.get("trace", ""))
+                message, data = f"the server could not run {method}; its log has the reason", None
+            return await _send(rpcid, code, message, data, client_id=client_id)
+
+        handler.sendWrappedError = short_error
