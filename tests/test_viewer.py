@@ -371,6 +371,27 @@ def test_app_load_good_path(app, tmp_path):
     assert app.state.preset == "mr-default" and app.state.value_range == [0.0, 1.0]
 
 
+@pytest.mark.parametrize("streamed", [False, True])
+def test_app_opens_an_ome_zarr_in_core_or_streamed(app, tmp_path, monkeypatch, streamed):
+    """Issue #29 item 11: an OME-Zarr from the open box is shown as wv.Viewer(path) shows it:
+    level 0 in core when it fits, streamed otherwise (it used to fail with an internal TypeError)."""
+    from warpvol.streaming.dispatch import StreamedVolume
+    from warpvol.viewer.access import Access
+
+    z, y, x = np.mgrid[:24, :24, :24]
+    ball = wv.Volume((((x - 12) ** 2 + (y - 12) ** 2 + (z - 12) ** 2) < 64).astype(np.uint16) * 1000,
+                     spacing=(1.0, 1.0, 1.0))
+    wv.save_ome_zarr(ball, tmp_path / "ball.ome.zarr", chunks=8, progress=False)
+    if streamed:  # as if level 0 did not fit in memory
+        monkeypatch.setattr("warpvol.limits.fits_in_memory", lambda nbytes, *a, **k: False)
+    app.access = Access(allow_open=tmp_path)
+    asyncio.run(app._load("ball.ome.zarr"))
+    assert not app.state.error, app.state.error
+    assert isinstance(app.session.volume, StreamedVolume) == streamed
+    assert app.session.volume.dims == (24, 24, 24)
+    assert app.session.screenshot().std() > 1  # the ball is drawn
+
+
 def test_app_opens_no_file_without_allow_open(app):
     before = app.session.volume
     asyncio.run(app._load(str(sample_path())))
@@ -611,7 +632,7 @@ def test_scheduler_refines_to_full_resolution_says_when_it_compiles_and_builds_a
     s = asyncio.run(scenario())
     assert s.rendered[:2] == [(0, "still"), (0, "full")]  # the capped still, then the widget's size
     assert s.rendered[2:] == [(1, "still"), (1, "full")]  # no redraw of an unchanged view
-    assert notes[:2] == ["composite", ""]  # the page said it was compiling, then stopped saying it
+    assert notes[:2] == ["composite (first use)", ""]  # the page said what it compiled, then stopped saying it
     assert s.warmed == ["maximum", "isosurface"]  # built while idle
 
 
@@ -651,6 +672,96 @@ def test_kernels_built_ahead_are_not_compiled_again(volume):
     assert s.needs_compile("still") == "" and s.needs_compile("interactive") == ""
     s.update(blending="isosurface", shade=True)
     assert s.needs_compile("still") == ""
+
+
+def _launched_modules(monkeypatch):
+    """(modules loaded ahead by wp.load_module, modules of every kernel launched), recorded from now."""
+    import warp as wp
+
+    loaded, launched = set(), []
+    load, launch = wp.load_module, wp.launch
+
+    def load_module(module=None, *a, **k):
+        loaded.add(module)
+        return load(module, *a, **k)
+
+    def spy_launch(kernel, *a, **k):
+        launched.append(kernel.module)
+        return launch(kernel, *a, **k)
+
+    monkeypatch.setattr(wp, "load_module", load_module)
+    monkeypatch.setattr(wp, "launch", spy_launch)
+    return loaded, launched
+
+
+def test_after_the_idle_warm_up_no_menu_choice_compiles(volume, monkeypatch):
+    """Issue #29 item 13: once the viewer has built ahead what its menus offer (every blending,
+    shading on for the lit ones, a crop box, the samples-per-ray counters), switching to any of them
+    launches only kernels that were already built: no first-use compile, readout included."""
+    from warpvol.viewer.session import Session
+
+    loaded, launched = _launched_modules(monkeypatch)
+    s = Session(volume, device="cpu", size=(24, 24))
+    s.frame("interactive"), s.frame("still")
+    while s.warm_up_pending():
+        s.warm_up_one()
+    ready = loaded | set(launched)
+    for change in (dict(blending="maximum"), dict(blending="isosurface", shade=True), dict(blending="minimum"),
+                   dict(blending="composite", shade=True), dict(shade=False, crop_x=[-50.0, 50.0])):
+        launched.clear()
+        s.update(**change)
+        assert s.needs_compile("interactive") == "" and s.needs_compile("still") == "", change
+        s.frame("interactive"), s.frame("still"), s.frame("full")
+        n = s.samples_per_ray()
+        assert n is not None and n > 0, change  # the readout's counter kernel was built ahead too
+        new = [m for m in launched if m not in ready]
+        assert not new, (change, [getattr(m, "name", m) for m in new])
+
+
+def test_the_samples_readout_never_waits_for_a_compile(volume):
+    """The readout's counter kernel is built next while idle instead of in front of the view; the
+    readout (from at most 128² rays) then matches the still frame's own count."""
+    from warpvol.viewer import frames
+    from warpvol.viewer.session import Session
+
+    s = Session(volume, device="cpu", size=(200, 160))
+    s.frame("still")
+    assert s.samples_per_ray() is None  # not built in this viewer yet: no compile now
+    assert s.warm_up_next() == "the samples-per-ray counter of composite"
+    assert s.warm_up_one() == "the samples-per-ray counter of composite"
+    n = s.samples_per_ray()
+    whole = frames.mean_samples(s.renderer, s.camera, s.frame_settings("still"))
+    assert n == pytest.approx(whole, rel=0.1) and n > 0
+
+
+def test_the_chip_names_the_kernel_a_frame_waits_for():
+    """A frame asked for while a kernel is built ahead says which one ("isosurface, shaded
+    (building ahead)"), not "the viewer's other kernels"."""
+    from warpvol.viewer.scheduler import FrameScheduler
+
+    notes = []
+
+    class Slow(_RefiningSession):
+        def warm_up_next(self):
+            return self.warm[0] if self.warm else ""
+
+        def warm_up_one(self):
+            time.sleep(0.4)
+            self.warmed.append(self.warm.pop(0))
+
+    async def scenario():
+        s = Slow()
+        s.warm = ["isosurface, shaded", "maximum"]
+        sched = FrameScheduler(s, settle_s=0.01, on_compiling=notes.append)
+        sched.schedule_render()
+        await asyncio.sleep(0.3)  # the first frames are out, the first build ahead has begun
+        s.version += 1
+        sched.schedule_render()  # waits for that build
+        await asyncio.sleep(1.5)
+        await sched.close()
+
+    asyncio.run(scenario())
+    assert "composite (first use)" in notes and "isosurface, shaded (building ahead)" in notes, notes
 
 
 def test_page_polish_state(app):

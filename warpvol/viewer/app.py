@@ -28,35 +28,13 @@ from . import overlays, slicepanes
 from .messages import CheckedViewAdapter, check_max_size, short_rpc_errors
 from .scheduler import FrameScheduler
 from .session import Session, encode
-from .state import COLORMAPS, LIMITS, nodes_to_tf, tf_to_nodes, to_hex
+from .state import COLORMAPS, LIMITS, histogram, label_state, nodes_to_tf, tf_to_nodes, to_hex
 
 #: The controls (state key == name): Session.control reads each, Session.update sets it.
 SETTING_KEYS = ("preset", "cmap", "blending", "isovalue", "shade", "ambient", "diffuse", "specular",
                 "specular_power", "step_factor", "interpolation", "skip", "block_size", "crop_x", "crop_y", "crop_z")
 _ids = itertools.count()
 log = logging.getLogger("warpvol.viewer")
-
-
-def _histogram(volume, domain, bins: int = 128) -> list:
-    """Log-scaled voxel counts over the transfer-function domain, [[value, 0..1], ...] for the editor."""
-    import numpy as np  # noqa: PLC0415
-
-    data = volume.data[::2, ::2, ::2] if volume.data.size > 2**24 else volume.data  # a sample is plenty
-    counts, edges = np.histogram(data, bins=bins, range=domain)
-    h = np.log1p(counts.astype(np.float64))
-    h /= max(h.max(), 1e-12)
-    return [[float(0.5 * (a + b)), float(c)] for a, b, c in zip(edges[:-1], edges[1:], h)]
-
-
-def _label_state(session) -> dict:
-    """The "labels shown" list: every label present but the background, named and coloured."""
-    lm = session.labels
-    if lm is None:
-        return dict(label_items=[], labels_visible=[])
-    present = [k for k in lm.labels if k != 0][:256]
-    items = [dict(value=k, title=f"{k} {lm.names.get(k, '')}".strip(), props=dict(color=to_hex(lm.color(k)[:3])))
-             for k in present]
-    return dict(label_items=items, labels_visible=[k for k in present if k not in lm.hidden])
 
 
 def _over_data(tf, volume):
@@ -173,11 +151,11 @@ class ViewerApp:
         self._syncing = True
         try:
             self.state.update({k: self.session.control(k) for k in SETTING_KEYS})
-            self.state.update(_label_state(self.session), blendings=list(self.session.blendings))
+            self.state.update(label_state(self.session), blendings=list(self.session.blendings))
             self.state.update(dict(color_nodes=color, opacity_nodes=opacity, tf_range=list(shown.domain),
                                    value_range=[lo, hi], background=to_hex(s.background),
                                    crop_range=[round(float(b), 3) for b in vol.bounds],
-                                   volume_info=repr(vol), histogram=_histogram(vol, shown.domain)))
+                                   volume_info=repr(vol), histogram=histogram(vol, shown.domain)))
             self.state.update({**overlays.tf_state(shown), **overlays.camera_state(self.session)})
         finally:
             self._syncing = False
@@ -251,7 +229,7 @@ class ViewerApp:
             self.state.error = ""
         except (TypeError, ValueError) as exc:
             self._report(str(exc))
-            self.state.labels_visible = _label_state(self.session)["labels_visible"]
+            self.state.labels_visible = label_state(self.session)["labels_visible"]
         self.render()
 
     def _report(self, message: str):
@@ -293,9 +271,10 @@ class ViewerApp:
             self._update_slices() if slices else self.state.update(self.panes.reset())
 
     def _on_compiling(self, what: str):
-        """Before a frame that compiles kernels: the page says so and keeps its last frame."""
+        """Before a frame that compiles a kernel or waits for one being built ahead: the page says
+        which (``"maximum (first use)"``) and keeps its last frame."""
         if what:
-            log.info("compiling the %s kernels (first use; Warp caches them for later runs) …", what)
+            log.info("compiling %s; Warp caches it on disk for later runs …", what)
         self.state.compiling = what
         self.state.flush()
 
@@ -333,8 +312,13 @@ class ViewerApp:
         def progress(done, total, stage):  # called on the loading thread: hand over to the loop
             loop.call_soon_threadsafe(self._set_progress, round(100 * done / max(total, 1)), f"{stage} {done}/{total}")
 
+        def read():  # an OME-Zarr pyramid streams when level 0 does not fit, as wv.Viewer(path) does
+            from ..streaming.dispatch import streamed_or_volume  # noqa: PLC0415
+
+            return streamed_or_volume(load(full, progress=progress), "the viewer's open box")
+
         try:
-            volume = await asyncio.to_thread(load, full, progress=progress)
+            volume = await asyncio.to_thread(read)
             await asyncio.to_thread(self.session.swap_volume, volume)
         except Exception as exc:  # noqa: BLE001  (any failure: message, keep the old volume)
             log.warning("could not open %s: %s: %s", full, type(exc).__name__, exc)  # the page gets no file text
@@ -377,7 +361,7 @@ class ViewerApp:
                               id="error", style="position: absolute; z-index: 10; left: 8px; right: 8px; top: 8px;",
                               click_close="error = ''")
                     # A frame that compiles kernels first: the last frame stays, and the page says why.
-                    v3.VChip("compiling the {{ compiling }} kernels (first use; cached for later) …",
+                    v3.VChip("compiling {{ compiling }} …",
                              v_if="compiling", id="compiling", color="primary", variant="elevated",
                              prepend_icon="mdi-cog-sync",
                              style="position: absolute; z-index: 11; right: 8px; bottom: 8px;")

@@ -18,10 +18,12 @@ class FrameScheduler:
     """trame-rca's scheduler protocol: renders on request, newest state only, coarse then fine.
 
     ``on_frame(timings)`` and ``on_error(exc)`` run on the event loop after each frame / failure;
-    ``on_compiling(what)`` before a frame whose kernels are not built yet (the page keeps its last
-    frame and says so), ``on_compiling("")`` after it. While nothing is asked for, the session's
-    common kernel variants are compiled one at a time (:meth:`Session.warm_up_one`), so a later
-    change of blending or shading does not stall.
+    ``on_compiling(what)`` before a frame whose kernel is not built yet (``"maximum (first use)"``:
+    the page keeps its last frame and says so) or that waits for a kernel being built ahead
+    (``"isosurface, shaded (building ahead)"``), ``on_compiling("")`` after it. While nothing is
+    asked for, the kernels a viewer is likely to need are compiled one at a time
+    (:meth:`Session.warm_up_one`, warpvol/viewer/kernels.py), so a later change of blending,
+    shading or crop does not stall; ``on_samples(n)`` gets the samples-per-ray readout once per view.
     """
 
     def __init__(self, session: Session, *, on_frame=None, on_error=None, on_samples=None, on_compiling=None,
@@ -38,7 +40,9 @@ class FrameScheduler:
         self._still_timer = None
         self._still_version = None  # Session.version of the last frame at rest that was pushed
         self._full_version = None  # ... and of the last one at the widget's full resolution
-        self._warming = self._waited = False
+        self._warming = ""  # what the render thread is building ahead of use, "" when not
+        self._waited = False
+        self._samples_version = None  # Session.version of the last samples-per-ray readout
         self.frames_rendered = 0
 
     @property
@@ -61,7 +65,7 @@ class FrameScheduler:
         self._event.set()
         if self._warming and not self._waited and self.on_compiling:
             self._waited = True
-            self.on_compiling("viewer's other")  # the frame waits for a build ahead of use to finish
+            self.on_compiling(f"{self._warming} (building ahead)")  # the frame waits for that build
         if self._task is None or self._task.done():
             self._task = loop.create_task(self._run())
 
@@ -69,14 +73,16 @@ class FrameScheduler:
         loop = asyncio.get_running_loop()
         while True:
             if not self._event.is_set() and self._warm_pending():
-                self._warming = True  # a request now waits for this build: schedule_render says so
+                # a request now waits for this build: schedule_render says which
+                self._warming = getattr(self._rca, "warm_up_next", lambda: "")() or "a kernel"
                 try:
                     await loop.run_in_executor(self._executor, self._rca.warm_up_one)  # idle: compile ahead
                 finally:
-                    self._warming = False
+                    self._warming = ""
                     if self._waited and self.on_compiling:
                         self._waited = False
                         self.on_compiling("")
+                await self._readout(loop)  # a readout that waited for its counter kernel
                 continue
             await self._event.wait()
             self._event.clear()  # requests made while this frame renders coalesce into one
@@ -88,7 +94,7 @@ class FrameScheduler:
                 quality = "full"  # the still frame was at the pixel cap: now the widget's resolution
             compiling = self._needs_compile(quality)
             if compiling and self.on_compiling:
-                self.on_compiling(compiling)
+                self.on_compiling(f"{compiling} (first use)")
             try:
                 content, meta = await loop.run_in_executor(self._executor, self._rca.frame, quality)
             except Exception as exc:  # noqa: BLE001  (a bad frame must not end the loop)
@@ -110,16 +116,27 @@ class FrameScheduler:
             if quality == "interactive":
                 self._arm_still(loop)
                 continue
-            if self.on_samples and not self._event.is_set():
-                try:
-                    n = await loop.run_in_executor(self._executor, self._rca.samples_per_ray)
-                    self.on_samples(n)
-                except Exception:  # noqa: BLE001, S110  (a readout, never worth an error)
-                    pass
+            await self._readout(loop)
             if quality == "still" and self._refines():
                 self._event.set()  # then the same view at full resolution, unless something changes first
             if quality != "interactive" and getattr(self._rca, "refining", lambda: False)():
                 self._event.set()  # a streamed volume's bricks are arriving: draw the view again
+
+    async def _readout(self, loop) -> None:
+        """The samples-per-ray readout, once per view at rest; None from the session: its counter
+        kernel is not built yet (it is built next while idle, and the readout follows)."""
+        version = getattr(self._rca, "version", None)
+        if not self.on_samples or self._event.is_set() or self._rca.interactive() or \
+                (version is not None and version == self._samples_version):
+            return
+        try:
+            n = await loop.run_in_executor(self._executor, self._rca.samples_per_ray)
+        except Exception:  # noqa: BLE001  (a readout, never worth an error)
+            n = None
+            self._samples_version = version  # not again for this view
+        if n is not None:
+            self._samples_version = version
+            self.on_samples(n)
 
     def _refines(self) -> bool:
         return bool(getattr(self._rca, "refines", lambda: False)())

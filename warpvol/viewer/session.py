@@ -25,6 +25,7 @@ from ..march import BLEND_MODES, BLENDINGS
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
 from . import frames
+from .kernels import KernelPlan, describe
 from .interaction import Trackball
 from .state import ViewSettings, colormap_nodes, frame_settings, in_range, nodes_to_tf, tf_to_nodes
 
@@ -36,6 +37,8 @@ SETTLE_S = 0.25
 QUALITIES = ("interactive", "still", "full")
 #: The crop box's page controls and their world axis.
 CROP_AXES = {"crop_x": 0, "crop_y": 1, "crop_z": 2}
+#: Rays the samples-per-ray readout counts (a 128² sample of the view: the mean, at a fraction of a frame).
+SAMPLES_PIXELS = 128 * 128
 #: Pixel cap of "full" frames, whatever size a page claims its widget has: a 4K screen's worth on a
 #: GPU, 1920×1200 on the CPU (about 4 µs a pixel on two cores: 10 s for such a frame).
 FULL_PIXELS = {"cuda": 3840 * 2160, "cpu": 1920 * 1200}
@@ -118,8 +121,7 @@ class Session:
         self.timings: dict = {}
         self._lock = threading.RLock()  # the renderer is swapped and used under it (screenshot nests it)
         self._pending_tf: TransferFunction | None = None
-        self._built: set = set()  # RenderConfigs whose kernels are built in this process
-        self._warm: list | None = None  # (blending, shade) still to build ahead of use
+        self.kernels = KernelPlan(self._config)  # built here, and what to build ahead of use
 
     # -- what a script or the page sets --------------------------------------------------------
     @property
@@ -250,10 +252,11 @@ class Session:
 
     def swap_volume(self, volume) -> None:
         """Show another volume; on any error the current one stays."""
+        from ..streaming.dispatch import StreamedVolume  # noqa: PLC0415
         from ..volume import Volume  # noqa: PLC0415
 
-        if not isinstance(volume, Volume):
-            raise TypeError(f"swap_volume needs a warpvol.Volume, got {type(volume).__name__}")
+        if not isinstance(volume, (Volume, StreamedVolume)):  # a streamed pyramid as wv.Viewer shows it
+            raise TypeError(f"swap_volume needs a warpvol.Volume (or a StreamedVolume), got {type(volume).__name__}")
         preset = default_preset(volume)
         renderer = frames.make_renderer(volume, preset, self.device, self.settings.block_size)
         with self._lock:
@@ -263,6 +266,7 @@ class Session:
             # the step follows the new voxels (None: half the smallest spacing), as a new Renderer's would
             self.settings = self.settings.replace(preset=preset, isovalue=_mid(volume), cmap="preset", step=None)
             self.trackball.home(Camera.orbit(volume))
+            self.kernels.reset()  # its blendings (no labels) and settings decide what to build ahead
         self.touch()
 
     # -- frames ------------------------------------------------------------------------------
@@ -303,7 +307,7 @@ class Session:
             t0 = time.perf_counter()
             rgb = frames.render_frame(self.renderer, camera, s)
             self.timings["render_ms"] = (time.perf_counter() - t0) * 1e3
-            self._built.add(self.renderer.config(s))
+            self.kernels.built.add(self.renderer.config(s))
             if frames.refining(self.renderer):
                 self.invalidate()  # a streamed volume: the same view again once its bricks arrive
             if tf is not None:
@@ -325,50 +329,55 @@ class Session:
                     quality=85 if interactive else 100)
         return content, meta
 
-    # -- kernels: which are built, which to build ahead -----------------------------------------
-    def _config(self, quality, **changes):
+    # -- kernels: which are built, which to build ahead (kernels.py) ----------------------------
+    def _config(self, quality, stats=False, **changes):
         s = self.settings.replace(**changes) if changes else self.settings
         fs = frame_settings(s, *self.frame_size(quality), s.render.step_for(self.volume.spacing),
                             interactive=quality == "interactive")
-        return self.renderer.config(fs)
+        return self.renderer.config(fs.replace(stats=True) if stats else fs)
 
     def needs_compile(self, quality) -> str:
         """What a frame of ``quality`` would compile first (e.g. ``"isosurface, shaded"``), or ""."""
         cfg = self._config(quality)
-        if cfg in self._built:
-            return ""
-        return f"{self.settings.blending}{', shaded' if self.settings.shade else ''}"
+        return "" if cfg in self.kernels.built else describe(cfg)
 
     def warm_up_pending(self) -> bool:
-        """Whether common kernel variants are left to build ahead of use."""
-        if self._warm is None:  # the first time: what the menus offer, the current choice first
-            s = self.settings
-            combos = [(s.blending, s.shade)] + [(b, False) for b in self.blendings] + \
-                     [(b, True) for b in ("composite", "isosurface") if b in self.blendings]
-            self._warm = list(dict.fromkeys(combos))
-        return bool(self._warm)
+        """Whether kernels a viewer is likely to need are left to build ahead of use."""
+        return self.kernels.pending(self.blendings)
 
-    def warm_up_one(self) -> None:
-        """Build one more kernel variant (on the render thread, between frames)."""
+    def warm_up_next(self) -> str:
+        """What :meth:`warm_up_one` builds next (for the page's chip), or ""."""
+        cfg = self.kernels.next() if self.warm_up_pending() else None
+        return "" if cfg is None else describe(cfg)
+
+    def warm_up_one(self) -> str:
+        """Build one more kernel (on the render thread, between frames); returns what it built."""
         if not self.warm_up_pending():
-            return
-        blending, shade = self._warm.pop(0)
+            return ""
+        cfg = self.kernels.pop()
         with self._lock:
             try:
-                for quality in ("interactive", "still"):
-                    cfg = self._config(quality, blending=blending, shade=shade)
-                    if cfg not in self._built:
-                        t0 = time.perf_counter()
-                        self.renderer.prepare(cfg)
-                        self._built.add(cfg)
-                        log.debug("built the %s%s kernel in %.1f s", blending, ", shaded" if shade else "",
-                                 time.perf_counter() - t0)
-            except Exception as exc:  # noqa: BLE001  (ahead of use: the real frame will report it)
-                log.debug("could not build %s ahead of use: %s", blending, exc)
+                t0 = time.perf_counter()
+                self.renderer.prepare(cfg)
+                log.debug("built %s ahead of use in %.1f s", describe(cfg), time.perf_counter() - t0)
+            except Exception as exc:  # noqa: BLE001  (ahead of use: a real frame will report it)
+                log.debug("could not build %s ahead of use: %s", describe(cfg), exc)
+            self.kernels.built.add(cfg)  # tried: not again
+        return describe(cfg)
 
-    def samples_per_ray(self) -> float:
+    def samples_per_ray(self) -> float | None:
+        """Mean samples per ray of the still frame's view, from at most :data:`SAMPLES_PIXELS` of its
+        rays (the counters cost a render). None, and the counter kernel built next while idle, when
+        it is not built yet: a readout never makes the view wait for a compile."""
         with self._lock:
-            return frames.mean_samples(self.renderer, self.camera, self.frame_settings("still"))
+            s = self.frame_settings("still")
+            w, h = fit(s.width, s.height, SAMPLES_PIXELS)
+            s = s.replace(width=w, height=h)
+            cfg = self.renderer.config(s.replace(stats=True))
+            if cfg not in self.kernels.built:
+                self.kernels.first(cfg)
+                return None
+            return frames.mean_samples(self.renderer, self.camera, s)
 
     def screenshot(self, size=None) -> np.ndarray:
         """The full-quality frame at the widget's full resolution (within :data:`FULL_PIXELS`),

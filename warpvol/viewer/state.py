@@ -197,3 +197,26 @@ def colormap_nodes(cmap: str, domain, n: int = 9) -> list:
     lo, hi = domain
     cm = colormaps[cmap]
     return [[float(lo + t * (hi - lo)), [float(c) for c in cm(t)[:3]]] for t in np.linspace(0.0, 1.0, n)]
+
+
+# -- what the page shows of the volume: histogram, labels --------------------------------------------
+def histogram(volume, domain, bins: int = 128) -> list:
+    """Log-scaled voxel counts over the transfer-function domain, [[value, 0..1], ...] for the editor."""
+    import numpy as np  # noqa: PLC0415
+
+    data = volume.data[::2, ::2, ::2] if volume.data.size > 2**24 else volume.data  # a sample is plenty
+    counts, edges = np.histogram(data, bins=bins, range=domain)
+    h = np.log1p(counts.astype(np.float64))
+    h /= max(h.max(), 1e-12)
+    return [[float(0.5 * (a + b)), float(c)] for a, b, c in zip(edges[:-1], edges[1:], h)]
+
+
+def label_state(session) -> dict:
+    """The "labels shown" list: every label present but the background, named and coloured."""
+    lm = session.labels
+    if lm is None:
+        return dict(label_items=[], labels_visible=[])
+    present = [k for k in lm.labels if k != 0][:256]
+    items = [dict(value=k, title=f"{k} {lm.names.get(k, '')}".strip(), props=dict(color=to_hex(lm.color(k)[:3])))
+             for k in present]
+    return dict(label_items=items, labels_visible=[k for k in present if k not in lm.hidden])
