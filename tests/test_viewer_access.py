@@ -320,8 +320,9 @@ def test_live_server_every_reply_forbids_framing_and_every_page_path_needs_the_t
     async def scenario():
         replies = {}
         async with aiohttp.ClientSession() as http:
-            for name, u in [("page", base + "index.html" + token), ("root", base + token), ("no token", base), ("asset", None),
-                            ("slash variant", base + "index.html/"), ("double slash", base + "/index.html"),
+            for name, u in [("page", base + "index.html" + token), ("root", base + token), ("no token", base),
+                            ("asset", None), ("slash variant", base + "index.html/"),
+                            ("double slash", base + "/index.html"),
                             ("missing", base + "no/such/file")]:
                 if u is None:  # one of trame's public scripts, named in the page
                     async with _get(http, base + "index.html" + token) as r:

@@ -226,7 +226,8 @@ class Viewer:
     def _open_browser(self) -> None:
         from . import browser  # noqa: PLC0415
 
-        self._browser_file = browser.open_browser(self.app.access.url(self.server.port))  # the browser gets a file, not the token
+        # the browser gets a file that only this user can read, not the URL with the token
+        self._browser_file = browser.open_browser(self.app.access.url(self.server.port))
 
     def show(self, port: int = 0):
         """Inline in a Jupyter notebook (an iframe of the page); elsewhere a browser tab.

@@ -45,7 +45,8 @@ TOKEN_PARAM = "secret"
 PAGE_PATHS = ("/", "/index.html")
 #: Endings of trame's public files (its JavaScript, CSS, fonts, images), served without the token.
 PUBLIC_SUFFIXES = frozenset((".js", ".mjs", ".cjs", ".css", ".map", ".woff", ".woff2", ".ttf", ".eot", ".otf",
-                             ".svg", ".png", ".ico", ".gif", ".jpg", ".jpeg", ".webp"))
+                             ".svg", ".png", ".ico", ".gif", ".jpg", ".jpeg", ".webp",
+                             ".tpl"))  # .tpl: trame's loading screen
 #: Endpoints that prove the token themselves: the WebSocket (wslink's ``hello``), the session URL.
 SELF_CHECKED = ("/ws", "/paraview/")
 _LOOPBACK_NAMES = {"localhost", "localhost.localdomain", "ip6-localhost"}
