@@ -35,6 +35,7 @@ class KernelPlan:
     def __init__(self, config):
         self._config = config
         self.built: set = set()
+        self.failed: set = set()  # tried ahead and refused: a real frame reports why, not tried again
         self._queue: list | None = None  # made on first use: the first frame's settings come first
         self._urgent: list = []  # asked for by a readout: before the rest
 
@@ -42,22 +43,29 @@ class KernelPlan:
         """A new volume: plan again (kernels already built stay built)."""
         self._queue = None
 
+    def _try(self, quality, stats=False, **changes):
+        try:
+            return self._config(quality, stats=stats, **changes)
+        except ValueError:  # a combination the settings refuse: never asked for, never built
+            return None
+
     def _plan(self, blendings) -> list:
-        c = self._config
-        now = [c("still"), c("interactive")]
-        others = [c(q, blending=b, shade=False) for b in blendings for q in ("still", "interactive")]
-        lit = [c("still", blending=b, shade=True) for b in blendings if BLEND_MODES[b].lit]
-        counters = [c("still", stats=True)] + [c("still", stats=True, blending=b, shade=False) for b in blendings] + \
-                   [c("still", stats=True, blending=b, shade=True) for b in blendings if BLEND_MODES[b].lit]
-        crop = [dataclasses.replace(k, crop_box=True) for k in now + counters[:1]]  # the crop sliders' first move
-        return now + others + lit + counters + crop
+        lit = [b for b in blendings if BLEND_MODES[b].lit]
+        now = [self._try("still"), self._try("interactive")]  # the current choice
+        others = [self._try(q, blending=b, shade=False) for b in blendings for q in ("still", "interactive")]
+        shaded = [self._try("still", blending=b, shade=True) for b in lit]
+        counters = [self._try("still", True)] + [self._try("still", True, blending=b, shade=False) for b in blendings] \
+            + [self._try("still", True, blending=b, shade=True) for b in lit]  # the readout's
+        crop = [dataclasses.replace(k, crop_box=True) for k in now + counters[:1] if k is not None]  # a crop slider
+        return [k for k in now + others + shaded + counters + crop if k is not None]
 
     def pending(self, blendings) -> bool:
         """Whether a kernel is left to build ahead (the plan is made on the first call)."""
         if self._queue is None:
             self._queue = list(dict.fromkeys(self._plan(blendings)))
-        self._urgent = [k for k in self._urgent if k not in self.built]
-        self._queue = [k for k in self._queue if k not in self.built]
+        done = self.built | self.failed
+        self._urgent = [k for k in self._urgent if k not in done]
+        self._queue = [k for k in self._queue if k not in done]
         return bool(self._urgent or self._queue)
 
     def next(self):
@@ -72,5 +80,5 @@ class KernelPlan:
 
     def first(self, cfg) -> None:
         """Build ``cfg`` before the rest (a readout waits for it)."""
-        if cfg not in self.built and cfg not in self._urgent:
+        if cfg not in self.built and cfg not in self.failed and cfg not in self._urgent:
             self._urgent.append(cfg)

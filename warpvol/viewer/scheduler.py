@@ -9,9 +9,12 @@ widget's full resolution. While nothing is asked for it builds the session's oth
 from __future__ import annotations
 
 import asyncio
+import logging
 from concurrent.futures import ThreadPoolExecutor
 
 from .session import SETTLE_S, Session
+
+log = logging.getLogger("warpvol.viewer")
 
 
 class FrameScheduler:
@@ -43,6 +46,7 @@ class FrameScheduler:
         self._warming = ""  # what the render thread is building ahead of use, "" when not
         self._waited = False
         self._samples_version = None  # Session.version of the last samples-per-ray readout
+        self._no_warm_up = False
         self.frames_rendered = 0
 
     @property
@@ -147,7 +151,14 @@ class FrameScheduler:
 
     def _warm_pending(self) -> bool:
         fn = getattr(self._rca, "warm_up_pending", None)
-        return bool(fn and not self._rca.interactive() and fn())
+        if fn is None or self._no_warm_up:
+            return False
+        try:
+            return bool(not self._rca.interactive() and fn())
+        except Exception:  # noqa: BLE001  (building ahead must never stop the frames)
+            log.exception("building kernels ahead of use stopped")
+            self._no_warm_up = True
+            return False
 
     def _arm_still(self, loop):
         if self._still_timer is not None:

@@ -359,10 +359,11 @@ class Session:
             try:
                 t0 = time.perf_counter()
                 self.renderer.prepare(cfg)
+                self.kernels.built.add(cfg)
                 log.debug("built %s ahead of use in %.1f s", describe(cfg), time.perf_counter() - t0)
             except Exception as exc:  # noqa: BLE001  (ahead of use: a real frame will report it)
+                self.kernels.failed.add(cfg)
                 log.debug("could not build %s ahead of use: %s", describe(cfg), exc)
-            self.kernels.built.add(cfg)  # tried: not again
         return describe(cfg)
 
     def samples_per_ray(self) -> float | None:
@@ -375,6 +376,8 @@ class Session:
             s = s.replace(width=w, height=h)
             cfg = self.renderer.config(s.replace(stats=True))
             if cfg not in self.kernels.built:
+                if cfg in self.kernels.failed:
+                    raise RuntimeError(f"the samples-per-ray counter kernel ({describe(cfg)}) could not be built")
                 self.kernels.first(cfg)
                 return None
             return frames.mean_samples(self.renderer, self.camera, s)
