@@ -23,7 +23,7 @@ import warp as wp
 
 from ..march.rays import slab
 from ..march.sampling import trilinear, trilinear_cell
-from ..march.skipping import BlockMaps, block_exit_steps, block_index, cube_steps
+from ..march.skipping import BlockMaps, block_exit_steps, block_index, cube_steps, occupied_range, reciprocal_step
 
 
 @wp.struct
@@ -171,8 +171,11 @@ def _make_forward(skipping, transmission):
         k, r, c = wp.tid()
         dp = views[k]
         p0, dstep, n, c0, cstep = drr_ray(r, c, dp)
+        # Only the samples in the box of the blocks where mu is not 0: the others add exactly 0.
+        span = occupied_range(p0, dstep, reciprocal_step(dstep), n, maps.occ_box, maps.block_size, maps.nblocks)
         acc = float(0.0)
-        i = int(0)
+        i = span[0]
+        n = span[1]
         next_lookup = int(0)
         while i < n:
             p = p0 + dstep * float(i)
@@ -212,6 +215,10 @@ def _make_backward(skipping, transmission, wrt_volume, wrt_pose):
         gt = wp.vec3(0.0)
         gR = wp.mat33(0.0)
         i = int(0)
+        if wp.static(not wrt_volume):  # mu's gradient is 0 outside the box of its non-zero blocks
+            span = occupied_range(p0, dstep, reciprocal_step(dstep), n, maps.occ_box, maps.block_size, maps.nblocks)
+            i = span[0]
+            n = span[1]
         next_lookup = int(0)
         while i < n:
             p = p0 + dstep * float(i)

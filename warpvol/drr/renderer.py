@@ -7,7 +7,7 @@ import warp as wp
 
 from ..conventions import DEFAULT_MAX_SAMPLES, default_step, index_box
 from ..inputs import as_volume
-from ..march.skipping import BlockMaps
+from ..march.skipping import BlockMaps, fill_block_fields
 from ..renderer import _device, check_volume
 from .camera import DetectorCamera
 from .kernels import DetectorParams, backward_kernel, forward_kernel
@@ -113,22 +113,28 @@ class DRR:
         self._maps = None
 
     def maps(self, skipping: bool) -> BlockMaps:
-        """The Chebyshev distance map of the blocks where mu is not 0 (empty struct if not skipping)."""
-        if not skipping:
-            return BlockMaps()
+        """What the kernels read of the blocks where mu is not 0: their bounding box (every ray is
+        clipped to it) and, when ``skipping``, their Chebyshev distance map. Built once per ``mu``
+        (the distance map on the first skipping render)."""
         if self._maps is None:
-            from ..skipmaps.distance import chebyshev_distance_device  # noqa: PLC0415
-            from ..skipmaps.occupancy import block_minmax  # noqa: PLC0415
+            from ..skipmaps.occupancy import block_minmax, occupied_box  # noqa: PLC0415
 
             bmin, bmax = block_minmax(self.mu, self.block_size)
             occ = wp.empty(bmin.shape, dtype=wp.uint8, device=self.device)
             wp.launch(_occupancy, dim=bmin.shape, inputs=[bmin, bmax, occ], device=self.device)
             m = BlockMaps()
-            m.map = chebyshev_distance_device(occ)
-            m.block_size = self.block_size
-            m.nblocks = wp.vec3i(bmin.shape[2], bmin.shape[1], bmin.shape[0])
-            self._maps = m
-        return self._maps
+            m.map = occ  # the occupancy: what the distance map is built from
+            fill_block_fields(m, self.block_size, bmin.shape, occupied_box(occ))
+            self._maps = {False: m}
+        if skipping and True not in self._maps:
+            from ..skipmaps.distance import chebyshev_distance_device  # noqa: PLC0415
+
+            plain = self._maps[False]
+            m = BlockMaps()
+            m.map = chebyshev_distance_device(plain.map)
+            fill_block_fields(m, self.block_size, plain.map.shape, plain.occ_box)
+            self._maps[True] = m
+        return self._maps[bool(skipping)]
 
     def _check_chord(self, cams) -> None:
         edges = self.volume.index_to_world[:3, :3] * (np.asarray(self.volume.dims, dtype=np.float64) - 1.0)
