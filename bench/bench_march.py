@@ -77,8 +77,6 @@ def _scene(name, data, small):
 
 
 def worker(args) -> None:
-    if os.environ.get("WARPVOL_BENCH_IMPORT"):  # an older warpvol first: `python -m` puts the tree's first
-        sys.path.insert(0, os.environ["WARPVOL_BENCH_IMPORT"])
     import warp as wp  # noqa: PLC0415
 
     if args.ncu:

@@ -74,6 +74,9 @@ want compile && timeout $(cap 100) python3 -m bench.bench_compile --device cuda:
 # DRR forward and forward + backward (pose), batch 1 and 8, 512² of the phantom (issue #24; DiffDRR is not
 # staged: its torchvision/timm/torchio stack must match the machine's torch, so its rows say why they are absent).
 want drr && mkdir -p "$OUT/drr" && timeout $(cap 60) python3 -m bench.bench_drr --device cuda:0 --data .bench-data --out "$OUT/drr" | tail -12
+# The same DRR rows for the baseline (.baseline, bench/__init__.py), on the same card.
+want drr_baseline && [ -d .baseline/warpvol ] && mkdir -p "$OUT/drr_baseline" && WARPVOL_BENCH_IMPORT=$PWD/.baseline \
+    timeout $(cap 60) python3 -m bench.bench_drr --device cuda:0 --data .bench-data --out "$OUT/drr_baseline" | tail -12
 # Skip modes x block sizes (phantom ct-bone/ct-skin, embryo, engine) and the skip-map rebuild.
 want skip && timeout $(cap $((end - 85 - SECONDS))) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/skip" \
     --deadline $((end - 165 - SECONDS)) --only "skip phantom512" "rebuild" "skip embryo" "skip engine"
