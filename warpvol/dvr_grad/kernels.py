@@ -32,7 +32,7 @@ from ..march.kernel import _sampling
 from ..march.params import PropertyParams, RayParams
 from ..march.rays import ray_setup
 from ..march.sampling import corrected_alpha, lut_rgba
-from ..march.skipping import block_exit_steps, block_index
+from ..march.skipping import block_of, exit_steps, occupied_range, reciprocal_step
 from ..modes.registry import SKIP_MODES
 
 
@@ -122,18 +122,23 @@ def _make(interpolation, skip, early_termination, wrt_tf, wrt_volume, wrt_pose):
             dworld = wp.normalize(plane)
             base = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
         ctx = int(0)
-        if wp.static(skipping):
-            ctx = wp.static(sf.setup)(maps, dstep)
+        inv = wp.vec3(0.0)
         next_lookup = int(0)
         i = int(0)
+        if wp.static(skipping):  # the forward's jumps, and its start and end at the occupied box
+            ctx = wp.static(sf.setup)(maps, dstep)
+            inv = reciprocal_step(dstep)
+            span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
+            i = span[0]
+            n = span[1]
         while i < n:
             p = p0 + dstep * float(i)
             if wp.static(skipping):
                 if i >= next_lookup:
-                    blk = block_index(p, maps.block_size, maps.nblocks)
-                    jump = wp.static(sf.lookup)(maps, p, dstep, blk, ctx)
+                    blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
+                    jump = wp.static(sf.lookup)(maps, p, dstep, inv, blk, ctx)
                     if jump == 0:
-                        next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                        next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
                     else:
                         i = i + jump
                         continue
