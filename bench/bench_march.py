@@ -52,13 +52,15 @@ def sparse_scene(n: int = 384):
     import warpvol as wv  # noqa: PLC0415
 
     rng = np.random.default_rng(28)
-    z, y, x = np.ogrid[:n, :n, :n]
     data = np.zeros((n, n, n), np.uint8)
     for _ in range(12):
         c = rng.uniform(0.15, 0.85, 3) * n
         rad = rng.uniform(0.03, 0.07) * n
-        d2 = (x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2
-        data[d2 <= rad * rad] = rng.integers(120, 250)
+        lo = np.maximum(np.floor(c - rad).astype(int), 0)
+        hi = np.minimum(np.ceil(c + rad).astype(int) + 1, n)
+        z, y, x = np.ogrid[lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]]  # the ball's own box only
+        ball = (x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2 <= rad * rad
+        data[lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]][ball] = rng.integers(120, 250)
     tf = wv.TransferFunction(color=[(0, (0, 0, 0)), (120, (0.9, 0.5, 0.3)), (255, (1, 1, 0.8))],
                              opacity=[(0, 0.0), (60, 0.0), (120, 0.3), (255, 0.9)], name="sparse-ramp")
     return wv.Volume(data, spacing=(1.0, 1.0, 1.0)), {"sparse-ramp": tf}

@@ -40,11 +40,6 @@ python3 -c "import vtk, pyvista; print('vtk', vtk.vtkVersion.GetVTKVersion())" |
 nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm --format=csv,noheader
 # The card's floors (issue #17): texture-sample rate of coherent rays, uint8 1024² read-back.
 want floor && mkdir -p "$OUT/floor" && timeout $(cap 60) python3 -m bench.bench_texture --device cuda:0 --out "$OUT/floor"
-# The march per skip mode and scene, ad0571d (.baseline, bench/README.md) against the variants of the
-# rework's knobs (issue #28): GPU ms, samples / lookups / steps per ray, images against the baseline.
-want march && mkdir -p "$OUT/march" && timeout $(cap 330) python3 -m bench.bench_march --device cuda:0 --data .bench-data \
-    --out "$OUT/march" $([ -d .baseline/warpvol ] && echo --baseline .baseline) ${MARCH_VARIANTS:+--variants $MARCH_VARIANTS} \
-    | tail -60
 # Nsight Compute on the phantom's march (ct-skin, 1024², skip auto then none), baseline and current, with line info:
 # sections, instruction counts, and the source view (stalls per line) as CSV.
 ncu_march() {  # $1: name, then the worker's environment
@@ -60,9 +55,15 @@ ncu_march() {  # $1: name, then the worker's environment
     "$OUT/march/ncu_${name}_details.txt" | head -40
 }
 if want ncu; then
+  mkdir -p "$OUT/march"
   [ -d .baseline/warpvol ] && ncu_march baseline WARPVOL_BENCH_IMPORT=$PWD/.baseline
   ncu_march current
 fi
+# The march per skip mode and scene, ad0571d (.baseline, bench/README.md) against the variants of the
+# rework's knobs (issue #28): GPU ms, samples / lookups / steps per ray, images against the baseline.
+want march && mkdir -p "$OUT/march" && timeout $(cap 330) python3 -m bench.bench_march --device cuda:0 --data .bench-data \
+    --out "$OUT/march" $([ -d .baseline/warpvol ] && echo --baseline .baseline) ${MARCH_VARIANTS:+--variants $MARCH_VARIANTS} \
+    | tail -60
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
 want frame && timeout $(cap 150) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
 mkdir -p "$OUT/viewer" "$OUT/skip"
