@@ -38,7 +38,11 @@ import warp as wp
 
 import warpvol as wv
 from warpvol.frame import pixel_type, rgba_view
-from warpvol.march.kernel import get_kernel, launch_dim
+from warpvol.march import kernel as _kernel
+from warpvol.march.kernel import get_kernel
+
+# Older warpvols (a baseline run, WARPVOL_BENCH_IMPORT) launch over the image itself.
+launch_dim = getattr(_kernel, "launch_dim", tuple)
 from warpvol.march.params import RayParams, ray_params
 from warpvol.metrics import metrics
 

@@ -93,6 +93,9 @@ want scene && mkdir -p "$OUT/scene" && timeout $(cap 150) python3 -m bench.bench
 # What each feature costs on the phantom at 1024² (bench_features: shading, isosurface, MIP, ...).
 want features && timeout $(cap 120) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" \
     --only "features"
+# The same feature table for the baseline (.baseline), on the same card: before/after.
+want features_baseline && [ -d .baseline/warpvol ] && mkdir -p "$OUT/baseline" && WARPVOL_BENCH_IMPORT=$PWD/.baseline \
+    timeout $(cap 120) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT/baseline" --only "features"
 # The per-device tests on cuda:0 with what is left of the call (the machine has pytest and scipy).
 want tests && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_frames.py \
     tests/test_render.py tests/test_shading.py tests/test_skip_render.py tests/test_skipmaps.py > "$OUT/pytest_cuda.txt" 2>&1
