@@ -21,6 +21,7 @@ from pathlib import Path
 from warpvol import __version__
 
 from . import report_targets
+from .report_march import section_features_before_after, section_march
 from .report_targets import md_table
 
 
@@ -299,6 +300,10 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     return "\n\n".join(out)
 
 
+#: The sweep's variant that is the library's default (march.kernel.TILE and OCC_BOX).
+MARCH_DEFAULT = "tile8x4-box"
+
+
 def build(run_dir, docs_dir, images=None, snippet=None) -> Path:
     """Write ``<docs_dir>/benchmarks.md`` from ``run_dir``; ``images``: the run's images.tar, if not in run_dir
     (it is too large to keep in the repository). The README performance snippet goes to ``snippet``
@@ -327,7 +332,8 @@ def build(run_dir, docs_dir, images=None, snippet=None) -> Path:
         parts.append(notes.read_text().strip())
     parts += [section_environment(meta), report_targets.section_targets(target_rows),
               report_targets.section_frame(frame + viewer), section_pyvista(pv, img_dir, tar, docs_dir),
-              section_skip(sk, img_dir), section_features(feat), section_error(meta_err or {}, err, img_dir),
+              section_march(run_dir, MARCH_DEFAULT), section_skip(sk, img_dir), section_features(feat),
+              section_features_before_after(run_dir), section_error(meta_err or {}, err, img_dir),
               section_scaling(scale)]
     errors = list({e["part"]: e for m in (meta_fr, meta_pv, meta_sk, meta_err) if m
                    for e in m.get("errors", [])}.values())
