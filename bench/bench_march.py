@@ -112,6 +112,12 @@ def worker(args) -> None:
             if args.ncu:
                 r.render_device(cams[0], s, out=out)  # the profiled launch
                 wp.synchronize_device(dev)
+                r.render(cams[0], s.replace(stats=True))  # the same rays counted (a launch ncu leaves alone)
+                st = r.stats
+                records.append(dict(scene=scene, tf=tf_name, skip=skip, width=w, height=h, rays=w * h,
+                                    total_steps=int(np.asarray(st.steps).sum()),
+                                    total_samples=int(np.asarray(st.samples).sum()),
+                                    total_lookups=int(np.asarray(st.lookups).sum())))
                 continue
             gpu = [gpu_activity_ms(lambda c=c: r.render_device(c, s, out=out)) for c in cams] if dev.is_cuda else []
             host = []

@@ -58,6 +58,7 @@ if want ncu; then
   mkdir -p "$OUT/march"
   [ -d .baseline/warpvol ] && ncu_march baseline WARPVOL_BENCH_IMPORT=$PWD/.baseline
   ncu_march current
+  python3 -m bench.ncu_summary "$OUT/march"
 fi
 # The march per skip mode and scene, ad0571d (.baseline, bench/README.md) against the variants of the
 # rework's knobs (issue #28): GPU ms, samples / lookups / steps per ray, images against the baseline.

@@ -1,0 +1,85 @@
+"""Nsight Compute's march profile in numbers (issue #28): registers, occupancy, active lanes per warp,
+instructions per lattice step, for each profiled launch of ``bench/gpu_session.sh``'s ``ncu`` part.
+
+    python -m bench.ncu_summary RUN/march            # reads ncu_<name>_details.txt and march_ncu_<name>.json
+
+A launch's lattice steps come from the stats frame the worker renders right after it (the same rays,
+counted): *warp instructions per lattice step* = ``smsp__inst_executed.sum`` / (steps / 32), the
+issue's measure; *thread instructions per step* = ``smsp__thread_inst_executed.sum`` / steps.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+FIELDS = {"Duration": "duration", "Registers Per Thread": "registers", "Achieved Occupancy": "achieved_occupancy",
+          "Theoretical Occupancy": "theoretical_occupancy", "Avg. Active Threads Per Warp": "active_threads",
+          "Warp Cycles Per Issued Instruction": "cycles_per_issue", "smsp__inst_executed.sum": "warp_inst",
+          "smsp__thread_inst_executed.sum": "thread_inst", "Executed Ipc Active": "ipc"}
+
+
+def parse_details(text: str) -> list[dict]:
+    """One dict per profiled kernel launch of ``ncu --page details`` output."""
+    launches, cur = [], None
+    for line in text.splitlines():
+        if "march_kernel" in line and "(" in line and "Context" in line:
+            cur = {"kernel": line.strip().split()[0]}
+            launches.append(cur)
+            continue
+        if cur is None:
+            continue
+        for label, key in FIELDS.items():
+            if line.strip().startswith(label):
+                parts = line.split()
+                try:
+                    val = float(parts[-1].replace(",", ""))
+                except ValueError:
+                    continue
+                unit = parts[-2] if len(parts) >= 3 else ""
+                if key == "duration":
+                    val = val / 1000.0 if unit == "us" else val * 1000.0 if unit == "s" else val  # → ms
+                cur[key] = val
+    return launches
+
+
+def summarise(folder: Path) -> list[dict]:
+    out = []
+    for details in sorted(Path(folder).glob("ncu_*_details.txt")):
+        name = re.match(r"ncu_(.+)_details\.txt", details.name).group(1)
+        launches = parse_details(details.read_text())
+        stats = Path(folder) / f"march_ncu_{name}.json"
+        counted = json.loads(stats.read_text())["records"] if stats.exists() else []
+        # The worker profiles two launches per skip mode (warm-up, then the measured one), in its order.
+        for k, rec in enumerate(counted):
+            if 2 * k + 1 >= len(launches):
+                break
+            la = dict(launches[2 * k + 1])
+            steps = rec["total_steps"]
+            if steps and "warp_inst" in la:
+                la["warp_inst_per_step"] = la["warp_inst"] / (steps / 32.0)
+            if steps and "thread_inst" in la:
+                la["thread_inst_per_step"] = la["thread_inst"] / steps
+            out.append(dict(variant=name, skip=rec["skip"], scene=rec["scene"], tf=rec["tf"],
+                            steps_per_ray=steps / rec["rays"], samples_per_ray=rec["total_samples"] / rec["rays"],
+                            **{k2: v for k2, v in la.items() if k2 != "kernel"}))
+    return out
+
+
+def main(argv=None) -> int:
+    folder = Path((argv or sys.argv[1:])[0])
+    rows = summarise(folder)
+    (folder / "ncu_summary.json").write_text(json.dumps(rows, indent=1))
+    cols = ["variant", "skip", "duration", "registers", "achieved_occupancy", "active_threads", "ipc",
+            "cycles_per_issue", "steps_per_ray", "samples_per_ray", "warp_inst_per_step", "thread_inst_per_step"]
+    print(" ".join(f"{c[:14]:>14s}" for c in cols))
+    for r in rows:
+        print(" ".join(f"{r.get(c, ''):>14.4g}" if isinstance(r.get(c), float) else f"{str(r.get(c, '')):>14s}"
+                       for c in cols))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
