@@ -44,6 +44,7 @@ VARIANTS = {
     "tile4x8-box": {"WARPVOL_TILE": "4x8", "WARPVOL_OCC_BOX": "1"},
     "tile8x4-box-r40": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_MAX_REGS": "40"},
     "tile8x4-box-nogs": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_GRID_STRIDE": "0"},
+    "tile8x4-box-libm": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "1"},
 }
 
 
@@ -150,19 +151,20 @@ def worker(args) -> None:
     out = Path(args.out)
     (out / f"march_{args.variant}.json").write_text(json.dumps(dict(variant=args.variant, records=records,
                                                                      warp=wp.__version__, file=wv.__file__)))
-    np.savez_compressed(out / f"march_{args.variant}_images.npz", **images)
+    np.savez_compressed(Path(args.images or out) / f"march_{args.variant}_images.npz", **images)
 
 
-def compare(out: Path, names: list[str]) -> list[dict]:
+def compare(out: Path, names: list[str], images: Path | None = None) -> list[dict]:
     """Every variant's rows with its images compared to the first variant's."""
-    ref_imgs = np.load(out / f"march_{names[0]}_images.npz")
+    images = Path(images or out)
+    ref_imgs = np.load(images / f"march_{names[0]}_images.npz")
     rows = []
     for name in names:
         path = out / f"march_{name}.json"
         if not path.exists():
             continue
         recs = json.loads(path.read_text())["records"]
-        imgs = np.load(out / f"march_{name}_images.npz")
+        imgs = np.load(images / f"march_{name}_images.npz")
         for rec in recs:
             key = f"{rec['scene']}|{rec['tf']}|{rec['skip']}"
             if key in ref_imgs.files and key in imgs.files:
@@ -192,8 +194,11 @@ def main(argv=None) -> int:
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--variant", default="current", help=argparse.SUPPRESS)
     ap.add_argument("--ncu", action="store_true")
+    ap.add_argument("--images", default=None, help="where the images go (default: --out; they are large)")
     args = ap.parse_args(argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
+    if args.images:
+        Path(args.images).mkdir(parents=True, exist_ok=True)
     if args.worker:
         worker(args)
         return 0
@@ -207,6 +212,7 @@ def main(argv=None) -> int:
                "--out", args.out, "--size", str(args.size), "--frames", str(args.frames)]
         cmd += ["--data", args.data] if args.data else []
         cmd += ["--small"] if args.small else []
+        cmd += ["--images", args.images] if args.images else []
         e = dict(os.environ, **env)
         t0 = time.perf_counter()
         rc = subprocess.run(cmd, env=e).returncode
@@ -215,7 +221,7 @@ def main(argv=None) -> int:
     if not names:
         print("no variant produced results", file=sys.stderr)
         return 1
-    rows = compare(Path(args.out), names)
+    rows = compare(Path(args.out), names, args.images)
     from .common import environment, write_json  # noqa: PLC0415
 
     write_json(Path(args.out) / "bench_march.json", rows, environment(args.device))

@@ -46,11 +46,11 @@ ncu_march() {  # $1: name, then the worker's environment
   local name=$1; shift
   env "$@" timeout $(cap 150) ncu --kernel-name regex:march --launch-count 4 --section SpeedOfLight --section Occupancy \
     --section LaunchStats --section WarpStateStats --section SourceCounters --section ComputeWorkloadAnalysis \
-    --metrics smsp__inst_executed.sum,smsp__thread_inst_executed.sum --import-source yes -f -o "$OUT/march/ncu_$name" \
+    --metrics smsp__inst_executed.sum,smsp__thread_inst_executed.sum --import-source yes -f -o "/root/ncu_$name" \
     python3 -m bench.bench_march --worker --ncu --variant "ncu_$name" --device cuda:0 --data .bench-data \
-    --out "$OUT/march" > "$OUT/march/ncu_${name}_run.txt" 2>&1
-  ncu -i "$OUT/march/ncu_$name.ncu-rep" --page details > "$OUT/march/ncu_${name}_details.txt" 2>&1
-  ncu -i "$OUT/march/ncu_$name.ncu-rep" --page source --csv --print-source cuda > "$OUT/march/ncu_${name}_source.csv" 2>&1
+    --out "$OUT/march" --images /root/march-images > "$OUT/march/ncu_${name}_run.txt" 2>&1
+  ncu -i "/root/ncu_$name.ncu-rep" --page details > "$OUT/march/ncu_${name}_details.txt" 2>&1
+  ncu -i "/root/ncu_$name.ncu-rep" --page source --csv --print-source cuda 2>&1 | gzip > "$OUT/march/ncu_${name}_source.csv.gz"
   grep -E "march_kernel|Registers Per|Achieved Occ|Active Threads Per|inst_executed|Duration|Warp Cycles Per Issued" \
     "$OUT/march/ncu_${name}_details.txt" | head -40
 }
@@ -63,7 +63,7 @@ fi
 # The march per skip mode and scene, ad0571d (.baseline, bench/README.md) against the variants of the
 # rework's knobs (issue #28): GPU ms, samples / lookups / steps per ray, images against the baseline.
 want march && mkdir -p "$OUT/march" && timeout $(cap 330) python3 -m bench.bench_march --device cuda:0 --data .bench-data \
-    --out "$OUT/march" $([ -d .baseline/warpvol ] && echo --baseline .baseline) ${MARCH_VARIANTS:+--variants $MARCH_VARIANTS} \
+    --out "$OUT/march" --images /root/march-images $([ -d .baseline/warpvol ] && echo --baseline .baseline) ${MARCH_VARIANTS:+--variants $MARCH_VARIANTS} \
     | tail -60
 # uint8 / float32 frames to the host, render_many, host work per frame, checks, PyVista: one JSON.
 want frame && timeout $(cap 150) python3 -m bench.run_gpu --device cuda:0 --data .bench-data --out "$OUT" --only "frame phantom512"
@@ -104,6 +104,8 @@ want tests && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cache
 want tests_all && timeout $(cap $((end - SECONDS))) python3 -m pytest -q -p no:cacheprovider -k cuda tests/ \
     --ignore=tests/test_viewer_browser.py --continue-on-collection-errors > "$OUT/pytest_cuda.txt" 2>&1
 tail -5 "$OUT/pytest_cuda.txt" 2>/dev/null
-# The device tool returns at most 8 files: everything goes back as one archive.
+# The device tool returns at most 8 files of at most 16 MiB: everything goes back as one archive, the
+# large files left out (reports and images stay on the machine; the archive says what it dropped).
+find "$OUT" -type f -size +4M -print -delete
 (cd "$OUT" && tar czf /root/results.tgz . && find . -mindepth 1 -delete && mv /root/results.tgz .)
 ls -la "$OUT"

@@ -78,8 +78,47 @@ def main(argv=None) -> int:
     for r in rows:
         print(" ".join(f"{r.get(c, ''):>14.4g}" if isinstance(r.get(c), float) else f"{str(r.get(c, '')):>14s}"
                        for c in cols))
+    for src in sorted(folder.glob("ncu_*_source.csv.gz")):
+        print(f"# {src.name}: source lines with the most warp-stall samples")
+        try:
+            for samples, share, where, text in top_lines(src):
+                print(f"{samples:10.0f} {share:6.1%} {where:>8s}  {text}")
+        except Exception as e:  # a summary, never the reason a run fails
+            print(f"  (could not read: {e})")
     return 0
 
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def top_lines(csv_gz: Path, n: int = 25) -> list[tuple]:
+    """The ``n`` source lines with the most warp-stall samples in ``ncu --page source --csv`` output:
+    (samples, share, location, source text)."""
+    import csv  # noqa: PLC0415
+    import gzip  # noqa: PLC0415
+
+    with gzip.open(csv_gz, "rt", errors="replace") as f:
+        lines = [ln for ln in f if ln.strip()]
+    start = next((i for i, ln in enumerate(lines) if ln.startswith('"#"') or ln.startswith('"Line"')
+                  or "Source" in ln.split(",")[0:3].__str__()), 0)
+    rows = list(csv.reader(lines[start:]))
+    if not rows:
+        return []
+    head = rows[0]
+    col = next((i for i, h in enumerate(head) if "Stall Sampling (All" in h), None)
+    if col is None:
+        col = next((i for i, h in enumerate(head) if "Sampling" in h), None)
+    src = next((i for i, h in enumerate(head) if h.strip() in ("Source", "Address Source")), 1)
+    loc = 0
+    if col is None:
+        return [("columns:", 0, "", " | ".join(head))]
+    vals = []
+    for r in rows[1:]:
+        try:
+            vals.append((float(r[col].replace(",", "") or 0), r[loc], r[src] if src < len(r) else ""))
+        except (ValueError, IndexError):
+            continue
+    total = sum(v[0] for v in vals) or 1.0
+    vals.sort(key=lambda v: -v[0])
+    return [(v[0], v[0] / total, v[1], v[2].strip()[:110]) for v in vals[:n]]

@@ -5,6 +5,8 @@ same conventions independently in float64 NumPy.
 
 from __future__ import annotations
 
+import os
+
 import warp as wp
 
 from ..conventions import GRADIENT_NOISE as _GRADIENT_NOISE
@@ -100,6 +102,22 @@ def expm1_(x: float) -> float:
     return um1 * (x / wp.log(u))
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return -expm1f(e * log1pf(-a));
+#else
+return 1.0f - expf(e * logf(1.0f - a));  // Warp's CPU runtime has no expm1f / log1pf (a smoke run only)
+#endif
+""")
+def _corrected_libm(a: float, e: float) -> float: ...
+
+
+#: WARPVOL_FAST_ALPHA=1: the opacity correction through the C library's expm1f / log1pf (CUDA's
+#: libdevice on the GPU) instead of Kahan's two-log form; a measurement of the benchmarks' sweep
+#: (what the correction costs per sample), read once at import.
+_LIBM_ALPHA = os.environ.get("WARPVOL_FAST_ALPHA", "0") == "1"
+
+
 @wp.func
 def corrected_alpha(alpha: float, exponent: float) -> float:
     """1 - (1 - alpha) ** exponent, stable for alpha near 0 and 1 and tiny or huge exponents."""
@@ -107,6 +125,8 @@ def corrected_alpha(alpha: float, exponent: float) -> float:
         return 0.0
     if alpha >= 1.0:
         return 1.0
+    if wp.static(_LIBM_ALPHA):
+        return wp.clamp(_corrected_libm(alpha, exponent), 0.0, 1.0)
     return wp.clamp(-expm1_(exponent * log1p_(-alpha)), 0.0, 1.0)
 
 
