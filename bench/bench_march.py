@@ -35,16 +35,18 @@ import numpy as np
 ROWS = (("phantom512", "ct-skin"), ("phantom512", "ct-bone"), ("embryo", "embryo-ramp"),
         ("engine", "engine-ramp"), ("sparse", "sparse-ramp"))
 SKIPS = ("none", "auto", "block", "anisotropic")
-#: name → environment of a worker ("" values unset the variable). The first is the reference.
+#: name → environment of a worker. The first is the reference. ``tile8x4-box-libm`` is the library's
+#: default (march.kernel.TILE, OCC_BOX, sampling's libdevice opacity correction); the others pin one
+#: knob each back, so each column is one step of the rework.
 VARIANTS = {
-    "row32-nobox": {"WARPVOL_TILE": "1x32", "WARPVOL_OCC_BOX": "0"},
-    "tile8x4-nobox": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "0"},
-    "row32-box": {"WARPVOL_TILE": "1x32", "WARPVOL_OCC_BOX": "1"},
-    "tile8x4-box": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1"},
-    "tile4x8-box": {"WARPVOL_TILE": "4x8", "WARPVOL_OCC_BOX": "1"},
-    "tile8x4-box-r40": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_MAX_REGS": "40"},
-    "tile8x4-box-nogs": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_GRID_STRIDE": "0"},
+    "row32-nobox": {"WARPVOL_TILE": "1x32", "WARPVOL_OCC_BOX": "0", "WARPVOL_FAST_ALPHA": "0"},
+    "tile8x4-nobox": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "0", "WARPVOL_FAST_ALPHA": "0"},
+    "row32-box": {"WARPVOL_TILE": "1x32", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "0"},
+    "tile8x4-box": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "0"},
     "tile8x4-box-libm": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "1"},
+    "tile4x8-box-libm": {"WARPVOL_TILE": "4x8", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "1"},
+    "tile8x4-box-libm-r40": {"WARPVOL_TILE": "8x4", "WARPVOL_OCC_BOX": "1", "WARPVOL_FAST_ALPHA": "1",
+                             "WARPVOL_MAX_REGS": "40"},
 }
 
 

@@ -88,9 +88,6 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
 
 def top_lines(csv_gz: Path, n: int = 25) -> list[tuple]:
     """The ``n`` source lines with the most warp-stall samples in ``ncu --page source --csv`` output:
@@ -122,3 +119,7 @@ def top_lines(csv_gz: Path, n: int = 25) -> list[tuple]:
     total = sum(v[0] for v in vals) or 1.0
     vals.sort(key=lambda v: -v[0])
     return [(v[0], v[0] / total, v[1], v[2].strip()[:110]) for v in vals[:n]]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

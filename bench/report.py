@@ -300,8 +300,8 @@ def section_error(meta: dict, recs: list[dict], img_dir: Path) -> str:
     return "\n\n".join(out)
 
 
-#: The sweep's variant that is the library's default (march.kernel.TILE and OCC_BOX).
-MARCH_DEFAULT = "tile8x4-box"
+#: The sweep's variant that is the library's default (bench.bench_march.VARIANTS).
+MARCH_DEFAULT = "tile8x4-box-libm"
 
 
 def build(run_dir, docs_dir, images=None, snippet=None) -> Path:

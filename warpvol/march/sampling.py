@@ -106,16 +106,25 @@ def expm1_(x: float) -> float:
 #if defined(__CUDA_ARCH__)
 return -expm1f(e * log1pf(-a));
 #else
-return 1.0f - expf(e * logf(1.0f - a));  // Warp's CPU runtime has no expm1f / log1pf (a smoke run only)
+// Warp's CPU runtime has no expm1f / log1pf: Kahan's forms, as log1p_ and expm1_ above.
+float u = 1.0f - a;
+float l = (u == 1.0f) ? -a : logf(u) * (-a / (u - 1.0f));
+float x = e * l;
+float v = expf(x);
+if (v == 1.0f) return -x;
+float vm1 = v - 1.0f;
+if (vm1 == -1.0f) return 1.0f;
+return -(vm1 * (x / logf(v)));
 #endif
 """)
 def _corrected_libm(a: float, e: float) -> float: ...
 
 
-#: WARPVOL_FAST_ALPHA=1: the opacity correction through the C library's expm1f / log1pf (CUDA's
-#: libdevice on the GPU) instead of Kahan's two-log form; a measurement of the benchmarks' sweep
-#: (what the correction costs per sample), read once at import.
-_LIBM_ALPHA = os.environ.get("WARPVOL_FAST_ALPHA", "0") == "1"
+#: The opacity correction on CUDA goes through libdevice's expm1f / log1pf (about 10 % of a
+#: composite frame's GPU time against Kahan's two-log form, images within 1e-6: issue #28,
+#: bench/results/h200-2026-12-25); the CPU keeps Kahan's form (Warp's CPU runtime has neither).
+#: WARPVOL_FAST_ALPHA=0 uses Kahan's form on both, for the benchmarks' before/after.
+_LIBM_ALPHA = os.environ.get("WARPVOL_FAST_ALPHA", "1") != "0"
 
 
 @wp.func
