@@ -17,11 +17,16 @@ class FrameStats:
         lookups: Skip-map reads.
         steps: Lattice positions the march stopped at, sampled or skipped from: the work
             per ray that skipping reduces.
+        bytes_read: Bytes read from a store for this frame (a streamed volume's bricks, with
+            their aprons); 0 for an in-core volume, whose voxels are all on the device.
+        bricks_read: Bricks read from a store for this frame (0 in core).
     """
 
     samples: np.ndarray
     lookups: np.ndarray
     steps: np.ndarray
+    bytes_read: int = 0
+    bricks_read: int = 0
 
     @property
     def mean_samples(self) -> float:

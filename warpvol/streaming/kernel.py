@@ -29,6 +29,7 @@ import warp as wp
 from ..march.kernel import Parts, march_kernel
 from ..march.params import PropertyParams
 from ..march.sampling import central_difference, index_to_world_gradient, lerp_, trilinear_cell
+from .lod import HYSTERESIS
 
 #: Voxels around each brick in its slot: trilinear reads floor(p) + 1 and a gradient reads p ± 1.
 APRON = 2
@@ -36,6 +37,7 @@ NOT_RESIDENT = -1
 EMPTY = -2
 #: Most levels a stream may have (the kernel loops over them).
 MAX_LEVELS = 16
+HYST = wp.constant(float(HYSTERESIS))
 
 _STRUCTS = {}
 
@@ -79,18 +81,36 @@ def stream_funcs(SV):
     marks the slot of each brick its main samples enter."""
 
     @wp.func
-    def wanted_level(sv: SV, p: wp.vec3) -> int:
+    def wanted_lim(sv: SV, p: wp.vec3) -> float:
+        # lod_factor times the pixel footprint at p (mm); 0 at lod_factor 0 (level 0 always)
         if sv.lod <= 0.0:
-            return 0
+            return 0.0
         fp = sv.footprint
         if sv.parallel == 0:
             fp = wp.length(sv.i2w * (p - sv.eye)) * sv.footprint
-        lim = fp * sv.lod
+        return fp * sv.lod
+
+    @wp.func
+    def level_of(sv: SV, lim: float) -> int:
         k = int(0)
         for lvl in range(1, sv.nlevels):
             if sv.lv_voxel[lvl] <= lim:
                 k = lvl
         return k
+
+    @wp.func
+    def wanted_level(sv: SV, p: wp.vec3) -> int:
+        return level_of(sv, wanted_lim(sv, p))
+
+    @wp.func
+    def tolerated(sv: SV, start: int, lvl: int, lim: float) -> int:
+        """1 when level ``lvl`` (one finer or one coarser than ``start``) is within the hysteresis
+        band of the footprint ``lim`` (lod.HYSTERESIS): the sample would want it after a small move."""
+        if lvl == start - 1:
+            return int(lim < sv.lv_voxel[start] * HYST)
+        if lvl == start + 1 and lvl < sv.nlevels:
+            return int(lim * HYST >= sv.lv_voxel[lvl])
+        return int(lvl == start)
 
     @wp.func
     def floor_index(x: float, n: int) -> int:
@@ -127,29 +147,47 @@ def stream_funcs(SV):
         return lerp_(lerp_(c00, c10, fy), lerp_(c01, c11, fy), fz)
 
     @wp.func
+    def table_at(sv: SV, lvl: int, p: wp.vec3):
+        q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
+        idx, o = entry_of(sv, lvl, q)
+        return idx, sv.table[idx], o
+
+    @wp.func
     def resolve(sv: SV, p: wp.vec3, flag: int):
-        """(level, table index, slot or EMPTY or NOT_RESIDENT, brick start) of the data p uses:
-        the wanted level's brick, else its nearest resident (or empty) ancestor; ``flag``: mark
-        the wanted brick's request when it is not resident."""
-        k = wanted_level(sv, p)
+        """(wanted level, level counted as wanted, level used, table index, slot or EMPTY or
+        NOT_RESIDENT, brick start, how) of the data p uses: the wanted level's brick (how 0); else
+        one level finer or coarser that is resident and inside the hysteresis band (how 1: no
+        request, not counted coarse); else the wanted brick is requested (``flag``) and its nearest
+        resident (or empty) ancestor used (how 2)."""
+        lim = wanted_lim(sv, p)
+        k = level_of(sv, lim)
         start = wp.min(k + sv.bias, sv.nlevels - 1)
-        lvl = start
+        idx, e, o = table_at(sv, start, p)
+        if e != NOT_RESIDENT:
+            return k, k, start, idx, e, o, 0
+        if start > 0 and tolerated(sv, start, start - 1, lim) != 0:
+            fidx, fe, fo = table_at(sv, start - 1, p)
+            if fe != NOT_RESIDENT:
+                return k, k, start - 1, fidx, fe, fo, 1
+        if start + 1 < sv.nlevels and tolerated(sv, start, start + 1, lim) != 0:
+            cidx, ce, co = table_at(sv, start + 1, p)
+            if ce != NOT_RESIDENT:
+                return k, k + 1, start + 1, cidx, ce, co, 1
+        if flag != 0:
+            sv.requests[idx] = 1
+        lvl = start + 1
         while lvl < sv.nlevels:
-            q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
-            idx, o = entry_of(sv, lvl, q)
-            e = sv.table[idx]
-            if e != NOT_RESIDENT:
-                return k, lvl, idx, e, o
-            if flag != 0 and lvl == start:
-                sv.requests[idx] = 1
+            aidx, ae, ao = table_at(sv, lvl, p)
+            if ae != NOT_RESIDENT:
+                return k, k, lvl, aidx, ae, ao, 2
             lvl += 1
-        return k, sv.nlevels, -1, NOT_RESIDENT, wp.vec3i(0)
+        return k, k, sv.nlevels, -1, NOT_RESIDENT, wp.vec3i(0), 2
 
     @wp.func
     def lookup(sv: SV, p: wp.vec3):
         """(value at level-0 index p, 1 when it came from a coarser level than wanted, its slot or -1)."""
-        k, lvl, idx, e, o = resolve(sv, p, 1)
-        coarse = int(lvl > k)
+        k, ck, lvl, idx, e, o, how = resolve(sv, p, 1)
+        coarse = int(lvl > ck)
         if e >= 0:
             q = wp.cw_mul(sv.lv_mul[lvl], p) + sv.lv_add[lvl]
             return slot_trilinear(sv, lvl, e, o, q), coarse, e
@@ -165,7 +203,7 @@ def stream_funcs(SV):
     @wp.func
     def gradient(vol: SV, p: wp.vec3, pp: PropertyParams) -> wp.vec3:
         # Central differences one voxel of the level apart, all from the slot of p's brick.
-        k, lvl, idx, e, o = resolve(vol, p, 0)
+        k, ck, lvl, idx, e, o, how = resolve(vol, p, 0)
         if e < 0:
             return wp.vec3(0.0)
         q = wp.cw_mul(vol.lv_mul[lvl], p) + vol.lv_add[lvl]
@@ -206,7 +244,7 @@ def stream_funcs(SV):
         inside the brick it resolved to and inside the wanted brick (so every wanted brick a ray
         crosses is requested), never past a change of the wanted level (the next sample then
         resolves anew)."""
-        k, lvl, idx, e, o = resolve(sv, p, 1)
+        k, ck, lvl, idx, e, o, how = resolve(sv, p, 1)
         steps = int(1)
         if idx >= 0:
             steps = box_steps(sv, lvl, o, p, dstep)
@@ -216,12 +254,14 @@ def stream_funcs(SV):
                 widx, wo = entry_of(sv, start, q)
                 steps = wp.min(steps, box_steps(sv, start, wo, p, dstep))
             if sv.lod > 0.0:
-                # the wanted level changes only at its distance thresholds: check the run's last sample
+                # the wanted level (and the hysteresis band) change only at distance thresholds:
+                # check the run's last sample
                 last = p + dstep * float(steps - 1)
-                while steps > 1 and wanted_level(sv, last) != k:
+                while steps > 1 and (wanted_level(sv, last) != k or
+                                     (how == 1 and tolerated(sv, start, lvl, wanted_lim(sv, last)) == 0)):
                     steps = wp.max(1, steps // 2)
                     last = p + dstep * float(steps - 1)
-        return k, lvl, idx, e, o, steps
+        return k, ck, lvl, idx, e, o, steps
 
     return lookup, value, gradient, resolve_run, slot_trilinear
 
@@ -270,13 +310,13 @@ def stream_sampler(SV, resolve_run, slot_trilinear):
     @wp.func
     def sample(s: RunState, vol: SV, p: wp.vec3, i: int, dstep: wp.vec3) -> RunState:
         if i >= s.run_end:
-            rk, rlvl, ridx, re, ro, rsteps = resolve_run(vol, p, dstep)
+            rk, rck, rlvl, ridx, re, ro, rsteps = resolve_run(vol, p, dstep)
             s.run_end = i + rsteps
             s.rlvl = rlvl
             s.ridx = ridx
             s.re = re
             s.ro = ro
-            s.run_coarse = int(rlvl > rk)
+            s.run_coarse = int(rlvl > rck)
             if re >= 0 and re != s.last_slot:  # one write per brick a ray enters (LRU)
                 vol.used[re] = vol.frame
                 s.last_slot = re

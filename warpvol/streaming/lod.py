@@ -12,11 +12,22 @@ Every level is sampled at the frame's one step (the level-0 step), so the opacit
 ``1 - (1 - alpha) ** (step / unit)`` is the same at every level and a ray crossing levels keeps
 its opacity consistent; coarser steps for coarser levels (faster, with a per-level exponent) are
 not done.
+
+Hysteresis (issue #30 item 2): where the wanted level's brick is not resident, a sample takes the
+level one finer or one coarser instead when that one is resident and the sample's footprint is
+within :data:`HYSTERESIS` of the threshold between the two (``lim < HYSTERESIS * voxel[k]`` for
+the finer, ``HYSTERESIS * lim >= voxel[k + 1]`` for the coarser): nothing is requested and the
+sample is not counted as coarse. So a camera moved a little (a sample's distance changed by less
+than a fifth) re-requests nothing, and a frame drawn once keeps its bricks. With ``lod_factor=0``
+the band is empty (level 0 always: the frame equals the in-core one exactly).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: The factor of footprint within which a resident neighbouring level stands in for the wanted one.
+HYSTERESIS = 1.25
 
 
 def level_spacings(levels) -> np.ndarray:

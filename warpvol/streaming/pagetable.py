@@ -134,6 +134,24 @@ class PageTable:
             out[self.offsets[k]:self.offsets[k + 1]] = self.offsets[k + 1] + (b[:, 0] * gy + b[:, 1]) * gx + b[:, 2]
         return out
 
+    def neighbours(self, entries: np.ndarray) -> np.ndarray:
+        """The 26 same-level neighbours of ``entries`` (int64), unique, without ``entries`` themselves."""
+        entries = np.unique(np.asarray(entries, dtype=np.int64))
+        out = []
+        lvl = self.level_of[entries]
+        d = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(-1, 3)
+        for k in np.unique(lvl):
+            e = entries[lvl == k]
+            g = np.asarray(self.levels[k].grid_shape)
+            r = e - self.offsets[k]
+            b = np.stack([r // (g[1] * g[2]), (r // g[2]) % g[1], r % g[2]], -1)  # (n, 3) z, y, x
+            n = (b[:, None, :] + d[None]).reshape(-1, 3)
+            n = n[np.all((n >= 0) & (n < g), axis=1)]
+            out.append(self.offsets[k] + (n[:, 0] * g[1] + n[:, 1]) * g[2] + n[:, 2])
+        if not out:
+            return np.zeros(0, dtype=np.int64)
+        return np.setdiff1d(np.concatenate(out), entries)
+
     # -- emptiness under a transfer function ----------------------------------------------------
     def set_emptiness(self, tf, rule, isovalue=None, window=None) -> bool:
         """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed.

@@ -4,8 +4,10 @@ Per frame (:meth:`StreamingRenderer.render_device`): bricks the prefetch thread 
 copied into the pool (evicting the least recently used ones the last frame did not touch), the
 page tables go to the device, the streamed kernel marches, and the bricks its rays asked for
 (plus their missing ancestors, coarsest first) go to the prefetch thread, as many as the pool can
-take without evicting a brick the frame used. :meth:`~StreamingRenderer.render` repeats frames
-until one asks for nothing the pool can take: *converged*.
+take without evicting a brick the frame used, and, into free slots only, their non-empty
+neighbours (the halo: a camera moved by less than a brick then reads nothing).
+:meth:`~StreamingRenderer.render` repeats frames until one asks for nothing the pool can take:
+*converged*. Every frame says what was read for it (``frame.stats.bytes_read``).
 """
 
 from __future__ import annotations
@@ -13,13 +15,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from ..camera import Camera
-from ..frame import Frame, FrameStats, pixel_type
+from ..frame import pixel_type
 from ..log import logger
 from ..march.kernel import launch_dim
 from ..march.params import VolumeGeometry, ray_params
@@ -31,46 +32,12 @@ from ..skipmaps.occupancy import occupied_box
 from ..transfer import LUT_SIZE, check_float32_domain
 from .budget import StreamBudgetError, default_budget, shortfall_text
 from .dispatch import StreamedVolume
+from .frames import StreamFrame, StreamStats  # noqa: F401  (warpvol.streaming.renderer.StreamStats: the older place)
 from .kernel import get_stream_kernel, stream_struct
 from .lod import camera_footprint
 from .loader import BrickLoader
 from .pagetable import PageTable
 from .pool import BrickPool, parse_bytes
-
-
-@dataclass
-class StreamStats(FrameStats):
-    """:class:`~warpvol.FrameStats` of a streamed frame, plus ``coarse``: (H, W) int32 samples per
-    ray drawn from a coarser level than wanted (the wanted brick was not resident)."""
-
-    coarse: np.ndarray = None
-
-    @property
-    def coarse_pixels(self) -> int:
-        """Pixels that used coarser data than wanted somewhere along their ray."""
-        return int(np.count_nonzero(self.coarse))
-
-
-@dataclass
-class StreamFrame(Frame):
-    """A :class:`~warpvol.Frame` of a streamed volume; ``coarse_array`` (H, W) int32 as :class:`StreamStats`."""
-
-    coarse_array: wp.array | None = None
-
-    @property
-    def coarse_pixels(self) -> int:
-        """Pixels that used coarser data than wanted (0 once every wanted brick is resident)."""
-        return int(np.count_nonzero(self.coarse_array.numpy()))
-
-    @property
-    def stats(self) -> StreamStats:
-        """The per-ray counts (``stats=True``) and the coarse-sample counts (always)."""
-        coarse = self.coarse_array.numpy().copy()
-        if self.stats_array is None:
-            empty = np.zeros_like(coarse)
-            return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
-        s = self.stats_array.numpy().copy()
-        return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
 
 
 class StreamingRenderer(Renderer):
@@ -97,6 +64,10 @@ class StreamingRenderer(Renderer):
         request_log: Every page-table entry handed to the loader, in order.
         frames_to_converge: Frames the last :meth:`render` took.
         coarse_pixels: Pixels of the last :meth:`render` that used coarser data than wanted.
+        bricks_read, bytes_read: What the last :meth:`render` read from the store (all its frames;
+            a frame's own are ``frame.stats.bytes_read``). 0 once the view's bricks are resident: a
+            camera moved by less than a brick (the level hysteresis of :mod:`.lod`, the halo of
+            neighbours read into free slots) or a tf edit that only empties bricks reads nothing.
     """
 
     def __init__(self, volume, tf=None, *, device=None, settings: RenderSettings | None = None,
@@ -138,6 +109,9 @@ class StreamingRenderer(Renderer):
         self.memory_budget = budget
         self.loader = BrickLoader(ms, self.table, workers)
         self.request_log: list[int] = []
+        self._reads = [0, 0]  # bricks and bytes arrived since the last frame was launched
+        #: Bricks and bytes the last :meth:`render` read from the store (all its frames).
+        self.bricks_read = self.bytes_read = 0
         self._frame_no = 0
         self._scheduled = 0
         #: Levels coarser than wanted every sample starts from: raised when the view wants more
@@ -206,6 +180,8 @@ class StreamingRenderer(Renderer):
         """Put arrived bricks into slots; returns how many were dropped for want of a slot."""
         if not arrived:
             return 0
+        self._reads[0] += len(arrived)  # read from the store for the next frame (dropped ones too)
+        self._reads[1] += sum(int(d.nbytes) for _, d in arrived)
         t, pool = self.table, self.pool
         slots = pool.evictable(self._frame_no)
         arrived = [(e, d) for e, d in arrived if t.slot_of[e] < 0]
@@ -255,9 +231,16 @@ class StreamingRenderer(Renderer):
             logger.debug("stream: %d bricks wanted, %d slots free: level bias now %d", direct.size, capacity,
                          self.bias)
         take = order[:capacity]
+        self.unserved = len(order) - len(take)
+        if self.bias == 0 and not self.unserved:
+            # The halo: the wanted bricks' non-empty neighbours, into free slots only (never evicting):
+            # a camera moved by less than a brick crosses no brick outside it, so it reads nothing.
+            free = int(np.count_nonzero(self.pool.owner < 0)) - self.loader.pending - len(take)
+            if free > 0:
+                halo = missing(t.neighbours(direct))
+                take += halo[:free].tolist()
         self.request_log.extend(take)
         self.loader.request(take)
-        self.unserved = len(order) - len(take)
         return len(take)
 
     # -- frames -------------------------------------------------------------------------------
@@ -342,6 +325,7 @@ class StreamingRenderer(Renderer):
                 self._wanted = 0
             self._place(self.loader.collect(wait=False))
             self.table.upload()
+            (nbricks, nbytes), self._reads = self._reads, [0, 0]
             self._frame_no += 1
             pp = self._property(s, step)
             maps = self._skip_struct(s, cfg.skip)
@@ -352,7 +336,7 @@ class StreamingRenderer(Renderer):
                       inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
             self._scheduled = self._schedule(self.table.take_requests())
-        return StreamFrame(out, s, stats, depth, coarse)
+        return StreamFrame(out, s, stats, depth, coarse, bytes_read=nbytes, bricks_read=nbricks)
 
     def _relax_bias(self) -> None:
         # After a camera move, one level finer when 8x the bricks the last frame used would fit in
@@ -385,13 +369,16 @@ class StreamingRenderer(Renderer):
         warning says so and which ``memory_budget`` would hold them; ``strict=True`` raises
         :class:`StreamBudgetError` instead.
         """
+        nbricks = nbytes = 0
         for i in range(max_frames):
             frame = self.render_device(camera, settings, **kwargs)
+            nbricks, nbytes = nbricks + frame.bricks_read, nbytes + frame.bytes_read
             if not self.refining:
                 break
             self.wait_for_bricks()
         self.frames_to_converge = i + 1
-        st = frame.stats
+        self.bricks_read, self.bytes_read = nbricks, nbytes
+        st = dataclasses.replace(frame.stats, bricks_read=nbricks, bytes_read=nbytes)
         self.coarse_pixels = st.coarse_pixels
         with self._lock:
             self.stats = st if frame.stats_array is not None else None
