@@ -61,7 +61,10 @@ def _converge(r, cam, max_frames: int = 16, **kw) -> dict:
     b0, t0 = r.loader.bytes_read, time.perf_counter()
     r.render(cam, max_frames=max_frames, **kw)
     wp.synchronize_device(r.device)
-    return {"frames": r.frames_to_converge, "bytes": r.loader.bytes_read - b0,
+    # bytes: the loader's count; frame_bytes / frame_bricks: what the frames' stats report (the same
+    # once converged, as nothing is then in flight)
+    return {"frames": r.frames_to_converge, "bytes": r.loader.bytes_read - b0, "frame_bytes": r.bytes_read,
+            "frame_bricks": r.bricks_read,
             "seconds": round(time.perf_counter() - t0, 3), "coarse_pixels": r.coarse_pixels, "bias": r.bias}
 
 
