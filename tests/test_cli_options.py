@@ -48,11 +48,12 @@ SHARED = {
     "--origin": (["4", "5", "6"], "loader.origin", [4.0, 5.0, 6.0]),
     "--verbose": ([], "verbose", None),
 }
-#: Each command's own options (checked by the command's tests, here only required to exist).
-OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors", "--label-colors-format"},
-       "orbit": {"--output", "--frames", "--fps", "--no-progress", "--scheduler"},
+#: Each command's own options (checked by the command's tests, here only required to exist);
+#: --memory-budget (every command's) streams a store: tests/test_streaming_budget.py follows it.
+OWN = {"render": {"--output", "--labels", "--as-labels", "--label-colors", "--label-colors-format", "--memory-budget"},
+       "orbit": {"--output", "--frames", "--fps", "--no-progress", "--scheduler", "--memory-budget"},
        "view": {"--port", "--host", "--allow-origin", "--allow-open", "--no-browser", "--max-size", "--lossless",
-                "--labels", "--as-labels", "--label-colors", "--label-colors-format"}}
+                "--labels", "--as-labels", "--label-colors", "--label-colors-format", "--memory-budget"}}
 #: What the commands' own defaults are where the library's are not theirs.
 CAMERA_DEFAULTS = {"render": {}, "orbit": {"elevation": 15.0}, "view": {}}
 

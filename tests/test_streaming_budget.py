@@ -4,6 +4,7 @@ coarser data than wanted because the budget is short is never reported as a full
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -141,3 +142,107 @@ def test_stream_dicom_example_ends_at_full_detail_or_says_why(tmp_path):
     assert "not converged at full detail" in short.stderr and "try memory_budget=" in short.stderr
     assert "converged after" not in short.stdout
     assert time.perf_counter() - t < 300
+
+
+# -- issue #30 item 3: --memory-budget and --lod-factor on render / orbit / view, on any store ----
+
+@pytest.fixture
+def made(monkeypatch):
+    """Every renderer a command makes, in order."""
+    from warpvol.renderer import Renderer
+
+    seen = []
+    original = Renderer.__init__
+    streamed = StreamingRenderer.__init__
+
+    def record(init):
+        def __init__(self, *args, **kwargs):
+            seen.append(self)
+            init(self, *args, **kwargs)
+        return __init__
+
+    monkeypatch.setattr(Renderer, "__init__", record(original))
+    monkeypatch.setattr(StreamingRenderer, "__init__", record(streamed))
+    return seen
+
+
+def _run(*argv):
+    from warpvol import cli
+
+    return cli.main([str(a) for a in argv])
+
+
+def _view(monkeypatch, made):
+    """``warpvol view`` up to the Viewer, which builds its renderer as the real one does."""
+    import warpvol.viewer.cli as view_cli
+    from warpvol.streaming.dispatch import streamed_or_volume
+
+    class Viewer:
+        def __init__(self, vol, tf=None, *, device=None, settings=None, **kw):
+            self.volume = streamed_or_volume(vol, "Viewer")
+            wv.Renderer(self.volume, tf, device=device, settings=settings)
+
+    monkeypatch.setattr("warpvol.viewer.Viewer", Viewer)
+    monkeypatch.setattr(view_cli, "_serve", lambda viewer, args: 0)
+
+
+@pytest.mark.parametrize("command", ["render", "orbit", "view"])
+def test_memory_budget_streams_any_store_with_that_pool(store, tmp_path, made, monkeypatch, command, capsys):
+    vol, path = store  # 40x36x44 uint16: fits in memory (ad0571d rendered it in core, with no such flag)
+    if command == "view":
+        pytest.importorskip("trame")
+        _view(monkeypatch, made)
+    out = {"render": ["-o", tmp_path / "a.png"], "orbit": ["-o", tmp_path / "a.gif", "--frames", "2"],
+           "view": ["--no-browser"]}[command]
+    size = [] if command == "view" else ["--size", "32", "24"]
+    flags = ["--device", "cpu", "--memory-budget", "1 MiB", "--lod-factor", "0.5"]
+    assert _run(command, path, *out, *size, *flags) == 0, capsys.readouterr().err
+    r = made[-1]
+    assert isinstance(r, StreamingRenderer)
+    assert r.memory_budget == 1 << 20 and r.pool.nbytes <= 1 << 20
+    assert r.settings.lod_factor == 0.5
+    made.clear()
+    # --lod-factor alone streams a store that fits too, through the default pool
+    assert _run(command, path, *out, *size, "--device", "cpu", "--lod-factor", "0") == 0, capsys.readouterr().err
+    from warpvol.streaming.budget import default_budget
+
+    r = made[-1]
+    assert isinstance(r, StreamingRenderer) and r.memory_budget == default_budget(r.device)
+    made.clear()
+    # neither: the library's rule (a store that fits renders in core)
+    assert _run(command, path, *out, *size, "--device", "cpu") == 0, capsys.readouterr().err
+    assert made and not any(isinstance(r, StreamingRenderer) for r in made)
+
+
+def test_memory_budget_is_refused_for_a_volume_and_a_bad_size(tmp_path, monkeypatch, capsys):
+    import warpvol.io
+
+    np.save(tmp_path / "v.npy", np.zeros((4, 5, 6), np.float32))
+    monkeypatch.setattr(warpvol.io, "load", lambda *a, **k: pytest.fail("loaded before the options were checked"))
+    for command, out in (("render", ["-o", tmp_path / "a.png"]), ("orbit", ["-o", tmp_path / "a.gif"]),
+                         ("view", ["--no-browser"])):
+        if command == "view" and importlib.util.find_spec("trame") is None:
+            continue
+        assert _run(command, tmp_path / "v.npy", *out, "--memory-budget", "1 GiB") == 2
+        err = capsys.readouterr().err
+        assert "--memory-budget streams OME-Zarr stores" in err and "v.npy" in err and "warpvol convert" in err
+        assert _run(command, tmp_path / "v.npy", *out, "--memory-budget", "lots") == 2
+        assert "--memory-budget 'lots' is not a size" in capsys.readouterr().err
+
+
+def test_the_memory_budget_help_says_the_library_default():
+    from warpvol import cli
+    from warpvol.streaming.budget import DEFAULT_BUDGET
+
+    for command in ("render", "orbit", "view"):
+        parser = cli._parser()._subparsers._group_actions[0].choices[command]
+        action = next(a for a in parser._actions if "--memory-budget" in a.option_strings)
+        assert action.default is None and DEFAULT_BUDGET in action.help
+
+
+def test_memory_budget_and_a_cluster_are_refused_together(store, tmp_path, capsys):
+    vol, path = store
+    code = _run("orbit", path, "-o", tmp_path / "a.gif", "--scheduler", "tcp://127.0.0.1:9", "--memory-budget", "1 GiB")
+    assert code == 2
+    assert "--memory-budget streams a store on this machine; --scheduler renders on a Dask cluster" in \
+        capsys.readouterr().err

@@ -23,8 +23,10 @@ from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / lo
     add_loader_arguments,
     add_render_arguments,
     camera_from_args,
+    check_stream_input,
     load_from_args,
     settings_from_args,
+    streamed_from_args,
 )
 from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
 
@@ -106,7 +108,9 @@ def _render(args) -> int:
     from .image import save_png  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
+    check_stream_input(args.input, args)
     volume = load_from_args(args.input or sample_path(), args, progress=True)
+    volume = streamed_from_args(volume, args)  # --memory-budget, --lod-factor on a store: streamed
     scene, extra = label_scene(volume, args)  # --labels, --as-labels, --label-colors
     renderer = Renderer(scene, args.preset, device=args.device, settings=settings, **extra)
     camera = Camera.orbit(volume, **angles)

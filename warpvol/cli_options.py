@@ -4,9 +4,10 @@
 → :func:`load_from_args` → :func:`warpvol.io.load`), the same render options
 (:func:`add_render_arguments` → :func:`settings_from_args` → :class:`~warpvol.RenderSettings`) and
 the same camera options (:func:`add_camera_arguments` → :func:`camera_from_args` →
-:meth:`~warpvol.Camera.orbit`). Every render and camera option defaults to None, "not given": the
-library's own defaults decide (``RenderSettings()``, ``Camera.orbit``), so no default is written
-twice. tests/test_cli_options.py walks every option of every command to where it must land.
+:meth:`~warpvol.Camera.orbit`) and the same streaming options (``--memory-budget``, ``--lod-factor``
+→ :func:`streamed_from_args`: an OME-Zarr store streams when either is given). Every render and
+camera option defaults to None, "not given": the library's own defaults decide
+(``RenderSettings()``, ``Camera.orbit``), so no default is written twice. tests/test_cli_options.py walks every option of every command to where it must land.
 """
 
 from __future__ import annotations
@@ -67,10 +68,20 @@ def load_from_args(path, args, *, progress: bool):
     return load(path, series=args.series, resample=args.resample, progress=progress, **kwargs)
 
 
+def _budget(value: str) -> int:
+    from .streaming.pool import parse_bytes  # noqa: PLC0415
+
+    try:
+        return parse_bytes(value, "--memory-budget")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, size_help: str = "") -> None:
     """The transfer function, the device and every :class:`RenderSettings` option; ``size=False``
     for a command whose frame size is decided elsewhere (the viewer's page)."""
     from .settings import RenderSettings  # noqa: PLC0415
+    from .streaming.budget import DEFAULT_BUDGET  # noqa: PLC0415
 
     d = RenderSettings()
     g = parser.add_argument_group("rendering")
@@ -89,8 +100,13 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, 
                    help="gradient shading (default: on for --blending isosurface only)")
     g.add_argument("--background", default=None, help="background colour, a name or #rrggbb (default black)")
     g.add_argument("--lod-factor", type=float, default=None, metavar="F",
-                   help=f"streamed OME-Zarr only: coarsest level whose voxels are at most F pixel footprints; "
-                        f"0 = full resolution (default {d.lod_factor:g})")
+                   help=f"OME-Zarr stores: draw each sample from the coarsest level whose voxels are at most F "
+                        f"pixel footprints, 0 = full resolution (default {d.lod_factor:g}); given, the store "
+                        "streams even when it fits in memory")
+    g.add_argument("--memory-budget", type=_budget, default=None, metavar="SIZE",
+                   help=f"OME-Zarr stores: stream through a brick pool of SIZE, e.g. '2 GiB' or '512MB', even when "
+                        f"the store fits in memory (default: a store streams only when level 0 does not fit, "
+                        f"through {DEFAULT_BUDGET})")
     g.add_argument("--clip-plane", type=float, nargs=6, action="append", default=None,
                    metavar=("PX", "PY", "PZ", "NX", "NY", "NZ"),
                    help="keep the side of the plane through P (world mm) that the normal N points into; "
@@ -116,6 +132,35 @@ def settings_from_args(args, **fixed):
         else:
             given[name] = value  # a background name or #rrggbb: RenderSettings reads it
     return RenderSettings.from_kwargs(**given, **fixed)
+
+
+def check_stream_input(path, args) -> None:
+    """Refuse ``--memory-budget`` for an input that is not an OME-Zarr store before it is loaded."""
+    from .io import is_zarr_path  # noqa: PLC0415
+
+    if getattr(args, "memory_budget", None) is not None and path is not None and not is_zarr_path(path):
+        raise ValueError(f"--memory-budget streams OME-Zarr stores, and {str(path)!r} is not one: drop the option (it "
+                         "is rendered in memory), or convert it first (warpvol convert INPUT OUT.ome.zarr)")
+
+
+def streamed_from_args(volume, args):
+    """``volume`` to render, as ``--memory-budget`` and ``--lod-factor`` say: an OME-Zarr store
+    (a :class:`~warpvol.MultiscaleVolume`) given either streams, with that budget (else the default
+    one), whether or not it fits in memory; anything else is returned as it is, and refused with
+    ``--memory-budget`` (only a store can stream)."""
+    from .multiscale import MultiscaleVolume  # noqa: PLC0415
+    from .streaming.dispatch import StreamedVolume  # noqa: PLC0415
+
+    budget = getattr(args, "memory_budget", None)
+    if isinstance(volume, (MultiscaleVolume, StreamedVolume)):
+        if budget is None and getattr(args, "lod_factor", None) is None:
+            return volume  # streamed only when level 0 does not fit (the library's rule)
+        ms = volume.multiscale if isinstance(volume, StreamedVolume) else volume
+        return StreamedVolume(ms, memory_budget=budget)
+    if budget is not None:
+        raise ValueError(f"--memory-budget streams OME-Zarr stores, and {volume!r} is not one: drop the option (it "
+                         "is rendered in memory), or convert it first (warpvol convert INPUT OUT.ome.zarr)")
+    return volume
 
 
 def add_camera_arguments(parser: argparse.ArgumentParser, *, elevation_default: float | None = None) -> None:

@@ -73,7 +73,12 @@ def _client(address: str):
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
     from .cli import load_from_args, sample_path  # noqa: PLC0415  (cli imports this module)
-    from .cli_options import camera_from_args, settings_from_args  # noqa: PLC0415
+    from .cli_options import (  # noqa: PLC0415
+        camera_from_args,
+        check_stream_input,
+        settings_from_args,
+        streamed_from_args,
+    )
     from .io import is_zarr_path  # noqa: PLC0415
     from .movie import check_movie, write_orbit  # noqa: PLC0415
     from .transfer import PRESETS  # noqa: PLC0415
@@ -83,6 +88,10 @@ def run(args) -> int:
     angles = camera_from_args(args)
     width, height = settings.width, settings.height
     path = check_movie(args.output, width, height, args.frames, args.fps)
+    check_stream_input(args.input, args)
+    if args.scheduler and (args.memory_budget is not None):
+        raise ValueError("--memory-budget streams a store on this machine; --scheduler renders on a Dask cluster "
+                         "(slabs in memory): give one of them")
     if args.scheduler and args.preset is None and args.input and is_zarr_path(args.input):
         raise ValueError(f"warpvol orbit {args.input} --scheduler needs --preset for a store: the default transfer "
                          "function would read the whole store on this machine first; e.g. --preset ct-bone "
@@ -91,6 +100,8 @@ def run(args) -> int:
     client = _client(args.scheduler) if args.scheduler else None
     try:
         volume = load_from_args(args.input or sample_path(), args, progress=not args.no_progress)
+        if client is None:
+            volume = streamed_from_args(volume, args)  # --memory-budget, --lod-factor on a store: streamed
     except BaseException:
         if client is not None:
             client.close()

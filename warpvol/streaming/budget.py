@@ -15,9 +15,13 @@ def _mib(n: int) -> str:
     return f"{n / (1 << 20):.3g} MiB"
 
 
+#: What :func:`default_budget` gives, in words (the command line's help says it from here).
+DEFAULT_BUDGET = "half the GPU's free memory (a quarter of the available memory on the CPU), at most 4 GiB"
+
+
 def default_budget(device) -> int:
     """Pool bytes when none is given: half the device's free memory (CUDA) or a quarter of the
-    available memory (CPU), at most 4 GiB."""
+    available memory (CPU), at most 4 GiB (:data:`DEFAULT_BUDGET`)."""
     if device.is_cuda:
         free = int(getattr(device, "free_memory", 0) or device.total_memory)
         return min(free // 2, 4 << 30)

@@ -13,7 +13,7 @@ def streamed_or_volume(source, who: str, **geometry):
     """What a viewer shows: a :class:`StreamedVolume` for a multiscale source that :func:`streams`,
     else :func:`~warpvol.as_volume`'s Volume."""
     if not any(v is not None for v in geometry.values()) and streams(source, None):
-        return StreamedVolume(as_multiscale(source))
+        return source if isinstance(source, StreamedVolume) else StreamedVolume(as_multiscale(source))
     from ..inputs import as_volume  # noqa: PLC0415
 
     return as_volume(source, who, **geometry)
@@ -30,10 +30,14 @@ class StreamedVolume:
     """A :class:`~warpvol.MultiscaleVolume` standing in for a :class:`~warpvol.Volume` where only a
     sample of the values is read (transfer-function defaults, the viewer's histogram): ``data`` is
     the coarsest level, ``value_range`` level 0's from the stored brick ranges (the coarsest level's
-    otherwise); everything else is the MultiscaleVolume's (level 0's geometry)."""
+    otherwise); everything else is the MultiscaleVolume's (level 0's geometry).
 
-    def __init__(self, ms: MultiscaleVolume):
+    ``memory_budget``: the pool a renderer made from it uses when given none itself (None: the
+    default budget); how a command line's ``--memory-budget`` reaches the viewer's renderer."""
+
+    def __init__(self, ms: MultiscaleVolume, memory_budget=None):
         self.multiscale = ms
+        self.memory_budget = memory_budget
         coarse = ms.to_volume(len(ms.levels) - 1)
         self.data = coarse.data
         self.value_range = coarse.value_range

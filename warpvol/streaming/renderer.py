@@ -75,6 +75,8 @@ class StreamingRenderer(Renderer):
         from .dispatch import as_multiscale  # noqa: PLC0415
 
         ms = as_multiscale(volume)
+        if memory_budget is None and isinstance(volume, StreamedVolume):
+            memory_budget = volume.memory_budget  # e.g. --memory-budget for the viewer
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
         if settings is None and "interpolation" not in defaults:

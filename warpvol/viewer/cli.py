@@ -99,18 +99,25 @@ def run(args) -> int:
     from .access import Access  # noqa: PLC0415
 
     from ..camera import Camera  # noqa: PLC0415
-    from ..cli_options import camera_from_args, settings_from_args  # noqa: PLC0415
+    from ..cli_options import (  # noqa: PLC0415
+        camera_from_args,
+        check_stream_input,
+        settings_from_args,
+        streamed_from_args,
+    )
 
     try:  # access options, address, settings and angles are checked before the scan is read
         Access(allow_origins=tuple(args.allow_origin), allow_open=args.allow_open)
         check_max_size(args.max_size)
         check_listen(args.host, args.port)
+        check_stream_input(args.input, args)
     except ValueError as exc:
         print(f"warpvol: error: {exc}", file=sys.stderr)
         return 2
     settings = settings_from_args(args)
     angles = camera_from_args(args)
     volume = load_from_args(args.input or sample_path(), args, progress=True)
+    volume = streamed_from_args(volume, args)  # --memory-budget, --lod-factor on a store: streamed
     scene, extra = label_scene(volume, args)  # --labels, --as-labels, --label-colors
     viewer = Viewer(scene, args.preset, device=args.device, max_size=args.max_size,
                     still_format="png" if args.lossless else "jpeg", allow_open=args.allow_open,
