@@ -196,9 +196,7 @@ def test_bad_budget_and_sources(vol, stores):
     with pytest.raises(TypeError, match="MultiscaleVolume"):
         wv.Renderer(vol, TF, device="cpu", memory_budget="1 GiB")
     r = StreamingRenderer(ms, TF, device="cpu", memory_budget="64 MiB")
-    with pytest.raises(ValueError, match="streamed volumes do not take clip_planes, crop_box yet"):
-        r.render_device(wv.Camera.orbit(vol), width=8, height=8, clip_planes=[((0, 0, 0), (1, 0, 0))],
-                        crop_box=(0, 5, 0, 5, 0, 5))
+    # (clip planes and crop boxes stream since issue #30 item 5: tests/test_streaming_scene.py)
 
 def test_texture_settings_sample_the_pool_exactly(vol, stores):
     """There is no texture pool: interpolation="texture" (the CLI's default) streams exactly."""

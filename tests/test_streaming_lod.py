@@ -112,12 +112,15 @@ def test_each_frame_reports_the_bricks_it_is_the_first_to_draw_with(blob_store):
     cam = wv.Camera.orbit(vol, **BASE)
     f1 = r.render_device(cam)  # the coarsest level, read before the first launch
     coarsest = r.multiscale.levels[-1].nbricks
-    assert f1.stats.bricks_read == coarsest and f1.stats.bytes_read == r.loader.bytes_read > 0
+    ms, k = r.multiscale, len(r.multiscale) - 1
+    top = sum(ms.read_brick(k, b, apron=2, pad=True).nbytes for b in np.ndindex(ms.levels[k].grid_shape))
+    assert f1.stats.bricks_read == coarsest and f1.stats.bytes_read == top > 0
     assert r.refining
     r.wait_for_bricks()
+    bricks, nbytes = len(r.loader.log), r.loader.bytes_read  # (frame 2's own requests are read after it)
     f2 = r.render_device(cam)
-    assert f2.stats.bricks_read == len(r.loader.log) - coarsest > 0
-    assert f1.stats.bytes_read + f2.stats.bytes_read == r.loader.bytes_read
+    assert f2.stats.bricks_read == bricks - coarsest > 0
+    assert f1.stats.bytes_read + f2.stats.bytes_read == nbytes
     assert f2.bytes_read == f2.stats.bytes_read
     # in core, nothing is read for a frame
     inc = wv.Renderer(vol, TF, device="cpu", width=8, height=8).render_device(cam, stats=True).stats

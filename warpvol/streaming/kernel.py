@@ -17,7 +17,10 @@ in for every sample; never loaded).
 
 The kernel is the in-core skeleton (:func:`warpvol.march.kernel.march_kernel`) with a ``Parts``
 whose ``sampler`` walks the pool a brick run at a time (:func:`stream_sampler`); a non-streamed
-scene has no sampler, so its kernel has none of this code.
+scene has no sampler, so its kernel has none of this code. Clip planes and the crop box come with
+the skeleton's ray set-up (:func:`warpvol.march.clip.clipped_setup`: the ray's interval is cut
+before the march, the lattice unchanged), so a clipped streamed frame samples the in-core clipped
+frame's positions; meshes and slabs are refused.
 """
 
 # No ``from __future__ import annotations``: Warp reads the closures' annotations.
@@ -357,8 +360,8 @@ def _make_kernel(cfg, wdtype):
     if cfg.interpolation != "exact" or cfg.batched:
         raise ValueError("the streamed kernel samples its brick pool by exact trilinear interpolation, one camera "
                          "per launch")
-    scene = [name for name in ("clip_planes", "crop_box", "meshes", "slab") if getattr(cfg, name)]
-    if scene:  # the skeleton would build them in, and the pool sampler has no part or clipping support
+    scene = [name for name in ("meshes", "slab") if getattr(cfg, name)]
+    if scene:  # the skeleton would build them in, and the pool sampler has no part or mesh support
         raise ValueError(f"the streamed kernel takes no {', '.join(scene)}; render an in-memory level for those")
     SV = stream_struct(wdtype)
     lookup, value, gradient, resolve_run, slot_trilinear = stream_funcs(SV)

@@ -152,6 +152,36 @@ class PageTable:
             return np.zeros(0, dtype=np.int64)
         return np.setdiff1d(np.concatenate(out), entries)
 
+    def cut_away(self, entries: np.ndarray, planes=(), box=None) -> np.ndarray:
+        """bool per entry: the brick, with the voxel a sample next to it reads, lies wholly on the cut
+        side of one clip plane or outside one face of the crop box (conservative: a brick that may
+        be sampled is never cut away)."""
+        entries = np.asarray(entries, dtype=np.int64)
+        out = np.zeros(entries.size, dtype=bool)
+        if not entries.size or (not planes and box is None):
+            return out
+        lvl = self.level_of[entries]
+        c8 = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(-1, 3)
+        for k in np.unique(lvl):
+            sel = np.flatnonzero(lvl == k)
+            lev = self.levels[k]
+            g, ch = np.asarray(lev.grid_shape), np.asarray(lev.chunk_shape)
+            r = entries[sel] - self.offsets[k]
+            b = np.stack([r // (g[1] * g[2]), (r // g[2]) % g[1], r % g[2]], -1)  # (n, 3) z, y, x
+            lo, hi = b * ch - 1.0, np.minimum((b + 1) * ch, np.asarray(lev.shape)) * 1.0
+            corners = np.where(c8[None] == 0, lo[:, None], hi[:, None])[..., ::-1]  # (n, 8, 3) x, y, z
+            m = np.asarray(lev.index_to_world, dtype=np.float64)
+            world = corners @ m[:3, :3].T + m[:3, 3]
+            cut = np.zeros(sel.size, dtype=bool)
+            for plane in planes:  # kept where dot(n, x - p) >= 0
+                cut |= ((world - np.asarray(plane.point)) @ np.asarray(plane.normal)).max(axis=1) < 0
+            if box is not None:
+                local = (world - np.asarray(box.center)) @ np.asarray(box.axes).T  # (n, 8, 3) box frame
+                h = np.asarray(box.half_size)
+                cut |= np.any(local.min(axis=1) > h, axis=1) | np.any(local.max(axis=1) < -h, axis=1)
+            out[sel] = cut
+        return out
+
     # -- emptiness under a transfer function ----------------------------------------------------
     def set_emptiness(self, tf, rule, isovalue=None, window=None) -> bool:
         """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed.

@@ -112,6 +112,7 @@ class StreamingRenderer(Renderer):
         self.loader = BrickLoader(ms, self.table, workers)
         self.request_log: list[int] = []
         self._reads = [0, 0]  # bricks and bytes arrived since the last frame was launched
+        self._clip = ((), None)  # the last frame's clip planes and crop box (the halo keeps inside them)
         #: Bricks and bytes the last :meth:`render` read from the store (all its frames).
         self.bricks_read = self.bytes_read = 0
         self._frame_no = 0
@@ -240,6 +241,7 @@ class StreamingRenderer(Renderer):
             free = int(np.count_nonzero(self.pool.owner < 0)) - self.loader.pending - len(take)
             if free > 0:
                 halo = missing(t.neighbours(direct))
+                halo = halo[~t.cut_away(halo, *self._clip)]  # what the clip planes / crop box cut away is never read
                 take += halo[:free].tolist()
         self.request_log.extend(take)
         self.loader.request(take)
@@ -299,11 +301,9 @@ class StreamingRenderer(Renderer):
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
-        scene = [name for name, on in (("clip_planes", cfg.clip_planes), ("crop_box", cfg.crop_box),
-                                       ("meshes", cfg.meshes)) if on]
-        if scene:  # the streamed kernel (streaming/kernel.py) has no clipping or mesh code yet
-            raise ValueError(f"streamed volumes do not take {', '.join(scene)} yet; render a level that fits "
-                             "in memory (ms.to_volume(level)) with a Renderer for those")
+        if cfg.meshes:  # clip planes and the crop box cut the rays as in core; meshes are not built in
+            raise ValueError("streamed volumes do not take meshes yet; render a level that fits in memory "
+                             "(ms.to_volume(level)) with a Renderer for those")
         if cfg.interpolation != "exact":
             # No texture pool yet: the pool is sampled by exact trilinear interpolation (never
             # worse than the texture path, which filters with 8-bit weights on CUDA).
@@ -333,7 +333,9 @@ class StreamingRenderer(Renderer):
             maps = self._skip_struct(s, cfg.skip)
             sv = self._stream_arg(cam, s)
             sv.coarse = coarse
-            rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
+            self._clip = s.clipping
+            # the in-core rays: the same clip planes and crop box cut the same interval (march/clip.py)
+            rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=s.clipping)
             wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=launch_dim(shape),
                       inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
