@@ -72,15 +72,21 @@ def test_a_small_camera_move_reads_nothing(blob_store, move):
     fresh.close()
 
 
-def test_an_orbit_over_a_store_that_fits_reads_nothing_the_second_time(blob_store):
+def test_an_orbit_over_a_store_that_fits_settles(blob_store):
+    """A 12-camera orbit over a store that fits the pool: after the first camera (whose halo fills
+    the free slots around what it wants) the cameras read at most a tenth of what it read and
+    converge in one frame (ad0571d: six of them read again and took two frames); the second time
+    round nothing is read at all."""
     vol, path = blob_store
     r = _renderer(path)
     cams = [wv.Camera.orbit(vol, azimuth=a, elevation=20.0) for a in np.linspace(0.0, 360.0, 12, endpoint=False)]
-    first = []
+    first, frames = [], []
     for cam in cams:
         r.render(cam)
         first.append(r.bytes_read)
+        frames.append(r.frames_to_converge)
     assert sum(first) == r.loader.bytes_read > 0  # what the frames report is what the loader read
+    assert sum(first[1:]) <= first[0] / 10 and max(frames[1:]) == 1, (first, frames)
     read = [r.table.index(k, b) for k, b in r.loader.log]
     assert len(read) == len(set(read))  # no brick read twice
     for cam in cams:
