@@ -169,3 +169,27 @@ def test_a_resident_coarser_level_stands_in_inside_the_band_only(tmp_path, z, ke
     assert hit.any() and np.array_equal(got[hit], want[hit])
     assert (len(r.loader.log) == read) is kept and r.coarse_pixels == 0
     r.close()
+
+
+def test_an_interactive_frame_hands_over_at_most_its_brick_budget(blob_store):
+    """``render_device(..., max_bricks=N)``: a moving frame draws what is resident and asks for at
+    most N bricks (no halo); the budget is not a memory shortfall (no level bias, no warning) and
+    ``refining`` stays True until a frame without it has asked for the rest."""
+    vol, path = blob_store
+    cam = wv.Camera.orbit(vol, **BASE)
+    r = _renderer(path)
+    r.render_device(cam, max_bricks=3)  # (the coarsest level is read before it, whatever the budget)
+    for _ in range(3):
+        assert r.refining
+        r.wait_for_bricks()
+        n = len(r.request_log)
+        r.render_device(cam, max_bricks=3)
+        assert len(r.request_log) - n <= 3
+    assert r.bias == 0 and r.unserved == 0 and r.refining
+    got = r.render(cam)  # at rest: converged, the same frame as a fresh renderer's
+    want = _renderer(path).render(cam)
+    assert r.coarse_pixels == 0 and np.array_equal(got, want)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="max_bricks must be a whole number"):
+            r.render_device(cam, max_bricks=bad)
+    r.close()

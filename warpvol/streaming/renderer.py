@@ -122,6 +122,7 @@ class StreamingRenderer(Renderer):
         self.bias = 0
         self._last_camera = None
         self.unserved = 0
+        self._deferred = 0  # bricks the last frame wanted and left for a later one (max_bricks)
         self._wanted = 0  # most bricks the view wanted at once (bias 0) since the camera last moved
         self.frames_to_converge = None
         self.coarse_pixels = None
@@ -202,9 +203,10 @@ class StreamingRenderer(Renderer):
         t.dirty = True
         return len(arrived) - take
 
-    def _schedule(self, requested: np.ndarray) -> int:
+    def _schedule(self, requested: np.ndarray, limit: int | None = None) -> int:
         """Hand the loader the requested bricks and their missing ancestors (coarsest first), as many
-        as slots not used by the last frame can take; returns how many were handed over."""
+        as slots not used by the last frame can take and at most ``limit`` (the rest are asked for
+        again by a later frame); returns how many were handed over."""
         t = self.table
         inflight = self.loader.in_flight_entries()
 
@@ -213,7 +215,7 @@ class StreamingRenderer(Renderer):
             return e[~np.isin(e, inflight)] if inflight.size else e
 
         direct = missing(np.unique(requested.astype(np.int64)))
-        self.unserved = 0
+        self.unserved = self._deferred = 0
         if not direct.size:
             return 0
         capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
@@ -234,8 +236,10 @@ class StreamingRenderer(Renderer):
             logger.debug("stream: %d bricks wanted, %d slots free: level bias now %d", direct.size, capacity,
                          self.bias)
         take = order[:capacity]
-        self.unserved = len(order) - len(take)
-        if self.bias == 0 and not self.unserved:
+        self.unserved = len(order) - len(take)  # for want of slots (what shortfall() reports)
+        if limit is not None and len(take) > limit:  # for want of frame time: not a budget shortfall
+            self._deferred, take = len(take) - limit, take[:limit]
+        elif self.bias == 0 and not self.unserved:
             # The halo: the wanted bricks' non-empty neighbours, into free slots only (never evicting):
             # a camera moved by less than a brick crosses no brick outside it, so it reads nothing.
             free = int(np.count_nonzero(self.pool.owner < 0)) - self.loader.pending - len(take)
@@ -293,9 +297,14 @@ class StreamingRenderer(Renderer):
         return sv
 
     def render_device(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
-                      out: wp.array | None = None, **kwargs) -> StreamFrame:
+                      out: wp.array | None = None, max_bricks: int | None = None, **kwargs) -> StreamFrame:
         """One frame from the bricks resident now (progressive: no waiting for reads); see
-        :meth:`Renderer.render_device`. The bricks it asked for are being read when it returns."""
+        :meth:`Renderer.render_device`. The bricks it asked for are being read when it returns:
+        at most ``max_bricks`` of them (an interactive frame's budget: draw what is resident, and
+        refine at rest with a frame without it; :attr:`refining` stays True for those deferred)."""
+        if max_bricks is not None and (isinstance(max_bricks, bool) or not isinstance(max_bricks, (int, np.integer))
+                                       or max_bricks < 0):
+            raise ValueError(f"max_bricks must be a whole number of bricks >= 0 (or None: no limit), got {max_bricks!r}")
         s = self.frame_settings(settings, **kwargs)
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
@@ -339,7 +348,7 @@ class StreamingRenderer(Renderer):
             wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=launch_dim(shape),
                       inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
-            self._scheduled = self._schedule(self.table.take_requests())
+            self._scheduled = self._schedule(self.table.take_requests(), max_bricks)
         return StreamFrame(out, s, stats, depth, coarse, bytes_read=nbytes, bricks_read=nbricks)
 
     def _relax_bias(self) -> None:
@@ -361,7 +370,7 @@ class StreamingRenderer(Renderer):
     @property
     def refining(self) -> bool:
         """True while bricks the last frame asked for are still being read (another frame will be sharper)."""
-        return self._scheduled > 0 or self.loader.pending > 0
+        return self._scheduled > 0 or self._deferred > 0 or self.loader.pending > 0
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
                max_frames: int = 16, strict: bool = False, **kwargs) -> np.ndarray:
