@@ -2,12 +2,13 @@
 
 ``warpvol render``, ``orbit`` and ``view`` take the same loader options (:func:`add_loader_arguments`
 → :func:`load_from_args` → :func:`warpvol.io.load`), the same render options
-(:func:`add_render_arguments` → :func:`settings_from_args` → :class:`~warpvol.RenderSettings`) and
+(:func:`add_render_arguments` → :func:`settings_from_args` → :class:`~warpvol.RenderSettings`),
 the same camera options (:func:`add_camera_arguments` → :func:`camera_from_args` →
 :meth:`~warpvol.Camera.orbit`) and the same streaming options (``--memory-budget``, ``--lod-factor``
 → :func:`streamed_from_args`: an OME-Zarr store streams when either is given). Every render and
 camera option defaults to None, "not given": the library's own defaults decide
-(``RenderSettings()``, ``Camera.orbit``), so no default is written twice. tests/test_cli_options.py walks every option of every command to where it must land.
+(``RenderSettings()``, ``Camera.orbit``), so no default is written twice.
+tests/test_cli_options.py walks every option of every command to where it must land.
 """
 
 from __future__ import annotations

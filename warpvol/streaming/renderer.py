@@ -304,7 +304,8 @@ class StreamingRenderer(Renderer):
         refine at rest with a frame without it; :attr:`refining` stays True for those deferred)."""
         if max_bricks is not None and (isinstance(max_bricks, bool) or not isinstance(max_bricks, (int, np.integer))
                                        or max_bricks < 0):
-            raise ValueError(f"max_bricks must be a whole number of bricks >= 0 (or None: no limit), got {max_bricks!r}")
+            raise ValueError(f"max_bricks must be a whole number of bricks >= 0 (or None: no limit), got "
+                             f"{max_bricks!r}")
         s = self.frame_settings(settings, **kwargs)
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
