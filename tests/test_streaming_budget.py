@@ -246,3 +246,12 @@ def test_memory_budget_and_a_cluster_are_refused_together(store, tmp_path, capsy
     assert code == 2
     assert "--memory-budget streams a store on this machine; --scheduler renders on a Dask cluster" in \
         capsys.readouterr().err
+
+
+def test_a_streamed_store_refuses_a_label_map_by_name(store, tmp_path, capsys):
+    vol, path = store
+    np.save(tmp_path / "labels.npy", np.zeros(vol.data.shape, np.uint8))
+    code = _run("render", path, "-o", tmp_path / "a.png", "--size", "16", "16", "--device", "cpu", "--lod-factor", "1",
+                "--labels", tmp_path / "labels.npy")
+    assert code == 2
+    assert "--labels cannot be drawn over a streamed store yet" in capsys.readouterr().err

@@ -156,6 +156,11 @@ def streamed_from_args(volume, args):
     if isinstance(volume, (MultiscaleVolume, StreamedVolume)):
         if budget is None and getattr(args, "lod_factor", None) is None:
             return volume  # streamed only when level 0 does not fit (the library's rule)
+        given = [f for f, on in (("--labels", getattr(args, "labels", None)),
+                                 ("--as-labels", getattr(args, "as_labels", False))) if on]
+        if given:
+            raise ValueError(f"{' and '.join(given)} cannot be drawn over a streamed store yet (label maps are not "
+                             "streamed): drop --memory-budget and --lod-factor to render the store in memory")
         ms = volume.multiscale if isinstance(volume, StreamedVolume) else volume
         return StreamedVolume(ms, memory_budget=budget)
     if budget is not None:
