@@ -4,8 +4,10 @@ Per frame (:meth:`StreamingRenderer.render_device`): bricks the prefetch thread 
 copied into the pool (evicting the least recently used ones the last frame did not touch), the
 page tables go to the device, the streamed kernel marches, and the bricks its rays asked for
 (plus their missing ancestors, coarsest first) go to the prefetch thread, as many as the pool can
-take without evicting a brick the frame used. :meth:`~StreamingRenderer.render` repeats frames
-until one asks for nothing the pool can take: *converged*.
+take without evicting a brick the frame used, and, into free slots only, their non-empty
+neighbours (the halo: a camera moved by less than a brick then reads nothing).
+:meth:`~StreamingRenderer.render` repeats frames until one asks for nothing the pool can take:
+*converged*. Every frame says what was read for it (``frame.stats.bytes_read``).
 """
 
 from __future__ import annotations
@@ -13,13 +15,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from ..camera import Camera
-from ..frame import Frame, FrameStats, pixel_type
+from ..frame import pixel_type
 from ..log import logger
 from ..march.kernel import launch_dim
 from ..march.params import VolumeGeometry, ray_params
@@ -31,46 +32,12 @@ from ..skipmaps.occupancy import occupied_box
 from ..transfer import LUT_SIZE, check_float32_domain
 from .budget import StreamBudgetError, default_budget, shortfall_text
 from .dispatch import StreamedVolume
+from .frames import StreamFrame, StreamStats  # noqa: F401  (warpvol.streaming.renderer.StreamStats: the older place)
 from .kernel import get_stream_kernel, stream_struct
 from .lod import camera_footprint
 from .loader import BrickLoader
 from .pagetable import PageTable
 from .pool import BrickPool, parse_bytes
-
-
-@dataclass
-class StreamStats(FrameStats):
-    """:class:`~warpvol.FrameStats` of a streamed frame, plus ``coarse``: (H, W) int32 samples per
-    ray drawn from a coarser level than wanted (the wanted brick was not resident)."""
-
-    coarse: np.ndarray = None
-
-    @property
-    def coarse_pixels(self) -> int:
-        """Pixels that used coarser data than wanted somewhere along their ray."""
-        return int(np.count_nonzero(self.coarse))
-
-
-@dataclass
-class StreamFrame(Frame):
-    """A :class:`~warpvol.Frame` of a streamed volume; ``coarse_array`` (H, W) int32 as :class:`StreamStats`."""
-
-    coarse_array: wp.array | None = None
-
-    @property
-    def coarse_pixels(self) -> int:
-        """Pixels that used coarser data than wanted (0 once every wanted brick is resident)."""
-        return int(np.count_nonzero(self.coarse_array.numpy()))
-
-    @property
-    def stats(self) -> StreamStats:
-        """The per-ray counts (``stats=True``) and the coarse-sample counts (always)."""
-        coarse = self.coarse_array.numpy().copy()
-        if self.stats_array is None:
-            empty = np.zeros_like(coarse)
-            return StreamStats(samples=empty, lookups=empty, steps=empty, coarse=coarse)
-        s = self.stats_array.numpy().copy()
-        return StreamStats(samples=s[..., 0], lookups=s[..., 1], steps=s[..., 2], coarse=coarse)
 
 
 class StreamingRenderer(Renderer):
@@ -97,6 +64,10 @@ class StreamingRenderer(Renderer):
         request_log: Every page-table entry handed to the loader, in order.
         frames_to_converge: Frames the last :meth:`render` took.
         coarse_pixels: Pixels of the last :meth:`render` that used coarser data than wanted.
+        bricks_read, bytes_read: What the last :meth:`render` read from the store (all its frames;
+            a frame's own are ``frame.stats.bytes_read``). 0 once the view's bricks are resident: a
+            camera moved by less than a brick (the level hysteresis of :mod:`.lod`, the halo of
+            neighbours read into free slots) or a tf edit that only empties bricks reads nothing.
     """
 
     def __init__(self, volume, tf=None, *, device=None, settings: RenderSettings | None = None,
@@ -104,6 +75,8 @@ class StreamingRenderer(Renderer):
         from .dispatch import as_multiscale  # noqa: PLC0415
 
         ms = as_multiscale(volume)
+        if memory_budget is None and isinstance(volume, StreamedVolume):
+            memory_budget = volume.memory_budget  # e.g. --memory-budget for the viewer
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
         if settings is None and "interpolation" not in defaults:
@@ -138,6 +111,10 @@ class StreamingRenderer(Renderer):
         self.memory_budget = budget
         self.loader = BrickLoader(ms, self.table, workers)
         self.request_log: list[int] = []
+        self._reads = [0, 0]  # bricks and bytes arrived since the last frame was launched
+        self._clip = ((), None)  # the last frame's clip planes and crop box (the halo keeps inside them)
+        #: Bricks and bytes the last :meth:`render` read from the store (all its frames).
+        self.bricks_read = self.bytes_read = 0
         self._frame_no = 0
         self._scheduled = 0
         #: Levels coarser than wanted every sample starts from: raised when the view wants more
@@ -145,6 +122,7 @@ class StreamingRenderer(Renderer):
         self.bias = 0
         self._last_camera = None
         self.unserved = 0
+        self._deferred = 0  # bricks the last frame wanted and left for a later one (max_bricks)
         self._wanted = 0  # most bricks the view wanted at once (bias 0) since the camera last moved
         self.frames_to_converge = None
         self.coarse_pixels = None
@@ -206,6 +184,8 @@ class StreamingRenderer(Renderer):
         """Put arrived bricks into slots; returns how many were dropped for want of a slot."""
         if not arrived:
             return 0
+        self._reads[0] += len(arrived)  # read from the store for the next frame (dropped ones too)
+        self._reads[1] += sum(int(d.nbytes) for _, d in arrived)
         t, pool = self.table, self.pool
         slots = pool.evictable(self._frame_no)
         arrived = [(e, d) for e, d in arrived if t.slot_of[e] < 0]
@@ -223,9 +203,10 @@ class StreamingRenderer(Renderer):
         t.dirty = True
         return len(arrived) - take
 
-    def _schedule(self, requested: np.ndarray) -> int:
+    def _schedule(self, requested: np.ndarray, limit: int | None = None) -> int:
         """Hand the loader the requested bricks and their missing ancestors (coarsest first), as many
-        as slots not used by the last frame can take; returns how many were handed over."""
+        as slots not used by the last frame can take and at most ``limit`` (the rest are asked for
+        again by a later frame); returns how many were handed over."""
         t = self.table
         inflight = self.loader.in_flight_entries()
 
@@ -234,7 +215,7 @@ class StreamingRenderer(Renderer):
             return e[~np.isin(e, inflight)] if inflight.size else e
 
         direct = missing(np.unique(requested.astype(np.int64)))
-        self.unserved = 0
+        self.unserved = self._deferred = 0
         if not direct.size:
             return 0
         capacity = max(len(self.pool.evictable(self._frame_no)) - self.loader.pending, 0)
@@ -255,9 +236,19 @@ class StreamingRenderer(Renderer):
             logger.debug("stream: %d bricks wanted, %d slots free: level bias now %d", direct.size, capacity,
                          self.bias)
         take = order[:capacity]
+        self.unserved = len(order) - len(take)  # for want of slots (what shortfall() reports)
+        if limit is not None and len(take) > limit:  # for want of frame time: not a budget shortfall
+            self._deferred, take = len(take) - limit, take[:limit]
+        elif self.bias == 0 and not self.unserved:
+            # The halo: the wanted bricks' non-empty neighbours, into free slots only (never evicting):
+            # a camera moved by less than a brick crosses no brick outside it, so it reads nothing.
+            free = int(np.count_nonzero(self.pool.owner < 0)) - self.loader.pending - len(take)
+            if free > 0:
+                halo = missing(t.neighbours(direct))
+                halo = halo[~t.cut_away(halo, *self._clip)]  # what the clip planes / crop box cut away is never read
+                take += halo[:free].tolist()
         self.request_log.extend(take)
         self.loader.request(take)
-        self.unserved = len(order) - len(take)
         return len(take)
 
     # -- frames -------------------------------------------------------------------------------
@@ -306,19 +297,23 @@ class StreamingRenderer(Renderer):
         return sv
 
     def render_device(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
-                      out: wp.array | None = None, **kwargs) -> StreamFrame:
+                      out: wp.array | None = None, max_bricks: int | None = None, **kwargs) -> StreamFrame:
         """One frame from the bricks resident now (progressive: no waiting for reads); see
-        :meth:`Renderer.render_device`. The bricks it asked for are being read when it returns."""
+        :meth:`Renderer.render_device`. The bricks it asked for are being read when it returns:
+        at most ``max_bricks`` of them (an interactive frame's budget: draw what is resident, and
+        refine at rest with a frame without it; :attr:`refining` stays True for those deferred)."""
+        if max_bricks is not None and (isinstance(max_bricks, bool) or not isinstance(max_bricks, (int, np.integer))
+                                       or max_bricks < 0):
+            raise ValueError(f"max_bricks must be a whole number of bricks >= 0 (or None: no limit), got "
+                             f"{max_bricks!r}")
         s = self.frame_settings(settings, **kwargs)
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = s.config()
-        scene = [name for name, on in (("clip_planes", cfg.clip_planes), ("crop_box", cfg.crop_box),
-                                       ("meshes", cfg.meshes)) if on]
-        if scene:  # the streamed kernel (streaming/kernel.py) has no clipping or mesh code yet
-            raise ValueError(f"streamed volumes do not take {', '.join(scene)} yet; render a level that fits "
-                             "in memory (ms.to_volume(level)) with a Renderer for those")
+        if cfg.meshes:  # clip planes and the crop box cut the rays as in core; meshes are not built in
+            raise ValueError("streamed volumes do not take meshes yet; render a level that fits in memory "
+                             "(ms.to_volume(level)) with a Renderer for those")
         if cfg.interpolation != "exact":
             # No texture pool yet: the pool is sampled by exact trilinear interpolation (never
             # worse than the texture path, which filters with 8-bit weights on CUDA).
@@ -342,17 +337,20 @@ class StreamingRenderer(Renderer):
                 self._wanted = 0
             self._place(self.loader.collect(wait=False))
             self.table.upload()
+            (nbricks, nbytes), self._reads = self._reads, [0, 0]
             self._frame_no += 1
             pp = self._property(s, step)
             maps = self._skip_struct(s, cfg.skip)
             sv = self._stream_arg(cam, s)
             sv.coarse = coarse
-            rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples)
+            self._clip = s.clipping
+            # the in-core rays: the same clip planes and crop box cut the same interval (march/clip.py)
+            rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=s.clipping)
             wp.launch(get_stream_kernel(cfg, self.pool.wdtype), dim=launch_dim(shape),
                       inputs=[sv, rp, pp, maps, self._lut, out, stats, depth], device=self.device)
             self.pool.refresh_use()  # waits for the frame: its requests and slot use are read now
-            self._scheduled = self._schedule(self.table.take_requests())
-        return StreamFrame(out, s, stats, depth, coarse)
+            self._scheduled = self._schedule(self.table.take_requests(), max_bricks)
+        return StreamFrame(out, s, stats, depth, coarse, bytes_read=nbytes, bricks_read=nbricks)
 
     def _relax_bias(self) -> None:
         # After a camera move, one level finer when 8x the bricks the last frame used would fit in
@@ -373,7 +371,7 @@ class StreamingRenderer(Renderer):
     @property
     def refining(self) -> bool:
         """True while bricks the last frame asked for are still being read (another frame will be sharper)."""
-        return self._scheduled > 0 or self.loader.pending > 0
+        return self._scheduled > 0 or self._deferred > 0 or self.loader.pending > 0
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, *,
                max_frames: int = 16, strict: bool = False, **kwargs) -> np.ndarray:
@@ -385,13 +383,16 @@ class StreamingRenderer(Renderer):
         warning says so and which ``memory_budget`` would hold them; ``strict=True`` raises
         :class:`StreamBudgetError` instead.
         """
+        nbricks = nbytes = 0
         for i in range(max_frames):
             frame = self.render_device(camera, settings, **kwargs)
+            nbricks, nbytes = nbricks + frame.bricks_read, nbytes + frame.bytes_read
             if not self.refining:
                 break
             self.wait_for_bricks()
         self.frames_to_converge = i + 1
-        st = frame.stats
+        self.bricks_read, self.bytes_read = nbricks, nbytes
+        st = dataclasses.replace(frame.stats, bricks_read=nbricks, bytes_read=nbytes)
         self.coarse_pixels = st.coarse_pixels
         with self._lock:
             self.stats = st if frame.stats_array is not None else None
