@@ -6,16 +6,14 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warpvol.march.skipping import block_index, block_of, jump_steps, occupied_range, reciprocal_step
+from warpvol.march.skipping import block_of, jump_steps, occupied_range, reciprocal_step
 from warpvol.skipmaps.occupancy import occupied_box, occupied_box_reference
 
 
 @wp.kernel(enable_backward=False)
-def _blocks(p: wp.array(dtype=wp.vec3), bsize: int, inv: float, nb: wp.vec3i, fast: wp.array(dtype=wp.vec3i),
-            slow: wp.array(dtype=wp.vec3i)):
+def _blocks(p: wp.array(dtype=wp.vec3), bsize: int, inv: float, nb: wp.vec3i, fast: wp.array(dtype=wp.vec3i)):
     i = wp.tid()
     fast[i] = block_of(p[i], bsize, inv, nb)
-    slow[i] = block_index(p[i], bsize, nb)
 
 
 @wp.kernel(enable_backward=False)
@@ -33,7 +31,7 @@ def _ranges(p0: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3), n: int, box
 
 
 @pytest.mark.parametrize("B", [2, 3, 4, 5, 6, 7, 8, 16])
-def test_block_of_is_the_division_everywhere(device, B):
+def test_block_of_is_floor_of_the_division_everywhere(device, B):
     rng = np.random.default_rng(B)
     nb = (9, 7, 5)
     faces = np.arange(0, 10 * B + 1, B, dtype=np.float32)
@@ -44,10 +42,8 @@ def test_block_of_is_the_division_everywhere(device, B):
     inv = float(np.float32(1) / np.float32(B))
     pa = wp.array(p, dtype=wp.vec3, device=device)
     fast = wp.empty(len(p), dtype=wp.vec3i, device=device)
-    slow = wp.empty(len(p), dtype=wp.vec3i, device=device)
-    wp.launch(_blocks, dim=len(p), inputs=[pa, B, inv, wp.vec3i(*nb), fast, slow], device=device)
+    wp.launch(_blocks, dim=len(p), inputs=[pa, B, inv, wp.vec3i(*nb), fast], device=device)
     exact = np.clip(np.floor(p.astype(np.float64) / B), 0, np.array(nb) - 1).astype(int)
-    np.testing.assert_array_equal(fast.numpy(), slow.numpy())
     np.testing.assert_array_equal(fast.numpy(), exact)
 
 

@@ -23,7 +23,7 @@ import warp as wp
 
 from ..march.rays import slab
 from ..march.sampling import trilinear, trilinear_cell
-from ..march.skipping import BlockMaps, block_exit_steps, block_index, cube_steps, occupied_range, reciprocal_step
+from ..march.skipping import BlockMaps, block_of, exit_steps, jump_steps, occupied_range, reciprocal_step
 
 
 @wp.struct
@@ -172,7 +172,8 @@ def _make_forward(skipping, transmission):
         dp = views[k]
         p0, dstep, n, c0, cstep = drr_ray(r, c, dp)
         # Only the samples in the box of the blocks where mu is not 0: the others add exactly 0.
-        span = occupied_range(p0, dstep, reciprocal_step(dstep), n, maps.occ_box, maps.block_size, maps.nblocks)
+        inv = reciprocal_step(dstep)
+        span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
         acc = float(0.0)
         i = span[0]
         n = span[1]
@@ -181,12 +182,12 @@ def _make_forward(skipping, transmission):
             p = p0 + dstep * float(i)
             if wp.static(skipping):
                 if i >= next_lookup:
-                    blk = block_index(p, maps.block_size, maps.nblocks)
+                    blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
                     dist = int(maps.map[blk[2], blk[1], blk[0]])
                     if dist != 0:
-                        i = i + cube_steps(p, dstep, blk, dist, maps.block_size)
+                        i = i + jump_steps(p, inv, blk, dist, maps.block_size)
                         continue
-                    next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                    next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
             acc += trilinear(vol, p)
             i += 1
         line = acc * float(dp.step)
@@ -215,8 +216,9 @@ def _make_backward(skipping, transmission, wrt_volume, wrt_pose):
         gt = wp.vec3(0.0)
         gR = wp.mat33(0.0)
         i = int(0)
+        inv = reciprocal_step(dstep)
         if wp.static(not wrt_volume):  # mu's gradient is 0 outside the box of its non-zero blocks
-            span = occupied_range(p0, dstep, reciprocal_step(dstep), n, maps.occ_box, maps.block_size, maps.nblocks)
+            span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
             i = span[0]
             n = span[1]
         next_lookup = int(0)
@@ -224,12 +226,12 @@ def _make_backward(skipping, transmission, wrt_volume, wrt_pose):
             p = p0 + dstep * float(i)
             if wp.static(skipping):
                 if i >= next_lookup:
-                    blk = block_index(p, maps.block_size, maps.nblocks)
+                    blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
                     dist = int(maps.map[blk[2], blk[1], blk[0]])
                     if dist != 0:
-                        i = i + cube_steps(p, dstep, blk, dist, maps.block_size)
+                        i = i + jump_steps(p, inv, blk, dist, maps.block_size)
                         continue
-                    next_lookup = i + block_exit_steps(p, dstep, blk, maps.block_size)
+                    next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
             if wp.static(wrt_volume):
                 scatter_trilinear(grad_volume, p, a)
             if wp.static(wrt_pose):

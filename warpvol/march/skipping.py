@@ -8,11 +8,10 @@ the image. Before the loop it clips the ray to the box of the occupied blocks
 (:func:`occupied_range`): a sample outside that box lies in an empty block, so a ray that misses it
 takes no step at all.
 
-Per lookup the skeleton needs the block of a sample and the distance to a face: the march uses
-:func:`block_of` (a multiply by ``1/B`` and an exact integer correction, no division) and
-:func:`jump_steps` (a multiply by the ray's reciprocal step, :func:`reciprocal_step`, with a
-margin that keeps every jump conservative); :func:`block_index` and :func:`cube_steps`, which
-divide, are the DRR's and the adjoint's (warpvol/drr, warpvol/dvr_grad).
+Per lookup a march (the skeleton, the DRR and the composite adjoint alike) needs the block of a
+sample and the distance to a face: :func:`block_of` (a multiply by ``1/B`` and an exact integer
+correction, no division) and :func:`jump_steps` (a multiply by the ray's reciprocal step,
+:func:`reciprocal_step`, with a margin that keeps every jump conservative).
 """
 
 # No ``from __future__ import annotations`` here: Warp reads the annotations of the functions.
@@ -44,16 +43,6 @@ def fill_block_fields(st, block_size: int, shape, occ_box) -> None:
 
 
 @wp.func
-def block_index(p: wp.vec3, block_size: int, nblocks: wp.vec3i) -> wp.vec3i:
-    b = float(block_size)
-    return wp.vec3i(
-        wp.clamp(int(wp.floor(p[0] / b)), 0, nblocks[0] - 1),
-        wp.clamp(int(wp.floor(p[1] / b)), 0, nblocks[1] - 1),
-        wp.clamp(int(wp.floor(p[2] / b)), 0, nblocks[2] - 1),
-    )
-
-
-@wp.func
 def _block_axis(p: float, inv: float, bsize: int, nb: int) -> int:
     # floor(p * (1/B)) is floor(p / B) but where p lies within rounding of a face; the integer
     # test against the face (b * B is exact in float32) puts it on the side the division would.
@@ -67,37 +56,9 @@ def _block_axis(p: float, inv: float, bsize: int, nb: int) -> int:
 
 @wp.func
 def block_of(p: wp.vec3, bsize: int, inv: float, nblocks: wp.vec3i) -> wp.vec3i:
-    """The block of index position ``p``, clamped to the grid: :func:`block_index` without divisions."""
+    """The block of index position ``p``, clamped to the grid: ``floor(p / B)`` without a division."""
     return wp.vec3i(_block_axis(p[0], inv, bsize, nblocks[0]), _block_axis(p[1], inv, bsize, nblocks[1]),
                     _block_axis(p[2], inv, bsize, nblocks[2]))
-
-
-@wp.func
-def _face_steps(p: float, d: float, blk: int, dist: int, bsize: int) -> float:
-    """Steps along one axis until the ray leaves the cube of blocks of radius dist - 1."""
-    if d > 0.0:
-        return (float((blk + dist) * bsize) - p) / d
-    if d < 0.0:
-        return (float((blk - dist + 1) * bsize) - p) / d
-    return 1.0e30
-
-
-@wp.func
-def cube_steps(p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, dist: int, bsize: int) -> int:
-    """Whole lattice steps to the first sample outside the cube of blocks ``blk ± (dist - 1)``, >= 1."""
-    t = wp.min(
-        _face_steps(p[0], dstep[0], blk[0], dist, bsize),
-        wp.min(_face_steps(p[1], dstep[1], blk[1], dist, bsize), _face_steps(p[2], dstep[2], blk[2], dist, bsize)),
-    )
-    # The margin keeps float32 rounding from jumping over a sample that is already outside.
-    t = wp.min(t, 1.0e9)
-    return wp.max(1, int(wp.ceil(t - 1.0e-3)))
-
-
-@wp.func
-def block_exit_steps(p: wp.vec3, dstep: wp.vec3, blk: wp.vec3i, bsize: int) -> int:
-    """Steps until the ray leaves block ``blk`` (a run sampled without another lookup)."""
-    return cube_steps(p, dstep, blk, 1, bsize)
 
 
 #: Below this a step component counts as 0 (its reciprocal would overflow float32).
@@ -130,8 +91,8 @@ def _face_steps_inv(p: float, inv: float, blk: int, dist: int, bsize: int) -> fl
 def jump_steps(p: wp.vec3, inv: wp.vec3, blk: wp.vec3i, dist: int, bsize: int) -> int:
     """Whole lattice steps to the first sample outside the cube of blocks ``blk ± (dist - 1)``, >= 1.
 
-    :func:`cube_steps` with the ray's reciprocal step (:func:`reciprocal_step`) instead of three
-    divisions. The two roundings of a product are at most 2.4e-7 of ``t``; the margin covers them
+    With the ray's reciprocal step (:func:`reciprocal_step`) instead of three divisions. The two
+    roundings of a product are at most 2.4e-7 of ``t``; the margin covers them
     on top of the 1e-3 that keeps float32 positions from jumping over a sample already outside.
     """
     t = wp.min(
