@@ -139,6 +139,9 @@ class LabelMap:
         table: (n, 4) float64 RGBA of labels 0 … n-1 (n = 1 + the largest label in the data or
             the colours) with hidden labels' opacity 0: what the kernels read.
         hidden: The labels switched off.
+        adopts_grid: True for a map made from a bare array (no ``spacing``/``origin``): drawn
+            over a volume (``labels=``) it takes that volume's grid, so its shape must be the
+            volume's. A map from a path or a :class:`Volume` keeps its own grid, which must match.
     """
 
     def __init__(self, labels, colors=None, *, opacity_unit_distance: float = 1.0, sampling: str = "nearest",
@@ -171,6 +174,10 @@ class LabelMap:
             colors_table[k] = v
         self._colors = colors_table
         self.hidden = labels.hidden if isinstance(labels, LabelMap) else frozenset()
+        # An array given without spacing/origin has no geometry of its own: it takes the grid of
+        # the volume it is drawn over (as_label_map), as an array given as labels= does.
+        self.adopts_grid = labels.adopts_grid if isinstance(labels, LabelMap) else (
+            not isinstance(labels, (Volume, str, Path)) and spacing is None and origin is None)
 
     # -- derived ------------------------------------------------------------------------------
     @property
@@ -329,10 +336,12 @@ def looks_like_labels(volume, max_labels: int = 64, max_samples: int = 1 << 21) 
 
 
 def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
-    """``labels`` as a :class:`LabelMap` on ``volume``'s grid (an array takes that grid).
+    """``labels`` as a :class:`LabelMap` on ``volume``'s grid (an array, or a LabelMap made from
+    a bare array, takes that grid).
 
     Raises:
-        ValueError: The label map's grid (shape, spacing, origin, direction) is not the volume's.
+        ValueError: The label map's shape is not the volume's, or its own grid (shape, spacing,
+            origin, direction: a path's or a Volume's) is not the volume's.
     """
     if not isinstance(labels, LabelMap):
         if volume is not None and not isinstance(labels, (Volume, str, Path)):
@@ -340,14 +349,27 @@ def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
             labels = Volume(data, spacing=volume.spacing, origin=volume.origin, direction=volume.direction) \
                 if data.ndim == 3 else data
         labels = LabelMap(labels)
-    if volume is not None:
-        lv = labels.volume
-        same = (lv.shape == volume.shape and np.allclose(lv.spacing, volume.spacing)
-                and np.allclose(lv.origin, volume.origin) and np.allclose(lv.direction, volume.direction))
-        if not same:
-            raise ValueError(f"the label map ({lv.dims}, spacing {lv.spacing}, origin {lv.origin}) is not on the "
-                             f"volume's grid ({volume.dims}, spacing {volume.spacing}, origin {volume.origin}); "
-                             "resample it onto the volume first")
+    if volume is None:
+        return labels
+    lv = labels.volume
+    if lv.shape != volume.shape:
+        raise ValueError(f"the label map's shape (z, y, x) {lv.shape} is not the volume's {volume.shape}; a "
+                         "segmentation drawn over a volume has one label per voxel of it (crop, pad or resample "
+                         "the labels to the volume's shape)")
+    if getattr(labels, "adopts_grid", False):
+        if not all(np.array_equal(getattr(lv, a), getattr(volume, a)) for a in ("spacing", "origin", "direction")):
+            placed = labels._copy()  # the same label data (set_labels uploads the table only)
+            placed.volume = Volume(lv.data, spacing=volume.spacing, origin=volume.origin,
+                                   direction=volume.direction, modality=lv.modality)
+            labels = placed
+        return labels
+    same = (np.allclose(lv.spacing, volume.spacing) and np.allclose(lv.origin, volume.origin)
+            and np.allclose(lv.direction, volume.direction))
+    if not same:
+        raise ValueError(f"the label map ({lv.dims}, spacing {lv.spacing}, origin {lv.origin}) is not on the "
+                         f"volume's grid ({volume.dims}, spacing {volume.spacing}, origin {volume.origin}); "
+                         "give the labels as an array (they take the volume's grid) if they are the same voxels, "
+                         "else resample them onto the volume's grid first")
     return labels
 
 
