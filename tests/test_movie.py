@@ -7,7 +7,7 @@ import pytest
 
 import warpvol as wv
 from warpvol.cli import main, sample_path
-from warpvol.movie import MOVIE_FORMATS, gif_frame_ms, orbit_cameras, write_movie, write_orbit
+from warpvol.movie import MOVIE_FORMATS, gif_durations, orbit_cameras, write_movie, write_orbit
 
 imageio = pytest.importorskip("imageio")
 import imageio.v2 as iio2  # noqa: E402
@@ -37,7 +37,7 @@ def read_movie(path):
         frames = iio.imread(path, index=None, plugin="pillow", mode="RGB")
         meta = iio.immeta(path, plugin="pillow")
         assert meta["loop"] == 0  # loops forever
-        return frames, 1000.0 / meta["duration"]
+        return frames, 1000.0 * len(frames) / sum(gif_times(path))
     with iio2.get_reader(path, format="FFMPEG") as reader:
         fps = reader.get_meta_data()["fps"]
         return np.stack(list(reader.iter_data())), fps
@@ -46,8 +46,8 @@ def read_movie(path):
 def check_movie(path, expected, fps=30.0):
     frames, got_fps = read_movie(path)
     assert frames.shape == (N, H, W, 3)
-    if path.suffix == ".gif":
-        assert got_fps == pytest.approx(1000.0 / gif_frame_ms(fps))
+    if path.suffix == ".gif":  # whole centiseconds: the playing time is within half of one of N / fps
+        assert abs(1000.0 * N / got_fps - 1000.0 * N / fps) <= 5.0 + 1e-9
     else:
         assert got_fps == pytest.approx(fps)
     assert all(f.max() > 100 and f.std() > 10 for f in frames), "a frame is blank"
@@ -150,8 +150,8 @@ def test_gif_keeps_the_playing_time_of_identical_frames(tmp_path):
     from PIL import Image  # noqa: PLC0415
 
     with Image.open(out) as im:
-        durations = [(im.seek(i), im.info["duration"])[1] for i in range(im.n_frames)]
-    assert sum(durations) == 4 * gif_frame_ms(10)
+        assert im.n_frames == 2
+    assert sum(gif_times(out)) == 400
 
 
 def test_write_movie_failure_leaves_no_file_and_keeps_the_old_one(tmp_path):
@@ -194,8 +194,31 @@ def test_write_orbit_refuses_bad_arguments_before_rendering(tmp_path, volume):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_gif_frame_times_are_whole_centiseconds():
-    assert [gif_frame_ms(f) for f in (30, 25, 24, 10, 1000)] == [30, 40, 40, 100, 10]
+def gif_times(path) -> list[int]:
+    """Each frame's delay in ms as stored (the Graphic Control Extension's centiseconds x 10)."""
+    from PIL import Image  # noqa: PLC0415
+
+    with Image.open(path) as im:
+        return [(im.seek(i), im.info["duration"])[1] for i in range(im.n_frames)]
+
+
+@pytest.mark.parametrize("fps", [30, 24, 12, 50, 7.5])
+def test_a_gif_plays_at_its_fps(tmp_path, fps):
+    """Issue #29 item 12: 30 fps used to store 30 ms a frame (33.3 fps). GIF delays are whole
+    centiseconds, so they alternate (30, 40, 30 ms) and the movie lasts frames / fps."""
+    n = 30
+    levels = [np.full((H, W, 3), v, np.uint8) for v in range(0, 8 * n, 8)]  # every frame differs
+    times = gif_times(write_movie(tmp_path / "m.gif", levels, fps=fps, progress=False))
+    assert len(times) == n and all(t % 10 == 0 and t >= 20 for t in times)
+    for k in range(1, n + 1):  # after any frame the movie is within 5 ms (half a centisecond) of k / fps
+        assert abs(sum(times[:k]) - 1000.0 * k / fps) <= 5.0 + 1e-9, (k, times)
+    assert gif_durations(30, 6) == [30, 40, 30, 30, 40, 30]  # ends at round(100 k / 30) cs
+
+
+def test_a_gif_faster_than_browsers_play_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="fps must be at most 50 for a GIF, got 60: browsers play"):
+        write_movie(tmp_path / "m.gif", [np.zeros((H, W, 3), np.uint8)], fps=60, progress=False)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_write_orbit_takes_an_array_as_render_does(tmp_path):

@@ -20,8 +20,8 @@ import numpy as np
 
 from .camera import orbit_cameras  # re-exported: movies are where users meet it
 
-__all__ = ["GIF_MAX_BYTES", "MAX_FRAMES", "MOVIE_FORMATS", "ORBIT_ELEVATION", "check_frames", "check_movie", "check_movie_path",
-           "gif_frame_ms", "orbit_cameras", "write_movie", "write_orbit"]
+__all__ = ["GIF_MAX_BYTES", "GIF_MAX_FPS", "MAX_FRAMES", "MOVIE_FORMATS", "ORBIT_ELEVATION", "check_frames",
+           "check_movie", "check_movie_path", "gif_durations", "orbit_cameras", "write_movie", "write_orbit"]
 
 # Constant-quality encodes: crf 18 is about visually lossless for H.264; VP9's scale differs
 # (31 is its recommended value at 1080p) and needs -b:v 0 to be constant-quality at all.
@@ -47,6 +47,8 @@ GIF_MAX_BYTES = 4 << 30
 
 #: GIF frame times are whole centiseconds in a 16-bit field: at most 655.35 s a frame.
 _GIF_MAX_CENTISECONDS = 65535
+#: The fastest GIF: browsers (Chromium, Firefox, Safari) play a frame of 0 or 10 ms as 100 ms.
+GIF_MAX_FPS = 50.0
 
 
 def check_movie_path(path, width: int | None = None, height: int | None = None) -> Path:
@@ -100,8 +102,8 @@ def check_movie(path, width: int, height: int, frames: int, fps) -> Path:
     """Everything :func:`write_orbit` needs to know about its output, checked before any work.
 
     ``path`` and the frame size as :func:`check_movie_path`; ``frames`` an integer in
-    1..:data:`MAX_FRAMES`; ``fps`` a positive number (at least 100/65535 for a GIF, whose frame
-    time is at most 655.35 s); a GIF's frames must fit :data:`GIF_MAX_BYTES` of memory.
+    1..:data:`MAX_FRAMES`; ``fps`` a positive number (for a GIF 100/65535, a frame time of at most
+    655.35 s, to :data:`GIF_MAX_FPS`); a GIF's frames must fit :data:`GIF_MAX_BYTES` of memory.
     """
     path = check_movie_path(path, width, height)
     check_frames(frames)
@@ -126,10 +128,14 @@ def _check_fps(fps, suffix: str | None = None) -> float:
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) \
             or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
-    if suffix == ".gif" and round(100.0 / fps) > _GIF_MAX_CENTISECONDS:
-        raise ValueError(f"fps must be at least {100.0 / (_GIF_MAX_CENTISECONDS + 0.5):.6f} for a GIF (a GIF frame "
+    if suffix == ".gif" and math.ceil(100.0 / fps) > _GIF_MAX_CENTISECONDS:
+        raise ValueError(f"fps must be at least {100.0 / _GIF_MAX_CENTISECONDS:.6f} for a GIF (a GIF frame "
                          f"lasts at most {_GIF_MAX_CENTISECONDS / 100:g} s), got {fps!r}; write an .mp4 for slower "
                          "movies")
+    if suffix == ".gif" and fps > GIF_MAX_FPS:
+        raise ValueError(f"fps must be at most {GIF_MAX_FPS:g} for a GIF, got {fps!r}: browsers play a GIF frame "
+                         "shorter than 20 ms as 100 ms, so a faster GIF would play slower; write an .mp4 (or "
+                         f"--fps {GIF_MAX_FPS:g})")
     return float(fps)
 
 
@@ -148,9 +154,16 @@ def _rgb(frame, first_shape=None) -> np.ndarray:
     return np.array(arr[..., :3], order="C")
 
 
-def gif_frame_ms(fps: float) -> int:
-    """A GIF frame's duration in ms for ``fps``: 1000 / fps rounded to whole centiseconds (≥ 10)."""
-    return max(1, round(100.0 / fps)) * 10
+def gif_durations(fps: float, frames: int) -> list[int]:
+    """Each GIF frame's duration in ms (whole centiseconds, GIF's unit) for ``frames`` at ``fps``.
+
+    Frame i ends at ``round(100 (i + 1) / fps)`` cs, so the times alternate where 1000 / fps is
+    not a whole number of centiseconds (30 fps: 30, 40, 30 ms, ...) and the movie plays at
+    ``fps`` on average: 120 frames at 30 fps last 4.00 s. One rounded time for all would play
+    at another rate (30 ms a frame is 33.3 fps).
+    """
+    ends = [round(100.0 * i / fps) for i in range(frames + 1)]
+    return [10 * (b - a) for a, b in zip(ends, ends[1:])]
 
 
 class _Writer:
@@ -164,7 +177,7 @@ class _Writer:
             # Pillow itself (as imageio's plugin would call it): a failed save is then not
             # retried by the plugin's __del__, which printed a second traceback.
             self._frames = []
-            self._ms = gif_frame_ms(fps)  # GIF stores whole centiseconds: rounded here, not by Pillow
+            self._fps = fps  # durations in whole centiseconds, made at close (gif_durations)
         else:
             import imageio.v2 as iio2  # noqa: PLC0415  (kept out of `import warpvol`)
 
@@ -194,7 +207,9 @@ class _Writer:
             return
         frames, self._frames = self._frames, []
         more = {"save_all": True, "append_images": frames[1:]} if len(frames) > 1 else {}
-        frames[0].save(self._path, format="GIF", duration=self._ms, loop=0, **more)  # loop=0: forever
+        ms = gif_durations(self._fps, len(frames))  # Pillow would truncate other ms to centiseconds
+        frames[0].save(self._path, format="GIF", duration=ms if len(frames) > 1 else ms[0], loop=0,
+                       **more)  # loop=0: forever
 
     def verify(self) -> None:
         """Raise OSError unless the file holds the frames appended: imageio does not check
@@ -244,9 +259,10 @@ def write_movie(path, frames, fps: float = 30, n_frames: int | None = None, prog
         frames: Iterable of (H, W, 3) or (H, W, 4) uint8 images, row 0 at the top, all one size.
             RGBA frames should be opaque or premultiplied: alpha is dropped, which shows a
             premultiplied frame on black.
-        fps: Frames per second (> 0; a GIF needs at least 100/65535). GIF frame times are whole
-            centiseconds (30 fps gives 30 ms frames, 33 fps; see :func:`gif_frame_ms`), and many
-            viewers slow down frames shorter than 20 ms, so GIFs play at most ~50 fps. Pillow
+        fps: Frames per second (> 0). A GIF takes 100/65535 to :data:`GIF_MAX_FPS` (50): its
+            frame times are whole centiseconds, alternated so that it plays at ``fps`` on
+            average (30 fps: 30, 40, 30 ms; see :func:`gif_durations`), and browsers play frames
+            shorter than 20 ms as 100 ms. Pillow
             stores a run of identical consecutive frames as one longer frame: a GIF plays for
             the same time but may hold fewer frames than were written (an orbit's frames
             differ, so it holds them all).
