@@ -26,7 +26,7 @@ from .streaming import StreamingRenderer
 from .transfer import LUT_SIZE, PRESETS, TransferFunction
 from .volume import Volume
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"  # the one version number: pyproject.toml reads it (dynamic = ["version"])
 
 _quiet_warp()  # no Warp banner, no "Module … load … took … ms" lines unless asked for (warpvol/log.py)
 
