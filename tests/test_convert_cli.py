@@ -74,3 +74,47 @@ def test_render_a_converted_store(tmp_path, capsys):
     code, text, err = run(capsys, "render", out, "-o", png, "--size", "32", "24", "--device", "cpu")
     assert code == 0, err
     assert png.exists() and "MultiscaleVolume(levels=1, dims=(128, 128, 28)" in text  # its level 0, in core
+
+
+@pytest.mark.parametrize("version", ["0.5", "0.4"])
+def test_overwrite_removes_only_a_zarr_store(tmp_path, capsys, version):
+    """Issue #29 item 12: ``--overwrite`` deleted the user's own files kept inside the store folder.
+    A store is replaced only when every entry in it is a zarr node's metadata or chunk."""
+    out = tmp_path / "head.ome.zarr"
+    args = ("convert", wv.sample_path(), out, "--levels", "2", "--chunks", "16", "--ome-version", version,
+            "--no-progress")
+    assert run(capsys, *args)[0] == 0
+    mine = {out / "notes.txt": "mine", out / "0" / "seg.nii.gz": "labels", out / "analysis" / "run1.csv": "1,2"}
+    for path, text in mine.items():
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(text)
+    code, _, err = run(capsys, *args, "--overwrite")
+    assert_one_line_error(code, err, "not part of its zarr store", "notes.txt", "analysis", "seg.nii.gz",
+                          "move them out")
+    assert all(path.read_text() == text for path, text in mine.items())  # nothing removed
+    assert wv.load(out).shape == (28, 128, 128)  # the store itself untouched
+    for path in mine:
+        path.unlink()
+    (out / "analysis").rmdir()
+    code, text, err = run(capsys, *args[:3], "--levels", "1", *args[5:], "--overwrite")
+    assert code == 0, err
+    assert len(wv.load(out)) == 1 and not list(tmp_path.glob("*.partial"))
+
+
+def test_foreign_entries_reads_every_chunk_key_encoding(tmp_path):
+    from warpvol.io.zarr_tree import foreign_entries  # noqa: PLC0415
+
+    zarr = pytest.importorskip("zarr")
+    for fmt, enc in ((3, {"name": "default", "separator": "/"}), (3, {"name": "default", "separator": "."}),
+                     (3, {"name": "v2", "separator": "."}), (2, None)):
+        root = tmp_path / f"s{fmt}{enc and enc['name']}{enc and enc['separator']}.zarr"
+        g = zarr.open_group(str(root), mode="w", zarr_format=fmt)
+        kw = {} if enc is None else {"chunk_key_encoding": enc}
+        g.create_array("a/b", shape=(4, 4), chunks=(2, 2), dtype="u1", **kw)[...] = 1
+        assert foreign_entries(root) == [], root
+        (root / "a" / "b" / "README").write_text("x")
+        assert foreign_entries(root) == [root / "a" / "b" / "README"]
+    plain = tmp_path / "plain.zarr"
+    plain.mkdir()
+    (plain / "notes.txt").write_text("mine")
+    assert foreign_entries(plain) is None  # not a store at all

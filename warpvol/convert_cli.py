@@ -48,7 +48,8 @@ def add_subparser(subparsers) -> None:
                    help="OME-Zarr 0.5 (zarr v3, default) or 0.4 (zarr v2, for older viewers)")
     c.add_argument("--pyramid", choices=("mean", "decimate"), default="mean",
                    help="each level from the one before by 2x mean (intensities, default) or decimation (labels)")
-    c.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a zarr store")
+    c.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a zarr store holding nothing else "
+                        "(a folder with other files in it is refused, naming them)")
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_loader_arguments(c)
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .omezarr import WARPVOL_KEY, WARPVOL_LAYOUT, is_zarr_path, read_store, require_zarr
+from .omezarr import WARPVOL_KEY, WARPVOL_LAYOUT, read_store, require_zarr
 
 __all__ = ["PYRAMIDS", "pyramid_factors", "save_ome_zarr"]
 
@@ -126,8 +126,15 @@ def check_target(path, overwrite: bool) -> Path:
     if out.exists():
         if not overwrite:
             raise FileExistsError(f"{out} exists; pass overwrite=True (warpvol convert --overwrite) to replace it")
-        if not (out.is_dir() and is_zarr_path(out) and any((out / n).exists() for n in ("zarr.json", ".zgroup"))):
+        from .zarr_tree import foreign_entries  # noqa: PLC0415
+
+        foreign = foreign_entries(out) if out.is_dir() and not out.is_symlink() else None
+        if foreign is None:
             raise FileExistsError(f"{out} exists and is not a zarr store: not replacing it (remove it yourself)")
+        if foreign:  # replacing the store would delete them with it
+            names = ", ".join(str(f.relative_to(out)) for f in foreign)
+            raise FileExistsError(f"{out} holds files that are not part of its zarr store ({names}); not replacing "
+                                  "it: move them out of the folder, or write to another name")
     return out
 
 
@@ -144,7 +151,8 @@ def save_ome_zarr(volume, path, *, levels="auto", version: str = "0.5", chunks=6
         shards: 0.5 only: ``"auto"`` (4 chunks per shard edge: 64 files fewer per 64 chunks),
             None (no sharding), or the shard shape (a multiple of ``chunks``).
         pyramid: ``"mean"`` (2× box mean: intensities) or ``"decimate"`` (every other voxel: labels).
-        overwrite: Replace an existing zarr store at ``path`` (anything else there is never removed).
+        overwrite: Replace an existing zarr store at ``path``; a folder that is not one, or that
+            holds files besides the store's metadata and chunks, is refused (those files named).
         progress: A tqdm bar on stderr (True), none (False), or ``progress(done, total, stage)``.
 
     Returns:
