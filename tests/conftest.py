@@ -16,6 +16,19 @@ def requires_data(path: Path):
     return pytest.mark.skipif(not Path(path).exists(), reason=f"test data not found: {path}")
 
 
+#: Modules whose module-scoped fixture is costly (a benchmark run, a Dask cluster, written stores):
+#: under ``-n auto --dist loadgroup`` (the README's and CI's command) each runs on one worker, so
+#: its fixture is built once, not once per worker that gets some of its tests.
+ONE_WORKER = ("test_bench.py", "test_bench_error.py", "test_distributed.py", "test_streaming.py", "test_omezarr.py")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
+
 import warp as wp  # noqa: E402
 
 wp.config.log_level = wp.LOG_WARNING

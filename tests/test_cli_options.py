@@ -208,7 +208,8 @@ BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
          "bench.bench_distributed": "--size --image --frames --workers --parts --device --scheduler --out"}
 #: Options of other tools docs/distributed.md runs (checked against their --help when installed).
 EXTERNAL = {("dask", "worker"): "--nworkers --nthreads --scheduler-file",
-            ("dask", "scheduler"): "--port --scheduler-file", ("sbatch",): "--gres"}
+            ("dask", "scheduler"): "--port --scheduler-file", ("sbatch",): "--gres",
+            ("pytest",): "--dist --durations"}  # pytest-xdist's --dist in the README's test command
 
 
 def test_every_flag_anywhere_in_the_docs_belongs_to_a_warpvol_or_bench_command(capsys):

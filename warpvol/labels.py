@@ -353,9 +353,9 @@ def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
         return labels
     lv = labels.volume
     if lv.shape != volume.shape:
-        raise ValueError(f"the label map's shape (z, y, x) {lv.shape} is not the volume's {volume.shape}; a "
-                         "segmentation drawn over a volume has one label per voxel of it (crop, pad or resample "
-                         "the labels to the volume's shape)")
+        raise ValueError(f"the label map (shape (z, y, x) {lv.shape}) is not on the volume's grid (shape "
+                         f"{volume.shape}): a segmentation drawn over a volume has one label per voxel of it; crop, "
+                         "pad or resample the labels to the volume's shape")
     if getattr(labels, "adopts_grid", False):
         if not all(np.array_equal(getattr(lv, a), getattr(volume, a)) for a in ("spacing", "origin", "direction")):
             placed = labels._copy()  # the same label data (set_labels uploads the table only)
