@@ -33,6 +33,10 @@ import warp as wp  # noqa: E402
 
 wp.config.log_level = wp.LOG_WARNING
 
+from warpvol.log import init_warp  # noqa: E402
+
+init_warp()  # as warpvol starts Warp: the CPU-only machine's CUDA-driver warning goes to the logger
+
 #: Every test that takes the ``device`` fixture runs on the CPU, and on the first GPU when present.
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 

@@ -172,7 +172,8 @@ def test_ctrl_c_ends_the_command_with_one_line_and_status_130(tmp_path):
             f"sys.exit(main(['orbit', '-o', {str(tmp_path / 'o.mp4')!r}, '--frames', '5000', '--size', '64', '64', "
             "'--device', 'cpu', '--no-progress']))")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    # SIGINT as a terminal leaves it (default): a pytest-xdist worker ignores it, and children inherit that.
+    # SIGINT as a terminal leaves it (default): a parent that ignores it (a background job of a
+    # non-interactive shell) would pass that on, and the child would render all 5000 frames.
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          env=env, cwd=tmp_path, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert p.stdout.readline().strip() == "ready"
