@@ -273,3 +273,15 @@ def test_scene_mesh_block_shows_the_mesh(runs, tmp_path_factory, monkeypatch):
     red = image[..., 0] - np.maximum(image[..., 1], image[..., 2]) > 0.3
     assert changed.sum() > 500 and (red & changed).sum() > 0.8 * changed.sum(), (changed.sum(), red.sum())
     assert target.n_faces > 0
+
+
+def test_the_readme_set_up_commands_are_what_ci_runs():
+    """The README's render and test commands are .ci/run's, character for character."""
+    ci = ROOT / ".ci" / "run"
+    if not ci.exists():
+        pytest.skip("no .ci/run in this checkout")
+    commands = re.findall(r"^```bash\n(.*?)^```", (ROOT / "README.md").read_text(), flags=re.S | re.M)[:2]
+    assert commands[0].strip() == "pip install . && warpvol render"
+    assert "python -m pytest -n auto --dist loadgroup" in commands[1]
+    for command in commands:
+        assert command.strip() in ci.read_text().splitlines(), command
