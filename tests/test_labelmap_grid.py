@@ -35,7 +35,8 @@ def test_a_label_map_made_from_an_array_takes_the_volume_grid(ct):
 
 def test_a_label_map_of_another_shape_or_grid_is_refused_with_the_right_fix(ct):
     seg = seg_of(ct)
-    with pytest.raises(ValueError, match=r"shape \(z, y, x\) \(12, 10, 7\)\) is not on the volume's grid \(shape \(12, 10, 8\)\)"):
+    shapes = r"shape \(z, y, x\) \(12, 10, 7\)\) is not on the volume's grid \(shape \(12, 10, 8\)\)"
+    with pytest.raises(ValueError, match=shapes):
         wv.Renderer(ct, "ct-bone", labels=wv.LabelMap(seg[:, :, :-1]), device="cpu")
     placed = wv.LabelMap(seg, spacing=(1.0, 1.0, 1.0))  # a grid of its own: kept, and checked
     assert not placed.adopts_grid
