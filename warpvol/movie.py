@@ -134,8 +134,8 @@ def _check_fps(fps, suffix: str | None = None) -> float:
                          "movies")
     if suffix == ".gif" and fps > GIF_MAX_FPS:
         raise ValueError(f"fps must be at most {GIF_MAX_FPS:g} for a GIF, got {fps!r}: browsers play a GIF frame "
-                         "shorter than 20 ms as 100 ms, so a faster GIF would play slower; write an .mp4 (or "
-                         f"--fps {GIF_MAX_FPS:g})")
+                         f"shorter than 20 ms as 100 ms, so a faster GIF would play slower; write an .mp4, or a GIF "
+                         f"at {GIF_MAX_FPS:g} fps or less")
     return float(fps)
 
 
