@@ -16,10 +16,12 @@ def requires_data(path: Path):
     return pytest.mark.skipif(not Path(path).exists(), reason=f"test data not found: {path}")
 
 
-#: Modules whose module-scoped fixture is costly (a benchmark run, a Dask cluster, written stores):
-#: under ``-n auto --dist loadgroup`` (the README's and CI's command) each runs on one worker, so
-#: its fixture is built once, not once per worker that gets some of its tests.
-ONE_WORKER = ("test_bench.py", "test_bench_error.py", "test_distributed.py", "test_streaming.py", "test_omezarr.py")
+#: Modules whose module-scoped fixture is costly (a benchmark run, a Dask cluster, written stores, a
+#: viewer server and its browser, whose tests follow one another on one page): under ``-n auto
+#: --dist loadgroup`` (the README's and CI's command) each runs on one worker, in order, so its
+#: fixture is built once, not once per worker that gets some of its tests.
+ONE_WORKER = ("test_bench.py", "test_bench_error.py", "test_distributed.py", "test_streaming.py", "test_omezarr.py",
+              "test_viewer_browser.py", "test_viewer_labels_browser.py", "test_viewer_access.py")
 
 
 @pytest.hookimpl(tryfirst=True)
