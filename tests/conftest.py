@@ -16,9 +16,28 @@ def requires_data(path: Path):
     return pytest.mark.skipif(not Path(path).exists(), reason=f"test data not found: {path}")
 
 
+#: Modules whose module-scoped fixture is costly (a benchmark run, a Dask cluster, written stores, a
+#: viewer server and its browser, whose tests follow one another on one page): under ``-n auto
+#: --dist loadgroup`` (the README's and CI's command) each runs on one worker, in order, so its
+#: fixture is built once, not once per worker that gets some of its tests.
+ONE_WORKER = ("test_bench.py", "test_bench_error.py", "test_distributed.py", "test_streaming.py", "test_omezarr.py",
+              "test_viewer_browser.py", "test_viewer_labels_browser.py", "test_viewer_access.py")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
+
 import warp as wp  # noqa: E402
 
 wp.config.log_level = wp.LOG_WARNING
+
+from warpvol.log import init_warp  # noqa: E402
+
+init_warp()  # as warpvol starts Warp: the CPU-only machine's CUDA-driver warning goes to the logger
 
 #: Every test that takes the ``device`` fixture runs on the CPU, and on the first GPU when present.
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
