@@ -218,7 +218,8 @@ BENCH = {"bench.run_gpu": "--device --data --out --small --deadline --only",
          "bench.report": "--docs", "bench.bench_compile": "--device --out", "bench.bench_texture": "--device --out --size",
          "bench.bench_stream": "--device --tmp --out --small --reps",
          "bench.bench_drr": "--device --data --out --small --size --repeats --batches --scene --isolate --no-diffdrr",
-         "bench.bench_distributed": "--size --image --frames --workers --parts --device --scheduler --out"}
+         "bench.bench_distributed": "--size --image --frames --workers --parts --device --scheduler --out",
+         "bench.bench_march": "--device --data --out --size --frames --small --baseline --variants --ncu --images"}
 #: Options of other tools docs/distributed.md runs (checked against their --help when installed).
 EXTERNAL = {("dask", "worker"): "--nworkers --nthreads --scheduler-file",
             ("dask", "scheduler"): "--port --scheduler-file", ("sbatch",): "--gres",
