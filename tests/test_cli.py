@@ -124,3 +124,21 @@ def test_unexpected_errors_and_ctrl_c_are_one_line(tmp_path, capsys, monkeypatch
     monkeypatch.setattr(cli, "load_from_args", interrupt)
     code, out, err = run(capsys, "info", tmp_path / "a.npy")
     assert code == 130 and err.strip() == "warpvol: interrupted" and out == ""
+
+
+def test_render_needs_none_of_the_viewer_extras(tmp_path):
+    """`pip install . && warpvol render` (the README's first command) has no trame, trame-rca or
+    simplejpeg: the command line must build every subcommand's parser and render without them."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "x.png"
+    code = ("import sys\n"
+            "for m in ('trame', 'trame_rca', 'trame_server', 'trame_client', 'trame_vuetify', "
+            "'trame_color_opacity_editor', 'simplejpeg', 'wslink', 'aiohttp'):\n"
+            "    sys.modules[m] = None  # import raises ImportError, as where the extra is not installed\n"
+            "from warpvol.cli import main\n"
+            f"sys.exit(main(['render', '-o', {str(out)!r}, '--size', '24', '24', '--device', 'cpu']))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert out.stat().st_size > 0

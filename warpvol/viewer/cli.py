@@ -7,7 +7,7 @@ import errno
 import socket
 
 from ..labels_cli import add_label_arguments, label_scene
-from .messages import MAX_SIZE_RANGE, check_max_size
+from .sizes import MAX_SIZE_RANGE, check_max_size  # trame-free: `warpvol render` builds this parser too
 
 
 def add_subparser(subparsers) -> None:

@@ -15,12 +15,10 @@ import math
 
 from trame_rca.utils import RcaViewAdapter
 
+from .sizes import MAX_EDGE, MAX_SIZE_RANGE, check_max_size  # noqa: F401  (this module's names too)
+
 log = logging.getLogger("warpvol.viewer")
 
-#: Largest frame edge a page may ask for, in pixels, whatever its widget size (an 8K screen).
-MAX_EDGE = 8192
-#: Valid ``--max-size`` / ``Viewer(max_size=)`` edges, pixels: a frame of at least 16², at most a page's largest.
-MAX_SIZE_RANGE = (16, MAX_EDGE)
 #: Largest device-pixel ratio accepted from a page.
 MAX_PIXEL_RATIO = 8.0
 #: The events trame-rca's page sends (vtk-js names); anything else is dropped.
@@ -70,14 +68,6 @@ def check_event(event) -> dict:
     if "spinY" in out:
         out["spinY"] = _number("wheel spin", out["spinY"], -1e6, 1e6)
     return out
-
-
-def check_max_size(value, name: str = "--max-size") -> None:
-    """Refuse a frame edge cap outside :data:`MAX_SIZE_RANGE` (None: the default)."""
-    lo, hi = MAX_SIZE_RANGE
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi):
-        raise ValueError(f"{name} must be a whole number of pixels from {lo} to {hi} (the frame edge cap), "
-                         f"got {value!r}")
 
 
 class CheckedViewAdapter(RcaViewAdapter):
