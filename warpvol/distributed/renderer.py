@@ -155,12 +155,13 @@ class DistributedRenderer:
                                   f"{free / 2**30:.2f} GiB free on {info.get('device')}; use more workers (parts=) "
                                   "or a coarser level")
 
-    def _assign(self) -> dict:
+    def _assign(self, gone=frozenset()) -> dict:
         """slab -> worker address: kept while the worker lives; a slab whose worker left goes to
-        the live worker holding the fewest slabs (it reads the slab from the source)."""
+        the live worker holding the fewest slabs (it reads the slab from the source). ``gone``:
+        workers known to have left that the scheduler may still list."""
         from .cluster import live_workers  # noqa: PLC0415
 
-        live = sorted(live_workers(self.client))
+        live = sorted(set(live_workers(self.client)) - set(gone))
         if not live:
             raise RuntimeError("the Dask cluster has no workers left; start some to go on rendering")
         load = {a: 0 for a in live}
@@ -209,11 +210,11 @@ class DistributedRenderer:
         from .worker import over, render_slab  # noqa: PLC0415
 
         slab_s = s.replace(skip="none", early_termination=None, pixel="float32")
-        owners = self._assign()
+        owners, sources = self._place()
         frame = uuid.uuid4().hex[:12]
         parts = {}
         for sl in self.slabs:
-            src = self._slab_source(sl, owners[sl.index])
+            src = sources[sl.index]
             parts[sl.index] = self.client.submit(
                 render_slab, src, self.level, sl, cam, slab_s, self.tf, self.device, key=f"warpvol-slab-{frame}-{sl.index}",
                 workers=[owners[sl.index]], allow_other_workers=False, pure=False)
@@ -228,6 +229,28 @@ class DistributedRenderer:
 
         final = reduce(visibility_order(self.tree, cam, self.level.world_to_index))
         return _Frame(cam, s, final, tasks, dict(owners))
+
+    def _place(self, tries: int = 4):
+        """(owners, sources) of every slab. Scattering to a worker that has just left fails before
+        the scheduler lists it as gone (a KeyError or a closed connection): that worker is left
+        out and the slabs placed again, a few times."""
+        gone = set()
+        for attempt in range(tries):
+            owners = self._assign(gone)
+            sources, lost = {}, None
+            try:
+                for sl in self.slabs:
+                    lost = owners[sl.index]  # the worker being sent to, should it fail
+                    sources[sl.index] = self._slab_source(sl, lost)
+                return owners, sources
+            except (KeyError, OSError, TimeoutError) as exc:  # distributed's CommClosedError is an OSError
+                if attempt == tries - 1:
+                    raise RuntimeError(f"could not send the slabs to the cluster's workers ({exc!r}); "
+                                       "the cluster keeps losing workers") from exc
+                logger.warning("worker %s left while its slab was sent (%r); placing the slabs again", lost, exc)
+                gone.add(lost)
+                self._owners = {i: a for i, a in self._owners.items() if a != lost}
+        raise AssertionError("unreachable")
 
     def _slab_source(self, sl, owner):
         """What a slab task reads from. In-memory voxels are sent to the slab's worker once (not
