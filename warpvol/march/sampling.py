@@ -127,26 +127,24 @@ def _corrected_libm(a: float, e: float) -> float: ...
 _LIBM_ALPHA = os.environ.get("WARPVOL_FAST_ALPHA", "1") != "0"
 
 
+@wp.func
+def _corrected_kahan(a: float, e: float) -> float:
+    return -expm1_(e * log1p_(-a))
+
+
 # Chosen here, not with wp.static: a static expression in a module-level function is evaluated at
 # import, and Warp reports each one when a user has turned its log level up.
-if _LIBM_ALPHA:
-    @wp.func
-    def corrected_alpha(alpha: float, exponent: float) -> float:
-        """1 - (1 - alpha) ** exponent, stable for alpha near 0 and 1 and tiny or huge exponents."""
-        if alpha <= 0.0:
-            return 0.0
-        if alpha >= 1.0:
-            return 1.0
-        return wp.clamp(_corrected_libm(alpha, exponent), 0.0, 1.0)
-else:
-    @wp.func
-    def corrected_alpha(alpha: float, exponent: float) -> float:
-        """1 - (1 - alpha) ** exponent, stable for alpha near 0 and 1 and tiny or huge exponents."""
-        if alpha <= 0.0:
-            return 0.0
-        if alpha >= 1.0:
-            return 1.0
-        return wp.clamp(-expm1_(exponent * log1p_(-alpha)), 0.0, 1.0)
+_correct = _corrected_libm if _LIBM_ALPHA else _corrected_kahan
+
+
+@wp.func
+def corrected_alpha(alpha: float, exponent: float) -> float:
+    """1 - (1 - alpha) ** exponent, stable for alpha near 0 and 1 and tiny or huge exponents."""
+    if alpha <= 0.0:
+        return 0.0
+    if alpha >= 1.0:
+        return 1.0
+    return wp.clamp(_correct(alpha, exponent), 0.0, 1.0)
 
 
 @wp.func
