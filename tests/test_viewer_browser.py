@@ -139,6 +139,29 @@ def _view_pixels(d) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(img.screenshot_as_png)).convert("RGB"), dtype=np.float32)
 
 
+def _chip_box(d, px):
+    """The compiling chip's box in the view image ``px``'s pixels (y0, y1, x0, x1), or None: the chip
+    lies over the view, and its text changes while a kernel builds (building ahead → first use)."""
+    chips = d.find_elements("id", "compiling")
+    if not chips:
+        return None
+    v = d.find_element("css selector", "#view img").rect
+    c = chips[0].rect
+    k = px.shape[1] / max(v["width"], 1.0)  # screenshot pixels per CSS pixel
+    return tuple(max(int(round(t * k)), 0) for t in (c["y"] - v["y"] - 4, c["y"] - v["y"] + c["height"] + 4,
+                                                     c["x"] - v["x"] - 4, c["x"] - v["x"] + c["width"] + 4))
+
+
+def _without(img, *boxes):
+    """``img`` with the given boxes blanked."""
+    out = img.copy()
+    for b in boxes:
+        if b is not None:
+            y0, y1, x0, x1 = b
+            out[y0:y1, x0:x1] = 0
+    return out
+
+
 def _settled(d, timeout=60.0):
     """Wait for a full-quality frame newer than now, then return the view's pixels."""
     n = _frames(d)
@@ -213,9 +236,12 @@ def test_viewer_in_browser(driver, downloads):
     chip = _wait(lambda: d.find_element("id", "compiling").text, 60, "the compiling chip")
     assert "compiling" in chip
     shown, f1 = _view_pixels(d), _frames(d)
+    box = _chip_box(d, shown)
     time.sleep(1.0)
-    if d.find_elements("id", "compiling"):  # still compiling: the page kept its last frame
-        assert _frames(d) == f1 and _changed(_view_pixels(d), shown) < 1.0
+    if d.find_elements("id", "compiling"):  # still compiling: the page kept its last frame (the chip over it aside)
+        now = _view_pixels(d)
+        box2 = _chip_box(d, now)
+        assert _frames(d) == f1 and _changed(_without(now, box, box2), _without(shown, box, box2)) < 1.0
     _wait(lambda: not d.find_elements("id", "compiling") and _frames(d) > n0, 180, "the chip to go and a frame")
     assert _changed(_settled(d), first) > 1.0
     d.execute_script("window.trame.state.update({blending: 'composite', skip: 'auto'})")
