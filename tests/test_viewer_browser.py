@@ -162,13 +162,30 @@ def _without(img, *boxes):
     return out
 
 
+def _at_rest(d, timeout=60.0):
+    """The view's pixels once its last frame is a full-quality one and no other follows for 0.8 s
+    (it may already be there: a page left alone gets no newer frame, so this waits for the state,
+    not for another frame)."""
+    end = time.monotonic() + timeout
+    while True:
+        _wait(lambda: "full quality" in d.find_element("id", "readout").text, max(end - time.monotonic(), 1.0),
+              "a full-quality frame")
+        n = _frames(d)
+        time.sleep(0.8)  # the <img> swaps its source asynchronously; a later frame would be counted
+        if _frames(d) == n and "full quality" in d.find_element("id", "readout").text:
+            return _view_pixels(d)
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for the frames to stop")
+
+
 def _settled(d, timeout=60.0):
-    """Wait for a full-quality frame newer than now, then return the view's pixels."""
+    """Wait for a full-quality frame newer than now, then for the frames to stop (the readout's
+    "full quality" can still be the last frame's while a newer, coarser one is counted), then
+    return the view's pixels."""
     n = _frames(d)
     _wait(lambda: _frames(d) > n and "full quality" in d.find_element("id", "readout").text, timeout,
           "a new full-quality frame")
-    time.sleep(0.5)  # the <img> swaps its source asynchronously
-    return _view_pixels(d)
+    return _at_rest(d, timeout)
 
 
 def _frame_size(d) -> tuple[int, int]:
@@ -235,15 +252,23 @@ def test_viewer_in_browser(driver, downloads):
     d.execute_script("window.trame.state.update({skip: 'euclidean', blending: 'isosurface'})")
     chip = _wait(lambda: d.find_element("id", "compiling").text, 60, "the compiling chip")
     assert "compiling" in chip
-    shown, f1 = _view_pixels(d), _frames(d)
+    shown = _view_pixels(d)
     box = _chip_box(d, shown)
     time.sleep(1.0)
-    if d.find_elements("id", "compiling"):  # still compiling: the page kept its last frame (the chip over it aside)
-        now = _view_pixels(d)
-        box2 = _chip_box(d, now)
-        assert _frames(d) == f1 and _changed(_without(now, box, box2), _without(shown, box, box2)) < 1.0
+    during = None
+    if d.find_elements("id", "compiling"):  # still compiling: what the page shows meanwhile
+        during = _view_pixels(d)
+        box2 = _chip_box(d, during)
     _wait(lambda: not d.find_elements("id", "compiling") and _frames(d) > n0, 180, "the chip to go and a frame")
-    assert _changed(_settled(d), first) > 1.0
+    final = _at_rest(d)  # its full-quality frame may have come with the chip's going
+    assert _changed(final, first) > 1.0
+    if during is not None:
+        # The last frame stays until the new one is there: what showed during the compile is one of
+        # the two (the new frame's image can reach the page a moment before the chip goes), never a
+        # blank or partial third picture. The chip lies over the view: its box is left out.
+        def off(a, b):
+            return _changed(_without(a, box, box2), _without(b, box, box2))
+        assert min(off(during, shown), off(during, final)) < 1.0, (off(during, shown), off(during, final))
     d.execute_script("window.trame.state.update({blending: 'composite', skip: 'auto'})")
     _settled(d)
 
