@@ -1,4 +1,5 @@
-"""The allocation counter of the backward-memory tests (test_drr.py, test_dvr_grad.py)."""
+"""The allocation counter of the backward-memory tests (test_drr.py, test_dvr_grad.py), and the
+guard of the tests that a size is refused before anything is allocated."""
 
 from __future__ import annotations
 
@@ -19,3 +20,14 @@ def count_allocations(monkeypatch) -> list[int]:
 
     monkeypatch.setattr(wp.array, "__init__", counting_init)
     return sizes
+
+
+def forbid_allocation(monkeypatch) -> None:
+    """From now until ``monkeypatch`` undoes it, ``wp.empty`` and ``wp.zeros`` fail the test: what
+    follows must be refused before it allocates."""
+
+    def no_alloc(*a, **k):
+        raise AssertionError("allocated before refusing")
+
+    monkeypatch.setattr(wp, "empty", no_alloc)
+    monkeypatch.setattr(wp, "zeros", no_alloc)

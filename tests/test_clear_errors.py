@@ -11,6 +11,7 @@ import re
 
 import numpy as np
 import pytest
+from alloc_count import forbid_allocation
 from test_io import write_slice
 
 import warpvol as wv
@@ -151,17 +152,10 @@ def test_render_cli_checks_background_and_camera_before_loading(tmp_path, capsys
 def test_render_batch_over_2_31_pixels_is_refused_before_allocating(monkeypatch):
     """9 uint8 frames of 16384²: each frame's strides fit int32, but the batch is 2.4e9 pixels
     (at least 9.7 GB of output), over the 2**31 - 1 one frame is held to; refused, not launched."""
-    import warp as wp
-
     vol = small_volume()
     r = wv.Renderer(vol, wv.TransferFunction.preset("gray-ramp"), device="cpu")
     cam = wv.Camera.orbit(vol)
-
-    def no_alloc(*a, **k):
-        raise AssertionError("allocated before refusing")
-
-    monkeypatch.setattr(wp, "empty", no_alloc)
-    monkeypatch.setattr(wp, "zeros", no_alloc)
+    forbid_allocation(monkeypatch)
     with pytest.raises(ValueError, match=r"render_batch of 9 16384x16384 frames is 2415919104 pixels, over the "
                                          r"2\*\*31 - 1 .*at most 7 cameras a batch, or use render_many"):
         r.render_batch([cam] * 9, width=16384, height=16384, pixel="uint8")

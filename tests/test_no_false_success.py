@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import warp as wp
+from alloc_count import forbid_allocation
 
 import warpvol as wv
 from warpvol import movie
@@ -192,12 +192,7 @@ def test_sizes_beyond_warps_32_bit_strides_are_refused_before_allocating(monkeyp
     vol = wv.Volume(np.random.default_rng(0).random((6, 6, 6)).astype(np.float32))
     r = wv.Renderer(vol, wv.TransferFunction.preset("gray-ramp"), device="cpu")
     cam = wv.Camera.orbit(vol)
-
-    def no_alloc(*a, **k):
-        raise AssertionError("allocated before refusing")
-
-    monkeypatch.setattr(wp, "empty", no_alloc)
-    monkeypatch.setattr(wp, "zeros", no_alloc)
+    forbid_allocation(monkeypatch)
     with pytest.raises(ValueError, match=r"render_batch .* 2152960000 bytes .* 2147483647 \(2\*\*31 - 1\)"):
         r.render_batch([cam, cam], width=11600, height=11600)
     with pytest.raises(ValueError, match=r"140000000x2 float32 frame.*2147483647"):

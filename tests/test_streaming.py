@@ -15,6 +15,7 @@ pytest.importorskip("ome_zarr_models")
 import warpvol as wv  # noqa: E402
 from warpvol.streaming import StreamingRenderer  # noqa: E402
 from warpvol.streaming.lod import wanted_level  # noqa: E402
+from zarr_stores import level_tagged_store  # noqa: E402
 
 W, H = 40, 32
 
@@ -158,16 +159,9 @@ def test_level_for_a_footprint_is_floor_log2(z):
 def test_kernel_picks_the_level_of_the_footprint(tmp_path, z):
     """Bricks of level k read as the constant 100 k + 1 (the store's data replaced): a maximum
     projection through a parallel camera whose pixel is z level-0 voxels shows level floor(log2 z)."""
-    n = 64
-    vol = wv.Volume(np.ones((n, n, n), np.uint16))
-    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "c.ome.zarr", chunks=16, progress=False))
+    vol, ms, tf = level_tagged_store(tmp_path)
+    n = vol.shape[0]
     assert len(ms) == 3
-
-    def read_brick(level, index, *, apron=0, pad=False):
-        return np.full(tuple(c + 2 * apron for c in ms.levels[level].chunk_shape), 100 * level + 1, np.uint16)
-
-    ms.read_brick = read_brick
-    tf = wv.TransferFunction.from_pyvista("gray", clim=(0.0, 400.0), opacity="linear")
     h = 8
     cam = wv.Camera.orbit(vol, parallel_projection=True)
     cam = wv.Camera(cam.position, cam.focal_point, cam.view_up, parallel_projection=True,

@@ -18,6 +18,7 @@ pytest.importorskip("ome_zarr_models")
 import warpvol as wv  # noqa: E402
 from warpvol.streaming import StreamingRenderer  # noqa: E402
 from warpvol.streaming.lod import HYSTERESIS  # noqa: E402
+from zarr_stores import level_tagged_store  # noqa: E402
 
 W, H = 64, 48
 #: Low opacity: no ray ends early, so every brick a ray crosses is wanted (a small move that read
@@ -141,15 +142,8 @@ def test_a_resident_coarser_level_stands_in_inside_the_band_only(tmp_path, z, ke
     (z * HYSTERESIS >= 2) the resident level 1 stands in and nothing is read, outside level 0 is
     read and drawn. (ad0571d read level 0 for z = 1.9.)"""
     assert (z * HYSTERESIS >= 2.0) is kept
-    n = 64
-    vol = wv.Volume(np.ones((n, n, n), np.uint16))
-    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "c.ome.zarr", chunks=16, progress=False))
-
-    def read_brick(level, index, *, apron=0, pad=False):
-        return np.full(tuple(c + 2 * apron for c in ms.levels[level].chunk_shape), 100 * level + 1, np.uint16)
-
-    ms.read_brick = read_brick
-    tf = wv.TransferFunction.from_pyvista("gray", clim=(0.0, 400.0), opacity="linear")
+    vol, ms, tf = level_tagged_store(tmp_path)
+    n = vol.shape[0]
     h = 8
     base = wv.Camera.orbit(vol, parallel_projection=True)
 

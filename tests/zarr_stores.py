@@ -104,3 +104,16 @@ def declared_store(path: Path, shape=(65536,) * 3, chunks=(64, 64, 64), levels=1
     axes = [{"name": a, "type": "space", "unit": "millimeter"} for a in "zyx"]
     group.attrs["ome"] = {"version": "0.5", "multiscales": [{"axes": axes, "datasets": datasets, "name": "declared"}]}
     return path
+
+
+def level_tagged_store(tmp_path: Path, n: int = 64, chunks: int = 16):
+    """(volume, multiscale, tf): an n³ store whose bricks read back as 100 * level + 1 everywhere, so a
+    maximum projection shows which level drew each pixel; the tf maps 0..400 linearly."""
+    vol = wv.Volume(np.ones((n, n, n), np.uint16))
+    ms = wv.open_multiscale(wv.save_ome_zarr(vol, tmp_path / "c.ome.zarr", chunks=chunks, progress=False))
+
+    def read_brick(level, index, *, apron=0, pad=False):
+        return np.full(tuple(c + 2 * apron for c in ms.levels[level].chunk_shape), 100 * level + 1, np.uint16)
+
+    ms.read_brick = read_brick
+    return vol, ms, wv.TransferFunction.from_pyvista("gray", clim=(0.0, 400.0), opacity="linear")
