@@ -139,6 +139,15 @@ def _view_pixels(d) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(img.screenshot_as_png)).convert("RGB"), dtype=np.float32)
 
 
+def _view_frame(d):
+    """The view's pixels and the URL of the image they came from, or None for the URL when a new
+    frame replaced the image while its screenshot was taken."""
+    src = lambda: d.find_element("css selector", "#view img").get_attribute("src")  # noqa: E731
+    before = src()
+    px = _view_pixels(d)
+    return px, (before if src() == before else None)
+
+
 def _chip_box(d, px):
     """The compiling chip's box in the view image ``px``'s pixels (y0, y1, x0, x1), or None: the chip
     lies over the view, and its text changes while a kernel builds (building ahead → first use)."""
@@ -252,23 +261,26 @@ def test_viewer_in_browser(driver, downloads):
     d.execute_script("window.trame.state.update({skip: 'euclidean', blending: 'isosurface'})")
     chip = _wait(lambda: d.find_element("id", "compiling").text, 60, "the compiling chip")
     assert "compiling" in chip
-    shown = _view_pixels(d)
+    shown, shown_src = _view_frame(d)
     box = _chip_box(d, shown)
     time.sleep(1.0)
     during = None
     if d.find_elements("id", "compiling"):  # still compiling: what the page shows meanwhile
-        during = _view_pixels(d)
+        during, during_src = _view_frame(d)
         box2 = _chip_box(d, during)
     _wait(lambda: not d.find_elements("id", "compiling") and _frames(d) > n0, 180, "the chip to go and a frame")
     final = _at_rest(d)  # its full-quality frame may have come with the chip's going
     assert _changed(final, first) > 1.0
     if during is not None:
-        # The last frame stays until the new one is there: what showed during the compile is one of
-        # the two (the new frame's image can reach the page a moment before the chip goes), never a
-        # blank or partial third picture. The chip lies over the view: its box is left out.
+        # The last frame stays until a new one is there, never a blank picture. Each frame is a new
+        # image (blob URL) on the page: the same image must show the same pixels, the chip's box left
+        # out. A new one (the new view's first, capped-resolution frame can arrive while the
+        # full-resolution kernel still builds: CI saw that) must be a picture, not a blank.
         def off(a, b):
             return _changed(_without(a, box, box2), _without(b, box, box2))
-        assert min(off(during, shown), off(during, final)) < 1.0, (off(during, shown), off(during, final))
+        if during_src is not None and during_src == shown_src:
+            assert off(during, shown) < 1.0, off(during, shown)
+        assert _without(during, box, box2).std() > 1.0, "the view went blank while compiling"
     d.execute_script("window.trame.state.update({blending: 'composite', skip: 'auto'})")
     _settled(d)
 
