@@ -11,5 +11,5 @@ def test_bench_drr_smoke(tmp_path):
     rows = json.loads((tmp_path / "drr.json").read_text())["records"]
     warp_rows = [r for r in rows if r["library"] == "warpvol"]
     assert {(r["batch"], r["settings"].split(",")[0]) for r in warp_rows} == {
-        (1, "skip=chebyshev"), (1, "skip=none"), (2, "skip=chebyshev"), (2, "skip=none")}
+        (b, f"skip={s}") for b in (1, 2) for s in ("chebyshev", "box")}
     assert all(r["forward_ms"] > 0 and r["forward_backward_ms"] > 0 for r in warp_rows)

@@ -326,9 +326,9 @@ def test_refusals():
     with pytest.raises(ValueError, match="at least 2 voxels on every axis"):
         DRR(np.zeros((1, 4, 4), np.float32))
     with pytest.raises(ValueError, match="march it without skipping"):
-        from warpvol.drr.kernels import backward_kernel
+        from warpvol.march.adjoint import adjoint_kernel
 
-        backward_kernel(True, False, True, False)
+        adjoint_kernel(d.config("chebyshev"), "volume")
 
 
 def test_geometry_conventions():

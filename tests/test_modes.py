@@ -13,7 +13,7 @@ import pytest
 
 import warpvol as wv
 from warpvol import modes
-from warpvol.modes.registry import BLEND_MODES, MAP_BUILDERS, SKIP_MODES, BlendMode, SkipMode
+from warpvol.modes.registry import BLEND_MODES, DRR_MODES, MAP_BUILDERS, SKIP_MODES, BlendMode, SkipMode
 
 BLENDS = tuple(BLEND_MODES)
 SKIPPING = tuple(name for name, m in SKIP_MODES.items() if m.build is not None)
@@ -80,11 +80,11 @@ def test_every_mode_file_registers_one_mode():
     """warpvol/modes holds the registry and mode files only; each registers its MODE on import."""
     folder = Path(modes.__file__).parent
     names = sorted(p.stem for p in folder.glob("*.py") if p.stem not in ("__init__", "registry"))
-    registered = {id(m) for m in (*BLEND_MODES.values(), *SKIP_MODES.values())}
+    registered = {id(m) for m in (*BLEND_MODES.values(), *DRR_MODES.values(), *SKIP_MODES.values())}
     for name in names:
         mode = getattr(getattr(modes, name), "MODE", None)
         assert isinstance(mode, (BlendMode, SkipMode)) and id(mode) in registered, name
-    assert len(names) == len(BLEND_MODES) + len(SKIP_MODES)
+    assert len(names) == len(BLEND_MODES) + len(DRR_MODES) + len(SKIP_MODES)
     assert wv.BLENDINGS == BLENDS and wv.SKIPS == tuple(SKIP_MODES)
 
 

@@ -8,6 +8,8 @@ from warpvol.modes.registry import BLEND_MODES, SKIP_MODES
 
 #: Every registered skip mode that skips (all but "none").
 MODES = tuple(name for name, m in SKIP_MODES.items() if m.build is not None)
+#: Those that look blocks up (all but "box", which only clips each ray to the occupied blocks' box).
+LOOKUPS = tuple(name for name in MODES if SKIP_MODES[name].build(wv.RenderConfig()).lookup is not None)
 
 
 def mode_kwargs(blending):
@@ -105,7 +107,10 @@ def test_skipping_takes_fewer_samples_on_the_bundled_ct(device):
     # the same non-empty samples; the distance maps reach them in fewer jumps.
     assert steps["none"] > steps["block"] > steps["chebyshev"] >= steps["anisotropic"], steps
     for mode in MODES:
-        assert samples[mode] == samples["block"] < samples["none"]
+        if mode in LOOKUPS:
+            assert samples[mode] == samples["block"] < samples["none"]
+        else:  # the box alone: the samples inside it, empty or not
+            assert samples["block"] <= samples[mode] < samples["none"], (mode, samples)
         assert np.abs(images[mode] - images["none"]).max() <= 1e-5
 
 

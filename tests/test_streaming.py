@@ -57,7 +57,7 @@ CASES = [
     ("average", "euclidean", dict()),
     ("additive", "chebyshev", dict()),
     ("isosurface", "chebyshev", dict(isovalue=900.0)),
-    ("attenuation", "none", dict()),
+    ("attenuation", "box", dict()),
 ]
 
 

@@ -83,8 +83,9 @@ class Frame:
 
 def pixel_type(pixel: str):
     """The Warp type of a device pixel (a ``RenderSettings.pixel``): ``wp.uint32`` holding RGBA8
-    (R in the low byte) for ``"uint8"``, ``wp.vec4`` for ``"float32"``."""
-    return wp.uint32 if pixel == "uint8" else wp.vec4
+    (R in the low byte) for ``"uint8"``, ``wp.vec4`` for ``"float32"``; ``wp.float32`` for a
+    DRR's ``"scalar"``."""
+    return {"uint8": wp.uint32, "scalar": wp.float32}.get(pixel, wp.vec4)
 
 
 def rgba_view(host: np.ndarray) -> np.ndarray:

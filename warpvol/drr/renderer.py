@@ -7,17 +7,21 @@ import warp as wp
 
 from ..conventions import DEFAULT_MAX_SAMPLES, default_step, index_box
 from ..inputs import as_volume
-from ..march.skipping import BlockMaps, fill_block_fields
+from ..march.adjoint import adjoint_kernel
+from ..march.config import RenderConfig, check_choice
+from ..march.detector import DetectorParams
+from ..march.kernel import get_kernel, launch_dim
+from ..march.params import PropertyParams
+from ..modes.registry import DRR_MODES, SKIP_MODES
 from ..renderer import _device, check_volume
 from .camera import DetectorCamera
-from .kernels import DetectorParams, backward_kernel, forward_kernel
 
 #: Linear attenuation coefficient of water at 70 keV, 1/mm (NIST XCOM: mu/rho = 0.1929 cm²/g at
 #: 70 keV, about the mean energy of a 120 kVp beam; at 60 keV 0.2059, at 80 keV 0.1837).
 MU_WATER = 0.01929
 
-#: What :class:`DRR` writes per pixel.
-OUTPUTS = ("line_integral", "transmission")
+#: What :class:`DRR` writes per pixel: its blend modes (:mod:`warpvol.modes.line_integral`).
+OUTPUTS = tuple(DRR_MODES)
 #: What :meth:`DRR.backward` can differentiate.
 WRT = ("pose", "volume")
 
@@ -33,13 +37,6 @@ def hu_to_mu(hu, mu_water: float = MU_WATER) -> np.ndarray:
     return np.maximum(mu_water * (1.0 + np.asarray(hu, dtype=np.float64) / 1000.0), 0.0).astype(np.float32)
 
 
-@wp.kernel(enable_backward=False)
-def _occupancy(bmin: wp.array3d(dtype=wp.float32), bmax: wp.array3d(dtype=wp.float32),
-               occ: wp.array3d(dtype=wp.uint8)):
-    z, y, x = wp.tid()
-    occ[z, y, x] = wp.uint8(int(bmin[z, y, x] != 0.0 or bmax[z, y, x] != 0.0))
-
-
 class DRR:
     """Digitally reconstructed radiographs of one volume, with gradients.
 
@@ -49,12 +46,14 @@ class DRR:
             ``mu_water``; ``"mu"``: the values are already linear attenuation in 1/mm.
         mu_water: 1/mm, for ``units="hu"`` (default: water at 70 keV, :data:`MU_WATER`).
         step: Sample spacing along each ray, mm (default: half the smallest voxel spacing).
-        skip: ``"none"`` (default): sample everywhere. ``"chebyshev"``: jump over blocks where mu
-            is 0 everywhere (air), with the Chebyshev distance map of warpvol's skip modes; exact,
-            the samples skipped add 0 to the image and to the pose gradient. Measured on an H100
-            (512², bench/results/h100-2026-12-23) skipping is the slower of the two for a DRR
-            (forward 2.64 against 1.54 ms): a line integral has no early termination, and the
-            lookups cost more than the air samples they save; on the CPU the two are even.
+        skip: A registered skip mode (:data:`warpvol.SKIPS`) over the blocks where mu is not 0
+            (air is 0): exact, the samples skipped add 0 to the image and to the pose gradient.
+            ``"box"`` (default): each ray starts and ends at the box of those blocks, no lookups.
+            ``"none"``: every sample. ``"chebyshev"`` and the other distance maps also jump over
+            air inside that box; measured on an H100 (512², bench/results/h100-2026-12-23) the
+            Chebyshev lookups were slower than the box alone (forward 2.64 against 1.54 ms): a
+            line integral has no early termination, and a lookup costs about what the air
+            sample it saves does.
         block_size: Skip-block edge in voxels (2..16).
         output: ``"line_integral"`` (sum of mu times step, DiffDRR's output) or
             ``"transmission"`` (Beer-Lambert ``exp(-line integral)``, a unit source).
@@ -68,7 +67,7 @@ class DRR:
     """
 
     def __init__(self, volume, *, units: str = "hu", mu_water: float = MU_WATER, step: float | None = None,
-                 skip: str = "none", block_size: int = 4, output: str = "line_integral", device=None,
+                 skip: str = "box", block_size: int = 4, output: str = "line_integral", device=None,
                  max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None):
         volume = as_volume(volume, "DRR", spacing=spacing, origin=origin)
         check_volume(volume, "DRR")
@@ -76,8 +75,8 @@ class DRR:
             raise ValueError(f"a DRR needs at least 2 voxels on every axis, got shape {volume.shape}")
         if units not in ("hu", "mu"):
             raise ValueError(f"units must be 'hu' or 'mu', got {units!r}")
-        if skip not in ("chebyshev", "none"):
-            raise ValueError(f"skip must be 'chebyshev' or 'none', got {skip!r}")
+        if skip not in SKIP_MODES:
+            raise ValueError(f"skip must be one of {', '.join(SKIP_MODES)}, got {skip!r}")
         if output not in OUTPUTS:
             raise ValueError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
         self.volume = volume
@@ -90,7 +89,12 @@ class DRR:
         self.max_samples = int(max_samples)
         w2i = volume.world_to_index[:3, :3]
         self._w2i = wp.mat33d(*map(float, w2i.reshape(-1)))
-        self._grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
+        # What the skeleton's DRR modes read of the property struct: the step (the weight of one
+        # sample, modes/line_integral.py) and the index → world gradient map (the pose adjoint).
+        self._pp = PropertyParams()
+        self._pp.opacity_exponent = float(np.float32(self.step))
+        self._pp.grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
+        self._lut = wp.zeros(2, dtype=wp.vec4, device=self.device)  # no table: the modes read mu itself
         self._origin = wp.vec3d(*map(float, volume.origin))
         lo, hi = index_box(volume.dims)
         self._box = (wp.vec3d(*lo), wp.vec3d(*hi))
@@ -112,29 +116,27 @@ class DRR:
         self.mu = arr
         self._maps = None
 
-    def maps(self, skipping: bool) -> BlockMaps:
-        """What the kernels read of the blocks where mu is not 0: their bounding box (every ray is
-        clipped to it) and, when ``skipping``, their Chebyshev distance map. Built once per ``mu``
-        (the distance map on the first skipping render)."""
+    def maps(self, skip: str):
+        """The kernel argument of skip mode ``skip`` over the blocks where mu is not 0 (the
+        ``nonzero`` occupancy rule): their bounding box and the mode's map. Built once per ``mu``
+        and set of maps asked for."""
+        mode = SKIP_MODES[check_choice("skip", skip, tuple(SKIP_MODES))]
+        if mode.map_builder is None:
+            return mode.maps()
+        from ..skipmaps import NONZERO_RULE, SkipMaps  # noqa: PLC0415
+
         if self._maps is None:
-            from ..skipmaps.occupancy import block_minmax, occupied_box  # noqa: PLC0415
+            self._maps = SkipMaps(self.mu, self.block_size, device=self.device)
+        sm = self._maps
+        if sm.occupied is None or mode.map_builder.name not in sm.built:
+            sm.update(None, rule=NONZERO_RULE, needs=set(sm.built) | mode.needs)
+        return sm.struct(skip)
 
-            bmin, bmax = block_minmax(self.mu, self.block_size)
-            occ = wp.empty(bmin.shape, dtype=wp.uint8, device=self.device)
-            wp.launch(_occupancy, dim=bmin.shape, inputs=[bmin, bmax, occ], device=self.device)
-            m = BlockMaps()
-            m.map = occ  # the occupancy: what the distance map is built from
-            fill_block_fields(m, self.block_size, bmin.shape, occupied_box(occ))
-            self._maps = {False: m}
-        if skipping and True not in self._maps:
-            from ..skipmaps.distance import chebyshev_distance_device  # noqa: PLC0415
-
-            plain = self._maps[False]
-            m = BlockMaps()
-            m.map = chebyshev_distance_device(plain.map)
-            fill_block_fields(m, self.block_size, plain.map.shape, plain.occ_box)
-            self._maps[True] = m
-        return self._maps[bool(skipping)]
+    def config(self, skip: str | None = None) -> RenderConfig:
+        """The kernel configuration of a render with ``skip`` (the renderer's when None)."""
+        return RenderConfig(rays="detector", blending=self.output, interpolation="exact",
+                            skip=self.skip if skip is None else skip, batched=True, output="scalar",
+                            early_termination=False)
 
     def _check_chord(self, cams) -> None:
         edges = self.volume.index_to_world[:3, :3] * (np.asarray(self.volume.dims, dtype=np.float64) - 1.0)
@@ -164,7 +166,7 @@ class DRR:
             dp.sdd, dp.delx, dp.dely = wp.float64(cam.sdd), wp.float64(cam.delx), wp.float64(cam.dely)
             dp.x0, dp.y0 = wp.float64(cam.x0), wp.float64(cam.y0)
             dp.width, dp.height, dp.parallel = cam.width, cam.height, int(cam.parallel)
-            dp.w2i, dp.grad_w, dp.origin = self._w2i, self._grad_w, self._origin
+            dp.w2i, dp.origin = self._w2i, self._origin
             dp.box_lo, dp.box_hi = self._box
             dp.step = wp.float64(self.step)
             dp.max_samples = self.max_samples
@@ -181,9 +183,9 @@ class DRR:
             out = wp.empty(shape, dtype=wp.float32, device=self.device)
         elif out.shape != shape or out.dtype != wp.float32:
             raise ValueError(f"out must be a float32 array of shape {shape}, got {out.dtype} {out.shape}")
-        skipping = (self.skip if skip is None else skip) == "chebyshev"
-        kern = forward_kernel(skipping, self.output == "transmission")
-        wp.launch(kern, dim=shape, inputs=[self.mu, self.views(cams, R, t), self.maps(skipping), out],
+        cfg = self.config(skip)
+        wp.launch(get_kernel(cfg), dim=launch_dim(shape),
+                  inputs=[self.mu, self.views(cams, R, t), self._pp, self.maps(cfg.skip), self._lut, out, None, None],
                   device=self.device)
         return out
 
@@ -237,16 +239,9 @@ class DRR:
         result = {}
         want_pose, want_volume = "pose" in wrt, "volume" in wrt
         gpose = wp.zeros((len(cams), 12), dtype=wp.float64, device=self.device) if want_pose else None
-        if want_pose:
-            skipping = (self.skip if skip is None else skip) == "chebyshev"
-            kern = backward_kernel(skipping, transmission, False, True)
-            wp.launch(kern, dim=shape, inputs=[self.mu, views, self.maps(skipping), image, g, None, gpose],
-                      device=self.device)
+        gvol = wp.zeros(self.mu.shape, dtype=wp.float32, device=self.device) if want_volume else None
+        self.backward_device(views, shape, g, image, grad_pose=gpose, grad_volume=gvol, skip=skip)
         if want_volume:
-            gvol = wp.zeros(self.mu.shape, dtype=wp.float32, device=self.device)
-            kern = backward_kernel(False, transmission, True, False)
-            wp.launch(kern, dim=shape, inputs=[self.mu, views, self.maps(False), image, g, gvol, None],
-                      device=self.device)
             result["volume"] = gvol
         if want_pose:
             gp = gpose.numpy()
@@ -262,16 +257,18 @@ class DRR:
                         skip: str | None = None) -> None:
         """The adjoint on device arrays only (for :mod:`warpvol.torch`): accumulates into
         ``grad_pose`` (N, 12) float64 (dL/dR row-major, then dL/dt) and / or ``grad_volume``."""
-        transmission = self.output == "transmission"
+        # The pose gradient skips as the forward does; the volume gradient marches every sample
+        # (voxels in air blocks get gradient too). ``image`` is read only for transmission.
+        image = grad_image if image is None else image
         if grad_pose is not None:
-            skipping = (self.skip if skip is None else skip) == "chebyshev"
-            wp.launch(backward_kernel(skipping, transmission, False, True), dim=shape,
-                      inputs=[self.mu, views, self.maps(skipping), image, grad_image, None, grad_pose],
-                      device=self.device)
+            cfg = self.config(skip)
+            wp.launch(adjoint_kernel(cfg, "pose"), dim=launch_dim(shape),
+                      inputs=[self.mu, views, self._pp, self.maps(cfg.skip), self._lut, image, grad_image, None, None,
+                              grad_pose], device=self.device)
         if grad_volume is not None:
-            wp.launch(backward_kernel(False, transmission, True, False), dim=shape,
-                      inputs=[self.mu, views, self.maps(False), image, grad_image, grad_volume, None],
-                      device=self.device)
+            wp.launch(adjoint_kernel(self.config("none"), "volume"), dim=launch_dim(shape),
+                      inputs=[self.mu, views, self._pp, self.maps("none"), self._lut, image, grad_image, None,
+                              grad_volume, None], device=self.device)
 
 
 def _camera_list(cameras) -> list[DetectorCamera]:

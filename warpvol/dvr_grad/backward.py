@@ -6,12 +6,11 @@ import numpy as np
 import warp as wp
 
 from ..camera import Camera
+from ..march.adjoint import WRT, adjoint_kernel
+from ..march.config import RenderConfig
+from ..march.kernel import launch_dim
 from ..march.params import ray_params
-from .kernels import adjoint_kernel
 from .transfer_grad import control_point_gradient
-
-#: What :func:`composite_backward` can differentiate.
-WRT = ("tf", "volume", "pose")
 
 
 def check_settings(s, wrt) -> None:
@@ -99,18 +98,20 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
     img = _device_image(image, shape, "image", dev)
     want_tf, want_vol, want_pose = "tf" in wrt, "volume" in wrt, "pose" in wrt
     skip = cfg.skip if not (want_tf or want_vol) else "none"
-    kern = adjoint_kernel(cfg.interpolation, skip, cfg.early_termination, want_tf, want_vol, want_pose)
+    # The adjoint of what check_settings lets through: the table's colour and opacity, unshaded.
+    kern = adjoint_kernel(RenderConfig(blending="composite", interpolation=cfg.interpolation, skip=skip,
+                                       early_termination=cfg.early_termination), wrt)
     grad_lut = wp.zeros(renderer._lut.shape[0], dtype=wp.vec4, device=dev) if want_tf else None
     grad_vol = wp.zeros(renderer.volume.shape, dtype=wp.float32, device=dev) if want_vol else None
-    grad_pose = wp.zeros(6, dtype=wp.float64, device=dev) if want_pose else None
+    grad_pose = wp.zeros((1, 6), dtype=wp.float64, device=dev) if want_pose else None
     with renderer._lock:  # the LUT, skip maps and property struct of one transfer function
         pp = renderer._property(s, step)
         maps = renderer._maps(s, skip)
         vol = renderer.texture if cfg.interpolation == "texture" else renderer.values
         rp = ray_params(cam, s.width, s.height, renderer.geometry, step, s.seed, s.max_samples)
         tf = renderer.tf
-        wp.launch(kern, dim=shape, inputs=[vol, rp, pp, maps, renderer._lut, img, g, grad_lut, grad_vol, grad_pose],
-                  device=dev)
+        wp.launch(kern, dim=launch_dim(shape),
+                  inputs=[vol, rp, pp, maps, renderer._lut, img, g, grad_lut, grad_vol, grad_pose], device=dev)
     out = {}
     if want_tf:
         out["lut"] = grad_lut.numpy().astype(np.float64)
@@ -118,5 +119,5 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
     if want_vol:
         out["volume"] = grad_vol.numpy()
     if want_pose:
-        out["pose"] = grad_pose.numpy()
+        out["pose"] = grad_pose.numpy()[0]
     return out

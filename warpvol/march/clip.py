@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 from ..clip import MAX_CLIP_PLANES
+from .interval import clip_interval
 
 Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
 
@@ -63,27 +64,12 @@ def half_space(o: wp.vec3d, d: wp.vec3d, row: wp.vec4d, t: wp.vec2d) -> wp.vec2d
 
 
 @wp.func
-def box_slab(o: wp.float64, d: wp.float64, h: wp.float64, t: wp.vec2d) -> wp.vec2d:
-    if d == wp.float64(0.0):
-        if o < -h or o > h:
-            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
-        return t
-    ta = (-h - o) / d
-    tb = (h - o) / d
-    if ta > tb:
-        tmp = ta
-        ta = tb
-        tb = tmp
-    return wp.vec2d(wp.max(t[0], ta), wp.min(t[1], tb))
-
-
-@wp.func
 def crop(o: wp.vec3d, d: wp.vec3d, m: wp.mat33d, c: wp.vec3d, h: wp.vec3d, t: wp.vec2d) -> wp.vec2d:
     ob = m * (o - c)
     db = m * d
-    t = box_slab(ob[0], db[0], h[0], t)
-    t = box_slab(ob[1], db[1], h[1], t)
-    return box_slab(ob[2], db[2], h[2], t)
+    t = clip_interval(ob[0], db[0], -h[0], h[0], t)
+    t = clip_interval(ob[1], db[1], -h[1], h[1], t)
+    return clip_interval(ob[2], db[2], -h[2], h[2], t)
 
 
 _SETUPS = {}

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from ..modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
+from ..modes.registry import BLEND_MODES, INTERPOLATIONS, RAYS, SKIP_MODES, blend_modes
 
 #: Pixel types the kernel can write: float32 premultiplied RGBA, or RGBA8 packed in a uint32.
 PIXELS = ("float32", "uint8")
 OUTPUTS = PIXELS  # the name before 0.3
+#: What a kernel of detector rays writes per pixel: one float32 (the DRR modes' value).
+DETECTOR_PIXELS = ("scalar",)
 
 
 def check_choice(name: str, value, valid) -> str:
@@ -48,6 +50,8 @@ class RenderConfig:
         clip_planes: How many clip planes cut the rays (0..6; their values are ray parameters).
         crop_box: A crop box cuts the rays (its values are ray parameters).
         meshes: Opaque meshes end the rays and lie under the volume (warpvol/mesh.py).
+        rays: ``"camera"`` (a :class:`~warpvol.Camera`'s, RGBA pixels) or ``"detector"`` (a
+            :class:`~warpvol.DetectorCamera`'s: a DRR mode, ``output="scalar"``, batched).
     """
 
     blending: str = "composite"
@@ -69,15 +73,19 @@ class RenderConfig:
     labels: str = ""
     channels: int = 1
     combine: str = ""
+    rays: str = "camera"
 
     def __post_init__(self):
-        check_choice("blending", self.blending, tuple(BLEND_MODES))
+        check_choice("rays", self.rays, RAYS)
+        check_choice("blending", self.blending, tuple(blend_modes(self.rays)))
         check_choice("interpolation", self.interpolation, INTERPOLATIONS)
         check_choice("skip", self.skip, tuple(SKIP_MODES))
-        check_choice("output", self.output, PIXELS)
+        check_choice("output", self.output, PIXELS if self.rays == "camera" else DETECTOR_PIXELS)
+        if self.rays == "detector":
+            check_detector(self)
         # Features a blend mode cannot use are switched off, so one scene never builds two
         # kernels that differ only in dead code.
-        mode = BLEND_MODES[self.blending]
+        mode = self.mode
         if self.slab and (self.interpolation != "exact" or self.skip != "none" or self.batched):
             raise ValueError(f"a slab render samples with interpolation='exact', skip='none' and one camera, got "
                              f"interpolation={self.interpolation!r}, skip={self.skip!r}, batched={self.batched}")
@@ -89,7 +97,7 @@ class RenderConfig:
 
     @property
     def mode(self):
-        return BLEND_MODES[self.blending]
+        return blend_modes(self.rays)[self.blending]
 
     @property
     def samples_gradient(self) -> bool:
@@ -107,7 +115,7 @@ class RenderConfig:
             out.append("gradients")
         if not self.shade:
             out.append("lighting")
-        out += [m.code_path for name, m in BLEND_MODES.items() if name != self.blending]
+        out += [m.code_path for name, m in blend_modes(self.rays).items() if name != self.blending]
         if not self.batched:
             out.append("camera batches")
         if not self.slab:
@@ -139,14 +147,27 @@ class RenderConfig:
                         if f.name not in _LAYER_DEFAULTS or getattr(self, f.name) != _LAYER_DEFAULTS[f.name])
 
 
-_LAYER_DEFAULTS = {"labels": "", "channels": 1, "combine": ""}
+_LAYER_DEFAULTS = {"labels": "", "channels": 1, "combine": "", "rays": "camera"}
 LABEL_SAMPLINGS = ("nearest", "smooth")
 COMBINES = ("additive", "max", "over")
 
 
+def check_detector(cfg: RenderConfig) -> None:
+    """ValueError unless a configuration of detector rays asks only for what they have: one
+    float32 per pixel of a camera batch, the exact trilinear path, no scene features."""
+    if not cfg.batched or cfg.interpolation != "exact":
+        raise ValueError("detector rays march a batch of views (batched=True) with interpolation='exact', got "
+                         f"batched={cfg.batched}, interpolation={cfg.interpolation!r}")
+    extra = [f for f in ("shade", "gradient_opacity", "jitter", "stats", "depth", "slab", "crop_box", "meshes")
+             if getattr(cfg, f)] + (["clip_planes"] if cfg.clip_planes else []) + \
+        (["labels"] if cfg.labels else []) + (["channels"] if cfg.channels != 1 else [])
+    if extra:
+        raise ValueError(f"detector rays (DRRs) have no {', '.join(extra)}; leave them at their defaults")
+
+
 def check_layers(cfg: RenderConfig) -> None:
     """ValueError unless the label and channel fields are valid and the blending takes them."""
-    mode = BLEND_MODES[cfg.blending]
+    mode = cfg.mode
     if cfg.labels:
         check_choice("label sampling", cfg.labels, LABEL_SAMPLINGS)
         if not mode.labels:

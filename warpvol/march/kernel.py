@@ -18,6 +18,7 @@ import warp as wp
 from ..frame import pixel_type
 from ..modes.registry import SKIP_MODES
 from .config import RenderConfig
+from .detector import DetectorParams, detector_setup
 from .params import PropertyParams, RayParams
 from .rays import ray_setup
 from .sampling import central_difference, corrected_alpha, index_to_world_gradient, lut_rgba, texture_value, trilinear
@@ -69,8 +70,9 @@ def plain_classify(VolT):
     return classify
 
 
-def _sampling(cfg: RenderConfig):
-    """The volume argument type and ``value``/``gradient`` funcs for the interpolation."""
+def sampling_parts(cfg: RenderConfig) -> Parts:
+    """The volume argument type and ``value``/``gradient`` funcs for the interpolation (and the
+    scene layers' ``classify``): what the forward and the adjoint skeleton sample with."""
     if cfg.slab:  # one part of the volume, sampled at global indices (march/slab.py)
         VolT = SlabVolume
 
@@ -140,6 +142,8 @@ def _tile(text: str) -> tuple[int, int]:
 #: maps (a row of 32 pixels diverged: 9 of 32 lanes active, issue #28). WARPVOL_TILE="HxW"
 #: (H * W == 32) is for the benchmarks' sweep (bench/bench_march.py); read once, at import.
 TILE = _tile(os.environ.get("WARPVOL_TILE", "8x4"))
+_TH = wp.constant(TILE[0])
+_TW = wp.constant(TILE[1])
 #: Rays clip to the occupied blocks' box before the loop (skip modes only). WARPVOL_OCC_BOX=0
 #: turns it off, for the benchmarks' before/after.
 OCC_BOX = os.environ.get("WARPVOL_OCC_BOX", "1") != "0"
@@ -175,7 +179,84 @@ def get_kernel(cfg: RenderConfig) -> wp.Kernel:
 
 
 def _make_kernel(cfg: RenderConfig) -> wp.Kernel:
-    return march_kernel(cfg, _sampling(cfg))
+    return march_kernel(cfg, sampling_parts(cfg))
+
+
+def ray_parts(cfg: RenderConfig):
+    """(RaysT, setup): the rays argument's type and the ray set-up ``setup(r, c, rp, jitter) ->
+    (p0, dstep, n, view, t_first)`` of ``cfg`` (a camera's, clipped when it has clip planes, a
+    crop box or meshes; or a detector's), for the forward and the adjoint skeleton alike."""
+    ParamsT, setup = (RayParams, ray_setup) if cfg.rays == "camera" else (DetectorParams, detector_setup)
+    if cfg.clip_planes or cfg.crop_box or cfg.meshes:  # otherwise no clipping or mesh code (march/clip.py)
+        from .clip import clipped_setup  # noqa: PLC0415
+
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes)
+    return (wp.array(dtype=ParamsT) if cfg.batched else ParamsT), setup
+
+
+@dataclass(frozen=True)
+class SkipParts:
+    """What a skeleton marches ``cfg``'s skip mode with (:func:`skip_parts`).
+
+    * ``MapsT``: the maps argument's type; ``lookups``: the mode looks blocks up;
+    * ``start(maps, p0, dstep, n, i_first) -> (ctx, inv, i_first, i_end)``: the per-ray context,
+      reciprocal step and lattice range (clipped to the occupied blocks' box where that takes the
+      same samples, :func:`~warpvol.march.skipping.occupied_range`);
+    * ``lookup(maps, p, dstep, inv, ctx, i) -> (jump, next_lookup)``: the steps from lattice index
+      ``i`` that are certainly empty (0: occupied, and no lookup before ``next_lookup``, where the
+      ray leaves the block).
+    """
+
+    MapsT: type
+    lookups: bool
+    start: object
+    lookup: object
+
+
+def skip_parts(cfg: RenderConfig, inspects_empty: bool = False) -> SkipParts:
+    """The skip mode of ``cfg`` for a skeleton; ``inspects_empty``: the blend mode looks at what a
+    jump passes over (an isosurface between two samples), so rays keep their whole range."""
+    skip_mode = SKIP_MODES[cfg.skip]
+    MapsT = skip_mode.maps
+    sf = skip_mode.build(cfg) if skip_mode.build is not None else None
+    skipping = sf is not None
+    lookups = skipping and sf.lookup is not None
+    occ_box = skipping and OCC_BOX and not inspects_empty
+
+    @wp.func
+    def start(maps: MapsT, p0: wp.vec3, dstep: wp.vec3, n: int, i_first: int):
+        ctx = int(0)
+        inv = wp.vec3(0.0)
+        i0 = i_first
+        i1 = n
+        if wp.static(skipping):
+            ctx = wp.static(sf.setup)(maps, dstep)
+            inv = reciprocal_step(dstep)
+            if wp.static(occ_box):
+                span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
+                i0 = span[0]
+                i1 = span[1]
+        return ctx, inv, i0, i1
+
+    lookup = None
+    if lookups:
+        @wp.func
+        def lookup(maps: MapsT, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, ctx: int, i: int):
+            blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
+            jump = wp.static(sf.lookup)(maps, p, dstep, inv, blk, ctx)
+            next_lookup = i
+            if jump == 0:
+                next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
+            return jump, next_lookup
+
+    return SkipParts(MapsT, lookups, start, lookup)
+
+
+@wp.func
+def tile_pixel(tile: int, lane: int, width: int):
+    """(r, c): the pixel of lane ``lane`` of tile ``tile`` in an image ``width`` wide (:data:`TILE`)."""
+    tiles_x = (width + (_TW - 1)) // _TW
+    return (tile // tiles_x) * _TH + lane // _TW, (tile % tiles_x) * _TW + lane % _TW
 
 
 def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
@@ -186,26 +267,16 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
     VolT, value, sampler = parts.VolT, parts.value, parts.sampler
     blend = cfg.mode
     bf = blend.build(parts)
-    skip_mode = SKIP_MODES[cfg.skip]
-    MapsT = skip_mode.maps
-    skipping = skip_mode.build is not None
-    sf = skip_mode.build(cfg) if skipping else None
-    # Starting and ending a ray at its occupied range takes the same samples (occupied_range),
-    # unless the mode looks at what a jump passes over (an isosurface between two samples).
-    occ_box = skipping and OCC_BOX and not blend.inspects_empty
-    stats_on, jitter, uint8, batched = cfg.stats, cfg.jitter, cfg.output == "uint8", cfg.batched
+    sk = skip_parts(cfg, blend.inspects_empty)
+    MapsT = sk.MapsT
+    stats_on, jitter, batched = cfg.stats, cfg.jitter, cfg.batched
+    uint8, scalar = cfg.output == "uint8", cfg.output == "scalar"
     if batched and (stats_on or cfg.depth):
         raise ValueError("a camera batch records no stats or depth; render those frames one at a time")
     pixel = pixel_type(cfg.output)
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
-    RaysT = wp.array(dtype=RayParams) if batched else RayParams
-    setup = ray_setup
+    RaysT, setup = ray_parts(cfg)
     meshes = cfg.meshes
-    if cfg.clip_planes or cfg.crop_box or meshes:  # otherwise no clipping or mesh code (march/clip.py)
-        from .clip import clipped_setup  # noqa: PLC0415
-
-        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, meshes)
-    TH, TW = TILE
 
     @wp.kernel(enable_backward=False, module="unique", **KERNEL_OPTIONS)
     def march(vol: VolT, rays: RaysT, pp: PropertyParams, maps: MapsT, lut: wp.array(dtype=wp.vec4), out: OutT,
@@ -216,12 +287,9 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         else:
             tile, lane = wp.tid()
             rp = rays
-        H = out.shape[wp.static(1 if batched else 0)]
         W = out.shape[wp.static(2 if batched else 1)]
-        tiles_x = (W + wp.static(TW - 1)) // wp.static(TW)
-        r = (tile // tiles_x) * wp.static(TH) + lane // wp.static(TW)
-        c = (tile % tiles_x) * wp.static(TW) + lane % wp.static(TW)
-        if r >= H or c >= W:
+        r, c = tile_pixel(tile, lane, W)
+        if r >= out.shape[wp.static(1 if batched else 0)] or c >= W:
             return
         jit = wp.float64(0.0)
         if wp.static(jitter):
@@ -235,16 +303,7 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         if wp.static(cfg.slab):  # only the lattice steps this slab owns (march/slab.py)
             i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
         st = wp.static(bf.init)()
-        ctx = int(0)
-        inv = wp.vec3(0.0)
-        i_end = n
-        if wp.static(skipping):
-            ctx = wp.static(sf.setup)(maps, dstep)
-            inv = reciprocal_step(dstep)
-            if wp.static(occ_box):
-                span = occupied_range(p0, dstep, inv, n, maps.occ_box, maps.block_size, maps.nblocks)
-                i_first = span[0]
-                i_end = span[1]
+        ctx, inv, i_first, i_end = wp.static(sk.start)(maps, p0, dstep, n, i_first)
         if wp.static(sampler is not None):
             ss = wp.static(sampler.init)()
         n_samples = int(0)
@@ -256,15 +315,12 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
             p = p0 + dstep * float(i)
             if wp.static(stats_on):
                 n_steps += 1
-            if wp.static(skipping):
+            if wp.static(sk.lookups):
                 if i >= next_lookup:
-                    blk = block_of(p, maps.block_size, maps.inv_block, maps.nblocks)
-                    jump = wp.static(sf.lookup)(maps, p, dstep, inv, blk, ctx)
+                    jump, next_lookup = wp.static(sk.lookup)(maps, p, dstep, inv, ctx, i)
                     if wp.static(stats_on):
                         n_lookups += 1
-                    if jump == 0:
-                        next_lookup = i + exit_steps(p, inv, blk, maps.block_size)
-                    else:
+                    if jump != 0:
                         take = int(1)
                         if wp.static(blend.inspects_empty):
                             last = wp.min(i + jump, i_end) - 1
@@ -288,7 +344,9 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         rgba = wp.static(bf.finish)(st, n, pp, lut)
         if wp.static(meshes):
             rgba = rgba + under * (1.0 - rgba[3])
-        if wp.static(uint8 and batched):
+        if wp.static(scalar):
+            out[k, r, c] = rgba[0]  # a DRR mode's value (detector rays are batched)
+        elif wp.static(uint8 and batched):
             out[k, r, c] = encode_rgba8(rgba, pp)
         elif wp.static(uint8):
             out[r, c] = encode_rgba8(rgba, pp)

@@ -4,23 +4,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from .interval import clip_interval
 from .params import RayParams
-
-
-@wp.func
-def slab(o: wp.float64, d: wp.float64, lo: wp.float64, hi: wp.float64, t: wp.vec2d) -> wp.vec2d:
-    """Clip the parameter interval t = (t0, t1) to lo <= o + s d <= hi; parallel rays safe."""
-    if d == wp.float64(0.0):
-        if o < lo or o > hi:
-            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
-        return t
-    ta = (lo - o) / d
-    tb = (hi - o) / d
-    if ta > tb:
-        tmp = ta
-        ta = tb
-        tb = tmp
-    return wp.vec2d(wp.max(t[0], ta), wp.min(t[1], tb))
 
 
 @wp.func
@@ -39,27 +24,36 @@ def ray_world(r: int, c: int, rp: RayParams):
 
 
 @wp.func
-def ray_lattice(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams, jitter: wp.float64):
-    """Clip ``t`` to the index box and place the lattice: (p0, dstep, n_samples, view, t_first)."""
-    oi = rp.w2i * (o - rp.origin)
-    di = rp.w2i * d
-    t = slab(oi[0], di[0], rp.box_lo[0], rp.box_hi[0], t)
-    t = slab(oi[1], di[1], rp.box_lo[1], rp.box_hi[1], t)
-    t = slab(oi[2], di[2], rp.box_lo[2], rp.box_hi[2], t)
+def lattice(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, w2i: wp.mat33d, origin: wp.vec3d, box_lo: wp.vec3d,
+            box_hi: wp.vec3d, step: wp.float64, max_samples: int, jitter: wp.float64):
+    """Clip ``t`` to the index box and place the lattice ``tau_k = (k + jitter) * step``, k integer,
+    on world ray ``o + tau d``: (p0, dstep, n_samples, view, t_first). Every ray kind (a camera's,
+    :func:`ray_setup`; a detector's, :mod:`warpvol.march.detector`) places its samples here."""
+    oi = w2i * (o - origin)
+    di = w2i * d
+    t = clip_interval(oi[0], di[0], box_lo[0], box_hi[0], t)
+    t = clip_interval(oi[1], di[1], box_lo[1], box_hi[1], t)
+    t = clip_interval(oi[2], di[2], box_lo[2], box_hi[2], t)
     n = int(0)
     p0 = wp.vec3(0.0)
     dstep = wp.vec3(0.0)
     ts = wp.float64(0.0)
     if t[0] <= t[1]:
-        k0 = wp.ceil(t[0] / rp.step - jitter)
-        k1 = wp.floor(t[1] / rp.step - jitter)
+        k0 = wp.ceil(t[0] / step - jitter)
+        k1 = wp.floor(t[1] / step - jitter)
         if k1 >= k0:
-            n = int(wp.min(k1 - k0 + wp.float64(1.0), wp.float64(rp.max_samples)))
-            ts = (k0 + jitter) * rp.step
+            n = int(wp.min(k1 - k0 + wp.float64(1.0), wp.float64(max_samples)))
+            ts = (k0 + jitter) * step
             p0 = wp.vec3(oi + di * ts)
-            dstep = wp.vec3(di * rp.step)
+            dstep = wp.vec3(di * step)
     view = -wp.vec3(d)
     return p0, dstep, n, view, ts
+
+
+@wp.func
+def ray_lattice(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams, jitter: wp.float64):
+    """Clip ``t`` to the index box and place the lattice: (p0, dstep, n_samples, view, t_first)."""
+    return lattice(o, d, t, rp.w2i, rp.origin, rp.box_lo, rp.box_hi, rp.step, rp.max_samples, jitter)
 
 
 @wp.func

@@ -26,7 +26,7 @@ def lerp_(a: float, b: float, t: float) -> float:
 def trilinear_cell(nz: int, ny: int, nx: int, p: wp.vec3):
     """(ix, iy, iz, jx, jy, jz, fx, fy, fz): the cell of index position p = (x, y, z) clamped to an
     (nz, ny, nx) grid: its low and high corners (equal on an axis one voxel thick) and p's fraction
-    across it. The one place :func:`trilinear` and its derivatives (warpvol.drr.kernels) locate a
+    across it. The one place :func:`trilinear` and its derivatives (warpvol.march.derivatives) locate a
     sample, so the three agree to the bit."""
     x = wp.clamp(p[0], 0.0, float(nx - 1))
     y = wp.clamp(p[1], 0.0, float(ny - 1))

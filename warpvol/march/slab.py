@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import warp as wp
 
+from .interval import clip_interval_half_open
 from .params import RayParams
+from .rays import ray_world
 from .sampling import lerp_, trilinear_cell
 
 #: An owned-box face that is the volume's own boundary: no slab clip on that side.
@@ -61,41 +63,18 @@ def slab_trilinear(vol: SlabVolume, p: wp.vec3) -> float:
 
 
 @wp.func
-def _own(o: wp.float64, d: wp.float64, lo: wp.float64, hi: wp.float64, t: wp.vec2d) -> wp.vec2d:
-    """Clip t to the half-open slab lo <= o + s d < hi (interior faces only; see the module)."""
-    if d == wp.float64(0.0):
-        if o < lo or o >= hi:
-            return wp.vec2d(wp.float64(1.0), wp.float64(0.0))
-        return t
-    ta = (lo - o) / d
-    tb = (hi - o) / d
-    if ta > tb:
-        tmp = ta
-        ta = tb
-        tb = tmp
-    return wp.vec2d(wp.max(t[0], ta), wp.min(t[1], tb))
-
-
-@wp.func
 def slab_range(r: int, c: int, rp: RayParams, vol: SlabVolume, jitter: wp.float64, n: int,
                t_first: wp.float64):
     """(first, end) lattice steps of pixel (r, c)'s ray that the slab owns, counted from the
     whole-volume ray's first sample (``t_first``, ``n`` samples from ``ray_setup``)."""
-    # The ray as ray_setup makes it (same float64 expressions, so the same origin and direction).
-    plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
-    o = rp.eye
-    d = rp.forward
-    if rp.parallel != 0:
-        o = rp.eye + plane
-    else:
-        d = wp.normalize(plane)
+    o, d, t_whole = ray_world(r, c, rp)  # the ray ray_setup makes: the same origin and direction
     oi = rp.w2i * (o - rp.origin)
     di = rp.w2i * d
     big = wp.float64(1.0e308)
     t = wp.vec2d(-big, big)
-    t = _own(oi[0], di[0], vol.own_lo[0], vol.own_hi[0], t)
-    t = _own(oi[1], di[1], vol.own_lo[1], vol.own_hi[1], t)
-    t = _own(oi[2], di[2], vol.own_lo[2], vol.own_hi[2], t)
+    t = clip_interval_half_open(oi[0], di[0], vol.own_lo[0], vol.own_hi[0], t)
+    t = clip_interval_half_open(oi[1], di[1], vol.own_lo[1], vol.own_hi[1], t)
+    t = clip_interval_half_open(oi[2], di[2], vol.own_lo[2], vol.own_hi[2], t)
     if n <= 0 or t[0] > t[1]:
         return int(0), int(0)
     # The whole-volume ray's first lattice index, recovered from its first sample's t.

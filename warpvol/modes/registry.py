@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 #: Interpolations: hardware texture filtering, or float32 software trilinear from an array.
 INTERPOLATIONS = ("texture", "exact")
+#: Ray kinds: a :class:`~warpvol.Camera`'s (RGBA frames) or a :class:`~warpvol.DetectorCamera`'s (DRRs).
+RAYS = ("camera", "detector")
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,24 @@ class BlendFuncs:
 
 
 @dataclass(frozen=True)
+class AdjointFuncs:
+    """What a blend mode's ``adjoint(parts, wrt)`` returns: its ``wp.func``\\ s for the adjoint
+    skeleton (:mod:`warpvol.march.adjoint`), which re-marches the forward's lattice.
+
+    * ``state``: a ``wp.struct`` with an int ``live`` (0: no gradient reaches this pixel, the
+      ray is not marched), an int ``done`` (the forward stopped here) and a float ``dv``;
+    * ``init(px, g, pp) -> State``: from the forward's pixel ``px`` and ``g = dL/d(pixel)``;
+    * ``sample(st, v, p, pp, lut, grad_lut) -> State``: one sample of value ``v``: set ``st.dv``
+      to dL/d(v) (the skeleton chains it to the voxels and the pose) and add the mode's own
+      gradients (the table's, into ``grad_lut``, when ``"tf"`` is in ``wrt``).
+    """
+
+    state: type
+    init: object
+    sample: object
+
+
+@dataclass(frozen=True)
 class SkipFuncs:
     """What a skip mode's ``build(cfg)`` returns.
 
@@ -51,11 +71,12 @@ class SkipFuncs:
     * ``lookup(maps, p, dstep, inv, blk, ctx) -> int``: whole lattice steps from ``p`` (in block
       ``blk``) that are certainly empty, at least 1; 0 when the block is occupied (``inv``: the
       ray's reciprocal step, :func:`warpvol.march.skipping.reciprocal_step`, for
-      :func:`~warpvol.march.skipping.jump_steps`).
+      :func:`~warpvol.march.skipping.jump_steps`). None: no lookups, the ray is only clipped to
+      the occupied blocks' box (``skip="box"``).
     """
 
     setup: object
-    lookup: object
+    lookup: object = None
 
 
 @dataclass(frozen=True)
@@ -106,6 +127,11 @@ class BlendMode:
             takes each sample's colour from ``parts.classify``, its reference from ``ray.classify``.
         channels: Combines channels (:class:`warpvol.Channels`): through ``parts.classify`` /
             ``ray.classify`` too, or its own code for ``parts.cfg.channels > 1``.
+        rays: ``"camera"``: a :class:`~warpvol.Camera`'s rays, RGBA frames (:data:`BLEND_MODES`);
+            ``"detector"``: a :class:`~warpvol.DetectorCamera`'s rays, one float32 per pixel
+            (:data:`DRR_MODES`, :class:`warpvol.DRR`).
+        adjoint: ``adjoint(parts, wrt) -> AdjointFuncs`` for the gradients ``wrt`` (a frozenset
+            of ``"tf"``, ``"volume"``, ``"pose"``), None where the mode has none.
     """
 
     name: str
@@ -124,10 +150,14 @@ class BlendMode:
     code_path: str = ""
     labels: bool = False
     channels: bool = False
+    rays: str = "camera"
+    adjoint: Callable | None = None
 
     def __post_init__(self):
         if not self.code_path:
             object.__setattr__(self, "code_path", f"{self.name} blending")
+        if self.rays not in RAYS:
+            raise ValueError(f"blend mode {self.name!r}: rays must be one of {', '.join(RAYS)}, got {self.rays!r}")
 
 
 @dataclass(frozen=True)
@@ -163,6 +193,8 @@ class SkipMode:
 
 
 BLEND_MODES: dict[str, BlendMode] = {}
+#: The blend modes of detector rays (DRRs): one float32 per pixel, :class:`warpvol.DRR`'s ``output``.
+DRR_MODES: dict[str, BlendMode] = {}
 SKIP_MODES: dict[str, SkipMode] = {}
 #: Every map builder a registered skip mode uses, by name.
 MAP_BUILDERS: dict[str, MapBuilder] = {}
@@ -172,10 +204,19 @@ def register_blend(mode: BlendMode) -> BlendMode:
     """Add ``mode`` to :data:`BLEND_MODES` (a name may be registered once)."""
     if not isinstance(mode, BlendMode):
         raise TypeError(f"register_blend takes a BlendMode, got {type(mode).__name__}")
-    if mode.name in BLEND_MODES:
+    modes = blend_modes(mode.rays)
+    if mode.name in modes:
         raise ValueError(f"blend mode {mode.name!r} is already registered")
-    BLEND_MODES[mode.name] = mode
+    modes[mode.name] = mode
     return mode
+
+
+def blend_modes(rays: str = "camera") -> dict[str, BlendMode]:
+    """The registered blend modes of ``rays`` (``"camera"``: :data:`BLEND_MODES`, ``"detector"``:
+    :data:`DRR_MODES`)."""
+    if rays not in RAYS:
+        raise ValueError(f"unknown rays {rays!r}; valid values are {', '.join(RAYS)}")
+    return BLEND_MODES if rays == "camera" else DRR_MODES
 
 
 def register_skip(mode: SkipMode) -> SkipMode:

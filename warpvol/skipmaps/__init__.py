@@ -51,6 +51,8 @@ from .occupancy import (
     MIN_BLOCK_SIZE,
     MINIMUM,
     MINIMUM_RULE,
+    NONZERO,
+    NONZERO_RULE,
     OCCUPANCY_RULES,
     OPACITY,
     OPACITY_RULE,
@@ -70,7 +72,8 @@ from .occupancy import (
 
 __all__ = [
     "DISTANCE_CAP", "ISO", "ISO_RULE", "MAXIMUM", "MAXIMUM_RULE", "MAX_BLOCK_SIZE", "MINIMUM", "MINIMUM_RULE",
-    "MIN_BLOCK_SIZE", "OCCUPANCY_RULES", "OPACITY", "OPACITY_RULE", "WINDOW", "WINDOW_RULE", "OccupancyRule",
+    "MIN_BLOCK_SIZE", "NONZERO", "NONZERO_RULE", "OCCUPANCY_RULES", "OPACITY", "OPACITY_RULE", "WINDOW",
+    "WINDOW_RULE", "OccupancyRule",
     "SkipMaps", "anisotropic_distance_device", "anisotropic_distance_maps", "block_minmax",
     "chebyshev_distance_device", "chebyshev_distance_map", "euclidean_distance_device", "euclidean_distance_map",
     "occupancy_from_minmax", "occupancy_map", "occupancy_mode", "occupancy_rule",

@@ -28,6 +28,8 @@ MINIMUM = wp.constant(2)
 WINDOW = wp.constant(3)
 #: ISO: occupied iff min <= iso <= max for some isovalue (up to 4).
 ISO = wp.constant(4)
+#: NONZERO: occupied iff some value of the block (with its apron) is not 0 (the DRR's mu: 0 adds nothing).
+NONZERO = wp.constant(5)
 
 
 @dataclass(frozen=True)
@@ -55,8 +57,9 @@ OCCUPANCY_RULES = {r.name: r for r in (
     OccupancyRule("minimum", int(MINIMUM)),
     OccupancyRule("window", int(WINDOW), uses=("window",)),
     OccupancyRule("iso", int(ISO), uses=("isovalue",)),
+    OccupancyRule("nonzero", int(NONZERO)),
 )}
-OPACITY_RULE, MAXIMUM_RULE, MINIMUM_RULE, WINDOW_RULE, ISO_RULE = OCCUPANCY_RULES.values()
+OPACITY_RULE, MAXIMUM_RULE, MINIMUM_RULE, WINDOW_RULE, ISO_RULE, NONZERO_RULE = OCCUPANCY_RULES.values()
 _CODES = {r.code for r in OCCUPANCY_RULES.values()}
 
 
@@ -157,6 +160,8 @@ def _occupancy_kernel(
     if mn <= mx:
         if mode == OPACITY:
             hit = _opacity_hit(mn, mx, lo, scale, prefix)
+        elif mode == NONZERO:
+            hit = mn != 0.0 or mx != 0.0
         else:
             a = _widen(mn, -1.0)
             b = _widen(mx, 1.0)
@@ -294,9 +299,9 @@ def occupancy_from_minmax(
     Args:
         bmin, bmax: float32 wp.array3d (bz, by, bx) from :func:`block_minmax`, data units.
         tf: The transfer function; its LUT (OPACITY) or its domain (lo, hi) (MAXIMUM,
-            MINIMUM, WINDOW) decides. May be None for ISO.
+            MINIMUM, WINDOW) decides. May be None for ISO and NONZERO.
         mode: An :class:`OccupancyRule`, or its code: :data:`OPACITY`, :data:`MAXIMUM`,
-            :data:`MINIMUM`, :data:`WINDOW`, :data:`ISO` (see :func:`occupancy_rule`).
+            :data:`MINIMUM`, :data:`WINDOW`, :data:`ISO`, :data:`NONZERO` (see :func:`occupancy_rule`).
         isovalue: ISO only: a float or a list of up to 4 floats, data units.
         window: WINDOW only: the (lo, hi) data range averaged; ``tf.domain`` when None.
 
@@ -323,7 +328,7 @@ def occupancy_from_minmax(
     isos, n_iso = isovalue_vec4(isovalue) if mode == ISO else (wp.vec4(), 0)
     lo, hi, scale = 0.0, 0.0, 0.0
     prefix = np.zeros(1, dtype=np.int32)
-    if mode != ISO:
+    if mode not in (ISO, NONZERO):
         if not isinstance(tf, TransferFunction):
             raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
         lo, hi = check_float32_domain(tf)
