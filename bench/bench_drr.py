@@ -35,6 +35,10 @@ from warpvol.drr import from_diffdrr
 from . import scenes
 from . import common
 
+#: The skip modes measured: the distance map, and the occupied box alone (the default). Before
+#: "box" was a skip mode (ad0571d, measured as the baseline) the DRR's "none" was that box.
+DRR_SKIPS = ("chebyshev", "box" if "box" in wv.SKIPS else "none")
+
 
 def _median_ms(fn, repeats, sync):
     fn()
@@ -254,7 +258,7 @@ def main(argv=None) -> int:
         renderers = ()
     specs = []
     for batch in batches:
-        specs += [dict(library="warpvol", skip=skip, batch=batch, size=size) for skip in ("chebyshev", "none")]
+        specs += [dict(library="warpvol", skip=skip, batch=batch, size=size) for skip in DRR_SKIPS]
         specs += [dict(library="diffdrr", renderer=r, batch=batch, size=size) for r in renderers]
     for spec in specs:
         try:
