@@ -1,12 +1,12 @@
 """The :class:`Renderer` (settings, transfer function, frames) and the one-call :func:`render`.
 
-The device resources it keeps across frames (texture, skip maps, recorded launches) are in
-:mod:`warpvol.resources`.
+What to launch with comes from the renderer's volume source (:mod:`warpvol.sources`): the in-core
+resources (texture, skip maps, recorded launches: :mod:`warpvol.resources`) or a brick stream
+(:mod:`warpvol.streaming`, registered there; this module does not import it).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 
@@ -17,15 +17,15 @@ from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
-from .labels import as_label_map, scene_inputs
+from .labels import scene_inputs
 from .layers import Layers, set_channel_tfs, set_labels
-from .limits import INT32_MAX, check_strides
 from .log import logger
-from .march import get_kernel, launch_dim
+from .march.config import RenderConfig
 from .march.kernel import built_configs
-from .march.params import RayParams, VolumeGeometry, property_params, ray_params
-from .resources import _TEXTURE_SCALE, DeviceResources, _device
+from .march.params import VolumeGeometry, property_params, ray_params
+from .resources import InCoreSource, _device, _in_core_volume, check_volume
 from .settings import RenderSettings
+from .sources import SourceDoors, claimed_source
 from .transfer import LUT_SIZE, TransferFunction, check_float32_domain
 from .volume import Volume
 
@@ -65,23 +65,7 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
     return default_transfer_function(volume, **unit)
 
 
-def check_volume(volume: Volume, who: str) -> None:
-    """TypeError unless ``volume`` is a :class:`Volume`; ValueError when 32-bit indexing cannot reach it."""
-    if not isinstance(volume, Volume):
-        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}; warpvol.as_volume makes one")
-    nz, ny, nx = volume.shape
-    if nz * ny * nx > INT32_MAX:
-        raise ValueError(
-            f"volume {volume.dims} has {nz * ny * nx} voxels, over the 2**31 - 1 that 32-bit indexing reaches"
-        )
-    # The float32 copy of the values (exact interpolation, skip maps) is the widest array made of it.
-    check_strides(f"volume {volume.dims}", volume.shape, 4, "crop or downsample it")
-
-
-_check_volume = check_volume  # the name before 0.3
-
-
-class Renderer(DeviceResources):
+class Renderer(SourceDoors):
     """Renders one volume repeatedly, keeping its device resources.
 
     The volume is uploaded once (a ``wp.Texture3D`` for ``interpolation="texture"``, a float32
@@ -100,11 +84,14 @@ class Renderer(DeviceResources):
         **defaults: Setting fields to change in ``settings`` (e.g. ``skip="anisotropic"``,
             ``block_size=2``, ``interpolation="exact"``); see :class:`RenderSettings`.
         memory_budget: Bytes (or ``"4 GiB"``) of a brick pool: the volume (a
-            :class:`MultiscaleVolume` or OME-Zarr path) is then streamed, and ``Renderer(...)``
-            returns a :class:`~warpvol.streaming.StreamingRenderer`; it also does, with a default
-            budget, for one whose level 0 does not fit in memory (docs/large-volumes.md).
+            :class:`MultiscaleVolume` or OME-Zarr path) is then streamed: the renderer's
+            :attr:`source` is a brick stream (``isinstance(r, warpvol.StreamingRenderer)``); it
+            is also, with a default budget, for one whose level 0 does not fit in memory
+            (docs/large-volumes.md). ``workers``: the stream's prefetch threads (4).
 
     Attributes:
+        source: Where the voxels come from (:mod:`warpvol.sources`): the in-core resources
+            (``r.texture``, ``r.values``) or a brick stream (``r.pool``, ``r.table``, ...).
         settings: The default settings of :meth:`render` and :meth:`render_device`.
         stats, depth: Host copies from the last :meth:`render` with ``stats=True`` /
             ``depth=True`` (None otherwise).
@@ -127,56 +114,51 @@ class Renderer(DeviceResources):
     not per thread).
     """
 
-    #: The label map and channels (:class:`~warpvol.layers.Layers`), None without; a class default
-    #: so that subclasses with their own ``__init__`` (the streamed renderer) have none.
-    layers = None
-
-    def __new__(cls, volume=None, *args, memory_budget=None, **kwargs):
-        # Streaming (issue #20, warpvol/streaming): a MultiscaleVolume that does not fit, or any
-        # memory_budget, gets a StreamingRenderer; everything else is built exactly as before.
-        if cls is Renderer:
-            from .streaming.dispatch import streams  # noqa: PLC0415
-
-            if streams(volume, memory_budget):
-                from .streaming import StreamingRenderer  # noqa: PLC0415
-
-                return super().__new__(StreamingRenderer)
-        return super().__new__(cls)
-
     def __init__(self, volume: Volume, tf=None, *, device=None, settings: RenderSettings | None = None,
                  spacing=None, origin=None, scale=None, translate=None, labels=None, memory_budget=None,
                  **defaults):
-        if memory_budget is not None:  # (Renderer(...) itself hands such a call to StreamingRenderer)
-            raise ValueError(f"{type(self).__name__} renders in core; memory_budget is for a streamed "
-                             "MultiscaleVolume: call warpvol.Renderer(multiscale, memory_budget=...)")
-        volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
-        volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
-        labels = None if labels is None else as_label_map(labels, volume)  # on the volume's grid
-        check_volume(volume, "Renderer")
-        if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
-            bad = int(np.count_nonzero(~np.isfinite(volume.data)))
-            raise ValueError(f"volume holds {bad} NaN or infinite voxels; replace them first, e.g. "
-                             "np.nan_to_num(data, nan=data_min, posinf=data_max, neginf=data_min)")
+        kind = claimed_source(volume, memory_budget)  # a brick stream (warpvol/streaming) or in core
+        # Held around everything that reads or refills the shared per-renderer state (ray
+        # parameters, recorded launches, LUT, skip maps, lazily made device copies, the pool).
+        self._lock = threading.RLock()
+        channels = None
+        if kind is None:
+            if memory_budget is not None:  # (no stream is registered: warpvol.streaming was not imported)
+                raise ValueError(f"{type(self).__name__} renders in core; memory_budget is for a streamed "
+                                 "MultiscaleVolume: call warpvol.Renderer(multiscale, memory_budget=...)")
+            volume, tf, labels, channels = _in_core_volume(volume, tf, labels, spacing, origin, scale, translate)
+        else:
+            placed = sorted(k for k, v in dict(spacing=spacing, origin=origin, scale=scale,
+                                               translate=translate).items() if v is not None)
+            if placed:
+                raise ValueError(f"{', '.join(placed)} cannot be given with a multiscale volume: it carries its own "
+                                 "geometry")
+            options = {k: defaults.pop(k) for k in kind.takes if k in defaults}
         if settings is not None and not isinstance(settings, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(settings).__name__}")
+        if settings is None and kind is not None:
+            defaults = {**dict(kind.defaults), **defaults}
         self.settings = RenderSettings.from_kwargs(settings, **defaults)
-        # Held around everything that reads or refills the shared per-renderer state (ray
-        # parameters, recorded launches, LUT, skip maps, lazily made device copies).
-        self._lock = threading.RLock()
-        self.volume = volume
         self.device = _device(device)
-        self.geometry = VolumeGeometry(volume)
-        self._vscale = _TEXTURE_SCALE.get(volume.data.dtype, 1.0)
-        self._init_resources()  # texture, values, skip maps, meshes, recorded launches (resources.py)
+        if kind is None:
+            self.source = InCoreSource(volume, self.device, self._lock)
+        else:
+            if labels is not None:  # the label map rides in an in-core volume argument
+                kind.support.check(RenderConfig(labels="nearest"))
+            self.source = kind.open(volume, device=self.device, lock=self._lock, memory_budget=memory_budget,
+                                    **options)
+        self.volume = self.source.volume  # a stream's level 0: geometry only
+        self.geometry = VolumeGeometry(self.volume)
+        self._vscale = self.source.value_scale
         self._property_cache = (None, None)  # ((step, settings.appearance), PropertyParams)
         self._rp = None  # the last frame's RayParams, refilled with the next camera
         self.stats: FrameStats | None = None
         self.depth: np.ndarray | None = None
-        self.last_tf_update_ms: float | None = None
         self.last_launch_ms: float | None = None
         self.tf = None
+        #: The label map and channels (:class:`~warpvol.layers.Layers`), None without.
         self.layers = None if labels is None and channels is None else Layers(volume, labels, channels, self.device)
-        self.set_transfer_function(resolve_transfer_function(volume, tf))
+        self.set_transfer_function(tf)
         logger.debug("Renderer on %s: %r, transfer function %r", self.device, volume, self.tf)
 
     # -- compatibility views of the default settings ------------------------------------------
@@ -199,13 +181,13 @@ class Renderer(DeviceResources):
         Safe to call while other threads render: a frame uses either the old function or the
         new one, never parts of both.
         """
-        tf = resolve_transfer_function(self.volume, tf)
+        tf = resolve_transfer_function(self.source.value_source, tf)  # a stream's: a sample of the values
         check_float32_domain(tf)
         lut = wp.array(tf.lut(), dtype=wp.vec4, device=self.device)
         with self._lock:
             self.tf = tf
             self._lut = lut if self.layers is None or self.layers.n_channels == 1 else self.layers.lut(tf)
-            self._skip_keys.clear()
+            self.source.changed_tf()  # skip maps (a stream: which bricks are empty) rebuild next frame
             self._property_cache = (None, None)  # its LUT scale and opacity exponent come from the tf
 
     # -- configuration ------------------------------------------------------------------------
@@ -224,6 +206,11 @@ class Renderer(DeviceResources):
         cfg = s.config()
         return cfg if self.layers is None else self.layers.config(cfg)
 
+    def _frame_config(self, s: RenderSettings):
+        """The configuration the source's kernel runs: its support table asked (a refused feature
+        raises before anything is allocated; one taken another way is replaced)."""
+        return self.source.frame_config(self._config(s))
+
     def set_channel_transfer_functions(self, tfs) -> None:
         """Every channel's transfer function (objects or preset names), channel 0's included: the
         tables are re-baked and the skip maps rebuild next frame; no new kernel."""
@@ -239,7 +226,7 @@ class Renderer(DeviceResources):
         for cfg in configs:
             cfg = self._config(cfg) if isinstance(cfg, RenderSettings) else cfg
             with self._lock:
-                wp.load_module(get_kernel(cfg).module, device=self.device)
+                wp.load_module(self.source.kernel(self.source.frame_config(cfg)).module, device=self.device)
 
     @staticmethod
     def kernel_variants() -> dict[str, tuple[str, ...]]:
@@ -261,6 +248,27 @@ class Renderer(DeviceResources):
                 "max_samples"
             )
         return step
+
+    def _maps(self, settings: RenderSettings, skip: str):
+        """The in-core skip-map struct for ``skip`` (the adjoint's; lock held)."""
+        return self.source.maps(settings, skip, self.tf, self.layers)
+
+    def _inputs(self, s: RenderSettings, cfg, step: float):
+        """In core: (property struct, skip maps, volume argument) of a launch (lock held)."""
+        return (self._property(s, step), *self.source.inputs(s, cfg, step, self.tf, self.layers))
+
+    def _outputs(self, cfg, s: RenderSettings, out):
+        """(image, stats, depth) device arrays of one frame; ``out`` checked when given."""
+        shape = s.output.shape
+        dtype = pixel_type(cfg.output)
+        if out is None:
+            out = wp.empty(shape, dtype=dtype, device=self.device)
+        elif out.shape != shape or out.dtype != dtype or out.device != self.device:
+            raise ValueError(f"out must be a {shape} array of {dtype.__name__} on {self.device}, got {out.shape} "
+                             f"{out.dtype.__name__} on {out.device}")
+        stats = wp.empty((*shape, 3), dtype=wp.int32, device=self.device) if cfg.stats else None
+        depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
+        return out, stats, depth
 
     def _property(self, settings: RenderSettings, step: float):
         # property_params reads only the appearance: (step, appearance) is its whole key.
@@ -289,29 +297,26 @@ class Renderer(DeviceResources):
             other threads render. On CUDA the launch is asynchronous; :meth:`Frame.numpy`
             waits for it. The renderer's lock is held from the ray set-up to the launch.
         """
+        options, kwargs = self._options("render_device", kwargs)  # a stream's max_bricks
         s = self.frame_settings(settings, **kwargs)
         cam = Camera.orbit(self.volume) if camera is None else camera
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
-        cfg = self._config(s)
+        cfg = self._frame_config(s)
         step = self._step(s)  # refused before anything is allocated
         shape = s.output.shape
-        dtype = pixel_type(cfg.output)
-        if out is None:
-            out = wp.empty(shape, dtype=dtype, device=self.device)
-        elif out.shape != shape or out.dtype != dtype or out.device != self.device:
-            raise ValueError(f"out must be a {shape} array of {dtype.__name__} on {self.device}, got {out.shape} "
-                             f"{out.dtype.__name__} on {out.device}")
-        stats = wp.empty((*shape, 3), dtype=wp.int32, device=self.device) if cfg.stats else None
-        depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
+        out, stats, depth = self._outputs(cfg, s, out)
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
-            pp, maps, vol = self._inputs(s, cfg, step)
+            # before the frame: the source's volume argument and skip maps (a stream places the
+            # bricks that arrived and uploads its page tables)
+            vol, maps, clip = self.source.begin_frame(self, s, cfg, step, cam, shape, options)
+            pp = self._property(s, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp,
-                                       clip=self._clipping(s))
+                                       clip=clip)
             t0 = time.perf_counter()
-            self._launch_kernel(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
+            self.source.launch(cfg, shape, [vol, rp, pp, maps, self._lut, out, stats, depth])
             self.last_launch_ms = (time.perf_counter() - t0) * 1e3
-        return Frame(out, s, stats, depth)
+            return self.source.end_frame(out, s, stats, depth, options)  # a stream asks for bricks
 
     def render(self, camera: Camera | None = None, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
         """Render one frame and copy it to the host.
@@ -330,10 +335,12 @@ class Renderer(DeviceResources):
             display and movies). Row 0 is the top of the image. With ``stats=True`` /
             ``depth=True`` the counts and hit distances land in :attr:`stats` / :attr:`depth`.
         """
-        frame = self.render_device(camera, settings, **kwargs)
-        stats, depth = frame.stats, frame.depth  # host copies of this call's own arrays: no lock needed
+        options, kwargs = self._options("render", kwargs)  # a stream's max_frames, strict
+        frame, stats = self.source.still(self, camera, settings, kwargs, options)  # a stream: until converged
+        depth = frame.depth  # host copies of this call's own arrays: no lock needed
         with self._lock:  # the pair always comes from one frame
             self.stats, self.depth = stats, depth
+        self.source.after_still(self, options)  # a stream: warns (or raises) when not at full detail
         return frame.numpy()
 
     def render_batch(self, cameras, settings: RenderSettings | None = None, **kwargs) -> np.ndarray:
@@ -344,35 +351,14 @@ class Renderer(DeviceResources):
         Returns:
             A new (N, H, W, 4) array, float32 or uint8 as :meth:`render`.
         """
-        s = self.frame_settings(settings, **kwargs)
-        cams = [Camera.orbit(self.volume) if c is None else c for c in cameras]
+        cams = list(cameras)
         if not cams:
             raise ValueError("render_batch needs at least one camera")
-        bad = next((c for c in cams if not isinstance(c, Camera)), None)
-        if bad is not None:
-            raise TypeError(f"cameras must be warpvol.Camera objects, got {type(bad).__name__}")
-        if s.stats or s.depth:
-            raise ValueError("render_batch records no stats or depth; use render for those frames")
-        cfg = dataclasses.replace(self._config(s), batched=True)
-        step = self._step(s)
-        shape = (len(cams), s.height, s.width)
-        if len(cams) * s.height * s.width > INT32_MAX:  # as width * height for one frame (RenderSettings)
-            raise ValueError(f"render_batch of {len(cams)} {s.width}x{s.height} frames is {len(cams) * s.height * s.width} "
-                             f"pixels, over the 2**31 - 1 one launch may index; give at most "
-                             f"{INT32_MAX // (s.height * s.width)} cameras a batch, or use render_many (one frame at a time)")
-        check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
-                      "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
-                      "pixel), or render_many (one frame at a time)")
-        out = wp.empty(shape, dtype=pixel_type(cfg.output), device=self.device)
-        with self._lock:  # skip maps, LUT and shading of one transfer function
-            pp, maps, vol = self._inputs(s, cfg, step)
-            clip = self._clipping(s)
-            rays = [ray_params(c, s.width, s.height, self.geometry, step, s.seed, s.max_samples, clip=clip)
-                    for c in cams]
-            rays = wp.array(rays, dtype=RayParams, device=self.device)
-            wp.launch(get_kernel(cfg), dim=launch_dim(shape), inputs=[vol, rays, pp, maps, self._lut, out, None, None],
-                      device=self.device)
-        return Frame(out, s).numpy()
+        if not self.source.support.takes("batched"):  # (a stream: each camera to convergence)
+            return np.stack([self.render(c, settings, **kwargs) for c in cams])
+        from .pipeline import batch_frames  # noqa: PLC0415
+
+        return batch_frames(self, cams, self.frame_settings(settings, **kwargs))
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):
@@ -400,6 +386,8 @@ class Renderer(DeviceResources):
         s = self.frame_settings(settings, **kwargs)
         if s.stats or s.depth:
             raise ValueError("render_many does not record stats or depth; use render for those frames")
+        if self.progressive:  # each frame converged (render); nothing to overlap
+            return (self.render(cam, s) for cam in cameras)
         from .pipeline import overlapped_frames  # noqa: PLC0415
 
         return overlapped_frames(self, cameras, s, reuse_buffers)
@@ -420,11 +408,10 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
     ``memory_budget`` (bytes or ``"4 GiB"``), is rendered streamed until converged (docs/large-volumes.md).
     """
     labels = kwargs.pop("labels", None)
-    from .streaming.dispatch import streams  # noqa: PLC0415  (issue #20: a volume that does not fit streams)
-
-    if streams(volume, memory_budget):
+    kind = claimed_source(volume, memory_budget)  # issue #20: a volume that does not fit streams
+    if kind is not None:
         if labels is not None:
-            raise ValueError("a streamed volume takes no label map yet; render the label map with an in-core volume")
+            kind.support.check(RenderConfig(labels="nearest"))  # refused before anything is read
         placed = sorted(k for k, v in dict(spacing=spacing, origin=origin, scale=scale, translate=translate).items()
                         if v is not None)
         if placed:
@@ -434,7 +421,7 @@ def render(volume: Volume, tf=None, camera: Camera | None = None, *, device=None
         r = Renderer(volume, None if pyvista_style else tf, device=device, settings=s, memory_budget=memory_budget)
         try:
             if pyvista_style:
-                r.set_transfer_function(resolve_transfer_function(r._proxy, tf, cmap, clim, opacity,
+                r.set_transfer_function(resolve_transfer_function(r.source.value_source, tf, cmap, clim, opacity,
                                                                   opacity_unit_distance))
             return r.render(camera)
         finally:

@@ -1,9 +1,10 @@
-"""The device resources an in-core :class:`~warpvol.Renderer` keeps across frames.
+"""The in-core volume source of a :class:`~warpvol.Renderer` (:class:`InCoreSource`).
 
 The volume's texture and float32 copy, the skip maps (rebuilt only when what they depend on
-changes), the uploaded meshes and the recorded launches live here, in :class:`DeviceResources`,
-a base of :class:`~warpvol.Renderer`; the renderer itself keeps the settings, the transfer
-function and the frame paths. Imports nothing from :mod:`warpvol.renderer` (no cycle).
+changes), the uploaded meshes and the recorded launches live here; the renderer keeps the
+settings, the transfer function and the frame paths, and asks its source (the protocol of
+:mod:`warpvol.sources`) what to launch with. The in-core march's support table
+(:data:`IN_CORE`) is declared here too. Imports nothing from :mod:`warpvol.renderer` (no cycle).
 """
 
 from __future__ import annotations
@@ -13,14 +14,51 @@ import time
 import numpy as np
 import warp as wp
 
+from .frame import Frame
+from .inputs import as_volume
+from .labels import as_label_map, scene_inputs
+from .limits import INT32_MAX, check_strides
 from .log import init_warp, logger
 from .march import get_kernel, launch_dim
 from .modes.registry import SKIP_MODES
 from .settings import RenderSettings
+from .support import FEATURES, SUPPORTED, PathSupport
+from .volume import Volume
+
+#: The in-core march takes every scene feature.
+IN_CORE = PathSupport("the in-core march", "in-core volumes", dict.fromkeys(FEATURES, SUPPORTED))
 
 # Texture reads of normalised integer types come back in [0, 1] or [-1, 1].
 _TEXTURE_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.int16): 32767.0,
                   np.dtype(np.float32): 1.0}
+
+
+def check_volume(volume: Volume, who: str) -> None:
+    """TypeError unless ``volume`` is a :class:`Volume`; ValueError when 32-bit indexing cannot reach it."""
+    if not isinstance(volume, Volume):
+        raise TypeError(f"{who} needs a warpvol.Volume, got {type(volume).__name__}; warpvol.as_volume makes one")
+    nz, ny, nx = volume.shape
+    if nz * ny * nx > INT32_MAX:
+        raise ValueError(
+            f"volume {volume.dims} has {nz * ny * nx} voxels, over the 2**31 - 1 that 32-bit indexing reaches"
+        )
+    # The float32 copy of the values (exact interpolation, skip maps) is the widest array made of it.
+    check_strides(f"volume {volume.dims}", volume.shape, 4, "crop or downsample it")
+
+
+
+
+def _in_core_volume(volume, tf, labels, spacing, origin, scale, translate):
+    """(volume, tf, label map, channels) of an in-core renderer, checked."""
+    volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # label maps, channels (layers.py)
+    volume = as_volume(volume, "Renderer", spacing=spacing, origin=origin, scale=scale, translate=translate)
+    labels = None if labels is None else as_label_map(labels, volume)  # on the volume's grid
+    check_volume(volume, "Renderer")
+    if volume.data.dtype.kind == "f" and not np.all(np.isfinite(volume.data)):
+        bad = int(np.count_nonzero(~np.isfinite(volume.data)))
+        raise ValueError(f"volume holds {bad} NaN or infinite voxels; replace them first, e.g. "
+                         "np.nan_to_num(data, nan=data_min, posinf=data_max, neginf=data_min)")
+    return volume, tf, labels, channels
 
 
 def _device(device):
@@ -33,16 +71,29 @@ def _device(device):
         raise ValueError(f"unknown or unavailable device {device!r}; available devices are {valid}") from exc
 
 
-class DeviceResources:
-    """Device copies and caches of one renderer, made on first use and reused across frames.
+class InCoreSource:
+    """A whole :class:`~warpvol.Volume` on the device: what an in-core renderer launches with.
 
-    A base class, not a renderer: it reads the renderer's ``volume``, ``device``, ``tf``,
-    ``layers``, ``_lock`` and ``_property``, and sets ``last_tf_update_ms``;
-    :meth:`_init_resources` makes its empty caches. Callers of the methods that rebuild shared
-    state hold the lock.
+    Device copies and caches made on first use and reused across frames. It reads its
+    renderer's ``tf`` and ``layers`` (handed to the methods that need them) and shares the
+    renderer's lock; callers of the methods that rebuild shared state hold it.
     """
 
-    def _init_resources(self) -> None:
+    support = IN_CORE
+    progressive = False  # one frame is the frame: nothing arrives later
+    defaults: dict = {}
+    frame_options: dict = {}
+    #: What the renderer hands on (``r.texture``; the private ones for tests and the adjoint).
+    exports = frozenset({"texture", "values", "_skipmaps", "_skip_keys", "_launches"})
+    absent: dict = {}
+
+    def __init__(self, volume, device, lock) -> None:
+        self.volume = volume
+        self.value_source = volume  # what transfer-function defaults read
+        self.value_scale = _TEXTURE_SCALE.get(volume.data.dtype, 1.0)
+        self.device = device
+        self._lock = lock
+        self.last_tf_update_ms: float | None = None
         self._texture = None
         self._values = None
         self._skipmaps = {}  # block size → SkipMaps
@@ -50,6 +101,40 @@ class DeviceResources:
         self._launches = {}  # recorded launches, by what they were recorded for
         self._meshes = (None, None)  # ((meshes, light direction), DeviceMeshes) of the last frame with meshes
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
+
+    # -- the protocol (warpvol.sources.VolumeSource) --------------------------------------------
+    def frame_config(self, cfg):
+        self.support.check(cfg)
+        return cfg
+
+    def kernel(self, cfg):
+        return get_kernel(cfg)
+
+    def changed_tf(self) -> None:
+        self._skip_keys.clear()
+
+    def begin_frame(self, r, s: RenderSettings, cfg, step: float, cam, shape, options):
+        maps, vol = self.inputs(s, cfg, step, r.tf, r.layers)
+        return vol, maps, self._clipping(s)
+
+    def end_frame(self, out, s, stats, depth, options) -> Frame:
+        return Frame(out, s, stats, depth)
+
+    def still(self, r, camera, settings, kwargs, options):
+        """The frame :meth:`~warpvol.Renderer.render` returns: one frame, and its stats."""
+        frame = r.render_device(camera, settings, **kwargs)
+        return frame, frame.stats
+
+    def after_still(self, r, options) -> None:
+        pass
+
+    refining = False
+
+    def wait_for_bricks(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        pass
 
     @property
     def texture(self) -> wp.Texture3D:
@@ -71,7 +156,7 @@ class DeviceResources:
                 self._values = wp.array(data, dtype=wp.float32, device=self.device, copy=True)
             return self._values
 
-    def _maps(self, settings: RenderSettings, skip: str):
+    def maps(self, settings: RenderSettings, skip: str, tf, layers):
         """The typed skip-map struct for ``skip``, rebuilding the maps if what they depend on changed.
 
         What they depend on is ``settings.skipping`` (block edge, occupancy rule and what it reads)
@@ -96,8 +181,8 @@ class DeviceResources:
             needs = mode.needs | (built if built_key == key else frozenset())
             wp.synchronize_device(self.device)
             t0 = time.perf_counter()
-            extra = None if self.layers is None else self.layers.occupancy(key)
-            maps.update(self.tf, rule=key.occupancy, isovalue=key.isovalue, window=key.window, needs=needs,
+            extra = None if layers is None else layers.occupancy(key)
+            maps.update(tf, rule=key.occupancy, isovalue=key.isovalue, window=key.window, needs=needs,
                         extra=extra)
             wp.synchronize_device(self.device)
             self.last_tf_update_ms = (time.perf_counter() - t0) * 1e3
@@ -106,14 +191,12 @@ class DeviceResources:
                          self.last_tf_update_ms)
         return maps.struct(skip)
 
-    def _inputs(self, s: RenderSettings, cfg, step: float):
-        """(property struct, skip maps, volume): what a launch takes besides rays and outputs.
-
-        Reads and rebuilds shared state: call it with the lock held."""
+    def inputs(self, s: RenderSettings, cfg, step: float, tf, layers):
+        """(skip maps, volume argument) of a launch. Reads and rebuilds shared state: lock held."""
         vol = self.texture if cfg.interpolation == "texture" else self.values
-        if self.layers is not None:  # the label map and channels ride in the volume argument
-            vol = self.layers.struct(cfg, vol, step)
-        return self._property(s, step), self._maps(s, cfg.skip), vol
+        if layers is not None:  # the label map and channels ride in the volume argument
+            vol = layers.struct(cfg, vol, step)
+        return self.maps(s, cfg.skip, tf, layers), vol
 
     def _clipping(self, s: RenderSettings) -> tuple:
         """What fills the rays' clip struct: planes, box and (uploaded once per mesh tuple and light) meshes."""
@@ -126,7 +209,7 @@ class DeviceResources:
             self._meshes = (key, DeviceMeshes(s.meshes, s.lighting, self.device))
         return s.clipping + (self._meshes[1],)
 
-    def _launch_kernel(self, cfg, shape, args) -> None:
+    def launch(self, cfg, shape, args) -> None:
         """Launch, replaying the recorded launch when only the camera or the output arrays changed
         (less host work). ``args``: volume, rays, shading, skip maps, LUT, image, stats, depth."""
         key = (cfg, shape, id(args[0]), *(id(a) for a in args[2:5]))

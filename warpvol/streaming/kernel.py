@@ -20,7 +20,8 @@ whose ``sampler`` walks the pool a brick run at a time (:func:`stream_sampler`);
 scene has no sampler, so its kernel has none of this code. Clip planes and the crop box come with
 the skeleton's ray set-up (:func:`warpvol.march.clip.clipped_setup`: the ray's interval is cut
 before the march, the lattice unchanged), so a clipped streamed frame samples the in-core clipped
-frame's positions; meshes and slabs are refused.
+frame's positions. What the streamed path takes is its support table, :data:`STREAMED` (meshes,
+label maps, channels and slab parts refused; camera batches and texture sampling taken another way).
 """
 
 # No ``from __future__ import annotations``: Warp reads the closures' annotations.
@@ -32,7 +33,24 @@ import warp as wp
 from ..march.kernel import Parts, march_kernel
 from ..march.params import PropertyParams
 from ..march.sampling import central_difference, index_to_world_gradient, lerp_, trilinear_cell
+from ..support import FEATURES, SUPPORTED, Instead, PathSupport, Refused
 from .lod import HYSTERESIS
+
+_IN_CORE_LEVEL = Refused("render a level that fits in memory (ms.to_volume(level)) with a Renderer for those")
+#: What the streamed march takes (warpvol/support.py). Adding a scene feature to the streamed
+#: path is its entry here plus its kernel code.
+STREAMED = PathSupport("the streamed march", "streamed volumes", {
+    **dict.fromkeys(FEATURES, SUPPORTED),
+    # the skeleton would build meshes in, and the pool sampler has no mesh support
+    "meshes": _IN_CORE_LEVEL,
+    # the label map and channels ride in an in-core volume argument (warpvol/march/layers.py)
+    "labels": Refused("render the label map with an in-core volume"),
+    "channels": Refused("render the channels with an in-core volume"),
+    "slab": Refused("sort-last slabs march in-core parts (warpvol.distributed)"),
+    # no texture pool yet: never worse than the texture path, which filters with 8-bit weights on CUDA
+    "texture": Instead("the pool is sampled by exact trilinear interpolation"),
+    "batched": Instead("each camera is rendered to convergence, one launch per camera"),
+})
 
 #: Voxels around each brick in its slot: trilinear reads floor(p) + 1 and a gradient reads p ± 1.
 APRON = 2
@@ -357,12 +375,7 @@ def get_stream_kernel(cfg, wdtype):
 
 
 def _make_kernel(cfg, wdtype):
-    if cfg.interpolation != "exact" or cfg.batched:
-        raise ValueError("the streamed kernel samples its brick pool by exact trilinear interpolation, one camera "
-                         "per launch")
-    scene = [name for name in ("meshes", "slab") if getattr(cfg, name)]
-    if scene:  # the skeleton would build them in, and the pool sampler has no part or mesh support
-        raise ValueError(f"the streamed kernel takes no {', '.join(scene)}; render an in-memory level for those")
+    STREAMED.check_kernel(cfg)
     SV = stream_struct(wdtype)
     lookup, value, gradient, resolve_run, slot_trilinear = stream_funcs(SV)
     return march_kernel(cfg, Parts(cfg, SV, value, gradient, sampler=stream_sampler(SV, resolve_run, slot_trilinear)))

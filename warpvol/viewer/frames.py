@@ -19,9 +19,10 @@ def make_renderer(volume, tf, device=None, block_size: int = 4, labels=None) -> 
 
 
 def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.ndarray:
-    """(H, W, 3) uint8 RGB on ``settings.background``. A streamed volume's frame is progressive:
-    the bricks that arrived since the last frame, and requests for more (:func:`refining`)."""
-    if hasattr(renderer, "wait_for_bricks"):  # streaming (issue #20)
+    """(H, W, 3) uint8 RGB on ``settings.background``. A streamed volume's frame is progressive
+    (:attr:`~warpvol.Renderer.progressive`): the bricks that arrived since the last frame, and
+    requests for more (:func:`refining`)."""
+    if renderer.progressive:  # streaming (issue #20): one frame, not render()'s converged one
         if renderer.refining:
             renderer.wait_for_bricks()
         return np.ascontiguousarray(renderer.render_device(camera, settings).numpy()[..., :3])
@@ -30,7 +31,7 @@ def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.nda
 
 def refining(renderer: Renderer) -> bool:
     """True while a streamed volume's bricks are still arriving: the next frame will be sharper."""
-    return bool(getattr(renderer, "refining", False))
+    return bool(renderer.refining)
 
 
 def mean_samples(renderer: Renderer, camera, settings: RenderSettings) -> float:
