@@ -11,12 +11,32 @@ import numpy as np
 
 from ..camera import Camera
 from ..settings import RenderSettings
+from ..support import FEATURES, SUPPORTED, PathSupport, Refused
 from .decompose import apron_for, kd_decompose, occupied_bricks, visibility_order
 from .sources import ArraySource, MemorySource, StoreSource, brick_ranges_of, level_of_volume
 
 __all__ = ["DistributedRenderer", "resolve_source"]
 
 logger = logging.getLogger("warpvol")
+
+_FRAME_PARALLEL = Refused("render them frame-parallel (write_orbit(..., client=client, parallel='frames')) or with "
+                          "a Renderer")
+_NO_COUNTS = Refused("use a Renderer for those frames", "a DistributedRenderer records no stats or depth")
+#: What sort-last slabs take (warpvol/support.py), asked of the settings (a composite config
+#: switches depth off). Adding a scene feature is its entry here plus the slab kernel's code.
+SORT_LAST = PathSupport("sort-last slabs", "sort-last slabs", {
+    **dict.fromkeys(FEATURES, SUPPORTED),
+    "blending": Refused("render other blendings frame-parallel (write_orbit(..., client=client)) or with a Renderer",
+                        "partial images composite with 'over': blending='composite' only"),
+    "texture": Refused("leave it out or pass interpolation='exact'",
+                       "slabs sample with interpolation='exact', the whole volume's trilinear at global indices"),
+    "stats": _NO_COUNTS, "depth": _NO_COUNTS,
+    "batched": Refused("render the cameras in turn (render_many)"),
+    # slab.py re-derives each ray's lattice without them; not checked against them yet
+    "clip_planes": _FRAME_PARALLEL, "crop_box": _FRAME_PARALLEL, "meshes": _FRAME_PARALLEL,
+    "labels": Refused("render the label map with a Renderer"),
+    "channels": Refused("render the channels with a Renderer"),
+})
 
 
 def resolve_source(source, *, brick=None, strict=None, spacing=None, origin=None):
@@ -131,20 +151,7 @@ class DistributedRenderer:
     def _check(self, s: RenderSettings) -> None:
         if not isinstance(s, RenderSettings):
             raise TypeError(f"settings must be a warpvol.RenderSettings, got {type(s).__name__}")
-        if s.blending != "composite":
-            raise ValueError(f"sort-last rendering composites partial images with 'over', which is blending="
-                             f"'composite' only, got {s.blending!r}; render other blendings frame-parallel "
-                             "(write_orbit(..., client=client)) or with a Renderer")
-        if s.interpolation != "exact":
-            raise ValueError(f"slabs sample with interpolation='exact' (the whole volume's trilinear at global "
-                             f"indices), got {s.interpolation!r}; leave it out or pass interpolation='exact'")
-        if s.stats or s.depth:
-            raise ValueError("a DistributedRenderer records no stats or depth; use a Renderer for those frames")
-        scene = [name for name, on in (("clip_planes", s.clip_planes), ("crop_box", s.crop_box),
-                                       ("meshes", s.meshes)) if on]
-        if scene:  # slab.py re-derives each ray's lattice without them; not checked against them yet
-            raise ValueError(f"sort-last slabs do not take {', '.join(scene)} yet; render them frame-parallel "
-                             "(write_orbit(..., client=client, parallel='frames')) or with a Renderer")
+        SORT_LAST.check(s)
 
     def _check_budget(self) -> None:
         for addr, info in self.reports.items():
