@@ -1,5 +1,5 @@
 """How much a streamed frame needs: the default pool budget, and what a frame short of its budget
-says (:meth:`~warpvol.streaming.StreamingRenderer.shortfall`)."""
+says (:meth:`~warpvol.streaming.source.BrickStream.shortfall`)."""
 
 from __future__ import annotations
 
