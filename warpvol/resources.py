@@ -103,6 +103,9 @@ class InCoreSource:
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
 
     # -- the protocol (warpvol.sources.VolumeSource) --------------------------------------------
+    def options(self, call: str, kwargs: dict) -> dict:
+        return {}  # every keyword is a setting field
+
     def frame_config(self, cfg):
         self.support.check(cfg)
         return cfg

@@ -27,17 +27,26 @@ class VolumeSource(Protocol):
     Attributes:
         support: The kernel path's :class:`~warpvol.support.PathSupport` (what it takes).
         volume: Level-0 geometry (a :class:`~warpvol.Volume`, or a multiscale level).
-        values: What transfer-function defaults read (the volume, or a sample of it).
+        value_source: What transfer-function defaults read (the volume, or a sample of it).
         value_scale: What the kernel's samples are multiplied by to give data values.
-        progressive: True when frames refine over time (:meth:`render` then repeats frames
-            until :attr:`refining` is False, and the viewer draws one frame at a time).
-        exports: Attribute names the renderer hands to the source (``r.pool`` of a stream).
+        progressive: True when frames refine over time (``render`` then repeats frames
+            until ``refining`` is False, and the viewer draws one frame at a time).
+        refining: True while data the last frame asked for is still arriving.
+        last_tf_update_ms: Time of the last skip-map rebuild (None where there is none).
+        exports: Attribute names the renderer hands on to the source (``r.pool`` of a stream);
+            ``absent``: why a name the other source has is missing (``r.texture`` of a stream).
         frame_options: Per call (``"render"``, ``"render_device"``), keyword arguments the
             source takes besides the settings' fields (``max_bricks`` for a stream).
+
+    Besides the methods below: ``still(r, camera, settings, kwargs, options)`` (the frame and
+    stats ``render`` returns), ``after_still(r, options)``, ``wait_for_bricks()``, ``close()``.
     """
 
     support: object
     progressive: bool
+
+    def options(self, call: str, kwargs: dict) -> dict:
+        """The keyword arguments of ``call`` that are the source's, popped from ``kwargs`` and checked."""
 
     def frame_config(self, cfg):
         """The config the kernel runs (features taken :class:`~warpvol.support.Instead` replaced)."""
@@ -132,4 +141,4 @@ class SourceDoors:
     def _options(self, call: str, kwargs: dict) -> tuple[dict, dict]:
         """(the source's options of ``call``, the setting fields left)."""
         kwargs = dict(kwargs)
-        return (self.source.options(call, kwargs) if self.source.frame_options else {}), kwargs
+        return self.source.options(call, kwargs), kwargs

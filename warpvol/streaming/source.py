@@ -184,7 +184,7 @@ class BrickStream:
         if problem:
             if options.get("strict", False):
                 raise StreamBudgetError(problem)
-            warnings.warn(problem, stacklevel=4)  # the caller of Renderer.render
+            warnings.warn(problem, stacklevel=3)  # the caller of Renderer.render
 
     # -- bricks -------------------------------------------------------------------------------
     def _update_emptiness(self, s: RenderSettings, tf) -> bool:
