@@ -1,6 +1,4 @@
-"""Frames of many cameras: one launch over a batch (:meth:`warpvol.Renderer.render_batch`,
-:func:`batch_frames`), and frames in flight, the march of frame k + 1 overlapping the copy of
-frame k to the host (:func:`overlapped_frames`).
+"""Frames in flight: the march of frame k + 1 overlaps the copy of frame k to the host.
 
 Used by :meth:`warpvol.Renderer.render_many`. On a CUDA device two device buffers and two
 pinned host buffers are reused across frames; the march runs on the device's stream and each
@@ -9,46 +7,9 @@ copy on a second stream, ordered by events. On the CPU frames are simply rendere
 
 from __future__ import annotations
 
-import dataclasses
-
 import warp as wp
 
-from .camera import Camera
-from .frame import Frame, pixel_type, rgba_view
-from .limits import INT32_MAX, check_strides
-from .march import launch_dim
-from .march.params import RayParams, ray_params
-
-
-def batch_frames(r, cams: list, s):
-    """The body of :meth:`~warpvol.Renderer.render_batch` where the source takes camera batches:
-    (N, H, W, 4) from one launch over the rays of ``cams`` with settings ``s``."""
-    cams = [Camera.orbit(r.volume) if c is None else c for c in cams]
-    bad = next((c for c in cams if not isinstance(c, Camera)), None)
-    if bad is not None:
-        raise TypeError(f"cameras must be warpvol.Camera objects, got {type(bad).__name__}")
-    if s.stats or s.depth:
-        raise ValueError("render_batch records no stats or depth; use render for those frames")
-    cfg = r.source.frame_config(dataclasses.replace(r._config(s), batched=True))
-    step = r._step(s)
-    shape = (len(cams), s.height, s.width)
-    if len(cams) * s.height * s.width > INT32_MAX:  # as width * height for one frame (RenderSettings)
-        raise ValueError(f"render_batch of {len(cams)} {s.width}x{s.height} frames is {len(cams) * s.height * s.width} "
-                         f"pixels, over the 2**31 - 1 one launch may index; give at most "
-                         f"{INT32_MAX // (s.height * s.width)} cameras a batch, or use render_many (one frame at a time)")
-    check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
-                  "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
-                  "pixel), or render_many (one frame at a time)")
-    out = wp.empty(shape, dtype=pixel_type(cfg.output), device=r.device)
-    with r._lock:  # skip maps, LUT and shading of one transfer function
-        vol, maps, clip = r.source.begin_frame(r, s, cfg, step, None, shape, {})
-        pp = r._property(s, step)
-        rays = [ray_params(c, s.width, s.height, r.geometry, step, s.seed, s.max_samples, clip=clip)
-                for c in cams]
-        rays = wp.array(rays, dtype=RayParams, device=r.device)
-        wp.launch(r.source.kernel(cfg), dim=launch_dim(shape),
-                  inputs=[vol, rays, pp, maps, r._lut, out, None, None], device=r.device)
-    return Frame(out, s).numpy()
+from .frame import pixel_type, rgba_view
 
 
 def overlapped_frames(renderer, cameras, settings, reuse_buffers: bool):

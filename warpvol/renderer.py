@@ -356,9 +356,7 @@ class Renderer(SourceDoors):
             raise ValueError("render_batch needs at least one camera")
         if not self.source.support.takes("batched"):  # (a stream: each camera to convergence)
             return np.stack([self.render(c, settings, **kwargs) for c in cams])
-        from .pipeline import batch_frames  # noqa: PLC0415
-
-        return batch_frames(self, cams, self.frame_settings(settings, **kwargs))
+        return self.source.batch(self, cams, self.frame_settings(settings, **kwargs))
 
     def render_many(self, cameras, settings: RenderSettings | None = None, *, reuse_buffers: bool = False,
                     **kwargs):

@@ -39,7 +39,8 @@ class VolumeSource(Protocol):
             source takes besides the settings' fields (``max_bricks`` for a stream).
 
     Besides the methods below: ``still(r, camera, settings, kwargs, options)`` (the frame and
-    stats ``render`` returns), ``after_still(r, options)``, ``wait_for_bricks()``, ``close()``.
+    stats ``render`` returns), ``after_still(r, options)``, ``wait_for_bricks()``, ``close()``, and
+    where its table takes camera batches, ``batch(r, cameras, settings)`` (one launch).
     """
 
     support: object
