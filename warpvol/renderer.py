@@ -65,6 +65,9 @@ def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opa
     return default_transfer_function(volume, **unit)
 
 
+_check_volume = check_volume  # the name before 0.3 (now in resources.py)
+
+
 class Renderer(SourceDoors):
     """Renders one volume repeatedly, keeping its device resources.
 

@@ -36,13 +36,12 @@ from ..march.sampling import central_difference, index_to_world_gradient, lerp_,
 from ..support import FEATURES, SUPPORTED, Instead, PathSupport, Refused
 from .lod import HYSTERESIS
 
-_IN_CORE_LEVEL = Refused("render a level that fits in memory (ms.to_volume(level)) with a Renderer for those")
 #: What the streamed march takes (warpvol/support.py). Adding a scene feature to the streamed
 #: path is its entry here plus its kernel code.
 STREAMED = PathSupport("the streamed march", "streamed volumes", {
     **dict.fromkeys(FEATURES, SUPPORTED),
     # the skeleton would build meshes in, and the pool sampler has no mesh support
-    "meshes": _IN_CORE_LEVEL,
+    "meshes": Refused("render a level that fits in memory (ms.to_volume(level)) with a Renderer for those"),
     # the label map and channels ride in an in-core volume argument (warpvol/march/layers.py)
     "labels": Refused("render the label map with an in-core volume"),
     "channels": Refused("render the channels with an in-core volume"),
