@@ -2,7 +2,8 @@
 rays as they cut the in-core one's (the skeleton's clipped ray set-up, warpvol/march/clip.py), so a
 clipped streamed frame at ``lod_factor=0`` equals the in-core clipped frame bit for bit, and what
 is cut away is never requested or read. (ad0571d refused them: "streamed volumes do not take
-clip_planes, crop_box yet".) Meshes stay refused, with the way round."""
+clip_planes, crop_box yet".) Opaque meshes end a streamed volume's rays as they end the in-core
+one's, so a streamed frame with meshes equals the in-core one too."""
 
 from __future__ import annotations
 
@@ -80,10 +81,23 @@ def test_what_a_crop_box_cuts_away_is_never_read(scene):
     full.close()
 
 
-def test_meshes_are_refused_with_the_way_round(scene):
+@pytest.mark.parametrize("with_planes", [False, True])
+def test_a_streamed_frame_with_meshes_equals_the_in_core_one(scene, with_planes):
     vol, path, planes, box = scene
-    r = StreamingRenderer(wv.open_multiscale(path), TF, device="cpu", memory_budget="16 MiB")
-    mesh = wv.Mesh(np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 10.0, 0.0]]), np.array([[0, 1, 2]]))
-    with pytest.raises(ValueError, match="streamed volumes do not take meshes yet.*ms.to_volume"):
-        r.render_device(wv.Camera.orbit(vol), width=8, height=8, meshes=[mesh])
+    c = np.asarray(vol.center)
+    # two triangles through the blob's middle, facing the camera at different depths, one coloured
+    tri = wv.Mesh(np.array([c + (-15.0, -12.0, 0.0), c + (15.0, -12.0, 0.0), c + (0.0, 14.0, 3.0)]),
+                  np.array([[0, 1, 2]]), color=(1.0, 0.2, 0.1))
+    back = wv.Mesh(np.array([c + (-6.0, -6.0, -9.0), c + (8.0, -5.0, -9.0), c + (1.0, 9.0, -8.0)]),
+                   np.array([[0, 1, 2]]))
+    cam = wv.Camera.orbit(vol, azimuth=35.0, elevation=20.0)
+    kw = dict(width=W, height=H, skip="chebyshev", interpolation="exact", shade=True)
+    extra = dict(meshes=[tri, back], clip_planes=planes[:1] if with_planes else ())
+    want = wv.Renderer(vol, TF, device="cpu", **kw).render(cam, **extra)
+    plain = wv.Renderer(vol, TF, device="cpu", **kw).render(cam, clip_planes=extra["clip_planes"])
+    assert np.abs(want - plain).max() > 0.05  # the meshes show
+    r = StreamingRenderer(wv.open_multiscale(path), TF, device="cpu", memory_budget="16 MiB", lod_factor=0, **kw)
+    got = r.render(cam, **extra)
+    assert r.coarse_pixels == 0
+    assert np.array_equal(got, want)
     r.close()

@@ -206,5 +206,5 @@ def test_renderer_refuses_or_renders_each_feature(scene, kind, feature):
 def test_the_streamed_table_is_what_the_stream_refuses():
     # the declared entries, so a change to them is a change to this test too
     t = paths()["streamed"].table
-    assert {f for f, e in t.items() if isinstance(e, Refused)} == {"meshes", "labels", "channels", "slab"}
+    assert {f for f, e in t.items() if isinstance(e, Refused)} == {"labels", "channels", "slab"}
     assert {f for f, e in t.items() if isinstance(e, Instead)} == {"texture", "batched"}

@@ -22,6 +22,7 @@ from .labels import as_label_map, scene_inputs
 from .limits import INT32_MAX, check_strides
 from .log import init_warp, logger
 from .march import get_kernel, launch_dim
+from .march.mesh import MeshUploads
 from .march.params import RayParams, ray_params
 from .modes.registry import SKIP_MODES
 from .settings import RenderSettings
@@ -102,7 +103,7 @@ class InCoreSource:
         self._skipmaps = {}  # block size → SkipMaps
         self._skip_keys = {}  # block size → (settings.skipping, map names) its maps were last built for
         self._launches = {}  # recorded launches, by what they were recorded for
-        self._meshes = (None, None)  # ((meshes, light direction), DeviceMeshes) of the last frame with meshes
+        self._meshes = MeshUploads(self.device)
         self._no_maps = {}  # skip name → its (empty) map struct, made once so recorded launches replay
 
     # -- the protocol (warpvol.sources.VolumeSource) --------------------------------------------
@@ -121,7 +122,7 @@ class InCoreSource:
 
     def begin_frame(self, r, s: RenderSettings, cfg, step: float, cam, shape, options):
         maps, vol = self.inputs(s, cfg, step, r.tf, r.layers)
-        return vol, maps, self._clipping(s)
+        return vol, maps, self._meshes.clipping(s)
 
     def end_frame(self, out, s, stats, depth, options) -> Frame:
         return Frame(out, s, stats, depth)
@@ -233,17 +234,6 @@ class InCoreSource:
         if layers is not None:  # the label map and channels ride in the volume argument
             vol = layers.struct(cfg, vol, step)
         return self.maps(s, cfg.skip, tf, layers), vol
-
-    def _clipping(self, s: RenderSettings) -> tuple:
-        """What fills the rays' clip struct: planes, box and (uploaded once per mesh tuple and light) meshes."""
-        if not s.meshes:
-            return s.clipping
-        key = (s.meshes, s.lighting.direction)
-        if self._meshes[0] != key:
-            from .march.mesh import DeviceMeshes  # noqa: PLC0415
-
-            self._meshes = (key, DeviceMeshes(s.meshes, s.lighting, self.device))
-        return s.clipping + (self._meshes[1],)
 
     def launch(self, cfg, shape, args) -> None:
         """Launch, replaying the recorded launch when only the camera or the output arrays changed

@@ -60,6 +60,25 @@ class DeviceMeshes:
         rp.mesh_light, rp.mesh_headlight = self.light, self.headlight
 
 
+class MeshUploads:
+    """What fills a frame's ray clip struct: its clip planes and crop box, plus its meshes uploaded
+    once per (meshes, light direction) and kept while the frames use them. One per volume source
+    (in core and streamed alike)."""
+
+    def __init__(self, device):
+        self.device = device
+        self._last = (None, None)  # ((meshes, light direction), DeviceMeshes) of the last frame with meshes
+
+    def clipping(self, s) -> tuple:
+        """``s.clipping`` (planes, box), and the uploaded meshes of ``s`` when it has any."""
+        if not s.meshes:
+            return s.clipping
+        key = (s.meshes, s.lighting.direction)
+        if self._last[0] != key:
+            self._last = (key, DeviceMeshes(s.meshes, s.lighting, self.device))
+        return s.clipping + (self._last[1],)
+
+
 _FUNCS = []
 
 

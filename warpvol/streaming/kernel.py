@@ -40,8 +40,6 @@ from .lod import HYSTERESIS
 #: path is its entry here plus its kernel code.
 STREAMED = PathSupport("the streamed march", "streamed volumes", {
     **dict.fromkeys(FEATURES, SUPPORTED),
-    # the skeleton would build meshes in, and the pool sampler has no mesh support
-    "meshes": Refused("render a level that fits in memory (ms.to_volume(level)) with a Renderer for those"),
     # the label map and channels ride in an in-core volume argument (warpvol/march/layers.py)
     "labels": Refused("render the label map with an in-core volume"),
     "channels": Refused("render the channels with an in-core volume"),

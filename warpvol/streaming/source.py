@@ -23,6 +23,7 @@ import warp as wp
 from ..camera import Camera
 from ..log import logger
 from ..march.kernel import launch_dim
+from ..march.mesh import MeshUploads
 from ..march.skipping import fill_block_fields
 from ..modes.registry import SKIP_MODES
 from ..settings import RenderSettings
@@ -94,6 +95,7 @@ class BrickStream:
         self.request_log: list[int] = []
         self._reads = [0, 0]  # bricks and bytes arrived since the last frame was launched
         self._clip = ((), None)  # the last frame's clip planes and crop box (the halo keeps inside them)
+        self._meshes = MeshUploads(self.device)
         #: Bricks and bytes the last :meth:`still` read from the store (all its frames).
         self.bricks_read = self.bytes_read = 0
         self._frame_no = 0
@@ -151,8 +153,8 @@ class BrickStream:
         sv.coarse = coarse
         self._clip = s.clipping
         self._frame = (coarse, nbricks, nbytes)
-        # the in-core rays: the same clip planes and crop box cut the same interval (march/clip.py)
-        return sv, maps, s.clipping
+        # the in-core rays: the same clip planes, crop box and meshes cut the same interval (march/clip.py)
+        return sv, maps, self._meshes.clipping(s)
 
     def launch(self, cfg, shape, args) -> None:
         wp.launch(self.kernel(cfg), dim=launch_dim(shape), inputs=args, device=self.device)
