@@ -160,7 +160,7 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     cfg = dataclasses.replace(s8.config(), batched=True)
     step = r._step(s8)
     sp, maps, vol = r._inputs(s8, cfg, step)
-    pixel = pixel_type(cfg.output)
+    pixel = pixel_type(cfg.pixel)
 
     def rays(cam):
         return ray_params(cam, s8.width, s8.height, r.geometry, step, s8.seed, s8.max_samples)

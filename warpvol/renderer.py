@@ -263,7 +263,7 @@ class Renderer(SourceDoors):
     def _outputs(self, cfg, s: RenderSettings, out):
         """(image, stats, depth) device arrays of one frame; ``out`` checked when given."""
         shape = s.output.shape
-        dtype = pixel_type(cfg.output)
+        dtype = pixel_type(cfg.pixel)
         if out is None:
             out = wp.empty(shape, dtype=dtype, device=self.device)
         elif out.shape != shape or out.dtype != dtype or out.device != self.device:

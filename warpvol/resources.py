@@ -154,7 +154,7 @@ class InCoreSource:
         check_strides(f"render_batch of {len(cams)} {s.width}x{s.height} {s.pixel} frames", shape, s.pixel_bytes,
                       "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
                       "pixel), or render_many (one frame at a time)")
-        out = wp.empty(shape, dtype=pixel_type(cfg.output), device=r.device)
+        out = wp.empty(shape, dtype=pixel_type(cfg.pixel), device=r.device)
         with r._lock:  # skip maps, LUT and shading of one transfer function
             vol, maps, clip = self.begin_frame(r, s, cfg, step, None, shape, {})
             pp = r._property(s, step)

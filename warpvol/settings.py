@@ -348,7 +348,7 @@ class RenderSettings:
             early_termination=ert is not None and ert < 1.0,
             stats=self.stats,
             depth=self.depth,
-            output=self.pixel,
+            pixel=self.pixel,
             clip_planes=len(self.clip_planes),
             crop_box=self.crop_box is not None,
             meshes=bool(self.meshes),

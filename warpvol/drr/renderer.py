@@ -135,7 +135,7 @@ class DRR:
     def config(self, skip: str | None = None) -> RenderConfig:
         """The kernel configuration of a render with ``skip`` (the renderer's when None)."""
         return RenderConfig(rays="detector", blending=self.output, interpolation="exact",
-                            skip=self.skip if skip is None else skip, batched=True, output="scalar",
+                            skip=self.skip if skip is None else skip, batched=True, pixel="scalar",
                             early_termination=False)
 
     def _check_chord(self, cams) -> None:

@@ -156,7 +156,7 @@ def _make(cfg: RenderConfig, wrt: frozenset) -> wp.Kernel:
     pose = POSES[cfg.rays]
     batched, stops = cfg.batched, cfg.early_termination
     wrt_volume, wrt_pose = "volume" in wrt, "pose" in wrt
-    pixel = pixel_type(cfg.output)
+    pixel = pixel_type(cfg.pixel)
     ImgT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
 
     @wp.kernel(enable_backward=False, module="unique", **KERNEL_OPTIONS)

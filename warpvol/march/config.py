@@ -39,7 +39,9 @@ class RenderConfig:
         early_termination: Stop at an opacity threshold (modes that can).
         stats: Count samples, skip-map lookups and march steps per ray.
         depth: Write the isosurface hit distance per pixel.
-        output: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32).
+        pixel: ``"float32"`` premultiplied RGBA or ``"uint8"`` RGBA8 (packed in a uint32); a
+            DRR's ``"scalar"`` (one float32). ``RenderSettings.pixel``'s name (before 0.3.1:
+            ``output``, still read as :attr:`output`).
         batched: One launch over N cameras (launch dim (N, H, W), rays from an array).
         labels: A label map in the ray (:class:`warpvol.LabelMap`) and how it is sampled:
             ``"nearest"`` or ``"smooth"``; ``""`` for none.
@@ -51,7 +53,7 @@ class RenderConfig:
         crop_box: A crop box cuts the rays (its values are ray parameters).
         meshes: Opaque meshes end the rays and lie under the volume (warpvol/mesh.py).
         rays: ``"camera"`` (a :class:`~warpvol.Camera`'s, RGBA pixels) or ``"detector"`` (a
-            :class:`~warpvol.DetectorCamera`'s: a DRR mode, ``output="scalar"``, batched).
+            :class:`~warpvol.DetectorCamera`'s: a DRR mode, ``pixel="scalar"``, batched).
     """
 
     blending: str = "composite"
@@ -63,7 +65,7 @@ class RenderConfig:
     early_termination: bool = True
     stats: bool = False
     depth: bool = False
-    output: str = "float32"
+    pixel: str = "float32"
     batched: bool = False
     slab: bool = False
     clip_planes: int = 0
@@ -80,7 +82,7 @@ class RenderConfig:
         check_choice("blending", self.blending, tuple(blend_modes(self.rays)))
         check_choice("interpolation", self.interpolation, INTERPOLATIONS)
         check_choice("skip", self.skip, tuple(SKIP_MODES))
-        check_choice("output", self.output, PIXELS if self.rays == "camera" else DETECTOR_PIXELS)
+        check_choice("pixel", self.pixel, PIXELS if self.rays == "camera" else DETECTOR_PIXELS)
         if self.rays == "detector":
             check_detector(self)
         # Features a blend mode cannot use are switched off, so one scene never builds two
@@ -94,6 +96,11 @@ class RenderConfig:
             if not allowed:
                 object.__setattr__(self, flag, False)
         check_layers(self)
+
+    @property
+    def output(self) -> str:
+        """The pixel type under its name before 0.3.1 (``output`` now means a DRR's quantity only)."""
+        return self.pixel
 
     @property
     def mode(self):
@@ -128,7 +135,7 @@ class RenderConfig:
                            ("stats", "statistics"), ("depth", "depth")):
             if not getattr(self, flag):
                 out.append(name)
-        out.append("8-bit encoding" if self.output == "float32" else "float32 output")
+        out.append("8-bit encoding" if self.pixel == "float32" else "float32 output")
         if self.clip_planes == 0:
             out.append("clip planes")
         if not self.crop_box:

@@ -270,10 +270,10 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
     sk = skip_parts(cfg, blend.inspects_empty)
     MapsT = sk.MapsT
     stats_on, jitter, batched = cfg.stats, cfg.jitter, cfg.batched
-    uint8, scalar = cfg.output == "uint8", cfg.output == "scalar"
+    uint8, scalar = cfg.pixel == "uint8", cfg.pixel == "scalar"
     if batched and (stats_on or cfg.depth):
         raise ValueError("a camera batch records no stats or depth; render those frames one at a time")
-    pixel = pixel_type(cfg.output)
+    pixel = pixel_type(cfg.pixel)
     OutT = wp.array3d(dtype=pixel) if batched else wp.array2d(dtype=pixel)
     RaysT, setup = ray_parts(cfg)
     meshes = cfg.meshes
