@@ -137,6 +137,8 @@ def main(argv=None) -> int:
     res = args.res or (64 if args.small else 1024)
     pool = args.pool or ("4 MiB" if args.small else "2 GiB")
     rows = []
+    if args.tmp is not None:
+        args.tmp.mkdir(parents=True, exist_ok=True)  # a folder on the device's disk that may not exist yet
     with tempfile.TemporaryDirectory(dir=args.tmp) as tmp:
         for name, dtype in (("uint8", np.uint8), ("uint16", np.uint16)):
             if args.only and name != args.only:

@@ -157,3 +157,25 @@ def table(records: list[dict], columns: list[str]) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths))]
     lines += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in rows]
     return "\n".join(lines)
+
+
+def arg_parser(doc: str, default_out: str):
+    """The options the single-scene benchmarks share (bench_scene, bench_layers): ``--device``,
+    ``--data``, ``--small`` (the CPU smoke run), ``--frames``, ``--out`` (default ``default_out``)."""
+    import argparse  # noqa: PLC0415
+
+    p = argparse.ArgumentParser(description=(doc or "").split("\n\n")[0])
+    p.add_argument("--device", default=None, help="Warp device (default: Warp's)")
+    p.add_argument("--data", default=None, help="folder with the scene files (python -m bench.stage_data)")
+    p.add_argument("--small", action="store_true", help="the CPU smoke run: the bundled CT, tiny frames")
+    p.add_argument("--frames", type=int, default=None, help="orbit cameras timed (default 20; 2 with --small)")
+    p.add_argument("--out", type=Path, default=Path(default_out), help=f"folder for the JSON (default {default_out})")
+    return p
+
+
+def finish(out, filename: str, records: list[dict], columns: list[str], device, **meta) -> int:
+    """Write ``records`` to ``out/filename`` with the environment and ``meta``, print their table; 0."""
+    path = write_json(Path(out) / filename, records, {**environment(device), **meta})
+    print(table(records, columns))
+    print(f"wrote {path}")
+    return 0

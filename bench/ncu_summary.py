@@ -69,7 +69,11 @@ def summarise(folder: Path) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    folder = Path((argv or sys.argv[1:])[0])
+    import argparse  # noqa: PLC0415
+
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("folder", type=Path, help="where gpu_session.sh's ncu part wrote ncu_*_details.txt")
+    folder = ap.parse_args(argv).folder
     rows = summarise(folder)
     (folder / "ncu_summary.json").write_text(json.dumps(rows, indent=1))
     cols = ["variant", "skip", "duration", "registers", "achieved_occupancy", "active_threads", "ipc",
