@@ -18,11 +18,21 @@ def make_renderer(volume, tf, device=None, block_size: int = 4, labels=None) -> 
     return Renderer(volume, tf, device=device, block_size=block_size, **extra)
 
 
-def render_frame(renderer: Renderer, camera, settings: RenderSettings) -> np.ndarray:
+#: Bricks a streamed volume's frame may ask for while the view moves (issue #30: draw what is
+#: resident, refine at rest). A drag then costs one frame of what is on the device plus this many
+#: reads in the background, and never waits for them; the still frame asks for everything.
+INTERACTIVE_BRICKS = 16
+
+
+def render_frame(renderer: Renderer, camera, settings: RenderSettings, interactive: bool = False) -> np.ndarray:
     """(H, W, 3) uint8 RGB on ``settings.background``. A streamed volume's frame is progressive
     (:attr:`~warpvol.Renderer.progressive`): the bricks that arrived since the last frame, and
-    requests for more (:func:`refining`)."""
+    requests for more (:func:`refining`); an ``interactive`` one (the view moving) waits for none
+    and asks for at most :data:`INTERACTIVE_BRICKS`."""
     if renderer.progressive:  # streaming (issue #20): one frame, not render()'s converged one
+        if interactive:
+            frame = renderer.render_device(camera, settings, max_bricks=INTERACTIVE_BRICKS)
+            return np.ascontiguousarray(frame.numpy()[..., :3])
         if renderer.refining:
             renderer.wait_for_bricks()
         return np.ascontiguousarray(renderer.render_device(camera, settings).numpy()[..., :3])

@@ -305,7 +305,7 @@ class Session:
             if tf is not None:
                 frames.set_transfer_function(self.renderer, tf)
             t0 = time.perf_counter()
-            rgb = frames.render_frame(self.renderer, camera, s)
+            rgb = frames.render_frame(self.renderer, camera, s, interactive=quality == "interactive")
             self.timings["render_ms"] = (time.perf_counter() - t0) * 1e3
             self.kernels.built.add(self.renderer.config(s))
             if frames.refining(self.renderer):
