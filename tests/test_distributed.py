@@ -193,6 +193,26 @@ def test_sort_last_equals_single_process(client, volume, P, shade):
     assert worst <= 1e-6, worst
 
 
+@pytest.mark.parametrize("cut", ["planes", "box"])
+def test_clipped_sort_last_equals_the_clipped_single_process(client, volume, cut):
+    """Clip planes and a crop box cut every slab's rays as they cut the whole volume's."""
+    c = np.asarray(volume.center)
+    clip = dict(clip_planes=[(tuple(c), (0.4, 1.0, 0.2)), (tuple(c + (2.0, 0, 0)), (-1.0, 0.1, 0.0))]) \
+        if cut == "planes" else dict(crop_box=wv.CropBox(center=tuple(c + 1.0), half_size=(5.0, 4.0, 6.0),
+                                                          axes=((0.8, 0.6, 0.0), (-0.6, 0.8, 0.0), (0.0, 0.0, 1.0))))
+    dr = wv_distributed().DistributedRenderer(client, volume, TF, parts=3, brick=8, width=W, height=H,
+                                              early_termination=None, shade=True, **clip)
+    ref = _reference(volume, early_termination=None, shade=True, **clip)
+    whole = _reference(volume, early_termination=None, shade=True)
+    cams = _cameras_around_planes(volume, dr.tree)
+    worst = 0.0
+    for cam, got in zip(cams, dr.render_many(cams)):
+        want = ref.render(cam)
+        worst = max(worst, float(np.abs(got - want).max()))
+    assert np.abs(ref.render(cams[0]) - whole.render(cams[0])).max() > 0.05, "the cut shows"
+    assert worst <= 1e-6, worst
+
+
 def test_wrong_visibility_order_would_be_seen(client, volume):
     """The equality above can fail: compositing the partials back to front changes the image."""
     from warpvol.distributed.worker import over

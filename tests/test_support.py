@@ -86,9 +86,9 @@ def test_each_path_asks_its_table(path_name, feature):
 def test_features_refused_for_one_reason_are_named_in_one_message():
     from warpvol.distributed.renderer import SORT_LAST
 
-    cfg = RenderConfig(**EXACT, clip_planes=1, crop_box=True)
-    with pytest.raises(ValueError, match="sort-last slabs do not take clip_planes, crop_box yet; render them"):
-        SORT_LAST.check(cfg)
+    s = wv.RenderSettings(stats=True, depth=True, **EXACT)  # one entry (_NO_COUNTS) for both
+    with pytest.raises(ValueError, match=r"sort-last slabs do not take stats, depth yet \(a DistributedRenderer"):
+        SORT_LAST.check(s)
 
 
 def test_sort_last_asks_the_settings_where_the_config_drops_a_feature():

@@ -32,8 +32,10 @@ SORT_LAST = PathSupport("sort-last slabs", "sort-last slabs", {
                        "slabs sample with interpolation='exact', the whole volume's trilinear at global indices"),
     "stats": _NO_COUNTS, "depth": _NO_COUNTS,
     "batched": Refused("render the cameras in turn (render_many)"),
-    # slab.py re-derives each ray's lattice without them; not checked against them yet
-    "clip_planes": _FRAME_PARALLEL, "crop_box": _FRAME_PARALLEL, "meshes": _FRAME_PARALLEL,
+    # Clip planes and the crop box cut each slab's rays as they cut the whole volume's: the slab
+    # keeps the owned part of the clipped lattice (march/slab.py counts from its first sample).
+    # A mesh's colour lies under the whole ray, not under every slab's partial: not yet.
+    "meshes": _FRAME_PARALLEL,
     "labels": Refused("render the label map with a Renderer"),
     "channels": Refused("render the channels with a Renderer"),
 })

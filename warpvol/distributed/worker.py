@@ -137,7 +137,7 @@ class SlabRenderer:
                 self._tf_key = key
             pp = property_params(settings.appearance, tf, LUT_SIZE, self.geometry, step, 1.0)
             rp = ray_params(camera, settings.width, settings.height, self.geometry, step, settings.seed,
-                            settings.max_samples)
+                            settings.max_samples, clip=settings.clipping)
             out = wp.empty((settings.height, settings.width), dtype=wp.vec4, device=self.device)
             counts = wp.empty((*out.shape, 3), dtype=wp.int32, device=self.device) if stats else None
             wp.launch(get_kernel(cfg), dim=launch_dim(out.shape), device=self.device,
