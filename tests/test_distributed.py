@@ -471,8 +471,8 @@ def test_more_parts_than_bricks(client):
 @pytest.mark.parametrize("kw, match", [({"blending": "maximum"}, "blending='composite' only"),
                                        ({"interpolation": "texture"}, "interpolation='exact'"),
                                        ({"stats": True}, "no stats or depth"),
-                                       ({"crop_box": (0, 5, 0, 5, 0, 5)}, "do not take crop_box"),
-                                       ({"clip_planes": [((0, 0, 0), (1, 0, 0))]}, "do not take clip_planes")])
+                                       ({"meshes": [wv.Mesh(np.array([[0.0, 0, 0], [9, 0, 0], [0, 9, 0]]),
+                                                            np.array([[0, 1, 2]]))]}, "do not take meshes")])
 def test_settings_slabs_cannot_render(client, volume, kw, match):
     with pytest.raises(ValueError, match=match):
         wv_distributed().DistributedRenderer(client, volume, TF, brick=8, **kw)
