@@ -163,6 +163,40 @@ def test_pose(device, parallel, skip):
         assert_close(g[3:], fd[3:])
 
 
+@pytest.mark.parametrize("cut", ["plane", "box"])
+def test_clip_planes_and_crop_boxes_cut_the_gradient_rays(device, cut):
+    """The adjoint marches the forward's clipped rays: the table gradient of a clipped frame is the
+    clipped reference's (not the whole ray's, which it was before the adjoint shared the skeleton's
+    ray set-up)."""
+    rng = np.random.default_rng(21)
+    v, vol, tf, cam, kw = random_scene(rng, (14, 15, 16), (14, 15))
+    c = np.asarray(vol.center)
+    kw.update(early_termination=None, **({"clip_planes": [(tuple(c), (0.3, 1.0, -0.2))]} if cut == "plane" else
+                                          {"crop_box": wv.CropBox(center=tuple(c), half_size=(4.0, 5.0, 3.5))}))
+    r = wv.Renderer(vol, tf, device=device, **kw)
+    img = r.render(cam)
+    np.testing.assert_allclose(img, render_reference(vol, tf, cam, **kw), atol=2e-5)
+    W = loss_weights(rng, kw)
+    g = composite_backward(r, cam, W, wrt="tf", image=img)
+    colors, opac = control_point_differences(W, vol, tf, cam, kw)
+    assert_close(g["color"], colors)
+    assert_close(g["opacity"], opac)
+
+
+def test_meshes_and_label_maps_are_refused():
+    vol = wv.Volume(np.zeros((4, 4, 4), np.float32))
+    cam = wv.Camera.orbit(vol)
+    W = np.zeros((4, 4, 4))
+    r = wv.Renderer(vol, "gray-ramp", interpolation="exact", width=4, height=4, device="cpu")
+    mesh = wv.Mesh(np.array([[0.0, 0, 0], [3, 0, 0], [0, 3, 0]]), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="no adjoint for meshes.*meshes=\\(\\)"):
+        composite_backward(r, cam, W, wrt="tf", meshes=[mesh])
+    rl = wv.Renderer(vol, "gray-ramp", interpolation="exact", width=4, height=4, device="cpu",
+                     labels=np.ones((4, 4, 4), np.uint8))
+    with pytest.raises(ValueError, match="no adjoint for label maps or channels"):
+        composite_backward(rl, cam, W, wrt="tf")
+
+
 def test_skipping_and_everything_at_once(device):
     """Skip on or off, one launch for all three or one each: the same numbers."""
     rng = np.random.default_rng(14)

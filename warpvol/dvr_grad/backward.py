@@ -28,6 +28,9 @@ def check_settings(s, wrt) -> None:
         raise ValueError("the composite gradient marches the unjittered lattice: render with jitter=False")
     if s.pixel != "float32":
         raise ValueError(f"gradients need float32 frames (pixel='float32'), got pixel={s.pixel!r}")
+    if s.meshes:
+        raise ValueError("the composite gradient has no adjoint for meshes (their colour lies under the volume's "
+                         "pixel): render the gradient's frames with meshes=()")
     if s.interpolation != "exact" and ("volume" in wrt or "pose" in wrt):
         raise ValueError(
             f"gradients w.r.t. {' and '.join(w for w in wrt if w != 'tf')} go through the exact float32 trilinear "
@@ -85,6 +88,9 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
         raise ValueError(f"wrt must name one or more of {', '.join(WRT)}, got {wrt!r}")
     s = renderer.frame_settings(settings, **kwargs)
     check_settings(s, wrt)
+    if renderer.config(s) != s.config():  # the renderer's label map or channels ride in its frames
+        raise ValueError("the composite gradient has no adjoint for label maps or channels: differentiate a "
+                         "Renderer of the volume alone")
     cam = Camera.orbit(renderer.volume) if camera is None else camera
     if not isinstance(cam, Camera):
         raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
@@ -98,9 +104,11 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
     img = _device_image(image, shape, "image", dev)
     want_tf, want_vol, want_pose = "tf" in wrt, "volume" in wrt, "pose" in wrt
     skip = cfg.skip if not (want_tf or want_vol) else "none"
-    # The adjoint of what check_settings lets through: the table's colour and opacity, unshaded.
+    # The adjoint of what check_settings lets through: the table's colour and opacity, unshaded, on
+    # the rays the forward marched (clip planes and the crop box cut them as they cut the forward's).
     kern = adjoint_kernel(RenderConfig(blending="composite", interpolation=cfg.interpolation, skip=skip,
-                                       early_termination=cfg.early_termination), wrt)
+                                       early_termination=cfg.early_termination, clip_planes=cfg.clip_planes,
+                                       crop_box=cfg.crop_box), wrt)
     grad_lut = wp.zeros(renderer._lut.shape[0], dtype=wp.vec4, device=dev) if want_tf else None
     grad_vol = wp.zeros(renderer.volume.shape, dtype=wp.float32, device=dev) if want_vol else None
     grad_pose = wp.zeros((1, 6), dtype=wp.float64, device=dev) if want_pose else None
@@ -108,7 +116,7 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
         pp = renderer._property(s, step)
         maps = renderer._maps(s, skip)
         vol = renderer.texture if cfg.interpolation == "texture" else renderer.values
-        rp = ray_params(cam, s.width, s.height, renderer.geometry, step, s.seed, s.max_samples)
+        rp = ray_params(cam, s.width, s.height, renderer.geometry, step, s.seed, s.max_samples, clip=s.clipping)
         tf = renderer.tf
         wp.launch(kern, dim=launch_dim(shape),
                   inputs=[vol, rp, pp, maps, renderer._lut, img, g, grad_lut, grad_vol, grad_pose], device=dev)
