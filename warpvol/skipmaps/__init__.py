@@ -38,6 +38,7 @@ import warp as wp
 from warpvol.modes.registry import MAP_BUILDERS, SKIP_MODES
 from warpvol.transfer import TransferFunction
 
+from warpvol.conventions import DEFAULT_BLOCK_SIZE
 from warpvol.march.skipping import fill_block_fields
 
 from .distance import anisotropic_distance_device, chebyshev_distance_device, euclidean_distance_device
@@ -106,7 +107,7 @@ class SkipMaps:
             :func:`anisotropic_distance_device`), the Euclidean map; None unless built.
     """
 
-    def __init__(self, values, block_size: int = 4, device=None):
+    def __init__(self, values, block_size: int = DEFAULT_BLOCK_SIZE, device=None):
         self.block_size = check_block_size(block_size)
         self.bmin, self.bmax = block_minmax(upload_values(values, device), self.block_size)
         self.shape = tuple(int(n) for n in self.bmin.shape)
@@ -176,7 +177,7 @@ class SkipMaps:
 
 # -- NumPy-facing API -----------------------------------------------------------------------
 def occupancy_map(
-    volume, tf, block_size: int = 4, blending: str = "composite", isovalue=None, device=None
+    volume, tf, block_size: int = DEFAULT_BLOCK_SIZE, blending: str = "composite", isovalue=None, device=None
 ) -> np.ndarray:
     """Block occupancy of a volume for a transfer function and blending.
 

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..conventions import DEFAULT_BLOCK_SIZE
 from ..renderer import Renderer
 from ..settings import RenderSettings
 
 
-def make_renderer(volume, tf, device=None, block_size: int = 4, labels=None) -> Renderer:
+def make_renderer(volume, tf, device=None, block_size: int = DEFAULT_BLOCK_SIZE, labels=None) -> Renderer:
     extra = {} if labels is None else {"labels": labels}  # a label map over the volume (docs/labels.md)
     return Renderer(volume, tf, device=device, block_size=block_size, **extra)
 
