@@ -158,8 +158,8 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     """The captured-graph prototype of the module docstring (camera in, frame out, one replay)."""
     dev = wp.get_device(r.device)
     cfg = dataclasses.replace(s8.config(), batched=True)
-    step = r._step(s8)
-    sp, maps, vol = r._inputs(s8, cfg, step)
+    step = r.checked_step(s8)
+    sp, maps, vol = r.launch_inputs(s8, cfg, step)
     pixel = pixel_type(cfg.output)
 
     def rays(cam):
@@ -169,7 +169,7 @@ def _graph(r, cams, s8, base, log) -> list[dict]:
     dev_rays = wp.empty(1, dtype=RayParams, device=dev)
     out = wp.empty((1, s8.height, s8.width), dtype=pixel, device=dev)
     host_out = wp.empty(out.shape, dtype=pixel, device="cpu", pinned=dev.is_cuda)
-    kernel, args = get_kernel(cfg), [vol, dev_rays, sp, maps, r._lut, out, None, None]
+    kernel, args = get_kernel(cfg), [vol, dev_rays, sp, maps, r.lut, out, None, None]
     wp.copy(dev_rays, host_rays)  # wp.empty memory is stale on CUDA: never march from it
     wp.launch(kernel, dim=launch_dim(out.shape), inputs=args, device=dev)  # loads the module outside the capture
     wp.synchronize_device(dev)

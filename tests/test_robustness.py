@@ -208,6 +208,34 @@ def test_sample_cap_counts_single_voxel_axes(device):
         wv.render(vol, white(0.5), cam, width=4, height=4, step=1e-3, max_samples=1000, device=device)
 
 
+def test_one_step_check_for_the_dvr_and_the_drr(device):
+    """The DVR and the DRR refuse the same steps, with the same message: one chord (the box's
+    longest diagonal) and one check (conventions.check_step). A step just coarser than the cap
+    allows passes both; one just finer is refused by both."""
+    from warpvol.conventions import longest_chord
+    from warpvol.drr import DRR, DetectorCamera
+
+    data = np.zeros((6, 5, 4), np.float32)
+    spacing = (1.3, 0.7, 2.1)
+    vol = wv.Volume(data, spacing=spacing)
+    r = wv.Renderer(vol, white(0.5), device=device)
+    chord = longest_chord(vol.index_to_world, vol.dims)
+    assert chord == pytest.approx(r.geometry.chord, rel=0, abs=0)
+    ends = np.array([3, 4, 5]) * np.array(spacing)  # voxel centres span (n - 1) * spacing
+    assert chord == pytest.approx(np.linalg.norm(ends), rel=1e-12)
+    cap = 1000
+    ok, bad = chord / (cap - 2) * 1.001, chord / (cap - 2) * 0.999
+    cam = DetectorCamera(sdd=100.0, height=2, delx=1.0, translation=(1.5, 1.5, -50.0))
+    s = r.settings.replace(width=4, height=4, max_samples=cap)
+    assert r.checked_step(s.replace(step=ok)) == ok
+    DRR(data, units="mu", spacing=spacing, step=ok, max_samples=cap, device=device).views(cam)
+    msg = rf"samples per ray across the {chord:.4g} mm diagonal of the volume, over max_samples={cap}"
+    with pytest.raises(ValueError, match=msg):
+        r.checked_step(s.replace(step=bad))
+    with pytest.raises(ValueError, match=msg):
+        DRR(data, units="mu", spacing=spacing, step=bad, max_samples=cap, device=device).views(cam)
+
+
 def test_step_larger_than_the_volume(device):
     vol = random_volume(2)
     cam = framing_camera(vol)

@@ -16,6 +16,8 @@ kernel code.
 
 from __future__ import annotations
 
+import numpy as np
+
 #: Default early-ray-termination opacity: what lies behind adds less than half an 8-bit level.
 DEFAULT_ERT = 1.0 - 1.0 / 512.0
 
@@ -45,3 +47,24 @@ def index_box(dims) -> tuple[tuple[float, float, float], tuple[float, float, flo
     lo = tuple(-0.5 if n == 1 else 0.0 for n in dims)
     hi = tuple(0.5 if n == 1 else n - 1.0 for n in dims)
     return lo, hi
+
+
+def longest_chord(index_to_world, dims) -> float:
+    """The longest straight path (mm) through the :func:`index_box` of grid ``dims``: its
+    longest diagonal (``index_to_world``'s 3x3 part maps index steps to mm)."""
+    lo, hi = index_box(dims)
+    edges = np.asarray(index_to_world, dtype=np.float64)[:3, :3] * (np.asarray(hi) - np.asarray(lo))
+    signs = np.array([(1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)], dtype=np.float64)
+    return float(np.max(np.linalg.norm(signs @ edges.T, axis=1)))
+
+
+def check_step(step: float, chord: float, max_samples: int) -> float:
+    """``step`` (mm), refused when a ray along ``chord`` (mm, :func:`longest_chord`) would need
+    more than ``max_samples`` lattice samples: every path (DVR, DRR, streamed, sort-last slab)
+    asks this before it launches, so a tiny step is an error rather than hours of marching."""
+    worst = chord / step + 2
+    if worst > max_samples:
+        raise ValueError(
+            f"step {step:g} mm needs up to {worst:.3g} samples per ray across the {chord:.4g} mm diagonal of "
+            f"the volume, over max_samples={max_samples}; use a larger step or raise max_samples")
+    return step

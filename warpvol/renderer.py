@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .camera import Camera
-from .conventions import default_step
+from .conventions import check_step, default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
 from .labels import scene_inputs
@@ -240,25 +240,30 @@ class Renderer(SourceDoors):
         """Half the smallest voxel spacing, mm."""
         return default_step(self.volume.spacing)
 
-    def _step(self, settings: RenderSettings) -> float:
-        step = settings.step_for(self.volume.spacing)
-        # The longest chord through the box decides the worst ray; refuse before launching.
-        worst = self.geometry.chord / step + 2
-        if worst > settings.max_samples:
-            raise ValueError(
-                f"step {step:g} mm needs up to {worst:.3g} samples per ray across the {self.geometry.chord:.4g} mm "
-                f"diagonal of the volume, over max_samples={settings.max_samples}; use a larger step or raise "
-                "max_samples"
-            )
-        return step
+    def checked_step(self, settings: RenderSettings) -> float:
+        """The step (mm) of a frame of ``settings``, refused (ValueError) when the volume's longest
+        chord would need more than ``settings.max_samples`` samples (:func:`~warpvol.conventions.check_step`)."""
+        return check_step(settings.step_for(self.volume.spacing), self.geometry.chord, settings.max_samples)
 
-    def _maps(self, settings: RenderSettings, skip: str):
-        """The in-core skip-map struct for ``skip`` (the adjoint's; lock held)."""
+    # -- launch doors: what a kernel outside the frame paths (the adjoint, bench/) is launched with
+
+    @property
+    def lock(self):
+        """The renderer's ``threading.RLock``: hold it from the inputs below to the launch."""
+        return self._lock
+
+    @property
+    def lut(self) -> wp.array:
+        """The baked device lookup table of the current transfer function (vec4 rows)."""
+        return self._lut
+
+    def skip_maps(self, settings: RenderSettings, skip: str):
+        """The in-core skip-map struct of skip mode ``skip`` (lock held)."""
         return self.source.maps(settings, skip, self.tf, self.layers)
 
-    def _inputs(self, s: RenderSettings, cfg, step: float):
-        """In core: (property struct, skip maps, volume argument) of a launch (lock held)."""
-        return (self._property(s, step), *self.source.inputs(s, cfg, step, self.tf, self.layers))
+    def launch_inputs(self, s: RenderSettings, cfg, step: float):
+        """In core: (property struct, skip maps, volume argument) of a launch of ``cfg`` (lock held)."""
+        return (self.property_struct(s, step), *self.source.inputs(s, cfg, step, self.tf, self.layers))
 
     def _outputs(self, cfg, s: RenderSettings, out):
         """(image, stats, depth) device arrays of one frame; ``out`` checked when given."""
@@ -273,7 +278,8 @@ class Renderer(SourceDoors):
         depth = wp.empty(shape, dtype=wp.float32, device=self.device) if cfg.depth else None
         return out, stats, depth
 
-    def _property(self, settings: RenderSettings, step: float):
+    def property_struct(self, settings: RenderSettings, step: float):
+        """The kernel's property struct of ``settings`` at ``step`` mm (lock held)."""
         # property_params reads only the appearance: (step, appearance) is its whole key.
         key = (step, settings.appearance)
         if self._property_cache[0] != key:
@@ -306,14 +312,14 @@ class Renderer(SourceDoors):
         if not isinstance(cam, Camera):
             raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
         cfg = self._frame_config(s)
-        step = self._step(s)  # refused before anything is allocated
+        step = self.checked_step(s)  # refused before anything is allocated
         shape = s.output.shape
         out, stats, depth = self._outputs(cfg, s, out)
         with self._lock:  # the rays are refilled in place and the recorded launch is shared
             # before the frame: the source's volume argument and skip maps (a stream places the
             # bricks that arrived and uploads its page tables)
             vol, maps, clip = self.source.begin_frame(self, s, cfg, step, cam, shape, options)
-            pp = self._property(s, step)
+            pp = self.property_struct(s, step)
             rp = self._rp = ray_params(cam, s.width, s.height, self.geometry, step, s.seed, s.max_samples, self._rp,
                                        clip=clip)
             t0 = time.perf_counter()

@@ -144,7 +144,7 @@ class InCoreSource:
         if s.stats or s.depth:
             raise ValueError("render_batch records no stats or depth; use render for those frames")
         cfg = self.frame_config(dataclasses.replace(r._config(s), batched=True))
-        step = r._step(s)
+        step = r.checked_step(s)
         shape = (len(cams), s.height, s.width)
         if len(cams) * s.height * s.width > INT32_MAX:  # as width * height for one frame (RenderSettings)
             raise ValueError(f"render_batch of {len(cams)} {s.width}x{s.height} frames is {len(cams) * s.height * s.width} "
@@ -154,14 +154,14 @@ class InCoreSource:
                       "one frame of a batch must stay under 2**31 bytes: use fewer pixels, pixel='uint8' (4 bytes a "
                       "pixel), or render_many (one frame at a time)")
         out = wp.empty(shape, dtype=pixel_type(cfg.output), device=r.device)
-        with r._lock:  # skip maps, LUT and shading of one transfer function
+        with r.lock:  # skip maps, LUT and shading of one transfer function
             vol, maps, clip = self.begin_frame(r, s, cfg, step, None, shape, {})
-            pp = r._property(s, step)
+            pp = r.property_struct(s, step)
             rays = [ray_params(c, s.width, s.height, r.geometry, step, s.seed, s.max_samples, clip=clip)
                     for c in cams]
             rays = wp.array(rays, dtype=RayParams, device=r.device)
             wp.launch(self.kernel(cfg), dim=launch_dim(shape),
-                      inputs=[vol, rays, pp, maps, r._lut, out, None, None], device=r.device)
+                      inputs=[vol, rays, pp, maps, r.lut, out, None, None], device=r.device)
         return Frame(out, s).numpy()
 
     refining = False

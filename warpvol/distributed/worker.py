@@ -17,6 +17,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from ..conventions import check_step
+
 __all__ = ["SlabRenderer", "describe_worker", "over", "render_frame", "render_slab"]
 
 _RESIDENT: OrderedDict = OrderedDict()  # key -> SlabRenderer or Renderer, most recent last
@@ -125,11 +127,7 @@ class SlabRenderer:
         from ..transfer import LUT_SIZE  # noqa: PLC0415
 
         cfg = dataclasses.replace(settings.config(), slab=True, stats=bool(stats))
-        step = settings.step_for(self.level.spacing)
-        worst = self.geometry.chord / step + 2
-        if worst > settings.max_samples:
-            raise ValueError(f"step {step:g} mm needs up to {worst:.3g} samples per ray, over max_samples="
-                             f"{settings.max_samples}; use a larger step or raise max_samples")
+        step = check_step(settings.step_for(self.level.spacing), self.geometry.chord, settings.max_samples)
         with self._lock:
             key = _tf_token(tf)
             if key != self._tf_key:
@@ -180,7 +178,7 @@ def render_frame(source, tf, camera, settings, device=None) -> np.ndarray:
     from ..renderer import Renderer  # noqa: PLC0415
 
     r = _remember(("frame", source.token, str(device)), lambda: Renderer(source.whole(), tf, device=device))
-    with r._lock:
+    with r.lock:
         if _tf_token(r.tf) != _tf_token(tf):
             r.set_transfer_function(tf)
         return r.render(camera, settings)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..conventions import DEFAULT_MAX_SAMPLES, default_step, index_box
+from ..conventions import DEFAULT_BLOCK_SIZE, DEFAULT_MAX_SAMPLES, check_step, default_step, index_box, longest_chord
 from ..inputs import as_volume
 from ..march.adjoint import adjoint_kernel
 from ..march.config import RenderConfig, check_choice
@@ -67,7 +67,7 @@ class DRR:
     """
 
     def __init__(self, volume, *, units: str = "hu", mu_water: float = MU_WATER, step: float | None = None,
-                 skip: str = "box", block_size: int = 4, output: str = "line_integral", device=None,
+                 skip: str = "box", block_size: int = DEFAULT_BLOCK_SIZE, output: str = "line_integral", device=None,
                  max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None):
         volume = as_volume(volume, "DRR", spacing=spacing, origin=origin)
         check_volume(volume, "DRR")
@@ -138,13 +138,6 @@ class DRR:
                             skip=self.skip if skip is None else skip, batched=True, output="scalar",
                             early_termination=False)
 
-    def _check_chord(self, cams) -> None:
-        edges = self.volume.index_to_world[:3, :3] * (np.asarray(self.volume.dims, dtype=np.float64) - 1.0)
-        chord = float(np.linalg.norm(edges.sum(axis=1))) + float(np.max(np.linalg.norm(edges, axis=0)))
-        if chord / self.step + 2 > self.max_samples:
-            raise ValueError(f"step {self.step:g} mm needs up to {chord / self.step:.3g} samples per ray, over "
-                             f"max_samples={self.max_samples}; use a larger step or raise max_samples")
-
     def views(self, cameras, R=None, t=None) -> wp.array:
         """The per-view kernel parameters for ``cameras`` (a DetectorCamera or a list of them);
         ``R`` (N, 3, 3) and ``t`` (N, 3) override each camera's pose when given."""
@@ -154,7 +147,7 @@ class DRR:
             t = np.asarray(t, dtype=np.float64).reshape(len(cams), 3)
             if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
                 raise ValueError("the pose (R, t) holds NaN or infinite values")
-        self._check_chord(cams)
+        check_step(self.step, longest_chord(self.volume.index_to_world, self.volume.dims), self.max_samples)
         out = []
         for i, cam in enumerate(cams):
             dp = DetectorParams()

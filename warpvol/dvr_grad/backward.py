@@ -89,7 +89,7 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
     if not isinstance(cam, Camera):
         raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
     cfg = s.config()
-    step = renderer._step(s)
+    step = renderer.checked_step(s)
     shape = (s.height, s.width)
     dev = renderer.device
     g = _device_image(grad_image, shape, "grad_image", dev)
@@ -101,17 +101,17 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
     # The adjoint of what check_settings lets through: the table's colour and opacity, unshaded.
     kern = adjoint_kernel(RenderConfig(blending="composite", interpolation=cfg.interpolation, skip=skip,
                                        early_termination=cfg.early_termination), wrt)
-    grad_lut = wp.zeros(renderer._lut.shape[0], dtype=wp.vec4, device=dev) if want_tf else None
+    grad_lut = wp.zeros(renderer.lut.shape[0], dtype=wp.vec4, device=dev) if want_tf else None
     grad_vol = wp.zeros(renderer.volume.shape, dtype=wp.float32, device=dev) if want_vol else None
     grad_pose = wp.zeros((1, 6), dtype=wp.float64, device=dev) if want_pose else None
-    with renderer._lock:  # the LUT, skip maps and property struct of one transfer function
-        pp = renderer._property(s, step)
-        maps = renderer._maps(s, skip)
+    with renderer.lock:  # the LUT, skip maps and property struct of one transfer function
+        pp = renderer.property_struct(s, step)
+        maps = renderer.skip_maps(s, skip)
         vol = renderer.texture if cfg.interpolation == "texture" else renderer.values
         rp = ray_params(cam, s.width, s.height, renderer.geometry, step, s.seed, s.max_samples)
         tf = renderer.tf
         wp.launch(kern, dim=launch_dim(shape),
-                  inputs=[vol, rp, pp, maps, renderer._lut, img, g, grad_lut, grad_vol, grad_pose], device=dev)
+                  inputs=[vol, rp, pp, maps, renderer.lut, img, g, grad_lut, grad_vol, grad_pose], device=dev)
     out = {}
     if want_tf:
         out["lut"] = grad_lut.numpy().astype(np.float64)

@@ -6,7 +6,6 @@ caches the structs and rebuilds one only when what it depends on changed.
 
 from __future__ import annotations
 
-import numpy as np
 import warp as wp
 
 from ..conventions import MAX_ISOVALUES
@@ -137,7 +136,7 @@ class VolumeGeometry:
     """What every ray of one volume shares: world → index map, origin, clip box, gradient map."""
 
     def __init__(self, volume):
-        from ..conventions import index_box  # noqa: PLC0415
+        from ..conventions import index_box, longest_chord  # noqa: PLC0415
 
         w2i = volume.world_to_index[:3, :3]
         lo, hi = index_box(volume.dims)
@@ -145,7 +144,5 @@ class VolumeGeometry:
         self.grad_w = wp.mat33(*map(float, w2i.T.reshape(-1)))
         self.origin = wp.vec3d(*map(float, volume.origin))
         self.box = (wp.vec3d(*lo), wp.vec3d(*hi))
-        edges = volume.index_to_world[:3, :3] * (np.asarray(hi) - np.asarray(lo))  # columns: box edges, mm
-        signs = np.array([(1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)], dtype=np.float64)
         #: The longest straight path (mm) through the clip box: its longest diagonal.
-        self.chord = float(np.max(np.linalg.norm(signs @ edges.T, axis=1)))
+        self.chord = longest_chord(volume.index_to_world, volume.dims)
