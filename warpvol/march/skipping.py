@@ -158,3 +158,24 @@ def occupied_range(p0: wp.vec3, dstep: wp.vec3, inv: wp.vec3, n: int, box: wp.ar
 def no_context(maps: BlockMaps, dstep: wp.vec3) -> int:
     """``SkipFuncs.setup`` of the modes that need no per-ray context."""
     return 0
+
+
+@wp.func
+def cube_jump(p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i, dist: int, bsize: int) -> int:
+    """A Chebyshev distance ``dist`` (>= 1): jump to where the ray leaves the cube of empty blocks
+    ``blk ± (dist - 1)`` (:func:`jump_steps`)."""
+    return jump_steps(p, inv, blk, dist, bsize)
+
+
+def distance_lookup(jump=cube_jump):
+    """``SkipFuncs.lookup`` of a mode over one :class:`BlockMaps` distance map (0: occupied): no
+    jump in an occupied block, else ``jump(p, dstep, inv, blk, dist, block_size)`` lattice steps
+    (:func:`cube_jump` for a Chebyshev distance)."""
+    @wp.func
+    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i, ctx: int) -> int:
+        d = int(maps.map[blk[2], blk[1], blk[0]])
+        if d == 0:
+            return 0
+        return wp.static(jump)(p, dstep, inv, blk, d, maps.block_size)
+
+    return lookup

@@ -6,7 +6,7 @@ in a block at distance D jumps to where it leaves the cube of blocks ``b ± (D -
 import numpy as np
 import warp as wp
 
-from ..march.skipping import BlockMaps, jump_steps, no_context
+from ..march.skipping import BlockMaps, distance_lookup, no_context
 from ..skipmaps.distance import chebyshev_distance_device
 from .registry import MapBuilder, SkipFuncs, SkipMode, register_skip
 
@@ -26,15 +26,7 @@ CHEBYSHEV_MAP = MapBuilder("distance", chebyshev_distance_device, chebyshev_refe
 
 
 def build(cfg) -> SkipFuncs:
-    @wp.func
-    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i,
-               ctx: int) -> int:
-        d = int(maps.map[blk[2], blk[1], blk[0]])
-        if d == 0:
-            return 0
-        return jump_steps(p, inv, blk, d, maps.block_size)
-
-    return SkipFuncs(no_context, lookup)
+    return SkipFuncs(no_context, distance_lookup())
 
 
 MODE = register_skip(SkipMode("chebyshev", build, BlockMaps, CHEBYSHEV_MAP, code_path="Chebyshev lookups"))

@@ -6,7 +6,7 @@ ray jumps as far as the ball of empty blocks around it reaches."""
 import numpy as np
 import warp as wp
 
-from ..march.skipping import BlockMaps, jump_steps, no_context
+from ..march.skipping import BlockMaps, distance_lookup, jump_steps, no_context
 from ..skipmaps.distance import euclidean_distance_device
 from .registry import MapBuilder, SkipFuncs, SkipMode, register_skip
 
@@ -30,25 +30,22 @@ def euclidean_reference(occupied) -> np.ndarray:
 EUCLIDEAN_MAP = MapBuilder("euclidean", euclidean_distance_device, euclidean_reference)
 
 
-def build(cfg) -> SkipFuncs:
-    @wp.func
-    def lookup(maps: BlockMaps, p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i,
-               ctx: int) -> int:
-        d = int(maps.map[blk[2], blk[1], blk[0]])
-        if d == 0:
-            return 0
-        # The map holds floor(Euclidean distance) in blocks from this block to the nearest
-        # occupied one. A point of this block and a point of a block c are at most sqrt(3)
-        # blocks further apart than |c - b|, so every point within (d - sqrt(3)) blocks of p
-        # lies in an empty block: the ray may pass over samples that close.
-        reach = (float(d) - SQRT3) * float(maps.block_size)
-        ball = int(0)
-        length = wp.length(dstep)
-        if reach > 0.0 and length > 0.0:
-            ball = int(wp.floor(wp.min(reach / length, 1.0e9)))
-        return wp.max(ball, jump_steps(p, inv, blk, 1, maps.block_size))
+@wp.func
+def ball_jump(p: wp.vec3, dstep: wp.vec3, inv: wp.vec3, blk: wp.vec3i, d: int, bsize: int) -> int:
+    # The map holds floor(Euclidean distance) in blocks from this block to the nearest
+    # occupied one. A point of this block and a point of a block c are at most sqrt(3)
+    # blocks further apart than |c - b|, so every point within (d - sqrt(3)) blocks of p
+    # lies in an empty block: the ray may pass over samples that close.
+    reach = (float(d) - SQRT3) * float(bsize)
+    ball = int(0)
+    length = wp.length(dstep)
+    if reach > 0.0 and length > 0.0:
+        ball = int(wp.floor(wp.min(reach / length, 1.0e9)))
+    return wp.max(ball, jump_steps(p, inv, blk, 1, bsize))
 
-    return SkipFuncs(no_context, lookup)
+
+def build(cfg) -> SkipFuncs:
+    return SkipFuncs(no_context, distance_lookup(ball_jump))
 
 
 MODE = register_skip(SkipMode("euclidean", build, BlockMaps, EUCLIDEAN_MAP, code_path="Euclidean lookups"))

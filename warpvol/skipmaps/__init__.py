@@ -218,30 +218,17 @@ def chebyshev_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
 
 
 def anisotropic_distance_maps(occupied: np.ndarray, device=None) -> np.ndarray:
-    """Per-octant one-sided Chebyshev distances.
-
-    Args:
-        occupied: 3-D (bz, by, bx) bool or 0/1 array.
-        device: Warp device (Warp's default when None).
-
-    Returns:
-        uint8 ndarray (8, bz, by, bx). Octant index ``o``: bit 0 set = ray direction x < 0,
-        bit 1 = y < 0, bit 2 = z < 0 (``o = 0`` is +x, +y, +z); see
-        :func:`anisotropic_distance_device`.
-    """
+    """Per-octant one-sided Chebyshev distances of ``occupied`` on ``device`` (as
+    :func:`chebyshev_distance_map`): uint8 ndarray (8, bz, by, bx). Octant index ``o``: bit 0
+    set = ray direction x < 0, bit 1 = y < 0, bit 2 = z < 0 (``o = 0`` is +x, +y, +z); see
+    :func:`anisotropic_distance_device`."""
     return anisotropic_distance_device(mask_to_device(occupied, device)).numpy()
 
 
 def euclidean_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
-    """Euclidean distance in blocks to the nearest occupied block, rounded down.
-
-    Args:
-        occupied: 3-D (bz, by, bx) bool or 0/1 array.
-        device: Warp device (Warp's default when None).
-
-    Returns:
-        uint8 ndarray (bz, by, bx): 0 where occupied, ``floor`` of the L2 distance (block
-        indices) to the nearest occupied block elsewhere, saturated at 255 (255 everywhere
-        when nothing is occupied): ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``.
-    """
+    """Euclidean distance in blocks to the nearest occupied block, rounded down, of ``occupied``
+    on ``device`` (as :func:`chebyshev_distance_map`): uint8 ndarray (bz, by, bx), 0 where
+    occupied, ``floor`` of the L2 distance (block indices) to the nearest occupied block
+    elsewhere, saturated at 255 (255 everywhere when nothing is occupied):
+    ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``."""
     return euclidean_distance_device(mask_to_device(occupied, device)).numpy()

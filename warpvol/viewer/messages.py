@@ -74,23 +74,27 @@ class CheckedViewAdapter(RcaViewAdapter):
     """trame-rca's adapter with every message from a page checked first; bad ones are dropped."""
 
     def update_size(self, origin, size):
-        try:
-            size = check_size(size)
-        except BadMessage as exc:
-            log.warning("resize dropped: %s", exc)
-            return
-        super().update_size(origin, size)
+        size = _checked(check_size, size, "resize")
+        if size is not None:
+            super().update_size(origin, size)
 
     def on_interaction(self, origin, event):
-        try:
-            event = check_event(event)
-        except BadMessage as exc:
-            log.warning("interaction event dropped: %s", exc)
+        event = _checked(check_event, event, "interaction event")
+        if event is None:
             return
         try:
             super().on_interaction(origin, event)
         except ValueError as exc:  # the session refused it (e.g. a zoom past the limits): nothing changed
             log.warning("interaction event dropped: %s", exc)
+
+
+def _checked(check, message, what: str):
+    """``check(message)``, or None (logged as ``what`` dropped) when ``check`` refuses it."""
+    try:
+        return check(message)
+    except BadMessage as exc:
+        log.warning("%s dropped: %s", what, exc)
+        return None
 
 
 def short_rpc_errors(wslink_server) -> None:
