@@ -20,7 +20,9 @@ Conventions (the reference, :mod:`warpvol.reference`, follows them with its own 
 
 # No ``from __future__ import annotations``: Warp reads the per-config types from the annotations.
 
+import math
 from functools import lru_cache
+from typing import Any
 
 import warp as wp
 
@@ -214,6 +216,22 @@ def layer_parts(cfg, base):
                 fold=fold)
 
 
+def extreme_parts(largest: bool):
+    """(start, keep) of the maximum (``largest``) or minimum projection, one channel or several:
+    the value every sample beats (±inf, not ∓3.4e38: float32's extremes lie beyond that
+    literal) and ``keep(a, b)``, the larger (smaller) of two floats or vec4s."""
+    start = -math.inf if largest else math.inf
+
+    @wp.func
+    def keep(a: Any, b: Any):
+        if wp.static(largest):
+            return wp.max(a, b)
+        else:
+            return wp.min(a, b)
+
+    return start, keep
+
+
 @wp.struct
 class ChannelExtremeState:
     v: wp.vec4  # each channel's running maximum (minimum)
@@ -228,14 +246,12 @@ def channel_extreme_build(largest: bool):
 
         cfg, VolT, channel_values, fold = parts.cfg, parts.VolT, parts.channel_values, parts.fold
         C = cfg.channels
+        start, keep = extreme_parts(largest)
 
         @wp.func
         def init() -> ChannelExtremeState:
             st = ChannelExtremeState()
-            if wp.static(largest):
-                st.v = wp.vec4(-wp.inf)
-            else:
-                st.v = wp.vec4(wp.inf)
+            st.v = wp.vec4(wp.static(start))
             return st
 
         @wp.func
@@ -244,10 +260,7 @@ def channel_extreme_build(largest: bool):
                    lut: wp.array(dtype=wp.vec4)) -> ChannelExtremeState:
             vs = channel_values(vol, p)
             vs[0] = v
-            if wp.static(largest):
-                st.v = wp.max(st.v, vs)
-            else:
-                st.v = wp.min(st.v, vs)
+            st.v = keep(st.v, vs)
             return st
 
         @wp.func

@@ -21,29 +21,23 @@ def extreme_build(largest: bool):
     """``build`` of the maximum (``largest``) or minimum projection."""
 
     def build(parts) -> BlendFuncs:
-        if parts.cfg.channels > 1:  # one projection per channel, combined (warpvol/march/layers.py)
-            from ..march.layers import channel_extreme_build  # noqa: PLC0415
+        from ..march.layers import channel_extreme_build, extreme_parts  # noqa: PLC0415
 
+        if parts.cfg.channels > 1:  # one projection per channel, combined (warpvol/march/layers.py)
             return channel_extreme_build(largest)(parts)
         VolT = parts.VolT
+        start, keep = extreme_parts(largest)
 
         @wp.func
         def init() -> ExtremeState:
             st = ExtremeState()
-            # ±inf, not ∓3.4e38: float32's extremes lie beyond that literal.
-            if wp.static(largest):
-                st.v = -wp.inf
-            else:
-                st.v = wp.inf
+            st.v = wp.static(start)
             return st
 
         @wp.func
         def sample(st: ExtremeState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64,
                    vol: VolT, rp: RayParams, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> ExtremeState:
-            if wp.static(largest):
-                st.v = wp.max(st.v, v)
-            else:
-                st.v = wp.min(st.v, v)
+            st.v = keep(st.v, v)
             return st
 
         @wp.func
