@@ -12,6 +12,8 @@ index box and fills with lattice samples: what is cut away is never sampled, and
 
 # No ``from __future__ import annotations``: Warp reads the annotations.
 
+from functools import lru_cache
+
 import numpy as np
 import warp as wp
 
@@ -72,16 +74,11 @@ def crop(o: wp.vec3d, d: wp.vec3d, m: wp.mat33d, c: wp.vec3d, h: wp.vec3d, t: wp
     return clip_interval(ob[2], db[2], -h[2], h[2], t)
 
 
-_SETUPS = {}
-
-
+@lru_cache(maxsize=None)  # one per (planes, box, meshes) of the RenderConfigs built: a handful
 def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
     """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray; with
     ``meshes`` the ray also ends at the nearest mesh hit and the setup returns a sixth value, the
     hit's shaded RGBA (what the volume's pixel is composited over)."""
-    key = (n_planes, box, meshes)
-    if key in _SETUPS:
-        return _SETUPS[key]
     from .mesh import mesh_hit  # noqa: PLC0415
     from .params import RayParams  # noqa: PLC0415  (params takes in CLIP_FIELDS: imported after it)
     from .rays import ray_lattice, ray_world  # noqa: PLC0415
@@ -107,5 +104,4 @@ def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
             o, d, t = ray_world(r, c, rp)
             return ray_lattice(o, d, cut(o, d, t, rp), rp, jitter)
 
-    _SETUPS[key] = setup
     return setup

@@ -183,8 +183,11 @@ class PageTable:
         return out
 
     # -- emptiness under a transfer function ----------------------------------------------------
-    def set_emptiness(self, tf, rule, isovalue=None, window=None) -> bool:
-        """Mark the bricks that cannot change the pixel (no voxel read); True when anything changed.
+    def set_emptiness(self, tf, skipping) -> bool:
+        """Mark the bricks that cannot change the pixel under ``tf`` and the settings' frozen
+        :class:`~warpvol.settings.Skipping` (its occupancy rule and the window or isovalue it
+        reads: with ``id(tf)``, the whole cache key; a stream ignores its block edge, so a new
+        one only recomputes this once). No voxel read; True when anything changed.
 
         The widened range covers every voxel a sample in the brick, or the sample before or after
         it on a ray, reads (steps under a brick's edge): so an isosurface crossing, its
@@ -192,11 +195,12 @@ class PageTable:
         (the representative) gives every blending's pixel exactly as the true voxels would."""
         from ..skipmaps.occupancy import occupancy_from_minmax  # noqa: PLC0415
 
-        key = (id(tf), rule, isovalue, window)
+        key = (id(tf), skipping)
         if key == self.rule_key:
             return False
         self._tf = tf  # kept so that its id stays its own
-        occ = occupancy_from_minmax(self._bmin, self._bmax, tf, rule, isovalue, window).numpy().reshape(-1) != 0
+        occ = occupancy_from_minmax(self._bmin, self._bmax, tf, skipping.occupancy, skipping.isovalue,
+                                    skipping.window).numpy().reshape(-1) != 0
         occ |= ~self.known
         self.empty = ~occ
         self.rule_key = key

@@ -188,8 +188,7 @@ class BrickStream:
 
     # -- bricks -------------------------------------------------------------------------------
     def _update_emptiness(self, s: RenderSettings, tf) -> bool:
-        key = s.skipping
-        changed = self.table.set_emptiness(tf, key.occupancy, key.isovalue, key.window)
+        changed = self.table.set_emptiness(tf, s.skipping)
         if changed:
             self._skip_structs = {}
             self._ensure_coarsest()
