@@ -6,6 +6,7 @@ window, clamped to 1 and shown in grey."""
 import numpy as np
 import warp as wp
 
+from ..march.blending import zero_init
 from ..march.params import PropertyParams, RayParams
 from ..march.sampling import corrected_alpha, lut_rgba
 from ..skipmaps.occupancy import OPACITY_RULE
@@ -19,10 +20,6 @@ class AdditiveState:
 
 def build(parts) -> BlendFuncs:
     VolT = parts.VolT
-
-    @wp.func
-    def init() -> AdditiveState:
-        return AdditiveState()
 
     @wp.func
     def sample(st: AdditiveState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64, vol: VolT,
@@ -42,7 +39,7 @@ def build(parts) -> BlendFuncs:
         s = wp.clamp(st.sum, 0.0, 1.0)
         return wp.vec4(s, s, s, 1.0)
 
-    return BlendFuncs(AdditiveState, init, sample, finish)
+    return BlendFuncs(AdditiveState, zero_init(AdditiveState), sample, finish)
 
 
 def reference(ray, s):

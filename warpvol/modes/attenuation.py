@@ -19,6 +19,7 @@ coefficient (for HU: ``mu = mu_water * (1 + HU / 1000)``); opacity stays in 0..1
 import numpy as np
 import warp as wp
 
+from ..march.blending import zero_init
 from ..march.params import PropertyParams, RayParams
 from ..march.sampling import expm1_, lut_rgba
 from ..skipmaps.occupancy import OPACITY_RULE
@@ -34,10 +35,6 @@ def build(parts) -> BlendFuncs:
     VolT = parts.VolT
 
     @wp.func
-    def init() -> AttenuationState:
-        return AttenuationState()
-
-    @wp.func
     def sample(st: AttenuationState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64,
                vol: VolT, rp: RayParams, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> AttenuationState:
         st.alpha_sum += wp.clamp(lut_rgba(lut, v, pp.lut_lo, pp.lut_scale)[3], 0.0, 1.0)
@@ -50,7 +47,7 @@ def build(parts) -> BlendFuncs:
         absorbed = -expm1_(-st.alpha_sum * pp.opacity_exponent)  # 1 - exp(-I), exact for small I
         return wp.vec4(absorbed, absorbed, absorbed, 1.0)
 
-    return BlendFuncs(AttenuationState, init, sample, finish)
+    return BlendFuncs(AttenuationState, zero_init(AttenuationState), sample, finish)
 
 
 def reference(ray, s):

@@ -5,6 +5,7 @@
 import numpy as np
 import warp as wp
 
+from ..march.blending import zero_init
 from ..march.params import PropertyParams, RayParams
 from ..march.sampling import mapped_rgba
 from ..skipmaps.occupancy import WINDOW_RULE
@@ -21,10 +22,6 @@ def build(parts) -> BlendFuncs:
     VolT = parts.VolT
 
     @wp.func
-    def init() -> AverageState:
-        return AverageState()
-
-    @wp.func
     def sample(st: AverageState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64, vol: VolT,
                rp: RayParams, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> AverageState:
         if v >= pp.win_lo and v <= pp.win_hi:
@@ -39,7 +36,7 @@ def build(parts) -> BlendFuncs:
             return wp.vec4(0.0)
         return mapped_rgba(st.mean, pp, lut)
 
-    return BlendFuncs(AverageState, init, sample, finish)
+    return BlendFuncs(AverageState, zero_init(AverageState), sample, finish)
 
 
 def reference(ray, s):

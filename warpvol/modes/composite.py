@@ -29,6 +29,7 @@ the pose.
 import numpy as np
 import warp as wp
 
+from ..march.blending import zero_init
 from ..march.derivatives import lut_scatter, lut_slope
 from ..march.params import PropertyParams, RayParams
 from ..march.sampling import blinn_phong, corrected_alpha, lut_rgba
@@ -45,10 +46,6 @@ class CompositeState:
 
 def build(parts) -> BlendFuncs:
     cfg, VolT, gradient, classify = parts.cfg, parts.VolT, parts.gradient, parts.classify
-
-    @wp.func
-    def init() -> CompositeState:
-        return CompositeState()
 
     @wp.func
     def sample(st: CompositeState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64, vol: VolT,
@@ -76,7 +73,7 @@ def build(parts) -> BlendFuncs:
     def finish(st: CompositeState, n: int, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> wp.vec4:
         return wp.vec4(st.acc[0], st.acc[1], st.acc[2], st.alpha)
 
-    return BlendFuncs(CompositeState, init, sample, finish)
+    return BlendFuncs(CompositeState, zero_init(CompositeState), sample, finish)
 
 
 @wp.struct

@@ -16,6 +16,7 @@ of one sample, as for ``attenuation``, whose unit distance is 1 mm here).
 import numpy as np
 import warp as wp
 
+from ..march.blending import zero_init
 from ..march.detector import DetectorParams
 from ..march.params import PropertyParams
 from ..skipmaps.occupancy import NONZERO_RULE
@@ -40,10 +41,6 @@ def builders(transmission: bool):
         VolT = parts.VolT
 
         @wp.func
-        def init() -> LineState:
-            return LineState()
-
-        @wp.func
         def sample(st: LineState, v: float, p: wp.vec3, dstep: wp.vec3, view: wp.vec3, t: wp.float64, vol: VolT,
                    rp: DetectorParams, pp: PropertyParams, lut: wp.array(dtype=wp.vec4)) -> LineState:
             st.acc += v
@@ -56,7 +53,7 @@ def builders(transmission: bool):
                 line = wp.exp(-line)
             return wp.vec4(line, 0.0, 0.0, 0.0)
 
-        return BlendFuncs(LineState, init, sample, finish)
+        return BlendFuncs(LineState, zero_init(LineState), sample, finish)
 
     def adjoint(parts, wrt) -> AdjointFuncs:
         @wp.func
