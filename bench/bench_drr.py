@@ -238,7 +238,7 @@ def main(argv=None) -> int:
     args.repeats = args.repeats or (3 if args.small else 20)
     if args.row is not None:
         volume, _ = _load(args)
-        print("ROW " + json.dumps(common._json_safe(_row(json.loads(args.row), volume, args.device, args.repeats))))
+        print("ROW " + json.dumps(common.json_safe(_row(json.loads(args.row), volume, args.device, args.repeats))))
         return 0
     size = args.size or (32 if args.small else 512)
     batches = [int(b) for b in args.batches.split(",")] if args.batches else ([1, 2] if args.small else [1, 8])

@@ -43,7 +43,8 @@ BLENDINGS = ("composite", "maximum")
 WARPVOL_MODES = (dict(interpolation="texture", skip="none"), dict(interpolation="texture", skip="chebyshev"))
 
 
-def _gl_renderer(plotter) -> str:
+def gl_renderer(plotter) -> str:
+    """The OpenGL renderer string of ``plotter``'s render window ("unknown" when VTK does not say)."""
     try:
         for line in plotter.ren_win.ReportCapabilities().splitlines():
             if "renderer string" in line:
@@ -71,7 +72,7 @@ def run(b: common.Bench, scene: str, sizes=None, blendings=BLENDINGS, modes=WARP
         with PyVistaRenderer(vol, tf, base) as pvr:
             pv_img = pvr.render(cams[0])
             pv_ms = pvr.time(cams)
-            gl = _gl_renderer(pvr.plotter)
+            gl = gl_renderer(pvr.plotter)
         for mode in modes:
             s = base.replace(**mode)
             m = measure(renderer, cams, s)

@@ -119,11 +119,13 @@ def environment(device) -> dict:
     return env
 
 
-def _json_safe(x):
+def json_safe(x):
+    """``x`` made JSON-writable: NumPy scalars and paths as plain values, tuples as lists,
+    non-finite floats as null."""
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, (np.floating, float)):
         x = float(x)
         return x if math.isfinite(x) else None  # PSNR of identical images: inf → null
@@ -140,7 +142,7 @@ def write_json(path, records: list[dict], meta: dict | None = None) -> Path:
     """Write ``{"meta": meta, "records": records}`` as strict JSON (non-finite floats → null)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_json_safe({"meta": meta or {}, "records": records}), indent=1, allow_nan=False))
+    path.write_text(json.dumps(json_safe({"meta": meta or {}, "records": records}), indent=1, allow_nan=False))
     return path
 
 

@@ -50,7 +50,7 @@ def environment(device) -> dict:
         pl = pv.Plotter(off_screen=True, window_size=(16, 16))
         pl.add_mesh(pv.Sphere())
         pl.screenshot(return_img=True)
-        env["opengl_renderer"] = bench_pyvista._gl_renderer(pl)
+        env["opengl_renderer"] = bench_pyvista.gl_renderer(pl)
         pl.close()
     except Exception as e:  # noqa: BLE001  (recorded, not fatal)
         env["pyvista_error"] = repr(e)

@@ -4,7 +4,6 @@ in a block at distance D jumps to where it leaves the cube of blocks ``b ± (D -
 # No ``from __future__ import annotations`` in a mode file: Warp reads the annotations.
 
 import numpy as np
-import warp as wp
 
 from ..march.skipping import BlockMaps, distance_lookup, no_context
 from ..skipmaps.distance import chebyshev_distance_device
