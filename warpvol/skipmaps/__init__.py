@@ -38,6 +38,7 @@ import warp as wp
 from warpvol.modes.registry import MAP_BUILDERS, SKIP_MODES
 from warpvol.transfer import TransferFunction
 
+from warpvol.conventions import DEFAULT_BLOCK_SIZE
 from warpvol.march.skipping import fill_block_fields
 
 from .distance import anisotropic_distance_device, chebyshev_distance_device, euclidean_distance_device
@@ -106,7 +107,7 @@ class SkipMaps:
             :func:`anisotropic_distance_device`), the Euclidean map; None unless built.
     """
 
-    def __init__(self, values, block_size: int = 4, device=None):
+    def __init__(self, values, block_size: int = DEFAULT_BLOCK_SIZE, device=None):
         self.block_size = check_block_size(block_size)
         self.bmin, self.bmax = block_minmax(upload_values(values, device), self.block_size)
         self.shape = tuple(int(n) for n in self.bmin.shape)
@@ -176,7 +177,7 @@ class SkipMaps:
 
 # -- NumPy-facing API -----------------------------------------------------------------------
 def occupancy_map(
-    volume, tf, block_size: int = 4, blending: str = "composite", isovalue=None, device=None
+    volume, tf, block_size: int = DEFAULT_BLOCK_SIZE, blending: str = "composite", isovalue=None, device=None
 ) -> np.ndarray:
     """Block occupancy of a volume for a transfer function and blending.
 
@@ -217,30 +218,17 @@ def chebyshev_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
 
 
 def anisotropic_distance_maps(occupied: np.ndarray, device=None) -> np.ndarray:
-    """Per-octant one-sided Chebyshev distances.
-
-    Args:
-        occupied: 3-D (bz, by, bx) bool or 0/1 array.
-        device: Warp device (Warp's default when None).
-
-    Returns:
-        uint8 ndarray (8, bz, by, bx). Octant index ``o``: bit 0 set = ray direction x < 0,
-        bit 1 = y < 0, bit 2 = z < 0 (``o = 0`` is +x, +y, +z); see
-        :func:`anisotropic_distance_device`.
-    """
+    """Per-octant one-sided Chebyshev distances of ``occupied`` on ``device`` (as
+    :func:`chebyshev_distance_map`): uint8 ndarray (8, bz, by, bx). Octant index ``o``: bit 0
+    set = ray direction x < 0, bit 1 = y < 0, bit 2 = z < 0 (``o = 0`` is +x, +y, +z); see
+    :func:`anisotropic_distance_device`."""
     return anisotropic_distance_device(mask_to_device(occupied, device)).numpy()
 
 
 def euclidean_distance_map(occupied: np.ndarray, device=None) -> np.ndarray:
-    """Euclidean distance in blocks to the nearest occupied block, rounded down.
-
-    Args:
-        occupied: 3-D (bz, by, bx) bool or 0/1 array.
-        device: Warp device (Warp's default when None).
-
-    Returns:
-        uint8 ndarray (bz, by, bx): 0 where occupied, ``floor`` of the L2 distance (block
-        indices) to the nearest occupied block elsewhere, saturated at 255 (255 everywhere
-        when nothing is occupied): ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``.
-    """
+    """Euclidean distance in blocks to the nearest occupied block, rounded down, of ``occupied``
+    on ``device`` (as :func:`chebyshev_distance_map`): uint8 ndarray (bz, by, bx), 0 where
+    occupied, ``floor`` of the L2 distance (block indices) to the nearest occupied block
+    elsewhere, saturated at 255 (255 everywhere when nothing is occupied):
+    ``minimum(floor(scipy.ndimage.distance_transform_edt(~occupied)), 255)``."""
     return euclidean_distance_device(mask_to_device(occupied, device)).numpy()
