@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .inputs import as_volume
+from .transfer import resolve_transfer_function
 from .march.config import COMBINES  # how channels combine per sample (or per ray for the projections)
 from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
@@ -49,8 +50,6 @@ class Channels:
     """
 
     def __init__(self, volumes, tfs=None, combine: str = "additive", *, spacing=None, origin=None):
-        from .renderer import resolve_transfer_function  # noqa: PLC0415  (NumPy-level helper)
-
         if isinstance(volumes, (Volume, np.ndarray)) or not hasattr(volumes, "__len__"):
             raise TypeError("Channels takes a list of 2 to 4 volumes (one per channel)")
         vols = [as_volume(v, "Channels", spacing=spacing, origin=origin) for v in volumes]

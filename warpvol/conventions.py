@@ -34,6 +34,9 @@ GRADIENT_NOISE = 2.0**-19
 #: Most isovalues one isosurface render takes.
 MAX_ISOVALUES = 4
 
+#: Labels are stored as uint16 on the device: 0 … 65535.
+MAX_LABEL = 65535
+
 
 def default_step(spacing) -> float:
     """The default sample step in mm: half the smallest voxel spacing (x, y, z) mm."""

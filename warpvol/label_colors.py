@@ -18,10 +18,10 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from .conventions import MAX_LABEL  # labels are stored as uint16 on the device
+
 __all__ = ["FORMATS", "MAX_LABEL", "LabelColors", "read_label_colors"]
 
-#: Labels are stored as uint16 on the device: 0 … 65535.
-MAX_LABEL = 65535
 #: What ``read_label_colors(format=)`` takes.
 FORMATS = ("auto", "slicer", "itksnap", "freesurfer")
 

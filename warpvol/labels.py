@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .channels import Channels
 from .label_colors import MAX_LABEL, LabelColors, read_label_colors
+from .transfer import TransferFunction, looks_like_labels  # looks_like_labels: wv.looks_like_labels
 from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
 __all__ = ["MAX_LABEL", "SAMPLINGS", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
@@ -228,24 +230,6 @@ class LabelMap:
                 f"{len(self.hidden)} hidden)")
 
 
-def looks_like_labels(volume, max_labels: int = 64, max_samples: int = 1 << 21) -> bool:
-    """True for a volume that is probably a segmentation: integer values, all in 0..65535, with
-    at least 2 and at most ``max_labels`` distinct values (counted on an even subsample of up to
-    ``max_samples`` voxels, so a rare label may be missed but a scan is never read twice).
-
-    The CLI and :func:`warpvol.render` use it to offer the label mode (``labels=``) for such data.
-    """
-    data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
-    if data.dtype.kind not in "ui" or data.size == 0:
-        return False
-    stride = max(1, int(np.ceil((data.size / max_samples) ** (1 / 3))))
-    sub = data[::stride, ::stride, ::stride] if data.ndim == 3 else data.reshape(-1)[::stride]
-    lo, hi = int(sub.min()), int(sub.max())
-    if lo < 0 or hi > MAX_LABEL:
-        return False
-    return 2 <= np.count_nonzero(np.bincount(sub.reshape(-1).astype(np.int64) - lo)) <= max_labels
-
-
 def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
     """``labels`` as a :class:`LabelMap` on ``volume``'s grid (an array, or a LabelMap made from
     a bare array, takes that grid).
@@ -288,8 +272,6 @@ def as_label_map(labels, volume: Volume | None = None) -> LabelMap:
 def transparent_tf(volume: Volume):
     """A transfer function that draws nothing over ``volume``'s range: a label map's own scalar
     channel when it is rendered alone."""
-    from .transfer import TransferFunction  # noqa: PLC0415
-
     lo, hi = volume.value_range
     hi = hi if hi > lo else lo + 1.0
     return TransferFunction([(lo, (0.0, 0.0, 0.0)), (hi, (0.0, 0.0, 0.0))], [(lo, 0.0), (hi, 0.0)],
@@ -300,8 +282,6 @@ def scene_inputs(volume, tf=None, labels=None):
     """(volume, tf, label map or None, channels or None) from what render / Renderer / the
     reference were handed: a :class:`LabelMap` alone draws the labels only, a
     :class:`~warpvol.Channels` brings channel 0 and its transfer function."""
-    from .channels import Channels  # noqa: PLC0415
-
     channels = None
     if isinstance(volume, Channels):
         channels, volume = volume, volume.volumes[0]

@@ -23,11 +23,11 @@ import dataclasses
 import numpy as np
 import warp as wp
 
-from .labels import LabelMap
+from .labels import LabelMap, as_label_map
 from .march.layers import layer_struct
 from .resources import _TEXTURE_SCALE
 from .skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
-from .transfer import LUT_SIZE, check_float32_domain
+from .transfer import LUT_SIZE, check_float32_domain, resolve_transfer_function
 
 __all__ = ["Layers", "channel_lut", "label_occupancy", "set_channel_tfs", "set_labels"]
 
@@ -214,8 +214,6 @@ class Layers:
 # -- the Renderer's methods (renderer.py keeps only their names and docstrings) ----------------
 def set_labels(renderer, labels) -> None:
     """:meth:`warpvol.Renderer.set_labels`."""
-    from .labels import as_label_map  # noqa: PLC0415
-
     layers = renderer.layers
     if layers is None or layers.labels is None:
         raise ValueError("this renderer has no label map; make it with labels= (or a LabelMap as the volume)")
@@ -227,8 +225,6 @@ def set_labels(renderer, labels) -> None:
 
 def set_channel_tfs(renderer, tfs) -> None:
     """:meth:`warpvol.Renderer.set_channel_transfer_functions`."""
-    from .renderer import resolve_transfer_function  # noqa: PLC0415
-
     layers = renderer.layers
     if layers is None or layers.n_channels == 1:
         raise ValueError("this renderer has one channel; use set_transfer_function (or make it with wv.Channels)")

@@ -26,43 +26,12 @@ from .march.kernel import built_configs
 from .march.params import RayParams, VolumeGeometry, property_params, ray_params
 from .resources import _TEXTURE_SCALE, DeviceResources, _device
 from .settings import RenderSettings
-from .transfer import LUT_SIZE, TransferFunction, check_float32_domain
+from .transfer import (  # noqa: F401  (default_/resolve_transfer_function: warpvol.renderer's names before)
+    LUT_SIZE, TransferFunction, check_float32_domain, default_transfer_function, resolve_transfer_function)
 from .volume import Volume
 
 __all__ = ["FrameStats", "Renderer", "check_volume", "default_transfer_function", "render",
            "resolve_transfer_function"]
-
-
-def default_transfer_function(volume: Volume, **kwargs) -> TransferFunction:
-    """``ct-bone`` for CT (by modality, or by HU-like values without one), ``mr-default`` over
-    the value range otherwise (an alias of :meth:`TransferFunction.default_for`)."""
-    return TransferFunction.default_for(volume, **kwargs)
-
-
-def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opacity=None,
-                              opacity_unit_distance=None) -> TransferFunction:
-    """A TransferFunction from either ``tf`` (object or preset name) or PyVista-style arguments.
-
-    ``opacity_unit_distance`` applies to whichever transfer function results (the default one
-    too); with a TransferFunction object it must match the object's own value.
-    """
-    pyvista_style = cmap is not None or clim is not None or opacity is not None
-    if tf is not None and pyvista_style:
-        raise ValueError("give either tf or cmap/clim/opacity, not both")
-    unit = {} if opacity_unit_distance is None else {"opacity_unit_distance": opacity_unit_distance}
-    if isinstance(tf, str):
-        return TransferFunction.preset(tf, value_range=volume.value_range, **unit)
-    if tf is not None:
-        if not isinstance(tf, TransferFunction):
-            raise TypeError(f"tf must be a TransferFunction or a preset name, got {type(tf).__name__}")
-        if unit and float(opacity_unit_distance) != tf.opacity_unit_distance:
-            raise ValueError(f"opacity_unit_distance={opacity_unit_distance!r} conflicts with the transfer "
-                             f"function's own {tf.opacity_unit_distance:g} mm; set it on the TransferFunction")
-        return tf
-    if pyvista_style:
-        return TransferFunction.from_pyvista(cmap, clim, "linear" if opacity is None else opacity,
-                                             value_range=volume.value_range, **unit)
-    return default_transfer_function(volume, **unit)
 
 
 def check_volume(volume: Volume, who: str) -> None:

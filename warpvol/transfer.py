@@ -16,7 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .conventions import MAX_LABEL
 from .log import logger
+from .volume import Volume
 
 #: Entries in the baked lookup table (1 HU per entry over −1024…3071).
 LUT_SIZE = 4096
@@ -275,8 +277,6 @@ def default_preset(volume) -> str:
         name, why = ("ct-bone", evidence) if evidence.startswith("HU-like") else ("mr-default", evidence)
     logger.debug("default transfer function %s: %s", name, why)
     if not modality or modality in ("OT", "UNKNOWN", "SEG"):
-        from .labels import looks_like_labels  # noqa: PLC0415  (labels.py imports no transfer code)
-
         if looks_like_labels(volume):  # the label mode, offered (docs/labels.md)
             logger.info("the volume holds few integer values and looks like a label map: wv.LabelMap(volume) "
                         "(warpvol render --as-labels) draws one colour per label")
@@ -364,3 +364,53 @@ def _opacity_values(opacity, n: int) -> np.ndarray:
     if arr.size == 1:
         return np.full(n, arr[0])
     return np.interp(np.linspace(0, 1, n), np.linspace(0, 1, arr.size), arr)
+
+
+def default_transfer_function(volume, **kwargs) -> TransferFunction:
+    """``ct-bone`` for CT (by modality, or by HU-like values without one), ``mr-default`` over
+    the value range otherwise (an alias of :meth:`TransferFunction.default_for`)."""
+    return TransferFunction.default_for(volume, **kwargs)
+
+
+def resolve_transfer_function(volume, tf=None, cmap=None, clim=None, opacity=None,
+                              opacity_unit_distance=None) -> TransferFunction:
+    """A TransferFunction from either ``tf`` (object or preset name) or PyVista-style arguments.
+
+    ``opacity_unit_distance`` applies to whichever transfer function results (the default one
+    too); with a TransferFunction object it must match the object's own value.
+    """
+    pyvista_style = cmap is not None or clim is not None or opacity is not None
+    if tf is not None and pyvista_style:
+        raise ValueError("give either tf or cmap/clim/opacity, not both")
+    unit = {} if opacity_unit_distance is None else {"opacity_unit_distance": opacity_unit_distance}
+    if isinstance(tf, str):
+        return TransferFunction.preset(tf, value_range=volume.value_range, **unit)
+    if tf is not None:
+        if not isinstance(tf, TransferFunction):
+            raise TypeError(f"tf must be a TransferFunction or a preset name, got {type(tf).__name__}")
+        if unit and float(opacity_unit_distance) != tf.opacity_unit_distance:
+            raise ValueError(f"opacity_unit_distance={opacity_unit_distance!r} conflicts with the transfer "
+                             f"function's own {tf.opacity_unit_distance:g} mm; set it on the TransferFunction")
+        return tf
+    if pyvista_style:
+        return TransferFunction.from_pyvista(cmap, clim, "linear" if opacity is None else opacity,
+                                             value_range=volume.value_range, **unit)
+    return default_transfer_function(volume, **unit)
+
+
+def looks_like_labels(volume, max_labels: int = 64, max_samples: int = 1 << 21) -> bool:
+    """True for a volume that is probably a segmentation: integer values, all in 0..65535, with
+    at least 2 and at most ``max_labels`` distinct values (counted on an even subsample of up to
+    ``max_samples`` voxels, so a rare label may be missed but a scan is never read twice).
+
+    The CLI and :func:`warpvol.render` use it to offer the label mode (``labels=``) for such data.
+    """
+    data = volume.data if isinstance(volume, Volume) else np.asarray(volume)
+    if data.dtype.kind not in "ui" or data.size == 0:
+        return False
+    stride = max(1, int(np.ceil((data.size / max_samples) ** (1 / 3))))
+    sub = data[::stride, ::stride, ::stride] if data.ndim == 3 else data.reshape(-1)[::stride]
+    lo, hi = int(sub.min()), int(sub.max())
+    if lo < 0 or hi > MAX_LABEL:
+        return False
+    return 2 <= np.count_nonzero(np.bincount(sub.reshape(-1).astype(np.int64) - lo)) <= max_labels

@@ -12,39 +12,11 @@ index box and fills with lattice samples: what is cut away is never sampled, and
 
 # No ``from __future__ import annotations``: Warp reads the annotations.
 
-import numpy as np
 import warp as wp
 
-from ..clip import MAX_CLIP_PLANES
-
-Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
-
-
-#: The ray parameters' clip fields (:class:`warpvol.march.params.RayParams` takes them in; a nested
-#: struct would break ``RayParams.numpy_value()``, which graph replays write rays with).
-CLIP_FIELDS = {
-    "clip_planes": Planes,  # row q: (nx, ny, nz, w), kept where dot(n, x) + w >= 0
-    "box_m": wp.mat33d,  # world → box frame (rows: the box axes)
-    "box_c": wp.vec3d,  # box centre, world mm
-    "box_h": wp.vec3d,  # half sizes, mm
-}
-
-
-def fill_clip(rp, planes, box, meshes=None) -> None:
-    """Write ``planes`` (ClipPlane tuple), ``box`` (CropBox or None) and ``meshes`` (a
-    :class:`~warpvol.march.mesh.DeviceMeshes` or None) into the ray parameters ``rp``."""
-    rows = np.zeros((MAX_CLIP_PLANES, 4))
-    for q, plane in enumerate(planes):
-        n = np.asarray(plane.normal)
-        rows[q, :3], rows[q, 3] = n, -float(n @ np.asarray(plane.point))
-    rp.clip_planes = Planes(*map(float, rows.reshape(-1)))
-    if box is not None:
-        rp.box_m = wp.mat33d(*map(float, np.asarray(box.axes).reshape(-1)))
-        rp.box_c = wp.vec3d(*box.center)
-        rp.box_h = wp.vec3d(*box.half_size)
-    if meshes is not None:
-        meshes.fill(rp)
-
+from .mesh import mesh_hit
+from .params import RayParams
+from .rays import ray_lattice, ray_world
 
 @wp.func
 def half_space(o: wp.vec3d, d: wp.vec3d, row: wp.vec4d, t: wp.vec2d) -> wp.vec2d:
@@ -96,10 +68,6 @@ def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
     key = (n_planes, box, meshes)
     if key in _SETUPS:
         return _SETUPS[key]
-    from .mesh import mesh_hit  # noqa: PLC0415
-    from .params import RayParams  # noqa: PLC0415  (params takes in CLIP_FIELDS: imported after it)
-    from .rays import ray_lattice, ray_world  # noqa: PLC0415
-
     @wp.func
     def cut(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams) -> wp.vec2d:
         for q in range(wp.static(n_planes)):

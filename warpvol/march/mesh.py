@@ -13,19 +13,7 @@ interpolated across the triangle (barycentric ``u, v`` as Warp reports them:
 import numpy as np
 import warp as wp
 
-
-#: The ray parameters' mesh fields (:class:`warpvol.march.params.RayParams` takes them in).
-MESH_FIELDS = {
-    "mesh_id": wp.uint64,  # the scene's meshes, concatenated into one wp.Mesh
-    "mesh_indices": wp.array(dtype=wp.int32),  # 3 per triangle
-    "mesh_normals": wp.array(dtype=wp.vec3),  # unit, per vertex
-    "mesh_rgb": wp.array(dtype=wp.vec3),  # per triangle
-    "mesh_material": wp.array(dtype=wp.vec4),  # per triangle: ambient, diffuse, specular, specular power
-    "mesh_centre": wp.vec3d,  # bounding sphere of all points, world mm
-    "mesh_radius": wp.float64,
-    "mesh_light": wp.vec3,  # unit vector towards the light, unless headlight
-    "mesh_headlight": int,
-}
+from .params import RayParams
 
 
 class DeviceMeshes:
@@ -65,12 +53,9 @@ _FUNCS = []
 
 def mesh_hit():
     """The ``wp.func`` ``mesh_hit(o, d, rp, t) -> (t, under)``: ``t`` capped at the nearest mesh hit,
-    and the hit's shaded RGBA (0 where the ray misses). Made on first use (it reads RayParams,
-    which takes in :data:`MESH_FIELDS`)."""
+    and the hit's shaded RGBA (0 where the ray misses). Made on first use."""
     if _FUNCS:
         return _FUNCS[0]
-    from .params import RayParams  # noqa: PLC0415
-
     @wp.func
     def shade_hit(rp: RayParams, face: int, u: float, v: float, fallback: wp.vec3, view: wp.vec3) -> wp.vec4:
         i0 = rp.mesh_indices[face * 3]

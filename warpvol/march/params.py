@@ -10,8 +10,7 @@ import numpy as np
 import warp as wp
 
 from ..conventions import MAX_ISOVALUES
-from .clip import CLIP_FIELDS, fill_clip
-from .mesh import MESH_FIELDS
+from .scene_fields import CLIP_FIELDS, MESH_FIELDS, fill_clip
 
 
 @wp.struct
@@ -31,7 +30,7 @@ class RayParams:
     step: wp.float64  # mm
     seed: int
     max_samples: int
-    # Clip planes, crop box and meshes (march/clip.py, march/mesh.py): read only by kernels that use them.
+    # Clip planes, crop box and meshes (march/scene_fields.py): read only by kernels that use them.
     __annotations__.update(CLIP_FIELDS)
     __annotations__.update(MESH_FIELDS)
 
