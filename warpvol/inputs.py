@@ -98,7 +98,7 @@ def as_volume(source, who: str = "warpvol", *, spacing=None, origin=None, scale=
         return source
     if isinstance(source, (str, os.PathLike)) or (
             isinstance(source, (list, tuple)) and source and all(isinstance(p, (str, os.PathLike)) for p in source)):
-        from .io import load  # noqa: PLC0415  (io imports volume; this module is imported by renderer)
+        from .io.readers import load  # noqa: PLC0415  (the readers are imported when a path is given)
 
         load_kwargs.setdefault("progress", False)
         got = load(source if isinstance(source, (list, tuple)) else Path(source), **geometry, **load_kwargs)

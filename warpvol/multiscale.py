@@ -19,102 +19,15 @@ from typing import Any
 
 import numpy as np
 
+from .io._common import frozen
+from .io.brick_checks import check_lost, check_range, verify_record
+from .io.levels import Level, _nbytes_text, _range_of  # noqa: F401  (_nbytes_text: streaming's name for it)
+from .io.omezarr import read_store
+from .io.zarr_chunks import ArrayReader, TensorstoreReader, ZarrReader, is_chunked_array, read_brick_arrays
 from .limits import fits_in_memory
-from .volume import GridGeometry, Volume, check_world_geometry, frozen_geometry
+from .volume import Volume
 
 __all__ = ["Level", "MultiscaleVolume", "open_multiscale"]
-
-
-@dataclass(frozen=True, eq=False)
-class Level(GridGeometry):
-    """One level of a :class:`MultiscaleVolume` (0 is the finest): its grid and where it lies.
-
-    Attributes:
-        index: Level number, 0 the finest.
-        path: The level's array inside the store (e.g. ``"0"``), as error messages name it.
-        shape: (nz, ny, nx) voxels.
-        dtype: Voxel type, as stored.
-        chunk_shape: (cz, cy, cx): one brick, the store's chunk (the inner chunk of a sharded
-            store): the unit that is read and decoded.
-        shard_shape: (sz, sy, sx) of a sharded (zarr v3) store's files, else None.
-        fill_value: What a chunk that was never written reads as.
-        scale, translation: OME-Zarr's (z, y, x) transformation of the level, in mm.
-        spacing, origin, direction: (x, y, z) mm and the 3×3 direction matrix, as in
-            :class:`~warpvol.Volume`: voxel (i, j, k) lies at ``origin + direction @ (spacing * (i, j, k))``.
-    """
-
-    index: int
-    path: str
-    shape: tuple
-    dtype: np.dtype
-    chunk_shape: tuple
-    shard_shape: tuple | None
-    fill_value: Any
-    scale: tuple
-    translation: tuple
-    spacing: Any
-    origin: Any
-    direction: Any = None
-
-    def __post_init__(self):
-        for name in ("shape", "chunk_shape"):
-            value = tuple(int(n) for n in getattr(self, name))
-            if len(value) != 3 or min(value) < 1:
-                raise ValueError(f"{name} must be 3 positive sizes (z, y, x), got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
-        spacing, origin, direction = frozen_geometry(self.spacing, self.origin, self.direction)
-        for name, value in (("spacing", spacing), ("origin", origin), ("direction", direction)):
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "dtype", np.dtype(self.dtype))
-        check_world_geometry(self)
-
-    @property
-    def grid_shape(self) -> tuple[int, int, int]:
-        """Bricks per axis (z, y, x): ``ceil(shape / chunk_shape)``."""
-        return tuple(-(-n // c) for n, c in zip(self.shape, self.chunk_shape))
-
-    @property
-    def nbricks(self) -> int:
-        gz, gy, gx = self.grid_shape
-        return gz * gy * gx
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the whole level in memory."""
-        return int(np.prod(self.shape, dtype=np.int64)) * self.dtype.itemsize
-
-    def brick_bounds(self, index, apron: int = 0) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
-        """(start, stop) voxel indices (z, y, x) of brick ``index`` grown by ``apron``, clipped to the level."""
-        index = self._brick_index(index)
-        apron = int(apron)
-        if apron < 0:
-            raise ValueError(f"apron must be >= 0 voxels, got {apron}")
-        start = tuple(max(b * c - apron, 0) for b, c in zip(index, self.chunk_shape))
-        stop = tuple(min((b + 1) * c + apron, n) for b, c, n in zip(index, self.chunk_shape, self.shape))
-        return start, stop
-
-    def _brick_index(self, index) -> tuple[int, int, int]:
-        try:
-            idx = tuple(int(i) for i in index)
-        except TypeError:
-            idx = ()
-        if len(idx) != 3 or any(not 0 <= i < g for i, g in zip(idx, self.grid_shape)):
-            raise IndexError(f"brick index {index!r} is outside level {self.index}'s brick grid "
-                             f"{self.grid_shape} (z, y, x)")
-        return idx
-
-    def __repr__(self) -> str:
-        sp = ", ".join(f"{s:.4g}" for s in self.spacing)
-        return (f"Level({self.index}, path={self.path!r}, dims={self.dims}, spacing=({sp}) mm, dtype={self.dtype}, "
-                f"chunks={self.chunk_shape[::-1]} (x, y, z), bricks={self.nbricks})")
-
-
-def _nbytes_text(n: int) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if n < 1024 or unit == "TiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024
-    raise AssertionError("unreachable")
 
 
 @dataclass(eq=False)
@@ -224,13 +137,9 @@ class MultiscaleVolume:
         return out
 
     def _verify(self, lev: Level, record, start, stop) -> None:
-        from .io.brick_checks import verify_record  # noqa: PLC0415
-
         verify_record(self, lev, record, start, stop)
 
     def _check_lost(self, lev: Level, boxes, pieces, written) -> None:
-        from .io.brick_checks import check_lost  # noqa: PLC0415
-
         check_lost(self, lev, boxes, pieces)
 
     def read_brick(self, level: int, index, *, apron: int = 0, pad: bool = False) -> np.ndarray:
@@ -260,8 +169,6 @@ class MultiscaleVolume:
         return np.pad(data, widths, mode="edge") if any(map(any, widths)) else data
 
     def _check_range(self, lev: Level, index, data: np.ndarray, apron: int) -> None:
-        from .io.brick_checks import check_range  # noqa: PLC0415
-
         check_range(self, lev, index, data, apron)
 
     def to_volume(self, level: int = 0) -> Volume:
@@ -274,8 +181,6 @@ class MultiscaleVolume:
         if not fits_in_memory(lev.nbytes):
             raise MemoryError(f"level {lev.index} of {self.metadata.get('source')} is {_nbytes_text(lev.nbytes)}, "
                               f"more than half the memory available; {self._fitting_hint()}")
-        from .io._common import frozen  # noqa: PLC0415
-
         data = frozen(self.read_region(lev.index, (0, 0, 0), lev.shape))
         meta = dict(self.metadata, level=lev.index)
         return Volume(data, spacing=lev.spacing, origin=lev.origin, direction=lev.direction, modality=self.modality,
@@ -304,8 +209,6 @@ class MultiscaleVolume:
         entry = self._bricks.stored.get(level)
         if entry is None:
             return None
-        from .io.zarr_chunks import read_brick_arrays  # noqa: PLC0415
-
         ranges, written, record = read_brick_arrays(
             self._store, self.levels[level], entry, self.metadata.get("source"), strict=self.strict,
             local_root=self._bricks.local_root, lead=self._bricks.lead)
@@ -401,19 +304,6 @@ class MultiscaleVolume:
         return "\n".join(lines)
 
 
-def _range_of(values: np.ndarray) -> tuple[float, float]:
-    if values.dtype.kind == "f":
-        finite = values[np.isfinite(values)]
-        return (float(finite.min()), float(finite.max())) if finite.size else (float("nan"), float("nan"))
-    return float(values.min()), float(values.max())
-
-
-def _store_error():
-    from .io.omezarr import StoreError  # noqa: PLC0415
-
-    return StoreError
-
-
 def open_multiscale(source, *, strict: bool | None = None, cache_bytes: int = 256 << 20, spacing=None, origin=None,
                     direction=None, modality: str | None = None) -> MultiscaleVolume:
     """Open an OME-Zarr image (or wrap one chunked array) as a :class:`MultiscaleVolume`; reads metadata only.
@@ -432,12 +322,63 @@ def open_multiscale(source, *, strict: bool | None = None, cache_bytes: int = 25
         ImportError: the zarr extra is missing (``pip install 'warpvol[zarr]'``).
         StoreError: not an OME-Zarr image warpvol can read; the message names the store and array.
     """
-    from .io import zarr_chunks  # noqa: PLC0415
-
     geometry = {"spacing": spacing, "origin": origin, "direction": direction}
-    if zarr_chunks.is_chunked_array(source):
-        return zarr_chunks.wrap_array(source, strict=strict, modality=modality, **geometry)
+    if is_chunked_array(source):
+        return wrap_array(source, strict=strict, modality=modality, **geometry)
     given = sorted(k for k, v in dict(geometry, modality=modality).items() if v is not None)
     if given:
         raise ValueError(f"{', '.join(given)} cannot be given with an OME-Zarr store: it carries its own geometry")
-    return zarr_chunks.open_store(source, strict=strict, cache_bytes=cache_bytes)
+    return open_store(source, strict=strict, cache_bytes=cache_bytes)
+
+
+def open_store(source, *, strict, cache_bytes: int):
+    """A MultiscaleVolume of an OME-Zarr image (path, Store or Group); metadata only is read."""
+    info = read_store(source)
+    if info.local_root is not None:
+        reader = TensorstoreReader(info, cache_bytes)
+    else:
+        group = info.group
+        reader = ZarrReader(lambda lev: group[lev.path], info.location, info.squeeze)
+    ms = MultiscaleVolume(info.levels, reader, modality=info.modality, metadata=info.metadata, strict=strict,
+                          bricks=info.bricks, store=info.group)
+    ms._bricks.local_root, ms._bricks.lead = info.local_root, info.squeeze  # where the record's files are
+    return ms
+
+
+def _regular_chunks(array) -> tuple[int, int, int]:
+    chunks = array.chunks
+    if chunks and isinstance(chunks[0], tuple):  # dask: per-axis chunk lengths
+        sizes = []
+        for axis, lengths in enumerate(chunks):
+            if any(n != lengths[0] for n in lengths[:-1]) or lengths[-1] > lengths[0]:
+                raise ValueError(f"the dask array's chunks along axis {axis} are irregular ({lengths[:6]}...); "
+                                 "rechunk it to one size per axis first: array.rechunk((64, 64, 64))")
+            sizes.append(int(lengths[0]))
+        return tuple(sizes)
+    return tuple(int(c) for c in chunks)
+
+
+def wrap_array(array, *, strict, spacing=None, origin=None, direction=None, modality=None):
+    """A one-level MultiscaleVolume over a zarr.Array or dask array indexed (z, y, x); reads nothing."""
+    if array.ndim != 3:
+        raise ValueError(f"a chunked array must be 3-D (z, y, x), got shape {tuple(array.shape)}")
+    spacing = (1.0, 1.0, 1.0) if spacing is None else spacing
+    origin = (0.0, 0.0, 0.0) if origin is None else origin
+    sp = np.asarray(spacing, dtype=np.float64).reshape(-1)
+    og = np.asarray(origin, dtype=np.float64).reshape(-1)
+    shards = getattr(array, "shards", None)
+    zarr_array = type(array).__module__.split(".")[0] == "zarr"
+    fill = getattr(array, "fill_value", None)
+    lev = Level(index=0, path=str(getattr(array, "path", "") or "") or "(array)", shape=tuple(array.shape),
+                dtype=array.dtype, chunk_shape=_regular_chunks(array), shard_shape=shards, fill_value=fill or 0,
+                scale=tuple(sp[::-1]) if sp.shape == (3,) else (1.0,) * 3,
+                translation=tuple(og[::-1]) if og.shape == (3,) else (0.0,) * 3,
+                spacing=spacing, origin=origin, direction=direction)
+    location = f"{type(array).__module__.split('.')[0]} array"
+    if zarr_array:
+        location = str(array.store_path)
+        reader = ZarrReader(lambda _lev: array, location)
+    else:
+        reader = ArrayReader(array, location)
+    return MultiscaleVolume([lev], reader, modality=modality, strict=strict,
+                            metadata={"source": location, "wrapped": type(array).__qualname__})

@@ -8,6 +8,7 @@ from itertools import product
 
 import numpy as np
 
+from .levels import _range_of
 from .omezarr import StoreError
 
 
@@ -48,7 +49,6 @@ def check_lost(ms, lev, boxes, pieces) -> None:
 
 def check_range(ms, lev, index, data: np.ndarray, apron: int) -> None:
     """strict=True: a brick read holds the values its stored min/max says."""
-    from warpvol.multiscale import _range_of  # noqa: PLC0415
     ranges = ms._stored_ranges(lev.index)
     if ranges is None:
         return

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .levels import Level
+
 __all__ = ["WARPVOL_KEY", "StoreError", "StoreInfo", "is_zarr_path", "read_store", "require_zarr"]
 
 #: Group attribute holding what OME-Zarr cannot say: direction, modality, metadata, brick lists.
@@ -261,8 +263,6 @@ def read_store(source) -> StoreInfo:
         FileNotFoundError: no such path.
         StoreError: not an OME-Zarr 0.4 / 0.5 image, or one warpvol cannot render (see the module doc).
     """
-    from warpvol.multiscale import Level  # noqa: PLC0415  (multiscale imports io lazily)
-
     group, location, local = _open_group(source)
     _, version = _ome_attrs(group, location)
     image = _validated(group, version, location)

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .omezarr import StoreError, read_store, require_zarr
+from .omezarr import StoreError
 
-__all__ = ["is_chunked_array", "open_store", "read_brick_arrays", "wrap_array"]
+__all__ = ["ArrayReader", "TensorstoreReader", "ZarrReader", "is_chunked_array", "read_brick_arrays"]
 
 
 def _boxes_chunks(lev, start, stop):
@@ -181,22 +181,6 @@ class ArrayReader(_Reader):
         return np.asarray(got.compute() if hasattr(got, "compute") else got)
 
 
-def open_store(source, *, strict, cache_bytes: int):
-    """A MultiscaleVolume of an OME-Zarr image (path, Store or Group); metadata only is read."""
-    from warpvol.multiscale import MultiscaleVolume  # noqa: PLC0415
-
-    info = read_store(source)
-    if info.local_root is not None:
-        reader = TensorstoreReader(info, cache_bytes)
-    else:
-        group = info.group
-        reader = ZarrReader(lambda lev: group[lev.path], info.location, info.squeeze)
-    ms = MultiscaleVolume(info.levels, reader, modality=info.modality, metadata=info.metadata, strict=strict,
-                          bricks=info.bricks, store=info.group)
-    ms._bricks.local_root, ms._bricks.lead = info.local_root, info.squeeze  # where the record's files are
-    return ms
-
-
 def read_brick_arrays(group, lev, entry: dict, location: str, *, strict=None, local_root=None, lead: int = 0):
     """(range (gz, gy, gx, 2) float64, written (gz, gy, gx) bool, StoreRecord or None) of a level,
     from the arrays the ``warpvol`` attribute names; read-only. Their shape must be the level's
@@ -275,48 +259,7 @@ def _record(group, lev, entry, location, strict, local_root, lead):
 
 
 def is_chunked_array(obj) -> bool:
-    """True for a zarr.Array or a dask array (what :func:`wrap_array` takes)."""
+    """True for a zarr.Array or a dask array (what :func:`warpvol.multiscale.wrap_array` takes)."""
     module = type(obj).__module__ or ""
     return module.split(".")[0] in ("zarr", "dask") and hasattr(obj, "chunks") and hasattr(obj, "shape") \
         and getattr(obj, "ndim", None) is not None and type(obj).__name__ != "Group"
-
-
-def _regular_chunks(array) -> tuple[int, int, int]:
-    chunks = array.chunks
-    if chunks and isinstance(chunks[0], tuple):  # dask: per-axis chunk lengths
-        sizes = []
-        for axis, lengths in enumerate(chunks):
-            if any(n != lengths[0] for n in lengths[:-1]) or lengths[-1] > lengths[0]:
-                raise ValueError(f"the dask array's chunks along axis {axis} are irregular ({lengths[:6]}...); "
-                                 "rechunk it to one size per axis first: array.rechunk((64, 64, 64))")
-            sizes.append(int(lengths[0]))
-        return tuple(sizes)
-    return tuple(int(c) for c in chunks)
-
-
-def wrap_array(array, *, strict, spacing=None, origin=None, direction=None, modality=None):
-    """A one-level MultiscaleVolume over a zarr.Array or dask array indexed (z, y, x); reads nothing."""
-    from warpvol.multiscale import Level, MultiscaleVolume  # noqa: PLC0415
-
-    if array.ndim != 3:
-        raise ValueError(f"a chunked array must be 3-D (z, y, x), got shape {tuple(array.shape)}")
-    spacing = (1.0, 1.0, 1.0) if spacing is None else spacing
-    origin = (0.0, 0.0, 0.0) if origin is None else origin
-    sp = np.asarray(spacing, dtype=np.float64).reshape(-1)
-    og = np.asarray(origin, dtype=np.float64).reshape(-1)
-    shards = getattr(array, "shards", None)
-    zarr_array = type(array).__module__.split(".")[0] == "zarr"
-    fill = getattr(array, "fill_value", None)
-    lev = Level(index=0, path=str(getattr(array, "path", "") or "") or "(array)", shape=tuple(array.shape),
-                dtype=array.dtype, chunk_shape=_regular_chunks(array), shard_shape=shards, fill_value=fill or 0,
-                scale=tuple(sp[::-1]) if sp.shape == (3,) else (1.0,) * 3,
-                translation=tuple(og[::-1]) if og.shape == (3,) else (0.0,) * 3,
-                spacing=spacing, origin=origin, direction=direction)
-    location = f"{type(array).__module__.split('.')[0]} array"
-    if zarr_array:
-        location = str(array.store_path)
-        reader = ZarrReader(lambda _lev: array, location)
-    else:
-        reader = ArrayReader(array, location)
-    return MultiscaleVolume([lev], reader, modality=modality, strict=strict,
-                            metadata={"source": location, "wrapped": type(array).__qualname__})
