@@ -23,7 +23,7 @@ import pytest
 from alloc_count import forbid_allocation
 
 import warpvol as wv
-from warpvol import movie
+from warpvol import movie, movie_file
 from warpvol.cli import main, sample_path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,17 +65,17 @@ def test_a_size_the_encoder_refuses_is_an_error_before_rendering(tmp_path, capsy
 
 def test_an_encoder_refusal_found_only_by_encoding_is_an_error_and_leaves_no_file(tmp_path, capsys, monkeypatch):
     """The real x264 refusing the real size, past the size check: the movie is read back."""
-    monkeypatch.setitem(getattr(movie, "_MAX_SIDE", {}), ".mp4", 10**6)  # let the size reach the encoder
+    monkeypatch.setitem(getattr(movie_file, "_MAX_SIDE", {}), ".mp4", 10**6)  # let the size reach the encoder
     assert orbit(tmp_path, "-o", tmp_path / "o.mp4", "--size", 20000, 2, "--frames", 2) == 2
     one_line_error(capsys, "o.mp4", "libx264", "refused the movie or the disk is full")
     assert list(tmp_path.iterdir()) == []
     # The mp4 muxer refuses 1e-5 fps (a frame duration it cannot store); imageio reports nothing.
     with pytest.raises(OSError, match="for 4 frames: the encoder refused the movie"):
-        movie.write_movie(tmp_path / "slow.mp4", FRAMES, fps=1e-5, progress=False)
+        movie_file.write_movie(tmp_path / "slow.mp4", FRAMES, fps=1e-5, progress=False)
     assert list(tmp_path.iterdir()) == []
 
 
-class _FullDisk(movie._Writer):
+class _FullDisk(movie_file._Writer):
     """The real writer, over a disk that fills after two frames."""
 
     def __init__(self, path, *args):
@@ -89,7 +89,7 @@ class _FullDisk(movie._Writer):
         super().append(rgb)
 
 
-class _CutShort(movie._Writer):
+class _CutShort(movie_file._Writer):
     """The real writer whose encoder fails at the end without saying so (imageio ignores
     ffmpeg's exit status): the file is cut to half, as a full disk leaves it."""
 
@@ -110,9 +110,9 @@ def test_a_full_disk_is_an_error_and_keeps_the_old_movie(tmp_path, monkeypatch, 
     frames are still coming) was already an error and stays one."""
     old = tmp_path / f"m{suffix}"
     old.write_bytes(b"previous movie")
-    monkeypatch.setattr(movie, "_Writer", writer)
+    monkeypatch.setattr(movie_file, "_Writer", writer)
     with pytest.raises(OSError):
-        movie.write_movie(old, FRAMES, fps=10, progress=False)
+        movie_file.write_movie(old, FRAMES, fps=10, progress=False)
     assert old.read_bytes() == b"previous movie" and [p.name for p in tmp_path.iterdir()] == [old.name]
 
 
@@ -163,8 +163,8 @@ def test_movie_arguments_are_checked_before_loading(tmp_path, capsys, no_load):
     with pytest.raises(ValueError, match="fps must be at least"):  # an OverflowError after rendering, before
         movie.write_orbit(vol, tmp_path / "o.gif", frames=2, fps=0.001, device="cpu", progress=False)
     with pytest.raises(ValueError, match="fps must be at least"):
-        movie.write_movie(tmp_path / "o.gif", FRAMES, fps=0.001, progress=False)
-    assert movie.write_movie(tmp_path / "o.gif", FRAMES, fps=0.0016, progress=False).stat().st_size > 0
+        movie_file.write_movie(tmp_path / "o.gif", FRAMES, fps=0.001, progress=False)
+    assert movie_file.write_movie(tmp_path / "o.gif", FRAMES, fps=0.0016, progress=False).stat().st_size > 0
 
 
 def test_ctrl_c_ends_the_command_with_one_line_and_status_130(tmp_path):

@@ -56,7 +56,7 @@ def add_subparser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``warpvol convert``; returns the exit status."""
-    from .cli import load_from_args  # noqa: PLC0415
+    from .cli_options import load_from_args  # noqa: PLC0415
     from .io.omezarr import require_zarr  # noqa: PLC0415
     from .io.omezarr_write import check_target, save_ome_zarr  # noqa: PLC0415
     from .multiscale import open_multiscale  # noqa: PLC0415

@@ -72,13 +72,14 @@ def _client(address: str):
 
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
-    from .cli import load_from_args, sample_path  # noqa: PLC0415  (cli imports this module)
     from .cli_options import (  # noqa: PLC0415
         camera_from_args,
         check_stream_input,
+        load_from_args,
         settings_from_args,
         streamed_from_args,
     )
+    from .inputs import sample_path  # noqa: PLC0415
     from .io import is_zarr_path  # noqa: PLC0415
     from .movie import check_movie, write_orbit  # noqa: PLC0415
     from .transfer import PRESETS  # noqa: PLC0415

@@ -46,7 +46,7 @@ def check_workers(client, device=None) -> dict:
     """address -> probe report of every worker; RuntimeError naming the worker and the fix when
     there are none, one cannot import warpvol (or has another version than this process), or
     one lacks ``device``."""
-    import warpvol  # noqa: PLC0415
+    from ..identity import PACKAGE_FILE, version  # noqa: PLC0415
 
     workers = live_workers(client)
     address = getattr(client.scheduler, "address", "?")
@@ -60,9 +60,9 @@ def check_workers(client, device=None) -> dict:
         if not info.get("ok"):
             raise RuntimeError(f"{where} cannot import warpvol: {info.get('error')}; install warpvol in the workers' "
                                "environment (pip install 'warpvol[distributed]') or start them from this one")
-        if info["version"] != warpvol.__version__:
+        if info["version"] != version():
             raise RuntimeError(f"{where} runs warpvol {info['version']} ({info['file']}), this process "
-                               f"{warpvol.__version__} ({warpvol.__file__}); frames would differ: install one version")
+                               f"{version()} ({PACKAGE_FILE}); frames would differ: install one version")
         if "device_error" in info:
             gpu = "" if not str(device).startswith("cuda") else (
                 "; for GPUs start one worker per GPU (dask-cuda: LocalCUDACluster(), or `dask cuda worker`)")

@@ -88,7 +88,8 @@ def write_orbit_distributed(client, volume, path, tf=None, *, frames: int, fps: 
     :class:`DistributedRenderer`), or ``"auto"``: frames when the volume fits half the smallest
     worker's budget (free GPU memory on CUDA, its Dask memory limit otherwise), sort-last when not.
     """
-    from ..movie import _check_fps, check_frames, check_movie, check_movie_path, orbit_cameras, write_movie  # noqa: PLC0415
+    from ..camera import orbit_cameras  # noqa: PLC0415
+    from ..movie_file import _check_fps, check_frames, check_movie, check_movie_path, write_movie  # noqa: PLC0415
     from ..renderer import Renderer, check_volume, resolve_transfer_function  # noqa: PLC0415
     from ..settings import RenderSettings  # noqa: PLC0415
     from .cluster import check_workers, worker_budget  # noqa: PLC0415

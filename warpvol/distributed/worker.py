@@ -29,11 +29,11 @@ def describe_worker(device) -> dict:
     ``device`` (when given) exists here, with its memory."""
     import warp as wp  # noqa: PLC0415
 
-    import warpvol  # noqa: PLC0415
+    from ..identity import PACKAGE_FILE, version  # noqa: PLC0415
     from ..log import init_warp  # noqa: PLC0415
 
     init_warp()
-    info = {"ok": True, "version": warpvol.__version__, "file": warpvol.__file__, "host": socket.gethostname(),
+    info = {"ok": True, "version": version(), "file": PACKAGE_FILE, "host": socket.gethostname(),
             "pid": os.getpid(), "devices": [d.alias for d in wp.get_devices()], "cuda": wp.get_cuda_device_count()}
     if device is not None:
         try:

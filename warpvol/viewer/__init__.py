@@ -181,7 +181,7 @@ class Viewer:
         and has the URL can use the viewer (an ssh tunnel to 127.0.0.1 is safer, docs/viewer.md).
         ``open_browser``: open a browser on the page, through a file only you can read (the token
         stays off the browser's command line)."""
-        from .cli import check_listen  # noqa: PLC0415
+        from .address import check_listen  # noqa: PLC0415
 
         check_listen(host, port, ("host", "port"))  # an address of another machine: say so, before trame's bare errno
         self.app.access = dataclasses.replace(self.app.access, host=host)  # the same token

@@ -3,10 +3,8 @@ the server's access token)."""
 
 from __future__ import annotations
 
-import errno
-import socket
-
 from ..labels_cli import add_label_arguments, label_scene
+from .address import check_listen, free_port
 from .sizes import MAX_SIZE_RANGE, check_max_size  # trame-free: `warpvol render` builds this parser too
 
 
@@ -50,39 +48,6 @@ def _say_compiles() -> None:
         log.propagate = False
 
 
-def check_listen(host: str, port: int = 0, options=("--host", "--port")) -> None:
-    """Refuse, with the fix, an address this machine cannot listen on (``[Errno 99]`` alone names
-    neither the host nor what to do) or a port that is taken; ValueError naming ``options``."""
-    h, p = options
-    tunnel = ("listen on 127.0.0.1 (the default) and reach it from another machine through an ssh tunnel "
-              "(ssh -L 8080:127.0.0.1:8080 THIS-MACHINE), or --host 0.0.0.0 to listen on every interface")
-    try:
-        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
-    except (socket.gaierror, UnicodeError) as exc:
-        raise ValueError(f"{h} {host!r} is not an address or a name this machine can resolve ({exc}); "
-                         f"{tunnel}") from None
-    family, _, _, _, address = infos[0]
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(address)
-        except OSError as exc:
-            if exc.errno == errno.EADDRINUSE:
-                raise ValueError(f"{p} {port} is in use on {host}; choose another port, or 0 for a free one") from None
-            if exc.errno == errno.EACCES:
-                raise ValueError(f"{p} {port} needs administrator rights on this machine; use a port above 1023, "
-                                 "or 0 for a free one") from None
-            if exc.errno == errno.EADDRNOTAVAIL:
-                raise ValueError(f"{h} {host} cannot be listened on: it is not an address of this machine "
-                                 f"({exc.strerror}); {tunnel}") from None
-            raise ValueError(f"cannot listen on {h} {host} {p} {port} ({exc.strerror}); {tunnel}") from None
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
 def run(args) -> int:
     import importlib.util  # noqa: PLC0415
     import sys  # noqa: PLC0415
@@ -93,7 +58,7 @@ def run(args) -> int:
         print(f"warpvol view needs the viewer extra ({', '.join(missing)} missing): pip install 'warpvol[viewer]'",
               file=sys.stderr)
         return 2
-    from ..cli import load_from_args, sample_path  # noqa: PLC0415
+    from ..inputs import sample_path  # noqa: PLC0415
     from . import Viewer  # noqa: PLC0415
 
     from .access import Access  # noqa: PLC0415
@@ -102,6 +67,7 @@ def run(args) -> int:
     from ..cli_options import (  # noqa: PLC0415
         camera_from_args,
         check_stream_input,
+        load_from_args,
         settings_from_args,
         streamed_from_args,
     )
