@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import warpvol as wv
-from warpvol.annotations import axes_triad, color_bar, mm_per_pixel, scale_bar
+from warpvol.scene.annotations import axes_triad, color_bar, mm_per_pixel, scale_bar
 
 N = 33
 # Opaque at once where the (trilinear) value passes 0.5: a voxel is 1 mm, the unit distance 0.02 mm.

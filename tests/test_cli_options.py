@@ -130,7 +130,7 @@ def recorded(monkeypatch, tmp_path, capsys):
             object.__setattr__(self, name, value)
 
     monkeypatch.setattr("warpvol.viewer.Viewer", Viewer)
-    import warpvol.viewer.cli as view_cli
+    import warpvol.cli.view as view_cli
 
     monkeypatch.setattr(view_cli, "_serve", lambda viewer, args: 0)
 

@@ -351,7 +351,8 @@ def test_an_unreachable_scheduler_is_said_in_seconds(tmp_path, capsys):
     import socket
     import time
 
-    from warpvol import cli, movie_cli
+    from warpvol import cli
+    from warpvol.cli import movie as movie_cli
 
     with socket.socket() as s:  # a free port: connections are refused
         s.bind(("127.0.0.1", 0))

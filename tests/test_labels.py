@@ -291,7 +291,7 @@ def test_a_bad_number_in_a_colour_file_names_the_file_and_line(tmp_path, line, w
 def test_the_grid_check_is_in_voxels_whatever_the_origin(origin):
     """Issue 29 item 8: np.allclose's relative tolerance let a label map 0.9 voxel off pass at an
     origin of 1e5 mm. The tolerance is 1e-3 voxel, absolute, whatever the origin."""
-    from warpvol.labels import as_label_map
+    from warpvol.scene.labels import as_label_map
 
     sp = np.array([0.5, 0.8, 1.2])
     ct = wv.Volume(np.zeros((6, 5, 4), np.float32), spacing=sp, origin=(origin, origin, origin))

@@ -174,7 +174,7 @@ def _run(*argv):
 
 def _view(monkeypatch, made):
     """``warpvol view`` up to the Viewer, which builds its renderer as the real one does."""
-    import warpvol.viewer.cli as view_cli
+    import warpvol.cli.view as view_cli
     from warpvol.streaming.dispatch import streamed_or_volume
 
     class Viewer:

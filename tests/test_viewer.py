@@ -775,7 +775,7 @@ def test_page_polish_state(app):
 
 def test_annotations_follow_the_camera_and_the_transfer_function(app):
     """Orientation marker and scale bar move with the camera; the colour bar with the editor."""
-    from warpvol.annotations import mm_per_pixel
+    from warpvol.scene.annotations import mm_per_pixel
 
     st, session = app.state, app.session
     front = {a["label"]: a for a in st.triad}

@@ -74,7 +74,7 @@ def test_viewer_takes_a_label_map_alone_or_over_a_volume():
 
 def test_view_command_takes_the_label_options(tmp_path, monkeypatch):
     from warpvol import cli
-    from warpvol.viewer import cli as view_cli
+    from warpvol.cli import view as view_cli
 
     seg = np.zeros((8, 8, 8), np.uint8)
     seg[2:6, 2:6, 2:6] = 3

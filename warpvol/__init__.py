@@ -2,10 +2,10 @@
 
 from . import modes  # first: registers every blend and skip mode  # noqa: I001
 from .camera import Camera, orbit_cameras
-from .channels import COMBINES, Channels
-from .labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
+from .scene.channels import COMBINES, Channels
+from .scene.labels import LabelColors, LabelMap, looks_like_labels, read_label_colors
 from .drr import DRR, MU_WATER, DetectorCamera, hu_to_mu
-from .clip import ClipPlane, CropBox
+from .scene.clip import ClipPlane, CropBox
 from .pyvista_compare import ComparisonResult, PyVistaRenderer, compare, pyvista_render
 from .image import composite, save_png, show, to_uint8
 from .io import SUPPORTED_FORMATS, GeometryError, StoreError, describe, load, save_ome_zarr
@@ -15,12 +15,12 @@ from .inputs import as_volume, sample_path
 from .log import quiet_warp as _quiet_warp
 from .march import RenderConfig
 from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
-from .mesh import Mesh
+from .scene.mesh import Mesh
 from .movie import MOVIE_FORMATS, write_movie, write_orbit
 from .multiscale import Level, MultiscaleVolume, open_multiscale
 from .renderer import Renderer, render
 from .settings import PIXELS, Lighting, RenderSettings
-from .slices import SlicePlane, slice, slice_plane  # noqa: A004  (wv.slice, as the issue asks)
+from .scene.slices import SlicePlane, slice, slice_plane  # noqa: A004  (wv.slice, as the issue asks)
 from .skipmaps import anisotropic_distance_maps, chebyshev_distance_map, euclidean_distance_map, occupancy_map
 from .streaming import StreamingRenderer
 from .transfer import LUT_SIZE, PRESETS, TransferFunction

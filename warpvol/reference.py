@@ -25,7 +25,7 @@ import numpy as np
 
 from .camera import Camera
 from .conventions import GRADIENT_NOISE, index_box
-from .labels import scene_inputs
+from .scene.labels import scene_inputs
 from .modes.registry import BLEND_MODES
 from .settings import RenderSettings
 from .transfer import TransferFunction
@@ -306,7 +306,7 @@ class RayMarch:
 
     def classify(self, p) -> np.ndarray:
         """(k, 4) colour (straight RGB) and step-corrected opacity of the samples at ``p``: the
-        table's, or the channels' combined and the label map's over them (:mod:`warpvol.labels`)."""
+        table's, or the channels' combined and the label map's over them (:mod:`warpvol.scene.labels`)."""
         rgba = self.rgba(self.value(p))
         a = self.corrected(rgba[..., 3])
         if self.channels == 1 and self.labels is None:
@@ -364,7 +364,7 @@ class RayMarch:
 
 
 def _fold(combine, P, A, p, a):
-    """One more channel's premultiplied colour ``p`` and opacity ``a`` into (P, A) (warpvol.channels)."""
+    """One more channel's premultiplied colour ``p`` and opacity ``a`` into (P, A) (warpvol.scene.channels)."""
     if combine == "additive":
         return P + p, 1.0 - (1.0 - A) * (1.0 - a)
     if combine == "over":

@@ -17,8 +17,8 @@ from .camera import Camera
 from .conventions import default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
-from .labels import as_label_map, scene_inputs
-from .layers import Layers, set_channel_tfs, set_labels
+from .scene.labels import as_label_map, scene_inputs
+from .scene.layers import Layers, set_channel_tfs, set_labels
 from .limits import INT32_MAX, check_strides
 from .log import logger
 from .march import get_kernel, launch_dim
@@ -96,7 +96,7 @@ class Renderer(DeviceResources):
     not per thread).
     """
 
-    #: The label map and channels (:class:`~warpvol.layers.Layers`), None without; a class default
+    #: The label map and channels (:class:`~warpvol.scene.layers.Layers`), None without; a class default
     #: so that subclasses with their own ``__init__`` (the streamed renderer) have none.
     layers = None
 

@@ -24,9 +24,9 @@ import numpy as np
 from . import limits
 from .conventions import (DEFAULT_BLOCK_SIZE, DEFAULT_ERT, DEFAULT_MAX_SAMPLES, MAX_BLOCK_SIZE, MAX_ISOVALUES,
                           MIN_BLOCK_SIZE, default_step)
-from .clip import clip_planes_from, crop_box_from
+from .scene.clip import clip_planes_from, crop_box_from
 from .march.config import PIXELS, check_choice
-from .mesh import meshes_from
+from .scene.mesh import meshes_from
 from .modes.registry import BLEND_MODES, INTERPOLATIONS, SKIP_MODES
 
 __all__ = ["PIXELS", "Appearance", "Lighting", "Output", "RenderSettings", "Skipping"]
@@ -204,9 +204,9 @@ class RenderSettings:
         _set(self, "gradient_opacity", _optional_pair("gradient_opacity", self.gradient_opacity, ordered="<"))
         _set(self, "background", _background(self.background))
         self._check_isovalue()
-        _set(self, "clip_planes", clip_planes_from(self.clip_planes))  # warpvol/clip.py
+        _set(self, "clip_planes", clip_planes_from(self.clip_planes))  # warpvol/scene/clip.py
         _set(self, "crop_box", crop_box_from(self.crop_box))
-        _set(self, "meshes", meshes_from(self.meshes))  # warpvol/mesh.py
+        _set(self, "meshes", meshes_from(self.meshes))  # warpvol/scene/mesh.py
         # One image row is one stride of the (H, W) image (and of the (H, W, 3) stats array).
         w, h, fix = self.width, self.height, "use a smaller width"
         limits.check_strides(f"a {w}x{h} {self.pixel} frame", (h, w), self.pixel_bytes, fix)

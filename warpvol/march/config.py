@@ -42,12 +42,12 @@ class RenderConfig:
         labels: A label map in the ray (:class:`warpvol.LabelMap`) and how it is sampled:
             ``"nearest"`` or ``"smooth"``; ``""`` for none.
         channels: Channels read per sample (:class:`warpvol.Channels`), 1 to 4.
-        combine: How channels combine (:data:`warpvol.channels.COMBINES`); ``""`` for one channel.
+        combine: How channels combine (:data:`warpvol.scene.channels.COMBINES`); ``""`` for one channel.
         slab: Render one slab of a sort-last decomposition (:mod:`warpvol.march.slab`): the
             volume argument is a sub-array with its owned box; exact interpolation, no skipping.
         clip_planes: How many clip planes cut the rays (0..6; their values are ray parameters).
         crop_box: A crop box cuts the rays (its values are ray parameters).
-        meshes: Opaque meshes end the rays and lie under the volume (warpvol/mesh.py).
+        meshes: Opaque meshes end the rays and lie under the volume (warpvol/scene/mesh.py).
     """
 
     blending: str = "composite"
@@ -65,7 +65,7 @@ class RenderConfig:
     clip_planes: int = 0
     crop_box: bool = False
     meshes: bool = False
-    # -- scene layers (warpvol/layers.py): at their defaults a kernel holds none of their code
+    # -- scene layers (warpvol/scene/layers.py): at their defaults a kernel holds none of their code
     labels: str = ""
     channels: int = 1
     combine: str = ""

@@ -5,7 +5,7 @@ other kernel holds none of it. For those, the kernel's volume argument is a ``wp
 type per (interpolation, labels, channels), :func:`layer_struct`) holding the scalar volume
 (channel 0), the label array and table, and channels 1 … 3; the lookup-table argument holds the
 channels' tables one after another, then one row per channel of (lo, scale, window lo, window hi)
-(:func:`warpvol.layers.channel_lut`): the projections' ``finish`` reads the other channels'
+(:func:`warpvol.scene.layers.channel_lut`): the projections' ``finish`` reads the other channels'
 tables through it, as it gets no volume.
 
 Conventions (the reference, :mod:`warpvol.reference`, follows them with its own code):

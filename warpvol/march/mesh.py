@@ -1,5 +1,5 @@
 """Meshes in the kernel: each ray's nearest mesh hit caps the march, and its shaded colour lies
-under the volume's pixel (:mod:`warpvol.mesh` is the host side).
+under the volume's pixel (:mod:`warpvol.scene.mesh` is the host side).
 
 The query is Warp's BVH ray cast (``wp.mesh_query_ray``) from the eye (perspective) or from
 behind every mesh (parallel rays, whose parameter starts at the image plane and may be negative),

@@ -11,7 +11,7 @@ They live here, below both, so that the struct and its readers import in one dir
 import numpy as np
 import warp as wp
 
-from ..clip import MAX_CLIP_PLANES
+from ..scene.clip import MAX_CLIP_PLANES
 
 Planes = wp.types.matrix(shape=(MAX_CLIP_PLANES, 4), dtype=wp.float64)
 

@@ -134,7 +134,7 @@ class SkipMaps:
             rule: An :class:`OccupancyRule` to use instead of the blending's.
             extra: ``extra(occupied) -> occupied``: changes the occupancy before the maps are
                 built from it (the scene layers OR in a label map's and other channels',
-                :mod:`warpvol.layers`).
+                :mod:`warpvol.scene.layers`).
 
         Returns:
             self.

@@ -67,7 +67,7 @@ class Viewer:
         from .session import Session  # noqa: PLC0415
 
         access = Access(allow_origins=tuple(allow_origins), allow_open=allow_open)  # checked before loading
-        from ..labels import scene_inputs  # noqa: PLC0415
+        from ..scene.labels import scene_inputs  # noqa: PLC0415
 
         volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # a LabelMap alone, or labels= over
         if channels is not None:

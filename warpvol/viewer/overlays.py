@@ -1,6 +1,6 @@
 """The view's annotations: orientation marker (patient axes), scale bar in mm, colour bar.
 
-The numbers come from :mod:`warpvol.annotations` (tested against renders); the page draws them
+The numbers come from :mod:`warpvol.scene.annotations` (tested against renders); the page draws them
 over the frame with plain HTML, so a frame costs nothing more and a screenshot of the frame alone
 stays the data's picture. Sizes are fractions of the view's width, because the frame may be
 rendered at fewer pixels than the widget shows (interactive frames, a pixel cap).
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from trame.widgets import html
 
-from ..annotations import axes_triad, color_bar, scale_bar
+from ..scene.annotations import axes_triad, color_bar, scale_bar
 
 #: Radius of the orientation marker in CSS pixels.
 TRIAD_RADIUS = 32

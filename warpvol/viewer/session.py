@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import transfer
 from ..camera import Camera
-from ..clip import CropBox
+from ..scene.clip import CropBox
 from ..march import BLEND_MODES, BLENDINGS
 from ..settings import RenderSettings
 from ..transfer import TransferFunction

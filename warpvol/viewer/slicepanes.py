@@ -16,7 +16,7 @@ import io
 import numpy as np
 from trame.widgets import html
 
-from .. import slices
+from ..scene import slices
 
 #: The panes, left to right, with the world axis each plane's position is along (LPS).
 PANES = (("axial", 2), ("coronal", 1), ("sagittal", 0))

@@ -3,9 +3,9 @@ the server's access token)."""
 
 from __future__ import annotations
 
-from ..labels_cli import add_label_arguments, label_scene
-from .address import check_listen, free_port
-from .sizes import MAX_SIZE_RANGE, check_max_size  # trame-free: `warpvol render` builds this parser too
+from .labels import add_label_arguments, label_scene
+from ..viewer.address import check_listen, free_port
+from ..viewer.sizes import MAX_SIZE_RANGE, check_max_size  # trame-free: `warpvol render` builds this parser too
 
 
 def add_subparser(subparsers) -> None:
@@ -28,7 +28,7 @@ def add_subparser(subparsers) -> None:
                         "frames at rest reach the widget's resolution")
     v.add_argument("--lossless", action="store_true",
                    help="send frames at rest as PNG (default: JPEG quality 95, which is faster at 1024²)")
-    from ..cli_options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
+    from .options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
 
     add_render_arguments(v, size=False)  # the page decides the frame size
     add_camera_arguments(v)
@@ -59,12 +59,12 @@ def run(args) -> int:
               file=sys.stderr)
         return 2
     from ..inputs import sample_path  # noqa: PLC0415
-    from . import Viewer  # noqa: PLC0415
+    from ..viewer import Viewer  # noqa: PLC0415
 
-    from .access import Access  # noqa: PLC0415
+    from ..viewer.access import Access  # noqa: PLC0415
 
     from ..camera import Camera  # noqa: PLC0415
-    from ..cli_options import (  # noqa: PLC0415
+    from .options import (  # noqa: PLC0415
         camera_from_args,
         check_stream_input,
         load_from_args,

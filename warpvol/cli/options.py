@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import argparse
 
-from .modes import BLENDINGS, INTERPOLATIONS, SKIPS
-from .transfer import PRESETS
+from ..modes import BLENDINGS, INTERPOLATIONS, SKIPS
+from ..transfer import PRESETS
 
 #: Render options: (flag, RenderSettings field). ``--size`` gives width and height.
 RENDER_FIELDS = {"--blending": "blending", "--isovalue": "isovalue", "--step": "step",
@@ -62,7 +62,7 @@ def add_loader_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_from_args(path, args, *, progress: bool):
     """Load ``path`` with the loader options in ``args`` (those :func:`add_loader_arguments` adds)."""
-    from .io import load  # noqa: PLC0415  (heavy imports only when a command runs)
+    from ..io import load  # noqa: PLC0415  (heavy imports only when a command runs)
 
     kwargs = {name: getattr(args, name) for name in ("shape", "dtype", "spacing", "origin")}
     kwargs = {name: value for name, value in kwargs.items() if value is not None}
@@ -70,7 +70,7 @@ def load_from_args(path, args, *, progress: bool):
 
 
 def _budget(value: str) -> int:
-    from .streaming.pool import parse_bytes  # noqa: PLC0415
+    from ..streaming.pool import parse_bytes  # noqa: PLC0415
 
     try:
         return parse_bytes(value, "--memory-budget")
@@ -81,8 +81,8 @@ def _budget(value: str) -> int:
 def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, size_help: str = "") -> None:
     """The transfer function, the device and every :class:`RenderSettings` option; ``size=False``
     for a command whose frame size is decided elsewhere (the viewer's page)."""
-    from .settings import RenderSettings  # noqa: PLC0415
-    from .streaming.budget import DEFAULT_BUDGET  # noqa: PLC0415
+    from ..settings import RenderSettings  # noqa: PLC0415
+    from ..streaming.budget import DEFAULT_BUDGET  # noqa: PLC0415
 
     d = RenderSettings()
     g = parser.add_argument_group("rendering")
@@ -119,7 +119,7 @@ def add_render_arguments(parser: argparse.ArgumentParser, *, size: bool = True, 
 def settings_from_args(args, **fixed):
     """The :class:`RenderSettings` of the options given (the library's defaults for the rest),
     with ``fixed`` fields set by the command (e.g. ``pixel="uint8"``); checked before any loading."""
-    from .settings import RenderSettings  # noqa: PLC0415
+    from ..settings import RenderSettings  # noqa: PLC0415
 
     given = {}
     for flag, name in RENDER_FIELDS.items():
@@ -137,7 +137,7 @@ def settings_from_args(args, **fixed):
 
 def check_stream_input(path, args) -> None:
     """Refuse ``--memory-budget`` for an input that is not an OME-Zarr store before it is loaded."""
-    from .io import is_zarr_path  # noqa: PLC0415
+    from ..io import is_zarr_path  # noqa: PLC0415
 
     if getattr(args, "memory_budget", None) is not None and path is not None and not is_zarr_path(path):
         raise ValueError(f"--memory-budget streams OME-Zarr stores, and {str(path)!r} is not one: drop the option (it "
@@ -149,8 +149,8 @@ def streamed_from_args(volume, args):
     (a :class:`~warpvol.MultiscaleVolume`) given either streams, with that budget (else the default
     one), whether or not it fits in memory; anything else is returned as it is, and refused with
     ``--memory-budget`` (only a store can stream)."""
-    from .multiscale import MultiscaleVolume  # noqa: PLC0415
-    from .streaming.dispatch import StreamedVolume  # noqa: PLC0415
+    from ..multiscale import MultiscaleVolume  # noqa: PLC0415
+    from ..streaming.dispatch import StreamedVolume  # noqa: PLC0415
 
     budget = getattr(args, "memory_budget", None)
     if isinstance(volume, (MultiscaleVolume, StreamedVolume)):
@@ -180,7 +180,7 @@ def add_camera_arguments(parser: argparse.ArgumentParser, *, elevation_default: 
 
 def camera_from_args(args) -> dict:
     """The :meth:`Camera.orbit` keywords of the camera options given, checked (before loading)."""
-    from .camera import check_orbit  # noqa: PLC0415
+    from ..camera import check_orbit  # noqa: PLC0415
 
     kw = {name: getattr(args, flag[2:]) for flag, name in CAMERA_FIELDS.items() if getattr(args, flag[2:]) is not None}
     check_orbit(**kw)

@@ -68,7 +68,7 @@ class Mesh:
     specular_power: float = 20.0
 
     def __post_init__(self):
-        from . import limits  # noqa: PLC0415
+        from .. import limits  # noqa: PLC0415
 
         p = np.array(self.points, dtype=np.float64)
         f = np.asarray(self.faces)
@@ -128,7 +128,7 @@ class Mesh:
         """The isosurface of ``volume`` at ``value`` (data units) as a Mesh, in world mm: VTK's flying
         edges (PyVista ``contour``) on the volume's grid, so it lies where warpvol's trilinear field
         crosses ``value`` on each voxel edge."""
-        from .inputs import as_volume  # noqa: PLC0415
+        from ..inputs import as_volume  # noqa: PLC0415
 
         vol = as_volume(volume, "Mesh.isosurface")
         surface = vol.to_pyvista().contour([float(value)])

@@ -13,7 +13,7 @@ Default colours are matplotlib's ``tab20`` (the Tableau 20 palette), dark half f
 well known and free to ship. Slicer (``.ctbl`` / ``.txt``), ITK-SNAP (label description
 ``.txt``) and FreeSurfer (``*ColorLUT.txt``) tables load with :func:`read_label_colors`.
 
-NumPy only (the float64 reference uses it): the device side is :mod:`warpvol.layers`.
+NumPy only (the float64 reference uses it): the device side is :mod:`warpvol.scene.layers`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 
 from .channels import Channels
 from .label_colors import MAX_LABEL, LabelColors, read_label_colors
-from .transfer import TransferFunction, looks_like_labels  # looks_like_labels: wv.looks_like_labels
-from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
+from ..transfer import TransferFunction, looks_like_labels  # looks_like_labels: wv.looks_like_labels
+from ..volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
 __all__ = ["MAX_LABEL", "SAMPLINGS", "LabelColors", "LabelMap", "default_label_colors", "looks_like_labels",
            "read_label_colors"]
@@ -64,7 +64,7 @@ def _rgba(label: int, value) -> tuple:
 def _label_volume(labels, spacing, origin) -> Volume:
     """``labels`` (a Volume, an integer array (z, y, x) or a path) as a Volume of uint16 labels."""
     if isinstance(labels, (str, Path)):
-        from .io import load  # noqa: PLC0415  (the readers are only needed for a path)
+        from ..io import load  # noqa: PLC0415  (the readers are only needed for a path)
 
         labels = load(labels)
     if isinstance(labels, Volume):

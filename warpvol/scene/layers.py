@@ -24,10 +24,10 @@ import numpy as np
 import warp as wp
 
 from .labels import LabelMap, as_label_map
-from .march.layers import layer_struct
-from .resources import _TEXTURE_SCALE
-from .skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
-from .transfer import LUT_SIZE, check_float32_domain, resolve_transfer_function
+from ..march.layers import layer_struct
+from ..resources import _TEXTURE_SCALE
+from ..skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
+from ..transfer import LUT_SIZE, check_float32_domain, resolve_transfer_function
 
 __all__ = ["Layers", "channel_lut", "label_occupancy", "set_channel_tfs", "set_labels"]
 

@@ -1,7 +1,7 @@
 """Command line: ``warpvol render [INPUT]``, ``info PATH``, ``orbit``, ``view`` (and ``convert``).
 
 Every subcommand is a subparser of :func:`_parser` with ``func`` set to the function that runs
-it; the options several commands share, and where each lands, are in :mod:`warpvol.cli_options`
+it; the options several commands share, and where each lands, are in :mod:`warpvol.cli.options`
 (loader, render settings, start camera). Errors print one line, ``warpvol: error: ...``, to stderr
 and exit with status 2 (no traceback); Ctrl-C prints ``warpvol: interrupted`` and exits with
 status 130, as a shell reports SIGINT.
@@ -16,9 +16,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import convert_cli, movie_cli
-from .labels_cli import add_label_arguments, label_scene
-from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
+from . import convert, movie
+from .labels import add_label_arguments, label_scene
+from .options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / load_from_args: older names)
     add_camera_arguments,
     add_loader_arguments,
     add_render_arguments,
@@ -28,7 +28,7 @@ from .cli_options import (  # noqa: F401  (warpvol.cli.add_loader_arguments / lo
     settings_from_args,
     streamed_from_args,
 )
-from .inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
+from ..inputs import sample_path  # noqa: F401  (warpvol.cli.sample_path: the name examples used before 0.3)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,7 +47,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__  # noqa: PLC0415
+    from .. import __version__  # noqa: PLC0415
 
     p = _Parser(prog="warpvol", description="GPU volume ray casting with NVIDIA Warp.")
     p.add_argument("--version", action="version", version=f"warpvol {__version__}")
@@ -67,10 +67,10 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("path", help="DICOM folder or volume file")
     add_loader_arguments(i)
 
-    movie_cli.add_subparser(sub)
-    sub.choices["orbit"].set_defaults(func=movie_cli.run)
-    convert_cli.add_subparser(sub)
-    from .viewer import cli as view_cli  # noqa: PLC0415  (trame is imported only when `view` runs)
+    movie.add_subparser(sub)
+    sub.choices["orbit"].set_defaults(func=movie.run)
+    convert.add_subparser(sub)
+    from . import view as view_cli  # noqa: PLC0415  (trame is imported only when `view` runs)
 
     view_cli.add_subparser(sub)
     sub.choices["view"].set_defaults(func=view_cli.run)
@@ -104,9 +104,9 @@ def _render(args) -> int:
 
     import warp as wp  # noqa: PLC0415
 
-    from .camera import Camera  # noqa: PLC0415
-    from .image import save_png  # noqa: PLC0415
-    from .renderer import Renderer  # noqa: PLC0415
+    from ..camera import Camera  # noqa: PLC0415
+    from ..image import save_png  # noqa: PLC0415
+    from ..renderer import Renderer  # noqa: PLC0415
 
     check_stream_input(args.input, args)
     volume = load_from_args(args.input or sample_path(), args, progress=True)
@@ -146,7 +146,7 @@ def main(argv=None) -> int:
         except SystemExit as exc:  # --help, --version and usage errors (already printed)
             return exc.code if isinstance(exc.code, int) else 2
         if args.verbose:
-            from .log import verbose  # noqa: PLC0415
+            from ..log import verbose  # noqa: PLC0415
 
             verbose()
         return args.func(args)
@@ -156,7 +156,3 @@ def main(argv=None) -> int:
     except Exception as exc:  # every failure is one line, never a traceback
         print(f"warpvol: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .transfer import TransferFunction
-from .volume import Volume
+from ..transfer import TransferFunction
+from ..volume import Volume
 
 __all__ = ["SLICE_AXES", "SlicePlane", "slice", "slice_plane"]
 
@@ -220,7 +220,7 @@ def slice(volume, axis="axial", *, index: int | None = None, position: float | N
         Sampling is trilinear in float64 between voxel centres; points beyond the outermost voxel
         centres are outside.
     """
-    from .inputs import as_volume  # noqa: PLC0415
+    from ..inputs import as_volume  # noqa: PLC0415
 
     volume = as_volume(volume, "slice")
     if tf is not None and window is not None:

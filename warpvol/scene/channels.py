@@ -14,17 +14,17 @@ is empty under its own table). Shading, where on, takes channel 0's gradient. Th
 window is ``window`` (or channel 0's table domain) for channel 0, and each other channel's table
 domain for it.
 
-Data only (the float64 reference reads it too): the device side is :mod:`warpvol.layers`.
+Data only (the float64 reference reads it too): the device side is :mod:`warpvol.scene.layers`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .inputs import as_volume
-from .transfer import resolve_transfer_function
-from .march.config import COMBINES  # how channels combine per sample (or per ray for the projections)
-from .volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
+from ..inputs import as_volume
+from ..transfer import resolve_transfer_function
+from ..march.config import COMBINES  # how channels combine per sample (or per ray for the projections)
+from ..volume import GRID_TOLERANCE_VOXELS, Volume, grid_offset_voxels
 
 __all__ = ["COMBINES", "MAX_CHANNELS", "Channels"]
 

@@ -24,7 +24,7 @@ def add_label_arguments(parser) -> None:
 def label_scene(volume, args):
     """(what to draw, keyword arguments for Renderer / Viewer) from the label options; offers the
     label mode (a note on stderr) for an integer input with few values drawn without them."""
-    from .labels import LabelMap, looks_like_labels, read_label_colors  # noqa: PLC0415
+    from ..scene.labels import LabelMap, looks_like_labels, read_label_colors  # noqa: PLC0415
 
     colors = read_label_colors(args.label_colors, args.label_colors_format) if args.label_colors else None
     if args.as_labels and args.labels:
@@ -32,7 +32,7 @@ def label_scene(volume, args):
     if args.as_labels:
         return LabelMap(volume, colors), {}
     if args.labels:
-        from .io import load  # noqa: PLC0415
+        from ..io import load  # noqa: PLC0415
 
         return volume, {"labels": LabelMap(load(args.labels, progress=False), colors)}
     if colors is not None:

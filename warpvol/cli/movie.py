@@ -9,14 +9,14 @@ from __future__ import annotations
 import argparse
 import time
 
-from .movie import MOVIE_FORMATS, ORBIT_ELEVATION
+from ..movie import MOVIE_FORMATS, ORBIT_ELEVATION
 
 __all__ = ["add_subparser", "run"]
 
 
 def add_subparser(subparsers) -> None:
     """Add the ``orbit`` command to ``warpvol``'s subparsers."""
-    from .cli_options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
+    from .options import add_camera_arguments, add_loader_arguments, add_render_arguments  # noqa: PLC0415
 
     o = subparsers.add_parser("orbit", help="render one turn around a volume to an MP4 / MOV / WebM / GIF")
     o.add_argument("input", nargs="?", help="DICOM folder or volume file; the bundled CT sample when omitted")
@@ -72,17 +72,17 @@ def _client(address: str):
 
 def run(args) -> int:
     """Run ``warpvol orbit``; returns the exit status."""
-    from .cli_options import (  # noqa: PLC0415
+    from .options import (  # noqa: PLC0415
         camera_from_args,
         check_stream_input,
         load_from_args,
         settings_from_args,
         streamed_from_args,
     )
-    from .inputs import sample_path  # noqa: PLC0415
-    from .io import is_zarr_path  # noqa: PLC0415
-    from .movie import check_movie, write_orbit  # noqa: PLC0415
-    from .transfer import PRESETS  # noqa: PLC0415
+    from ..inputs import sample_path  # noqa: PLC0415
+    from ..io import is_zarr_path  # noqa: PLC0415
+    from ..movie import check_movie, write_orbit  # noqa: PLC0415
+    from ..transfer import PRESETS  # noqa: PLC0415
 
     # Refuse a bad output, frame count, fps, size, setting or angle before the (possibly slow) load.
     settings = settings_from_args(args, pixel="uint8")

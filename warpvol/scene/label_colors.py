@@ -18,7 +18,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .conventions import MAX_LABEL  # labels are stored as uint16 on the device
+from ..conventions import MAX_LABEL  # labels are stored as uint16 on the device
 
 __all__ = ["FORMATS", "MAX_LABEL", "LabelColors", "read_label_colors"]
 

@@ -31,7 +31,7 @@ def _shards(value: str):
 
 def add_subparser(subparsers) -> None:
     """Add the ``convert`` command to ``warpvol``'s subparsers."""
-    from .cli_options import add_loader_arguments  # noqa: PLC0415
+    from .options import add_loader_arguments  # noqa: PLC0415
 
     c = subparsers.add_parser("convert", help="write a volume (DICOM, NIfTI, NRRD, ...) as OME-Zarr with a pyramid",
                               description="Write INPUT as an OME-Zarr image with a 2x pyramid and per-brick "
@@ -56,10 +56,10 @@ def add_subparser(subparsers) -> None:
 
 def run(args) -> int:
     """Run ``warpvol convert``; returns the exit status."""
-    from .cli_options import load_from_args  # noqa: PLC0415
-    from .io.omezarr import require_zarr  # noqa: PLC0415
-    from .io.omezarr_write import check_target, save_ome_zarr  # noqa: PLC0415
-    from .multiscale import open_multiscale  # noqa: PLC0415
+    from .options import load_from_args  # noqa: PLC0415
+    from ..io.omezarr import require_zarr  # noqa: PLC0415
+    from ..io.omezarr_write import check_target, save_ome_zarr  # noqa: PLC0415
+    from ..multiscale import open_multiscale  # noqa: PLC0415
 
     require_zarr()  # before a long load
     check_target(args.output, args.overwrite)  # the output is checked before the input is read
