@@ -1,0 +1,254 @@
+"""The import map (issue #31, item 7 and "Done when"): no circle, at most 3 imports that run back
+up, no module over 450 lines, and the mode registry on the ground floor.
+
+The graph is built with :mod:`ast` from the installed package's files (``warpvol.__file__``'s
+folder): every ``import`` / ``from … import`` of a warpvol module counts, at module level or inside
+a function, a ``TYPE_CHECKING`` block included (an import put inside a function still runs, and
+still ties the two files together). ``from pkg import name`` counts as an import of ``pkg.name``
+when that is a module, else of ``pkg``. A package's implicit import of its parents is not counted
+(every submodule would otherwise import ``warpvol/__init__.py``): ``import warpvol`` written in a
+submodule is.
+
+Floors (:data:`FLOORS`) are the layering the package is built on, lowest first; every module must
+be on one (the longest matching prefix places it), so a new file is placed on purpose. An import
+of a module on a higher floor "runs back up"; the ones allowed are listed in
+:data:`ALLOWED_UP`, each with its reason, and there may be at most 3.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+from collections import defaultdict
+from pathlib import Path
+
+import warpvol
+
+PKG = Path(warpvol.__file__).resolve().parent
+MAX_LINES = 450
+
+#: Lowest first. A module sits on the floor of its longest matching prefix (a dotted module name;
+#: a package's name covers its submodules unless one of them is named on its own; ``=name`` is
+#: that module alone).
+FLOORS = [
+    ("ground: constants, limits, logging, the mode registry; import nothing of warpvol's but each other",
+     ["warpvol.conventions", "warpvol.limits", "warpvol.log", "warpvol.identity", "warpvol.modes.registry",
+      "warpvol.march.registry"]),
+    ("data: volumes, stores and their readers, transfer functions, cameras, frames, movie files",
+     ["warpvol.volume", "warpvol.io", "warpvol.multiscale", "warpvol.inputs", "warpvol.transfer", "warpvol.camera",
+      "warpvol.frame", "warpvol.image", "warpvol.metrics", "warpvol.movie_file"]),
+    ("scene and settings: what a frame draws besides the volume, and how (host side)",
+     ["warpvol.scene", "warpvol.settings", "warpvol.march.config", "warpvol.analytic", "warpvol.reference",
+      "warpvol.reference_rays"]),
+    ("march: the kernels' device code, the blend and skip modes, the skip maps",
+     ["warpvol.march", "warpvol.modes", "warpvol.skipmaps", "warpvol.streaming.kernel", "warpvol.streaming.lod"]),
+    ("frames: device resources, the renderers (in-core and streamed), DRR and gradients",
+     ["warpvol.resources", "warpvol.scene.layers", "warpvol.renderer", "warpvol.streaming", "warpvol.pipeline",
+      "warpvol.drr", "warpvol.dvr_grad", "warpvol.grad", "warpvol.torch"]),
+    ("products: movies, the Dask cluster, the viewer, the PyVista comparison",
+     ["warpvol.movie", "warpvol.distributed", "warpvol.viewer", "warpvol.pyvista_compare"]),
+    ("the public door: warpvol/__init__.py (wv.X)", ["=warpvol"]),
+    ("the command line, a client of the door", ["warpvol.cli"]),
+]
+
+#: Imports of a module on a higher floor that are kept, with why. At most 3.
+ALLOWED_UP: dict[tuple[str, str], str] = {}
+
+#: Imports that close a circle being opened on another branch of issue #31 (item 2, streaming as
+#: a volume source: ``Renderer`` no longer picks ``StreamingRenderer``). Each must still exist:
+#: delete the entry when the import goes (test_pending_circle_edges_still_exist says so).
+PENDING_CIRCLE_EDGES: dict[tuple[str, str], str] = {
+    ("warpvol.renderer", "warpvol.streaming"):
+        "Renderer.__new__ returns a StreamingRenderer (a Renderer subclass) for a streamed source; "
+        "issue #31 item 2 replaces the subclass with a volume-source protocol",
+}
+
+#: Modules allowed over MAX_LINES lines, with why: none.
+LONG_MODULES: dict[str, str] = {}
+
+
+def _modules() -> dict[str, Path]:
+    mods = {}
+    for folder, _, files in os.walk(PKG):
+        for name in files:
+            if name.endswith(".py"):
+                path = Path(folder) / name
+                parts = ("warpvol",) + path.relative_to(PKG).with_suffix("").parts
+                if parts[-1] == "__init__":
+                    parts = parts[:-1]
+                mods[".".join(parts)] = path
+    return mods
+
+
+MODULES = _modules()
+
+
+def _targets(module: str, path: Path, node) -> list[str]:
+    """The warpvol modules one import statement names."""
+    names = []
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names if a.name.split(".")[0] == "warpvol"]
+    else:
+        if node.level:
+            base = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+            base = base[:len(base) - (node.level - 1)]
+            pkg = ".".join(base + ([node.module] if node.module else []))
+        else:
+            pkg = node.module or ""
+        if pkg.split(".")[0] != "warpvol":
+            return []
+        names = [f"{pkg}.{a.name}" if f"{pkg}.{a.name}" in MODULES else pkg for a in node.names]
+    out = []
+    for name in names:
+        while name not in MODULES and "." in name:
+            name = name.rsplit(".", 1)[0]
+        if name in MODULES and name != module:
+            out.append(name)
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    graph = defaultdict(set)
+    for module, path in MODULES.items():
+        graph[module]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                graph[module].update(_targets(module, path, node))
+    return dict(graph)
+
+
+def floor_of(module: str) -> int | None:
+    best, floor = -1, None
+    for level, (_, prefixes) in enumerate(FLOORS):
+        for prefix in prefixes:
+            exact = prefix.startswith("=")
+            prefix = prefix.lstrip("=")
+            if (module == prefix or (not exact and module.startswith(prefix + "."))) and len(prefix) > best:
+                best, floor = len(prefix), level
+    return floor
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each as one circle path."""
+    index, low, stack, on, found, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(_cycle_in(set(comp), graph))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def _cycle_in(comp: set[str], graph) -> list[str]:
+    """One circle through the component's first module: a -> b -> ... -> a (breadth-first, shortest)."""
+    start = min(comp)
+    prev, queue = {start: None}, [start]
+    while queue:
+        v = queue.pop(0)
+        for w in sorted(graph[v] & comp):
+            if w == start:
+                path = [v]
+                while prev[path[-1]] is not None:
+                    path.append(prev[path[-1]])
+                return [start] + path[::-1][1:] + [start] if path[-1] == start else path[::-1] + [start]
+            if w not in prev:
+                prev[w] = v
+                queue.append(w)
+    return sorted(comp)
+
+
+GRAPH = import_graph()
+
+
+def test_no_circle():
+    graph = {m: {t for t in ts if (m, t) not in PENDING_CIRCLE_EDGES} for m, ts in GRAPH.items()}
+    found = circles(graph)
+    assert not found, "import circles:\n" + "\n".join(" -> ".join(c) for c in found)
+
+
+def test_pending_circle_edges_still_exist():
+    gone = [edge for edge in PENDING_CIRCLE_EDGES if edge[1] not in GRAPH.get(edge[0], ())]
+    assert not gone, f"these imports are gone: delete them from PENDING_CIRCLE_EDGES: {gone}"
+
+
+def test_every_module_is_on_a_floor():
+    assert not [m for m in MODULES if floor_of(m) is None], "place these modules in FLOORS"
+
+
+def test_at_most_3_imports_run_back_up():
+    placed = {m for m in MODULES if floor_of(m) is not None}  # (the test above names the others)
+    up = sorted((m, t) for m, ts in GRAPH.items() for t in ts if {m, t} <= placed and floor_of(t) > floor_of(m))
+    unexplained = [f"{m} (floor {floor_of(m)}) -> {t} (floor {floor_of(t)})" for m, t in up
+                   if (m, t) not in ALLOWED_UP]
+    assert not unexplained, "imports that run back up:\n" + "\n".join(unexplained)
+    assert len(up) <= 3, up
+    stale = [edge for edge in ALLOWED_UP if edge not in up]
+    assert not stale, f"no longer imported (or no longer upward): delete from ALLOWED_UP: {stale}"
+
+
+def test_the_mode_registry_is_on_the_ground_floor():
+    """Item 3: warpvol/modes/registry.py imports nothing of warpvol's (its mode files, which import
+    the march and the skip maps, register themselves into it), and the ground floor imports only
+    the ground floor."""
+    assert GRAPH["warpvol.modes.registry"] == set()
+    ground = [m for m in MODULES if floor_of(m) == 0]
+    assert {t for m in ground for t in GRAPH[m]} <= set(ground)
+
+
+def test_no_module_over_450_lines():
+    long = {m: n for m, p in MODULES.items() if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    assert set(long) <= set(LONG_MODULES), f"over {MAX_LINES} lines (split by domain): {long}"
+    assert not set(LONG_MODULES) - set(long), "no longer long: delete from LONG_MODULES"
+
+
+def test_the_reference_stays_independent_of_the_kernels():
+    """The NumPy reference (reference.py and its rays, reference_rays.py) reaches no renderer,
+    march, skip-map or mode-file code, directly or through what it imports."""
+    seen, todo = set(), ["warpvol.reference"]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(GRAPH[m])
+    def kernel_code(m):
+        first = m.split(".")[1] if "." in m else ""
+        return (first in ("renderer", "resources", "skipmaps", "streaming", "drr", "dvr_grad")
+                or (first == "march" and m != "warpvol.march.config")  # the settings' plain-Python kernel key
+                or (first == "modes" and m != "warpvol.modes.registry"))
+
+    banned = sorted(m for m in seen if kernel_code(m))
+    assert not banned, banned
+
+
+def test_import_warpvol_stays_light():
+    """``import warpvol`` loads neither the viewer (wv.Viewer is imported on first use) nor the
+    command line."""
+    import subprocess
+    import sys
+
+    code = ("import sys, warpvol; print(sorted(m for m in sys.modules if m.split('.')[:2] in "
+            "(['warpvol', 'viewer'], ['warpvol', 'cli']) or m.split('.')[0] == 'trame'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, PYTHONPATH=str(PKG.parent)))
+    assert out.stdout.strip() == "[]", out.stdout
