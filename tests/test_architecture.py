@@ -2,7 +2,7 @@
 up, no module over 450 lines, and the mode registry on the ground floor.
 
 The graph is built with :mod:`ast` from the installed package's files (``warpvol.__file__``'s
-folder): every ``import`` / ``from … import`` of a warpvol module counts, at module level or inside
+folder; ``tests/import_map.py``, which also prints the map: ``python tests/import_map.py``): every ``import`` / ``from … import`` of a warpvol module counts, at module level or inside
 a function, a ``TYPE_CHECKING`` block included (an import put inside a function still runs, and
 still ties the two files together). ``from pkg import name`` counts as an import of ``pkg.name``
 when that is a module, else of ``pkg``. A package's implicit import of its parents is not counted
@@ -17,14 +17,10 @@ of a module on a higher floor "runs back up"; the ones allowed are listed in
 
 from __future__ import annotations
 
-import ast
 import os
-from collections import defaultdict
-from pathlib import Path
 
-import warpvol
+from import_map import PKG, circles, import_graph, modules
 
-PKG = Path(warpvol.__file__).resolve().parent
 MAX_LINES = 450
 
 #: Lowest first. A module sits on the floor of its longest matching prefix (a dotted module name;
@@ -66,55 +62,7 @@ PENDING_CIRCLE_EDGES: dict[tuple[str, str], str] = {
 #: Modules allowed over MAX_LINES lines, with why: none.
 LONG_MODULES: dict[str, str] = {}
 
-
-def _modules() -> dict[str, Path]:
-    mods = {}
-    for folder, _, files in os.walk(PKG):
-        for name in files:
-            if name.endswith(".py"):
-                path = Path(folder) / name
-                parts = ("warpvol",) + path.relative_to(PKG).with_suffix("").parts
-                if parts[-1] == "__init__":
-                    parts = parts[:-1]
-                mods[".".join(parts)] = path
-    return mods
-
-
-MODULES = _modules()
-
-
-def _targets(module: str, path: Path, node) -> list[str]:
-    """The warpvol modules one import statement names."""
-    names = []
-    if isinstance(node, ast.Import):
-        names = [a.name for a in node.names if a.name.split(".")[0] == "warpvol"]
-    else:
-        if node.level:
-            base = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
-            base = base[:len(base) - (node.level - 1)]
-            pkg = ".".join(base + ([node.module] if node.module else []))
-        else:
-            pkg = node.module or ""
-        if pkg.split(".")[0] != "warpvol":
-            return []
-        names = [f"{pkg}.{a.name}" if f"{pkg}.{a.name}" in MODULES else pkg for a in node.names]
-    out = []
-    for name in names:
-        while name not in MODULES and "." in name:
-            name = name.rsplit(".", 1)[0]
-        if name in MODULES and name != module:
-            out.append(name)
-    return out
-
-
-def import_graph() -> dict[str, set[str]]:
-    graph = defaultdict(set)
-    for module, path in MODULES.items():
-        graph[module]
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
-            if isinstance(node, (ast.Import, ast.ImportFrom)):
-                graph[module].update(_targets(module, path, node))
-    return dict(graph)
+MODULES = modules(PKG)
 
 
 def floor_of(module: str) -> int | None:
@@ -128,62 +76,12 @@ def floor_of(module: str) -> int | None:
     return floor
 
 
-def circles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """The strongly connected components of more than one module (Tarjan), each as one circle path."""
-    index, low, stack, on, found, counter = {}, {}, [], set(), [], [0]
-
-    def visit(v):
-        index[v] = low[v] = counter[0]
-        counter[0] += 1
-        stack.append(v)
-        on.add(v)
-        for w in sorted(graph[v]):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                found.append(_cycle_in(set(comp), graph))
-
-    for v in sorted(graph):
-        if v not in index:
-            visit(v)
-    return found
-
-
-def _cycle_in(comp: set[str], graph) -> list[str]:
-    """One circle through the component's first module: a -> b -> ... -> a (breadth-first, shortest)."""
-    start = min(comp)
-    prev, queue = {start: None}, [start]
-    while queue:
-        v = queue.pop(0)
-        for w in sorted(graph[v] & comp):
-            if w == start:
-                path = [v]
-                while prev[path[-1]] is not None:
-                    path.append(prev[path[-1]])
-                return [start] + path[::-1][1:] + [start] if path[-1] == start else path[::-1] + [start]
-            if w not in prev:
-                prev[w] = v
-                queue.append(w)
-    return sorted(comp)
-
-
-GRAPH = import_graph()
+GRAPH = import_graph(MODULES)
 
 
 def test_no_circle():
     graph = {m: {t for t in ts if (m, t) not in PENDING_CIRCLE_EDGES} for m, ts in GRAPH.items()}
-    found = circles(graph)
+    found = [circle for _, circle in circles(graph)]
     assert not found, "import circles:\n" + "\n".join(" -> ".join(c) for c in found)
 
 
