@@ -2,8 +2,9 @@
 up, no module over 450 lines, and the mode registry on the ground floor.
 
 The graph is built with :mod:`ast` from the installed package's files (``warpvol.__file__``'s
-folder; ``tests/import_map.py``, which also prints the map: ``python tests/import_map.py``): every ``import`` / ``from … import`` of a warpvol module counts, at module level or inside
-a function, a ``TYPE_CHECKING`` block included (an import put inside a function still runs, and
+folder) by ``tests/import_map.py``, which also prints it (``python tests/import_map.py``): every
+``import`` / ``from … import`` of a warpvol module counts, at module level or inside a function,
+a ``TYPE_CHECKING`` block included (an import put inside a function still runs, and
 still ties the two files together). ``from pkg import name`` counts as an import of ``pkg.name``
 when that is a module, else of ``pkg``. A package's implicit import of its parents is not counted
 (every submodule would otherwise import ``warpvol/__init__.py``): ``import warpvol`` written in a
@@ -77,6 +78,11 @@ def floor_of(module: str) -> int | None:
 
 
 GRAPH = import_graph(MODULES)
+#: Packages that import their modules with importlib, which ast does not see: warpvol.modes imports
+#: every mode file in it (each registers itself), so it imports them all.
+PLUGIN_PACKAGES = ("warpvol.modes",)
+for _pkg in PLUGIN_PACKAGES:
+    GRAPH[_pkg] |= {m for m in MODULES if m.startswith(_pkg + ".")}
 
 
 def test_no_circle():
