@@ -17,8 +17,8 @@ from .camera import Camera
 from .conventions import check_step, default_step
 from .frame import Frame, FrameStats, pixel_type
 from .inputs import as_volume
-from .labels import scene_inputs
-from .layers import Layers, set_channel_tfs, set_labels
+from .scene.labels import scene_inputs
+from .scene.layers import Layers, set_channel_tfs, set_labels
 from .log import logger
 from .march.config import RenderConfig
 from .march.kernel import built_configs
@@ -26,43 +26,12 @@ from .march.params import VolumeGeometry, property_params, ray_params
 from .resources import InCoreSource, _device, _in_core_volume, check_volume
 from .settings import RenderSettings
 from .sources import SourceDoors, claimed_source
-from .transfer import LUT_SIZE, TransferFunction, check_float32_domain
+from .transfer import (  # noqa: F401  (default_/resolve_transfer_function: warpvol.renderer's names before)
+    LUT_SIZE, TransferFunction, check_float32_domain, default_transfer_function, resolve_transfer_function)
 from .volume import Volume
 
 __all__ = ["FrameStats", "Renderer", "check_volume", "default_transfer_function", "render",
            "resolve_transfer_function"]
-
-
-def default_transfer_function(volume: Volume, **kwargs) -> TransferFunction:
-    """``ct-bone`` for CT (by modality, or by HU-like values without one), ``mr-default`` over
-    the value range otherwise (an alias of :meth:`TransferFunction.default_for`)."""
-    return TransferFunction.default_for(volume, **kwargs)
-
-
-def resolve_transfer_function(volume: Volume, tf=None, cmap=None, clim=None, opacity=None,
-                              opacity_unit_distance=None) -> TransferFunction:
-    """A TransferFunction from either ``tf`` (object or preset name) or PyVista-style arguments.
-
-    ``opacity_unit_distance`` applies to whichever transfer function results (the default one
-    too); with a TransferFunction object it must match the object's own value.
-    """
-    pyvista_style = cmap is not None or clim is not None or opacity is not None
-    if tf is not None and pyvista_style:
-        raise ValueError("give either tf or cmap/clim/opacity, not both")
-    unit = {} if opacity_unit_distance is None else {"opacity_unit_distance": opacity_unit_distance}
-    if isinstance(tf, str):
-        return TransferFunction.preset(tf, value_range=volume.value_range, **unit)
-    if tf is not None:
-        if not isinstance(tf, TransferFunction):
-            raise TypeError(f"tf must be a TransferFunction or a preset name, got {type(tf).__name__}")
-        if unit and float(opacity_unit_distance) != tf.opacity_unit_distance:
-            raise ValueError(f"opacity_unit_distance={opacity_unit_distance!r} conflicts with the transfer "
-                             f"function's own {tf.opacity_unit_distance:g} mm; set it on the TransferFunction")
-        return tf
-    if pyvista_style:
-        return TransferFunction.from_pyvista(cmap, clim, "linear" if opacity is None else opacity,
-                                             value_range=volume.value_range, **unit)
-    return default_transfer_function(volume, **unit)
 
 
 _check_volume = check_volume  # the name before 0.3 (now in resources.py)

@@ -67,7 +67,7 @@ class Viewer:
         from .session import Session  # noqa: PLC0415
 
         access = Access(allow_origins=tuple(allow_origins), allow_open=allow_open)  # checked before loading
-        from ..labels import scene_inputs  # noqa: PLC0415
+        from ..scene.labels import scene_inputs  # noqa: PLC0415
 
         volume, tf, labels, channels = scene_inputs(volume, tf, labels)  # a LabelMap alone, or labels= over
         if channels is not None:
@@ -181,7 +181,7 @@ class Viewer:
         and has the URL can use the viewer (an ssh tunnel to 127.0.0.1 is safer, docs/viewer.md).
         ``open_browser``: open a browser on the page, through a file only you can read (the token
         stays off the browser's command line)."""
-        from .cli import check_listen  # noqa: PLC0415
+        from .address import check_listen  # noqa: PLC0415
 
         check_listen(host, port, ("host", "port"))  # an address of another machine: say so, before trame's bare errno
         self.app.access = dataclasses.replace(self.app.access, host=host)  # the same token
