@@ -28,9 +28,10 @@ MAX_LINES = 450
 #: a package's name covers its submodules unless one of them is named on its own; ``=name`` is
 #: that module alone).
 FLOORS = [
-    ("ground: constants, limits, logging, the mode registry; import nothing of warpvol's but each other",
+    ("ground: constants, limits, logging, the mode registry, the volume-source protocol and the support "
+     "tables' vocabulary; import nothing of warpvol's but each other",
      ["warpvol.conventions", "warpvol.limits", "warpvol.log", "warpvol.identity", "warpvol.modes.registry",
-      "warpvol.march.registry"]),
+      "warpvol.march.registry", "warpvol.support", "warpvol.sources"]),
     ("data: volumes, stores and their readers, transfer functions, cameras, frames, movie files",
      ["warpvol.volume", "warpvol.io", "warpvol.multiscale", "warpvol.inputs", "warpvol.transfer", "warpvol.camera",
       "warpvol.frame", "warpvol.image", "warpvol.metrics", "warpvol.movie_file"]),
@@ -50,15 +51,6 @@ FLOORS = [
 
 #: Imports of a module on a higher floor that are kept, with why. At most 3.
 ALLOWED_UP: dict[tuple[str, str], str] = {}
-
-#: Imports that close a circle being opened on another branch of issue #31 (item 2, streaming as
-#: a volume source: ``Renderer`` no longer picks ``StreamingRenderer``). Each must still exist:
-#: delete the entry when the import goes (test_pending_circle_edges_still_exist says so).
-PENDING_CIRCLE_EDGES: dict[tuple[str, str], str] = {
-    ("warpvol.renderer", "warpvol.streaming"):
-        "Renderer.__new__ returns a StreamingRenderer (a Renderer subclass) for a streamed source; "
-        "issue #31 item 2 replaces the subclass with a volume-source protocol",
-}
 
 #: Modules allowed over MAX_LINES lines, with why: none.
 LONG_MODULES: dict[str, str] = {}
@@ -86,14 +78,8 @@ for _pkg in PLUGIN_PACKAGES:
 
 
 def test_no_circle():
-    graph = {m: {t for t in ts if (m, t) not in PENDING_CIRCLE_EDGES} for m, ts in GRAPH.items()}
-    found = [circle for _, circle in circles(graph)]
+    found = [circle for _, circle in circles(GRAPH)]
     assert not found, "import circles:\n" + "\n".join(" -> ".join(c) for c in found)
-
-
-def test_pending_circle_edges_still_exist():
-    gone = [edge for edge in PENDING_CIRCLE_EDGES if edge[1] not in GRAPH.get(edge[0], ())]
-    assert not gone, f"these imports are gone: delete them from PENDING_CIRCLE_EDGES: {gone}"
 
 
 def test_every_module_is_on_a_floor():

@@ -1,6 +1,6 @@
 """Issue #18, one settings path: every option of ``warpvol render``, ``orbit`` and ``view`` lands where
 it says (dropping one, e.g. ``--step`` or ``--shade``, fails here) (a RenderSettings field, the start camera, the loader, the command's own use), through the
-one set of helpers in warpvol/cli_options.py; and every flag the docs name exists."""
+one set of helpers in warpvol/cli/options.py; and every flag the docs name exists."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ import warp as wp
 from .camera import Camera
 from .frame import Frame, pixel_type
 from .inputs import as_volume
-from .labels import as_label_map, scene_inputs
+from .scene.labels import as_label_map, scene_inputs
 from .limits import INT32_MAX, check_strides
 from .log import init_warp, logger
 from .march import get_kernel, launch_dim

@@ -105,7 +105,7 @@ def sampling_parts(cfg: RenderConfig) -> Parts:
         )
         return index_to_world_gradient(gi, pp)
 
-    if cfg.labels or cfg.channels > 1:  # a label map or channels in the ray (warpvol/layers.py)
+    if cfg.labels or cfg.channels > 1:  # a label map or channels in the ray (warpvol/scene/layers.py)
         from .layers import layer_parts  # noqa: PLC0415
 
         return Parts(cfg, **layer_parts(cfg, Parts(cfg, VolT, value, gradient)))

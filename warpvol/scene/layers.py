@@ -218,7 +218,7 @@ def set_labels(renderer, labels) -> None:
     if layers is None or layers.labels is None:
         raise ValueError("this renderer has no label map; make it with labels= (or a LabelMap as the volume)")
     labels = as_label_map(labels, renderer.volume)
-    with renderer._lock:
+    with renderer.lock:
         layers.set_labels(labels)
         renderer._skip_keys.clear()
 
@@ -232,6 +232,6 @@ def set_channel_tfs(renderer, tfs) -> None:
     if len(tfs) != layers.n_channels:
         raise ValueError(f"give {layers.n_channels} transfer functions, one per channel; got {len(tfs)}")
     tfs = [resolve_transfer_function(v, tf) for v, tf in zip(layers.channels.volumes, tfs)]
-    with renderer._lock:
+    with renderer.lock:
         layers.set_channel_tfs(tfs[1:])
         renderer.set_transfer_function(tfs[0])  # re-bakes the combined table, drops the skip maps
