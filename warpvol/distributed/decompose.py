@@ -17,7 +17,6 @@ from itertools import product
 import numpy as np
 
 from ..march.slab import OPEN_FACE
-from ..transfer import LUT_SIZE, check_float32_domain
 
 __all__ = ["KdSplit", "Slab", "apron_for", "kd_decompose", "occupied_bricks", "visibility_order"]
 
@@ -76,17 +75,21 @@ def apron_for(samples_gradient: bool) -> int:
 
 
 def occupied_bricks(ranges: np.ndarray, tf) -> np.ndarray:
-    """(gz, gy, gx) bool: the bricks whose [min, max] meets a table entry of non-zero opacity
-    (conservatively: the LUT entries around both ends count). NaN ranges (no finite value) are empty."""
-    lo, hi = check_float32_domain(tf)
-    alpha = tf.lut(LUT_SIZE)[:, 3] > 0
-    prefix = np.concatenate(([0], np.cumsum(alpha)))
-    scale = (LUT_SIZE - 1) / (hi - lo)
-    mn, mx = ranges[..., 0], ranges[..., 1]
+    """(gz, gy, gx) bool: the bricks whose [min, max] meets a table entry of non-zero opacity: the
+    skip maps' opacity rule (``OPACITY_RULE``, one table entry of margin each side) over the stored
+    brick ranges, on the CPU. NaN ranges (no finite value) are empty."""
+    import warp as wp  # noqa: PLC0415
+
+    from ..skipmaps.occupancy import OPACITY_RULE, occupancy_from_minmax  # noqa: PLC0415
+
+    mn, mx = np.asarray(ranges[..., 0], np.float64), np.asarray(ranges[..., 1], np.float64)
     finite = np.isfinite(mn) & np.isfinite(mx)
-    a = np.clip(np.floor((np.where(finite, mn, lo) - lo) * scale), 0, LUT_SIZE - 1).astype(np.int64)
-    b = np.clip(np.ceil((np.where(finite, mx, lo) - lo) * scale), 0, LUT_SIZE - 1).astype(np.int64)
-    return finite & (prefix[b + 1] - prefix[a] > 0)
+    lo32 = np.where(finite, mn, np.inf).astype(np.float32)  # min > max: empty
+    hi32 = np.where(finite, mx, -np.inf).astype(np.float32)
+    lo32 = np.where(lo32 > mn, np.nextafter(lo32, np.float32(-np.inf)), lo32)  # float32 rounding widens the range
+    hi32 = np.where(hi32 < mx, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    bmin, bmax = (wp.array(np.ascontiguousarray(a), dtype=wp.float32, device="cpu") for a in (lo32, hi32))
+    return occupancy_from_minmax(bmin, bmax, tf, OPACITY_RULE).numpy().astype(bool)
 
 
 def kd_decompose(level, occupied: np.ndarray, parts: int, apron: int):

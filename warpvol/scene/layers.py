@@ -26,26 +26,10 @@ import warp as wp
 from .labels import LabelMap, as_label_map
 from ..march.layers import layer_struct
 from ..resources import _TEXTURE_SCALE
-from ..skipmaps.occupancy import (OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values)
+from ..skipmaps.occupancy import LABELS_RULE, OPACITY_RULE, block_minmax, occupancy_from_minmax, upload_values
 from ..transfer import LUT_SIZE, check_float32_domain, resolve_transfer_function
 
 __all__ = ["Layers", "channel_lut", "label_occupancy", "set_channel_tfs", "set_labels"]
-
-
-@wp.kernel
-def _label_occupancy_kernel(bmin: wp.array3d(dtype=wp.float32), bmax: wp.array3d(dtype=wp.float32),
-                            prefix: wp.array(dtype=wp.int32), occ: wp.array3d(dtype=wp.uint8)):
-    z, y, x = wp.tid()
-    mn = bmin[z, y, x]
-    mx = bmax[z, y, x]
-    hit = wp.uint8(0)
-    if mn <= mx:
-        n = prefix.shape[0] - 1
-        i0 = wp.clamp(int(mn), 0, n - 1)
-        i1 = wp.clamp(int(mx), 0, n - 1)
-        if prefix[i1 + 1] - prefix[i0] > 0:
-            hit = wp.uint8(1)
-    occ[z, y, x] = hit
 
 
 @wp.kernel
@@ -57,11 +41,7 @@ def _or_kernel(occ: wp.array3d(dtype=wp.uint8), other: wp.array3d(dtype=wp.uint8
 def label_occupancy(bmin: wp.array, bmax: wp.array, table: np.ndarray) -> wp.array:
     """uint8 (bz, by, bx): 1 where a label of the block's [min, max] range has opacity > 0 in
     ``table`` ((n, 4) RGBA); from the label volume's block min/max (labels are exact in float32)."""
-    visible = np.asarray(table)[:, 3] > 0
-    prefix = wp.array(np.concatenate(([0], np.cumsum(visible))).astype(np.int32), dtype=wp.int32, device=bmin.device)
-    occ = wp.empty(bmin.shape, dtype=wp.uint8, device=bmin.device)
-    wp.launch(_label_occupancy_kernel, dim=bmin.shape, inputs=[bmin, bmax, prefix, occ], device=bmin.device)
-    return occ
+    return occupancy_from_minmax(bmin, bmax, None, LABELS_RULE, visible=np.asarray(table)[:, 3] > 0)
 
 
 def channel_lut(tfs, windows=None) -> np.ndarray:

@@ -46,6 +46,8 @@ from .occupancy import (
     DISTANCE_CAP,
     ISO,
     ISO_RULE,
+    LABELS,
+    LABELS_RULE,
     MAX_BLOCK_SIZE,
     MAXIMUM,
     MAXIMUM_RULE,
@@ -72,7 +74,7 @@ from .occupancy import (
 )
 
 __all__ = [
-    "DISTANCE_CAP", "ISO", "ISO_RULE", "MAXIMUM", "MAXIMUM_RULE", "MAX_BLOCK_SIZE", "MINIMUM", "MINIMUM_RULE",
+    "DISTANCE_CAP", "ISO", "ISO_RULE", "LABELS", "LABELS_RULE", "MAXIMUM", "MAXIMUM_RULE", "MAX_BLOCK_SIZE", "MINIMUM", "MINIMUM_RULE",
     "MIN_BLOCK_SIZE", "NONZERO", "NONZERO_RULE", "OCCUPANCY_RULES", "OPACITY", "OPACITY_RULE", "WINDOW",
     "WINDOW_RULE", "OccupancyRule",
     "SkipMaps", "anisotropic_distance_device", "anisotropic_distance_maps", "block_minmax",
@@ -197,7 +199,7 @@ def occupancy_map(
     """
     rule = occupancy_rule(blending)
     B = check_block_size(block_size)
-    if rule.code == ISO:
+    if "isovalue" in rule.uses:  # checked before the pass over the volume
         isovalue_vec4(isovalue)
     bmin, bmax = block_minmax(upload_values(volume, device), B)
     return occupancy_from_minmax(bmin, bmax, tf, rule, isovalue).numpy().astype(bool)

@@ -17,7 +17,7 @@ from warpvol.modes.registry import BLEND_MODES
 from warpvol.transfer import LUT_SIZE, TransferFunction, check_float32_domain
 from warpvol.volume import Volume
 
-#: Occupancy codes (the switch of the occupancy kernel; ``OccupancyRule.code``).
+#: Occupancy codes: each rule's number (``OccupancyRule.code``), kept as its stable identifier.
 #: OPACITY: occupied iff some LUT entry the block's values can touch has alpha > 0.
 OPACITY = wp.constant(0)
 #: MAXIMUM: occupied iff max >= window low (``tf.domain[0]``).
@@ -30,37 +30,9 @@ WINDOW = wp.constant(3)
 ISO = wp.constant(4)
 #: NONZERO: occupied iff some value of the block (with its apron) is not 0 (the DRR's mu: 0 adds nothing).
 NONZERO = wp.constant(5)
-
-
-@dataclass(frozen=True)
-class OccupancyRule:
-    """Which blocks may change a blend mode's pixels: a blend mode's ``occupancy``.
-
-    Attributes:
-        name: The rule's name.
-        code: The occupancy kernel's switch for it (:data:`OPACITY`, :data:`MAXIMUM`, ...).
-        uses: The render-settings fields besides the transfer function that the rule reads
-            (``"window"``, ``"isovalue"``): with the rule they make the skip maps' cache key
-            (:attr:`warpvol.RenderSettings.skipping`).
-    """
-
-    name: str
-    code: int
-    uses: tuple = ()
-
-
-#: The rules, by name. OPACITY suits modes that add nothing where the table's alpha is 0
-#: (composite, additive, attenuation); the others the projections and isosurfaces.
-OCCUPANCY_RULES = {r.name: r for r in (
-    OccupancyRule("opacity", int(OPACITY)),
-    OccupancyRule("maximum", int(MAXIMUM)),
-    OccupancyRule("minimum", int(MINIMUM)),
-    OccupancyRule("window", int(WINDOW), uses=("window",)),
-    OccupancyRule("iso", int(ISO), uses=("isovalue",)),
-    OccupancyRule("nonzero", int(NONZERO)),
-)}
-OPACITY_RULE, MAXIMUM_RULE, MINIMUM_RULE, WINDOW_RULE, ISO_RULE, NONZERO_RULE = OCCUPANCY_RULES.values()
-_CODES = {r.code for r in OCCUPANCY_RULES.values()}
+#: LABELS: occupied iff a label in [min, max] is visible in the label map's table (labels are
+#: exact integers in float32: no margin).
+LABELS = wp.constant(6)
 
 
 #: Saturation value of the distance maps (blocks).
@@ -140,43 +112,126 @@ def _iso_hit(mn: float, mx: float, isos: wp.vec4, n_iso: int) -> bool:
     return hit
 
 
-@wp.kernel
-def _occupancy_kernel(
-    bmin: wp.array3d(dtype=wp.float32),
-    bmax: wp.array3d(dtype=wp.float32),
-    mode: int,
-    lo: float,
-    hi: float,
-    scale: float,
-    prefix: wp.array(dtype=wp.int32),
-    isos: wp.vec4,
-    n_iso: int,
-    occ: wp.array3d(dtype=wp.uint8),
-):
-    z, y, x = wp.tid()
-    mn = bmin[z, y, x]
-    mx = bmax[z, y, x]
-    hit = bool(False)
-    if mn <= mx:
-        if mode == OPACITY:
-            hit = _opacity_hit(mn, mx, lo, scale, prefix)
-        elif mode == NONZERO:
-            hit = mn != 0.0 or mx != 0.0
-        else:
-            a = _widen(mn, -1.0)
-            b = _widen(mx, 1.0)
-            if mode == MAXIMUM:
-                hit = b >= lo
-            elif mode == MINIMUM:
-                hit = a <= hi
-            elif mode == WINDOW:
-                hit = b >= lo and a <= hi
+# Each rule is a function of a block's (min, max) and what the rule reads; the kernel that applies
+# it is generated per rule (:func:`_occupancy_kernel`), so no kernel holds a chain of rules.
+@wp.func
+def _opacity_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                  isos: wp.vec4, n_iso: int) -> bool:
+    return _opacity_hit(mn, mx, lo, scale, prefix)
+
+
+@wp.func
+def _maximum_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                  isos: wp.vec4, n_iso: int) -> bool:
+    return _widen(mx, 1.0) >= lo
+
+
+@wp.func
+def _minimum_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                  isos: wp.vec4, n_iso: int) -> bool:
+    return _widen(mn, -1.0) <= hi
+
+
+@wp.func
+def _window_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                 isos: wp.vec4, n_iso: int) -> bool:
+    return _widen(mx, 1.0) >= lo and _widen(mn, -1.0) <= hi
+
+
+@wp.func
+def _iso_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+              isos: wp.vec4, n_iso: int) -> bool:
+    return _iso_hit(_widen(mn, -1.0), _widen(mx, 1.0), isos, n_iso)
+
+
+@wp.func
+def _nonzero_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                  isos: wp.vec4, n_iso: int) -> bool:
+    return mn != 0.0 or mx != 0.0
+
+
+@wp.func
+def _labels_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                 isos: wp.vec4, n_iso: int) -> bool:
+    n = prefix.shape[0] - 1
+    i0 = wp.clamp(int(mn), 0, n - 1)
+    i1 = wp.clamp(int(mx), 0, n - 1)
+    return prefix[i1 + 1] - prefix[i0] > 0
+
+
+@dataclass(frozen=True)
+class OccupancyRule:
+    """Which blocks may change a blend mode's pixels: a blend mode's ``occupancy``.
+
+    Attributes:
+        name: The rule's name.
+        code: Its number (:data:`OPACITY`, :data:`MAXIMUM`, ...), a stable identifier.
+        hit: ``hit(mn, mx, lo, hi, scale, prefix, isos, n_iso) -> bool``, a ``wp.func``: whether a
+            block with values in [mn, mx] may change the pixel (``lo``, ``hi``: the table's
+            domain or the window; ``scale``, ``prefix``: the table position and the prefix count
+            of its non-zero opacities; ``isos``, ``n_iso``: the isovalues).
+        uses: The render-settings fields besides the transfer function that the rule reads
+            (``"window"``, ``"isovalue"``): with the rule they make the skip maps' cache key
+            (:attr:`warpvol.RenderSettings.skipping`).
+        reads_tf: It reads the transfer function (its domain, and for ``table`` its opacities).
+        table: It reads a table's non-zero opacities (``prefix``): the transfer function's, or
+            the one given (a label map's, ``LABELS``).
+    """
+
+    name: str
+    code: int
+    hit: object = None
+    uses: tuple = ()
+    reads_tf: bool = True
+    table: bool = False
+
+    def __reduce__(self):
+        # By name: settings holding a rule travel to Dask workers, and a wp.func does not pickle.
+        return _rule_named, (self.name,)
+
+
+def _rule_named(name: str) -> OccupancyRule:
+    return OCCUPANCY_RULES[name]
+
+
+#: The rules, by name. OPACITY suits modes that add nothing where the table's alpha is 0
+#: (composite, additive, attenuation); the others the projections and isosurfaces; NONZERO the DRR.
+OCCUPANCY_RULES = {r.name: r for r in (
+    OccupancyRule("opacity", int(OPACITY), _opacity_rule, table=True),
+    OccupancyRule("maximum", int(MAXIMUM), _maximum_rule),
+    OccupancyRule("minimum", int(MINIMUM), _minimum_rule),
+    OccupancyRule("window", int(WINDOW), _window_rule, uses=("window",)),
+    OccupancyRule("iso", int(ISO), _iso_rule, uses=("isovalue",), reads_tf=False),
+    OccupancyRule("nonzero", int(NONZERO), _nonzero_rule, reads_tf=False),
+    OccupancyRule("labels", int(LABELS), _labels_rule, reads_tf=False, table=True),
+)}
+OPACITY_RULE, MAXIMUM_RULE, MINIMUM_RULE, WINDOW_RULE, ISO_RULE, NONZERO_RULE, LABELS_RULE = OCCUPANCY_RULES.values()
+_BY_CODE = {r.code: r for r in OCCUPANCY_RULES.values()}
+_KERNELS: dict = {}
+
+
+def _occupancy_kernel(rule: OccupancyRule):
+    """The occupancy kernel of ``rule`` (generated once per rule's function)."""
+    if rule.hit not in _KERNELS:
+        hit = rule.hit
+
+        @wp.kernel(enable_backward=False, module="unique")
+        def occupancy(bmin: wp.array3d(dtype=wp.float32), bmax: wp.array3d(dtype=wp.float32), lo: float, hi: float,
+                      scale: float, prefix: wp.array(dtype=wp.int32), isos: wp.vec4, n_iso: int,
+                      occ: wp.array3d(dtype=wp.uint8)):
+            z, y, x = wp.tid()
+            mn = bmin[z, y, x]
+            mx = bmax[z, y, x]
+            occupied = bool(False)
+            if mn <= mx:  # an all-NaN block (min > max) is empty
+                occupied = wp.static(hit)(mn, mx, lo, hi, scale, prefix, isos, n_iso)
+            if occupied:
+                occ[z, y, x] = wp.uint8(1)
             else:
-                hit = _iso_hit(a, b, isos, n_iso)
-    if hit:
-        occ[z, y, x] = wp.uint8(1)
-    else:
-        occ[z, y, x] = wp.uint8(0)
+                occ[z, y, x] = wp.uint8(0)
+
+        _KERNELS[rule.hit] = occupancy
+    return _KERNELS[rule.hit]
 
 
 # -- host-side validation -------------------------------------------------------------------
@@ -293,6 +348,7 @@ def occupancy_from_minmax(
     mode: int,
     isovalue=None,
     window=None,
+    visible=None,
 ) -> wp.array:
     """Block occupancy (1 = may contribute) from block min/max.
 
@@ -304,6 +360,7 @@ def occupancy_from_minmax(
             :data:`MINIMUM`, :data:`WINDOW`, :data:`ISO`, :data:`NONZERO` (see :func:`occupancy_rule`).
         isovalue: ISO only: a float or a list of up to 4 floats, data units.
         window: WINDOW only: the (lo, hi) data range averaged; ``tf.domain`` when None.
+        visible: LABELS only: (n,) bool, which labels of the label map's table are visible.
 
     Returns:
         uint8 wp.array3d (bz, by, bx) on bmin's device, 1 where occupied. Empty blocks
@@ -320,41 +377,34 @@ def occupancy_from_minmax(
         raise ValueError(
             f"bmin and bmax must match, got {bmin.shape} on {bmin.device} and {bmax.shape} on {bmax.device}"
         )
-    if isinstance(mode, OccupancyRule):
-        mode = mode.code
-    if isinstance(mode, bool) or mode not in _CODES:
-        raise ValueError(f"unknown occupancy mode {mode!r}; valid modes are {sorted(_CODES)} or an OccupancyRule")
+    rule = mode if isinstance(mode, OccupancyRule) else None
+    if rule is None:
+        if isinstance(mode, bool) or mode not in _BY_CODE:
+            raise ValueError(f"unknown occupancy mode {mode!r}; valid modes are {sorted(_BY_CODE)} or an OccupancyRule")
+        rule = _BY_CODE[mode]
+    if rule.hit is None:
+        raise ValueError(f"occupancy rule {rule.name!r} has no hit function")
     device = bmin.device
-    isos, n_iso = isovalue_vec4(isovalue) if mode == ISO else (wp.vec4(), 0)
+    isos, n_iso = isovalue_vec4(isovalue) if "isovalue" in rule.uses else (wp.vec4(), 0)
     lo, hi, scale = 0.0, 0.0, 0.0
     prefix = np.zeros(1, dtype=np.int32)
-    if mode not in (ISO, NONZERO):
+    if rule.reads_tf:
         if not isinstance(tf, TransferFunction):
-            raise TypeError(f"tf must be a TransferFunction for mode {mode}, got {type(tf).__name__}")
+            raise TypeError(f"tf must be a TransferFunction for the {rule.name!r} rule, got {type(tf).__name__}")
         lo, hi = check_float32_domain(tf)
         scale = (LUT_SIZE - 1) / (hi - lo)
-        if mode == WINDOW and window is not None:
+        if "window" in rule.uses and window is not None:
             lo, hi = float(window[0]), float(window[1])
-        if mode == OPACITY:
+        if rule.table:
             prefix = _opacity_prefix(tf)
+    elif rule.table:
+        if visible is None:
+            raise ValueError(f"the {rule.name!r} rule reads a table of visible entries: pass visible=")
+        prefix = np.concatenate(([0], np.cumsum(np.asarray(visible, dtype=bool)))).astype(np.int32)
     occ = wp.empty(bmin.shape, dtype=wp.uint8, device=device)
-    wp.launch(
-        _occupancy_kernel,
-        dim=bmin.shape,
-        inputs=[
-            bmin,
-            bmax,
-            int(mode),
-            lo,
-            hi,
-            scale,
-            wp.array(prefix, dtype=wp.int32, device=device),
-            isos,
-            n_iso,
-            occ,
-        ],
-        device=device,
-    )
+    wp.launch(_occupancy_kernel(rule), dim=bmin.shape,
+              inputs=[bmin, bmax, lo, hi, scale, wp.array(prefix, dtype=wp.int32, device=device), isos, n_iso, occ],
+              device=device)
     return occ
 
 
