@@ -25,6 +25,7 @@ from .march.kernel import built_configs
 from .march.params import VolumeGeometry, property_params, ray_params
 from .resources import InCoreSource, _device, _in_core_volume, check_volume
 from .settings import RenderSettings
+from .skipmaps.occupancy import LABELS_RULE, occupancy_kernel
 from .sources import SourceDoors, claimed_source
 from .transfer import (  # noqa: F401  (default_/resolve_transfer_function: warpvol.renderer's names before)
     LUT_SIZE, TransferFunction, check_float32_domain, default_transfer_function, resolve_transfer_function)
@@ -199,6 +200,9 @@ class Renderer(SourceDoors):
             cfg = self._config(cfg) if isinstance(cfg, RenderSettings) else cfg
             with self._lock:
                 wp.load_module(self.source.kernel(self.source.frame_config(cfg)).module, device=self.device)
+                if cfg.skip != "none":  # the occupancy rules the skip maps are built by
+                    for rule in (cfg.mode.occupancy,) + ((LABELS_RULE,) if cfg.labels else ()):
+                        wp.load_module(occupancy_kernel(rule).module, device=self.device)
 
     @staticmethod
     def kernel_variants() -> dict[str, tuple[str, ...]]:

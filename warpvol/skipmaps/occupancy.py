@@ -210,8 +210,9 @@ _BY_CODE = {r.code: r for r in OCCUPANCY_RULES.values()}
 _KERNELS: dict = {}
 
 
-def _occupancy_kernel(rule: OccupancyRule):
-    """The occupancy kernel of ``rule`` (generated once per rule's function)."""
+def occupancy_kernel(rule: OccupancyRule):
+    """The occupancy kernel of ``rule`` (generated once per rule's function; a renderer's
+    ``prepare`` builds it with the march kernel of a skipping configuration)."""
     if rule.hit not in _KERNELS:
         hit = rule.hit
 
@@ -402,7 +403,7 @@ def occupancy_from_minmax(
             raise ValueError(f"the {rule.name!r} rule reads a table of visible entries: pass visible=")
         prefix = np.concatenate(([0], np.cumsum(np.asarray(visible, dtype=bool)))).astype(np.int32)
     occ = wp.empty(bmin.shape, dtype=wp.uint8, device=device)
-    wp.launch(_occupancy_kernel(rule), dim=bmin.shape,
+    wp.launch(occupancy_kernel(rule), dim=bmin.shape,
               inputs=[bmin, bmax, lo, hi, scale, wp.array(prefix, dtype=wp.int32, device=device), isos, n_iso, occ],
               device=device)
     return occ
