@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from alloc_count import count_allocations
 
+import warpvol as wv
 from warpvol.drr import DRR, DetectorCamera, euler_derivatives, euler_matrix, hu_to_mu
 from warpvol.drr.reference import drr_reference
 
@@ -394,3 +395,36 @@ def test_docs_page_examples_run():
     assert ns["grads"]["pose"].shape == (1, 6)
     assert ns["img_d"].shape == (32, 32) and ns["img_d"].max() > 0  # from_diffdrr's AP view sees the head
     assert ns["vgrads"]["opacity"].shape == (5,) and ns["vgrads"]["pose"].shape == (6,)
+
+
+@pytest.mark.parametrize("cut", ["planes", "box"])
+def test_clip_planes_and_crop_boxes_cut_the_drr_and_its_gradients(device, cut):
+    """The DRR's rays take the skeleton's clipped set-up: what the planes or the (oriented) box
+    cut away is not in the image, nor in the volume gradient; the float64 reference cuts in world
+    space on its own."""
+    from warpvol.scene.clip import clip_planes_from, crop_box_from
+
+    rng = np.random.default_rng(31)
+    v = random_volume(rng, (18, 20, 16))
+    base = dict(units="mu", spacing=(1.1, 0.9, 1.0), origin=(-3.0, 2.0, 1.0), step=0.4, device=device, block_size=2)
+    whole = DRR(v.astype(np.float32), **base)
+    c = whole.volume.center
+    clip = dict(clip_planes=[(tuple(c), (0.3, 1.0, 0.2))]) if cut == "planes" else \
+        dict(crop_box=wv.CropBox(center=tuple(c), half_size=(5.0, 4.0, 6.0),
+                                 axes=((0.8, 0.6, 0.0), (-0.6, 0.8, 0.0), (0.0, 0.0, 1.0))))
+    d = DRR(v.astype(np.float32), skip="chebyshev", **base, **clip)
+    cam = DetectorCamera.facing(c, sod=60.0, sdd=120.0, height=16, width=18, delx=2.5, rotation=(0.3, -0.2, 0.1))
+    planes, box = clip_planes_from(clip.get("clip_planes", ())), crop_box_from(clip.get("crop_box"))
+    ref = drr_reference(v, cam, d.step, d.volume.world_to_index, d.volume.origin, clip_planes=planes, crop_box=box)
+    img = d.render(cam)
+    assert np.abs(img - whole.render(cam)).max() > 0.1 * ref.max()  # the cut shows
+    np.testing.assert_allclose(img, ref, atol=2e-6 * ref.max(), rtol=1e-5)
+    np.testing.assert_array_equal(DRR(v.astype(np.float32), skip="none", **base, **clip).render(cam), img)
+    w = rng.normal(size=img.shape)
+    gv = d.backward(cam, w, wrt="volume")["volume"]
+    dv = rng.normal(size=v.shape)
+    h = 1e-4
+    L = lambda vol: float((w * drr_reference(vol, cam, d.step, d.volume.world_to_index, d.volume.origin,  # noqa: E731
+                                             clip_planes=planes, crop_box=box)).sum())
+    fd = (L(v + h * dv) - L(v - h * dv)) / (2 * h)
+    assert abs(float((gv * dv).sum()) - fd) <= 1e-3 * abs(fd), (float((gv * dv).sum()), fd)

@@ -32,12 +32,15 @@ def trilinear64(mu: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
-def drr_reference(mu, camera, step: float, world_to_index: np.ndarray, origin, output: str = "line_integral"):
+def drr_reference(mu, camera, step: float, world_to_index: np.ndarray, origin, output: str = "line_integral",
+                  clip_planes=(), crop_box=None):
     """(height, width) float64 DRR of ``mu`` (1/mm, (nz, ny, nx)) for a :class:`DetectorCamera`.
 
     ``world_to_index``: the volume's 4x4 (or its 3x3 linear part); ``origin``: world mm of voxel
     (0, 0, 0). Samples at ``k * step`` mm from each ray's start, k integer, up to its detector
-    pixel and inside the box of voxel centres; the line integral is ``step`` times their sum.
+    pixel and inside the box of voxel centres (and inside ``clip_planes`` / ``crop_box``, the
+    float64 reference's world-space cut, :func:`warpvol.reference_rays.clip_to_scene`); the line
+    integral is ``step`` times their sum.
     """
     mu = np.asarray(mu, dtype=np.float64)
     w2i = np.asarray(world_to_index, dtype=np.float64)[:3, :3]
@@ -57,6 +60,10 @@ def drr_reference(mu, camera, step: float, world_to_index: np.ndarray, origin, o
         lo_ = np.where(par, np.where(inside, -np.inf, np.inf), lo_)
         hi_ = np.where(par, np.where(inside, np.inf, -np.inf), hi_)
         t0, t1 = np.maximum(t0, lo_), np.minimum(t1, hi_)
+    if clip_planes or crop_box is not None:
+        from ..reference_rays import clip_to_scene  # noqa: PLC0415
+
+        t0, t1, _ = clip_to_scene(o, d, t0, t1, clip_planes, crop_box)
     hit = t0 <= t1
     k0 = np.where(hit, np.ceil(np.where(hit, t0, 0) / step), 0)
     k1 = np.where(hit, np.floor(np.where(hit, t1, 0) / step), -1)

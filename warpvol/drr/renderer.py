@@ -12,6 +12,8 @@ from ..march.config import RenderConfig, check_choice
 from ..march.detector import DetectorParams
 from ..march.kernel import get_kernel, launch_dim
 from ..march.params import PropertyParams
+from ..march.scene_fields import fill_clip
+from ..scene.clip import clip_planes_from, crop_box_from
 from ..modes.registry import DRR_MODES, SKIP_MODES
 from ..renderer import _device, check_volume
 from .camera import DetectorCamera
@@ -58,6 +60,9 @@ class DRR:
         output: ``"line_integral"`` (sum of mu times step, DiffDRR's output) or
             ``"transmission"`` (Beer-Lambert ``exp(-line integral)``, a unit source).
         device: Warp device.
+        clip_planes, crop_box: As :class:`~warpvol.RenderSettings`' (world mm): the rays' samples
+            outside them are left out, in the forward and the gradients alike (e.g. the table
+            under a patient, or one region's DRR); the lattice stays anchored at the source.
 
     The line integral of a ray is ``step * sum_k mu(x_k)`` over ``x_k = o + k * step * d``
     (k integer, ``o`` the source or the ray's start on the source plane) from ``o`` to the ray's
@@ -68,9 +73,10 @@ class DRR:
 
     def __init__(self, volume, *, units: str = "hu", mu_water: float = MU_WATER, step: float | None = None,
                  skip: str = "box", block_size: int = DEFAULT_BLOCK_SIZE, output: str = "line_integral", device=None,
-                 max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None):
+                 max_samples: int = DEFAULT_MAX_SAMPLES, spacing=None, origin=None, clip_planes=(), crop_box=None):
         volume = as_volume(volume, "DRR", spacing=spacing, origin=origin)
         check_volume(volume, "DRR")
+        self.clip_planes, self.crop_box = clip_planes_from(clip_planes), crop_box_from(crop_box)
         if min(volume.shape) < 2:
             raise ValueError(f"a DRR needs at least 2 voxels on every axis, got shape {volume.shape}")
         if units not in ("hu", "mu"):
@@ -136,7 +142,8 @@ class DRR:
         """The kernel configuration of a render with ``skip`` (the renderer's when None)."""
         return RenderConfig(rays="detector", blending=self.output, interpolation="exact",
                             skip=self.skip if skip is None else skip, batched=True, pixel="scalar",
-                            early_termination=False)
+                            early_termination=False, clip_planes=len(self.clip_planes),
+                            crop_box=self.crop_box is not None)
 
     def views(self, cameras, R=None, t=None) -> wp.array:
         """The per-view kernel parameters for ``cameras`` (a DetectorCamera or a list of them);
@@ -163,6 +170,7 @@ class DRR:
             dp.box_lo, dp.box_hi = self._box
             dp.step = wp.float64(self.step)
             dp.max_samples = self.max_samples
+            fill_clip(dp, self.clip_planes, self.crop_box)
             out.append(dp)
         return wp.array(out, dtype=DetectorParams, device=self.device)
 

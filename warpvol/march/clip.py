@@ -16,6 +16,7 @@ from functools import lru_cache
 
 import warp as wp
 
+from .detector import DetectorParams, detector_lattice, detector_world
 from .interval import clip_interval
 from .mesh import mesh_hit
 from .params import RayParams
@@ -47,13 +48,21 @@ def crop(o: wp.vec3d, d: wp.vec3d, m: wp.mat33d, c: wp.vec3d, h: wp.vec3d, t: wp
     return clip_interval(ob[2], db[2], -h[2], h[2], t)
 
 
-@lru_cache(maxsize=None)  # one per (planes, box, meshes) of the RenderConfigs built: a handful
-def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
+@lru_cache(maxsize=None)  # one per (planes, box, meshes, rays) of the RenderConfigs built: a handful
+def clipped_setup(n_planes: int, box: bool, meshes: bool = False, rays: str = "camera"):
     """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray; with
     ``meshes`` the ray also ends at the nearest mesh hit and the setup returns a sixth value, the
-    hit's shaded RGBA (what the volume's pixel is composited over)."""
+    hit's shaded RGBA (what the volume's pixel is composited over). ``rays="detector"``: the same
+    cut of a detector's rays (:mod:`warpvol.march.detector`, no meshes)."""
+    if rays == "detector":
+        if meshes:
+            raise ValueError("detector rays (DRRs) have no meshes")
+        ParamsT, world, place = DetectorParams, detector_world, detector_lattice
+    else:
+        ParamsT, world, place = RayParams, ray_world, ray_lattice
+
     @wp.func
-    def cut(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: RayParams) -> wp.vec2d:
+    def cut(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, rp: ParamsT) -> wp.vec2d:
         for q in range(wp.static(n_planes)):
             t = half_space(o, d, rp.clip_planes[q], t)
         if wp.static(box):
@@ -69,8 +78,8 @@ def clipped_setup(n_planes: int, box: bool, meshes: bool = False):
             return p0, dstep, n, view, ts, under
     else:
         @wp.func
-        def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
-            o, d, t = ray_world(r, c, rp)
-            return ray_lattice(o, d, cut(o, d, t, rp), rp, jitter)
+        def setup(r: int, c: int, rp: ParamsT, jitter: wp.float64):
+            o, d, t = wp.static(world)(r, c, rp)
+            return wp.static(place)(o, d, cut(o, d, t, rp), rp, jitter)
 
     return setup

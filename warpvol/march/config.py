@@ -161,13 +161,12 @@ COMBINES = ("additive", "max", "over")
 
 def check_detector(cfg: RenderConfig) -> None:
     """ValueError unless a configuration of detector rays asks only for what they have: one
-    float32 per pixel of a camera batch, the exact trilinear path, no scene features."""
+    float32 per pixel of a camera batch, the exact trilinear path, clip planes and a crop box."""
     if not cfg.batched or cfg.interpolation != "exact":
         raise ValueError("detector rays march a batch of views (batched=True) with interpolation='exact', got "
                          f"batched={cfg.batched}, interpolation={cfg.interpolation!r}")
-    extra = [f for f in ("shade", "gradient_opacity", "jitter", "stats", "depth", "slab", "crop_box", "meshes")
-             if getattr(cfg, f)] + (["clip_planes"] if cfg.clip_planes else []) + \
-        (["labels"] if cfg.labels else []) + (["channels"] if cfg.channels != 1 else [])
+    extra = [f for f in ("shade", "gradient_opacity", "jitter", "stats", "depth", "slab", "meshes")
+             if getattr(cfg, f)] + (["labels"] if cfg.labels else []) + (["channels"] if cfg.channels != 1 else [])
     if extra:
         raise ValueError(f"detector rays (DRRs) have no {', '.join(extra)}; leave them at their defaults")
 

@@ -12,6 +12,7 @@ through the same float32 sample positions as the adjoint (:mod:`warpvol.march.ad
 import warp as wp
 
 from .rays import lattice
+from .scene_fields import CLIP_FIELDS
 
 
 @wp.struct
@@ -35,6 +36,8 @@ class DetectorParams:
     box_hi: wp.vec3d
     step: wp.float64  # mm
     max_samples: int
+    # Clip planes and the crop box (march/clip.py): read only by kernels that use them.
+    __annotations__.update(CLIP_FIELDS)
 
 
 @wp.func
@@ -55,8 +58,21 @@ def detector_ray(r: int, c: int, dp: DetectorParams):
 
 
 @wp.func
+def detector_world(r: int, c: int, dp: DetectorParams):
+    """World origin, unit world direction and parameter interval (source to detector pixel) of
+    detector pixel (r, c): what clip planes and the crop box narrow (:mod:`warpvol.march.clip`)."""
+    oc, dc, t_end = detector_ray(r, c, dp)
+    return dp.R * oc + dp.t, dp.R * dc, wp.vec2d(wp.float64(0.0), t_end)
+
+
+@wp.func
+def detector_lattice(o: wp.vec3d, d: wp.vec3d, t: wp.vec2d, dp: DetectorParams, jitter: wp.float64):
+    """The lattice of the detector ray ``o + tau d`` over ``t`` (:func:`~warpvol.march.rays.lattice`)."""
+    return lattice(o, d, t, dp.w2i, dp.origin, dp.box_lo, dp.box_hi, dp.step, dp.max_samples, jitter)
+
+
+@wp.func
 def detector_setup(r: int, c: int, dp: DetectorParams, jitter: wp.float64):
     """(p0, dstep, n, view, t_first) of detector pixel (r, c), as :func:`~warpvol.march.rays.ray_setup`."""
-    oc, dc, t_end = detector_ray(r, c, dp)
-    return lattice(dp.R * oc + dp.t, dp.R * dc, wp.vec2d(wp.float64(0.0), t_end), dp.w2i, dp.origin, dp.box_lo,
-                   dp.box_hi, dp.step, dp.max_samples, jitter)
+    o, d, t = detector_world(r, c, dp)
+    return detector_lattice(o, d, t, dp, jitter)

@@ -190,7 +190,7 @@ def ray_parts(cfg: RenderConfig):
     if cfg.clip_planes or cfg.crop_box or cfg.meshes:  # otherwise no clipping or mesh code (march/clip.py)
         from .clip import clipped_setup  # noqa: PLC0415
 
-        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes)
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes, cfg.rays)
     return (wp.array(dtype=ParamsT) if cfg.batched else ParamsT), setup
 
 
