@@ -213,6 +213,26 @@ def test_clipped_sort_last_equals_the_clipped_single_process(client, volume, cut
     assert worst <= 1e-6, worst
 
 
+def test_sort_last_with_meshes_equals_the_single_process(client, volume):
+    """A mesh ends every slab's rays where it ends the whole volume's, and the one slab that owns
+    the hit draws the mesh's colour under its partial: once in the picture, not once per slab."""
+    c = np.asarray(volume.center)
+    tri = wv.Mesh(np.array([c + (-9.0, -8.0, 0.5), c + (9.0, -7.0, -0.5), c + (0.5, 9.0, 0.2)]),
+                  np.array([[0, 1, 2]]), color=(1.0, 0.3, 0.1))
+    far = wv.Mesh(np.array([c + (-20.0, -20.0, 15.0), c + (20.0, -20.0, 15.0), c + (0.0, 20.0, 15.0)]),
+                  np.array([[0, 1, 2]]))  # outside the volume: beyond the last slab's face
+    kw = dict(width=W, height=H, early_termination=None, shade=True, meshes=[tri, far])
+    dr = wv_distributed().DistributedRenderer(client, volume, TF, parts=3, brick=8, **kw)
+    ref = _reference(volume, **{k: v for k, v in kw.items() if k not in ("width", "height")})
+    plain = _reference(volume, early_termination=None, shade=True)
+    cams = _cameras_around_planes(volume, dr.tree)
+    worst = 0.0
+    for cam, got in zip(cams, dr.render_many(cams)):
+        worst = max(worst, float(np.abs(got - ref.render(cam)).max()))
+    assert np.abs(ref.render(cams[0]) - plain.render(cams[0])).max() > 0.05, "the meshes show"
+    assert worst <= 1e-6, worst
+
+
 def test_wrong_visibility_order_would_be_seen(client, volume):
     """The equality above can fail: compositing the partials back to front changes the image."""
     from warpvol.distributed.worker import over
@@ -471,9 +491,7 @@ def test_more_parts_than_bricks(client):
 
 @pytest.mark.parametrize("kw, match", [({"blending": "maximum"}, "blending='composite' only"),
                                        ({"interpolation": "texture"}, "interpolation='exact'"),
-                                       ({"stats": True}, "no stats or depth"),
-                                       ({"meshes": [wv.Mesh(np.array([[0.0, 0, 0], [9, 0, 0], [0, 9, 0]]),
-                                                            np.array([[0, 1, 2]]))]}, "do not take meshes")])
+                                       ({"stats": True}, "no stats or depth")])
 def test_settings_slabs_cannot_render(client, volume, kw, match):
     with pytest.raises(ValueError, match=match):
         wv_distributed().DistributedRenderer(client, volume, TF, brick=8, **kw)

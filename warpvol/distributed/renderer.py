@@ -19,8 +19,6 @@ __all__ = ["DistributedRenderer", "resolve_source"]
 
 logger = logging.getLogger("warpvol")
 
-_FRAME_PARALLEL = Refused("render them frame-parallel (write_orbit(..., client=client, parallel='frames')) or with "
-                          "a Renderer")
 _NO_COUNTS = Refused("use a Renderer for those frames", "a DistributedRenderer records no stats or depth")
 #: What sort-last slabs take (warpvol/support.py), asked of the settings (a composite config
 #: switches depth off). Adding a scene feature is its entry here plus the slab kernel's code.
@@ -32,10 +30,9 @@ SORT_LAST = PathSupport("sort-last slabs", "sort-last slabs", {
                        "slabs sample with interpolation='exact', the whole volume's trilinear at global indices"),
     "stats": _NO_COUNTS, "depth": _NO_COUNTS,
     "batched": Refused("render the cameras in turn (render_many)"),
-    # Clip planes and the crop box cut each slab's rays as they cut the whole volume's: the slab
-    # keeps the owned part of the clipped lattice (march/slab.py counts from its first sample).
-    # A mesh's colour lies under the whole ray, not under every slab's partial: not yet.
-    "meshes": _FRAME_PARALLEL,
+    # Clip planes, the crop box and meshes cut each slab's rays as they cut the whole volume's: the
+    # slab keeps the owned part of the clipped lattice (march/slab.py counts from its first
+    # sample), and the slab that owns a mesh hit draws its colour under its partial.
     "labels": Refused("render the label map with a Renderer"),
     "channels": Refused("render the channels with a Renderer"),
 })

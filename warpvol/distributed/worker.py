@@ -91,6 +91,7 @@ class SlabRenderer:
         import warp as wp  # noqa: PLC0415
 
         from ..march.params import VolumeGeometry  # noqa: PLC0415
+        from ..march.mesh import MeshUploads  # noqa: PLC0415
         from ..march.slab import SlabVolume  # noqa: PLC0415
         from ..renderer import _device  # noqa: PLC0415
 
@@ -113,6 +114,7 @@ class SlabRenderer:
         sv.own_hi = wp.vec3d(*slab.own_hi)
         self.volume = sv
         self._tf_key, self._lut = None, None
+        self._meshes = MeshUploads(self.device)
         self._lock = threading.Lock()
 
     def render(self, camera, settings, tf, *, stats: bool = False):
@@ -135,7 +137,7 @@ class SlabRenderer:
                 self._tf_key = key
             pp = property_params(settings.appearance, tf, LUT_SIZE, self.geometry, step, 1.0)
             rp = ray_params(camera, settings.width, settings.height, self.geometry, step, settings.seed,
-                            settings.max_samples, clip=settings.clipping)
+                            settings.max_samples, clip=self._meshes.clipping(settings))
             out = wp.empty((settings.height, settings.width), dtype=wp.vec4, device=self.device)
             counts = wp.empty((*out.shape, 3), dtype=wp.int32, device=self.device) if stats else None
             wp.launch(get_kernel(cfg), dim=launch_dim(out.shape), device=self.device,

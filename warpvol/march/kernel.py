@@ -23,7 +23,7 @@ from .params import PropertyParams, RayParams
 from .rays import ray_setup
 from .sampling import central_difference, corrected_alpha, index_to_world_gradient, lut_rgba, texture_value, trilinear
 from .skipping import block_of, exit_steps, occupied_range, reciprocal_step
-from .slab import SlabVolume, slab_range, slab_trilinear
+from .slab import SlabVolume, slab_owns, slab_range, slab_trilinear
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,7 @@ def ray_parts(cfg: RenderConfig):
     if cfg.clip_planes or cfg.crop_box or cfg.meshes:  # otherwise no clipping or mesh code (march/clip.py)
         from .clip import clipped_setup  # noqa: PLC0415
 
-        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes, cfg.rays)
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes, cfg.rays, cfg.slab)
     return (wp.array(dtype=ParamsT) if cfg.batched else ParamsT), setup
 
 
@@ -295,12 +295,17 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * W + c)
             jit = wp.float64(wp.randf(state))
-        if wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
+        if wp.static(meshes and cfg.slab):  # t_end: where the mesh ends the ray, for its owner's partial
+            p0, dstep, n, view, t_first, under, t_end = wp.static(setup)(r, c, rp, jit)
+        elif wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
             p0, dstep, n, view, t_first, under = wp.static(setup)(r, c, rp, jit)
         else:
             p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
         i_first = int(0)
         if wp.static(cfg.slab):  # only the lattice steps this slab owns (march/slab.py)
+            if wp.static(meshes):
+                if not slab_owns(r, c, rp, vol, t_end):
+                    under = wp.vec4(0.0)  # another slab's: its partial carries the mesh
             i_first, n = slab_range(r, c, rp, vol, jit, n, t_first)
         st = wp.static(bf.init)()
         ctx, inv, i_first, i_end = wp.static(sk.start)(maps, p0, dstep, n, i_first)

@@ -63,10 +63,9 @@ def slab_trilinear(vol: SlabVolume, p: wp.vec3) -> float:
 
 
 @wp.func
-def slab_range(r: int, c: int, rp: RayParams, vol: SlabVolume, jitter: wp.float64, n: int,
-               t_first: wp.float64):
-    """(first, end) lattice steps of pixel (r, c)'s ray that the slab owns, counted from the
-    whole-volume ray's first sample (``t_first``, ``n`` samples from ``ray_setup``)."""
+def owned_interval(r: int, c: int, rp: RayParams, vol: SlabVolume) -> wp.vec2d:
+    """The ray parameters [t0, t1) of pixel (r, c)'s ray inside the slab's owned box: neighbouring
+    slabs meet at the same float64 value, so their intervals partition the ray."""
     o, d, t_whole = ray_world(r, c, rp)  # the ray ray_setup makes: the same origin and direction
     oi = rp.w2i * (o - rp.origin)
     di = rp.w2i * d
@@ -74,7 +73,23 @@ def slab_range(r: int, c: int, rp: RayParams, vol: SlabVolume, jitter: wp.float6
     t = wp.vec2d(-big, big)
     t = clip_interval_half_open(oi[0], di[0], vol.own_lo[0], vol.own_hi[0], t)
     t = clip_interval_half_open(oi[1], di[1], vol.own_lo[1], vol.own_hi[1], t)
-    t = clip_interval_half_open(oi[2], di[2], vol.own_lo[2], vol.own_hi[2], t)
+    return clip_interval_half_open(oi[2], di[2], vol.own_lo[2], vol.own_hi[2], t)
+
+
+@wp.func
+def slab_owns(r: int, c: int, rp: RayParams, vol: SlabVolume, t_end: wp.float64) -> bool:
+    """Whether the point at ``t_end`` on pixel (r, c)'s ray (where a mesh ends it) is the slab's:
+    exactly one slab draws the mesh's colour under its partial image."""
+    t = owned_interval(r, c, rp, vol)
+    return t[0] <= t_end and t_end < t[1]
+
+
+@wp.func
+def slab_range(r: int, c: int, rp: RayParams, vol: SlabVolume, jitter: wp.float64, n: int,
+               t_first: wp.float64):
+    """(first, end) lattice steps of pixel (r, c)'s ray that the slab owns, counted from the
+    whole-volume ray's first sample (``t_first``, ``n`` samples from ``ray_setup``)."""
+    t = owned_interval(r, c, rp, vol)
     if n <= 0 or t[0] > t[1]:
         return int(0), int(0)
     # The whole-volume ray's first lattice index, recovered from its first sample's t.
