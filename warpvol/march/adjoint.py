@@ -25,6 +25,7 @@ from .derivatives import scatter_trilinear, trilinear_gradient
 from .detector import DetectorParams, detector_ray
 from .kernel import KERNEL_OPTIONS, ray_parts, sampling_parts, skip_parts, tile_pixel
 from .params import PropertyParams, RayParams
+from .rays import pixel_plane
 
 #: What an adjoint kernel can differentiate: the transfer function's table, the voxels, the pose.
 WRT = ("tf", "volume", "pose")
@@ -41,7 +42,6 @@ class Pose:
     init: object
     add: object
     write: object
-    width: int  # numbers per view in grad_pose
 
 
 @wp.struct
@@ -57,7 +57,7 @@ class CameraPose:
 @wp.func
 def _camera_init(r: int, c: int, rp: RayParams, t_first: wp.float64) -> CameraPose:
     st = CameraPose()
-    plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
+    plane = pixel_plane(r, c, rp)  # the ray ray_world makes: its offset from the eye and direction
     st.dworld = rp.forward
     st.base = plane
     if rp.parallel == 0:
@@ -117,8 +117,8 @@ def _detector_write(st: DetectorPose, grad_pose: wp.array2d(dtype=wp.float64), k
 
 #: The pose gradient of each ray kind: a camera's (6 per view: rotation vector, translation) and a
 #: detector's (12 per view: dL/dR row-major, then dL/dt).
-POSES = {"camera": Pose(CameraPose, _camera_init, _camera_add, _camera_write, 6),
-         "detector": Pose(DetectorPose, _detector_init, _detector_add, _detector_write, 12)}
+POSES = {"camera": Pose(CameraPose, _camera_init, _camera_add, _camera_write),
+         "detector": Pose(DetectorPose, _detector_init, _detector_add, _detector_write)}
 
 _KERNELS: dict = {}
 

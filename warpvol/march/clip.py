@@ -48,13 +48,13 @@ def crop(o: wp.vec3d, d: wp.vec3d, m: wp.mat33d, c: wp.vec3d, h: wp.vec3d, t: wp
     return clip_interval(ob[2], db[2], -h[2], h[2], t)
 
 
-@lru_cache(maxsize=None)  # one per (planes, box, meshes, rays, slab) of the RenderConfigs built: a handful
-def clipped_setup(n_planes: int, box: bool, meshes: bool = False, rays: str = "camera", slab: bool = False):
+@lru_cache(maxsize=None)  # one per (planes, box, meshes, rays) of the RenderConfigs built: a handful
+def clipped_setup(n_planes: int, box: bool, meshes: bool = False, rays: str = "camera"):
     """``ray_setup`` with ``n_planes`` planes and (if ``box``) the crop box cut out of each ray; with
-    ``meshes`` the ray also ends at the nearest mesh hit and the setup returns a sixth value, the
-    hit's shaded RGBA (what the volume's pixel is composited over). ``rays="detector"``: the same
-    cut of a detector's rays (:mod:`warpvol.march.detector`, no meshes). ``slab`` (with meshes):
-    a seventh value, where the ray ends (the mesh hit), for the slab that owns it (march/slab.py)."""
+    ``meshes`` the ray also ends at the nearest mesh hit and the setup returns two more values, the
+    hit's shaded RGBA (what the volume's pixel is composited over) and where the ray ends (for the
+    sort-last slab that owns the hit, march/slab.py). ``rays="detector"``: the same cut of a
+    detector's rays (:mod:`warpvol.march.detector`, no meshes)."""
     if rays == "detector":
         if meshes:
             raise ValueError("detector rays (DRRs) have no meshes")
@@ -70,20 +70,13 @@ def clipped_setup(n_planes: int, box: bool, meshes: bool = False, rays: str = "c
             t = crop(o, d, rp.box_m, rp.box_c, rp.box_h, t)
         return t
 
-    if meshes and slab:
+    if meshes:
         @wp.func
         def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
             o, d, t = ray_world(r, c, rp)
             t, under = wp.static(mesh_hit())(o, d, rp, cut(o, d, t, rp))
             p0, dstep, n, view, ts = ray_lattice(o, d, t, rp, jitter)
             return p0, dstep, n, view, ts, under, t[1]
-    elif meshes:
-        @wp.func
-        def setup(r: int, c: int, rp: RayParams, jitter: wp.float64):
-            o, d, t = ray_world(r, c, rp)
-            t, under = wp.static(mesh_hit())(o, d, rp, cut(o, d, t, rp))
-            p0, dstep, n, view, ts = ray_lattice(o, d, t, rp, jitter)
-            return p0, dstep, n, view, ts, under
     else:
         @wp.func
         def setup(r: int, c: int, rp: ParamsT, jitter: wp.float64):

@@ -190,7 +190,7 @@ def ray_parts(cfg: RenderConfig):
     if cfg.clip_planes or cfg.crop_box or cfg.meshes:  # otherwise no clipping or mesh code (march/clip.py)
         from .clip import clipped_setup  # noqa: PLC0415
 
-        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes, cfg.rays, cfg.slab)
+        setup = clipped_setup(cfg.clip_planes, cfg.crop_box, cfg.meshes, cfg.rays)
     return (wp.array(dtype=ParamsT) if cfg.batched else ParamsT), setup
 
 
@@ -295,10 +295,8 @@ def march_kernel(cfg: RenderConfig, parts: Parts) -> wp.Kernel:
         if wp.static(jitter):
             state = wp.rand_init(rp.seed, r * W + c)
             jit = wp.float64(wp.randf(state))
-        if wp.static(meshes and cfg.slab):  # t_end: where the mesh ends the ray, for its owner's partial
+        if wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel; t_end: where the ray ends
             p0, dstep, n, view, t_first, under, t_end = wp.static(setup)(r, c, rp, jit)
-        elif wp.static(meshes):  # under: the mesh hit's colour, under the volume's pixel
-            p0, dstep, n, view, t_first, under = wp.static(setup)(r, c, rp, jit)
         else:
             p0, dstep, n, view, t_first = wp.static(setup)(r, c, rp, jit)
         i_first = int(0)

@@ -9,9 +9,16 @@ from .params import RayParams
 
 
 @wp.func
+def pixel_plane(r: int, c: int, rp: RayParams) -> wp.vec3d:
+    """Pixel (r, c)'s centre on the image plane, relative to the eye (world mm): a perspective
+    ray's direction, a parallel ray's offset from the eye."""
+    return rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
+
+
+@wp.func
 def ray_world(r: int, c: int, rp: RayParams):
     """World origin, unit world direction and the unclipped parameter interval of pixel (r, c)."""
-    plane = rp.corner + rp.du * (wp.float64(c) + wp.float64(0.5)) + rp.dv * (wp.float64(r) + wp.float64(0.5))
+    plane = pixel_plane(r, c, rp)
     o = rp.eye
     d = rp.forward
     t = wp.vec2d(wp.float64(0.0), wp.float64(1.0e300))

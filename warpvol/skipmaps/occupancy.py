@@ -94,30 +94,16 @@ def _lut_x(v: float, lo: float, scale: float, n: int) -> float:
     return wp.clamp(u, 0.0, float(n - 1))
 
 
+# Each rule is a function of a block's (min, max) and what the rule reads; the kernel that applies
+# it is generated per rule (:func:`occupancy_kernel`), so no kernel holds a chain of rules.
 @wp.func
-def _opacity_hit(mn: float, mx: float, lo: float, scale: float, prefix: wp.array(dtype=wp.int32)) -> bool:
+def _opacity_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
+                  isos: wp.vec4, n_iso: int) -> bool:
     # One LUT entry of margin each side covers rounding in the renderer's index computation.
     n = prefix.shape[0] - 1
     i_lo = wp.clamp(int(wp.floor(_lut_x(mn, lo, scale, n))) - 1, 0, n - 1)
     i_hi = wp.clamp(int(wp.ceil(_lut_x(mx, lo, scale, n))) + 1, 0, n - 1)
     return prefix[i_hi + 1] - prefix[i_lo] > 0
-
-
-@wp.func
-def _iso_hit(mn: float, mx: float, isos: wp.vec4, n_iso: int) -> bool:
-    hit = bool(False)
-    for i in range(n_iso):
-        if isos[i] >= mn and isos[i] <= mx:
-            hit = True
-    return hit
-
-
-# Each rule is a function of a block's (min, max) and what the rule reads; the kernel that applies
-# it is generated per rule (:func:`_occupancy_kernel`), so no kernel holds a chain of rules.
-@wp.func
-def _opacity_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
-                  isos: wp.vec4, n_iso: int) -> bool:
-    return _opacity_hit(mn, mx, lo, scale, prefix)
 
 
 @wp.func
@@ -141,7 +127,13 @@ def _window_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefi
 @wp.func
 def _iso_rule(mn: float, mx: float, lo: float, hi: float, scale: float, prefix: wp.array(dtype=wp.int32),
               isos: wp.vec4, n_iso: int) -> bool:
-    return _iso_hit(_widen(mn, -1.0), _widen(mx, 1.0), isos, n_iso)
+    a = _widen(mn, -1.0)
+    b = _widen(mx, 1.0)
+    hit = bool(False)
+    for i in range(n_iso):
+        if isos[i] >= a and isos[i] <= b:
+            hit = True
+    return hit
 
 
 @wp.func
