@@ -242,15 +242,13 @@ class DRR:
         gpose = wp.zeros((len(cams), 12), dtype=wp.float64, device=self.device) if want_pose else None
         gvol = wp.zeros(self.mu.shape, dtype=wp.float32, device=self.device) if want_volume else None
         self.backward_device(views, shape, g, image, grad_pose=gpose, grad_volume=gvol, skip=skip)
-        if want_volume:
-            result["volume"] = gvol
         if want_pose:
             gp = gpose.numpy()
             result["R"] = gp[:, :9].reshape(-1, 3, 3)
             result["t"] = gp[:, 9:].copy()
             result["pose"] = np.stack([c.pose_gradient(result["R"][i], result["t"][i]) for i, c in enumerate(cams)])
         if want_volume:
-            result["volume"] = result["volume"].numpy()
+            result["volume"] = gvol.numpy()
         return result
 
     def backward_device(self, views: wp.array, shape, grad_image: wp.array, image: wp.array | None, *,

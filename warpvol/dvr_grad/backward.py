@@ -88,13 +88,13 @@ def composite_backward(renderer, camera: Camera | None, grad_image, *, wrt=("tf"
         raise ValueError(f"wrt must name one or more of {', '.join(WRT)}, got {wrt!r}")
     s = renderer.frame_settings(settings, **kwargs)
     check_settings(s, wrt)
-    if renderer.config(s) != s.config():  # the renderer's label map or channels ride in its frames
+    cfg = s.config()
+    if renderer.config(s) != cfg:  # the renderer's label map or channels ride in its frames
         raise ValueError("the composite gradient has no adjoint for label maps or channels: differentiate a "
                          "Renderer of the volume alone")
     cam = Camera.orbit(renderer.volume) if camera is None else camera
     if not isinstance(cam, Camera):
         raise TypeError(f"camera must be a warpvol.Camera, got {type(cam).__name__}")
-    cfg = s.config()
     step = renderer.checked_step(s)
     shape = (s.height, s.width)
     dev = renderer.device
